@@ -127,8 +127,8 @@ def message_definition(type_name):
         for dependency in _dependencies(text, split_type_name(name)[0]):
             if dependency not in seen:
                 seen.add(dependency)
-                result += '\n' + DELIMITER + f'MSG: {dependency}\n' + append(dependency,
-                                                                            depth - 1)
+                nested = append(dependency, depth - 1)
+                result += '\n' + DELIMITER + f'MSG: {dependency}\n' + nested
         return result
 
     return append(normalize_type_name(type_name), 50)
