@@ -1,8 +1,11 @@
 """Measurement records in bags: ``rps_calib_msgs/msg/Measurement`` <-> :class:`MeasurementSet`.
 
 Messages carry SI units (REP 103: metres); measurement sets and their CSV
-files carry millimetres.  A record's label is ``campaign_id:index`` (the form
-the calibration action reports rejected records in).  Reading is
+files carry millimetres (converted as ``round(m * 1000, 9)``; use
+:func:`measurement_set_from_messages` for live records too, so that live and
+bag records give the same numbers bit for bit).  A record's label is
+``campaign_id:index`` (the form the calibration action reports rejected
+records in).  Reading is
 deterministic: records come in the bag's log-time order (file order for equal
 times), so the same bag always gives the same measurement set, bit for bit.
 """
@@ -21,6 +24,8 @@ KIND_HOME = 0
 KIND_POSE = 1
 _KIND_NAMES = {KIND_HOME: HOME, KIND_POSE: POSE}
 _MM_PER_M = 1000.0
+#: Decimals kept when converting to mm (1e-9 mm, far below any measurement resolution).
+MM_DECIMALS = 9
 
 
 def measurement_set_from_messages(messages, comments=()):
@@ -51,11 +56,16 @@ def measurement_set_from_messages(messages, comments=()):
                              'nor KIND_POSE (1)')
         kinds.append(_KIND_NAMES[message.kind])
     return MeasurementSet.from_arrays(
-        plane_z=np.array([m.plane_z for m in messages], dtype=float) * _MM_PER_M,
+        plane_z=_to_mm([m.plane_z for m in messages]),
         kind=kinds,
-        legs=np.array([list(m.legs) for m in messages], dtype=float).reshape(-1, 3) * _MM_PER_M,
-        table_xy=np.array([[m.table_x, m.table_y] for m in messages], dtype=float) * _MM_PER_M,
+        legs=_to_mm([list(m.legs) for m in messages]).reshape(-1, 3),
+        table_xy=_to_mm([[m.table_x, m.table_y] for m in messages]),
         labels=labels, comments=comments)
+
+
+def _to_mm(metres):
+    """Metres to millimetres, rounded to 1e-9 mm so that 1.015 m reads 1015.0 mm."""
+    return np.round(np.asarray(metres, dtype=float) * _MM_PER_M, MM_DECIMALS)
 
 
 def measurement_messages(measurement_set, campaign_id, tilt=None, azimuth=None):

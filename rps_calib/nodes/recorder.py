@@ -1,0 +1,327 @@
+"""``recorder`` node: record the calibration topics into rosbag2-compatible MCAP bags.
+
+Run as ``ros2 run rps_calib recorder [--ros-args -p output_dir:=DIR ...]``.
+
+Topics are subscribed as soon as a publisher appears (polled every
+``discovery_period``), with the QoS rosbag2 would request (reliable only if
+every publisher offers it, transient_local only if every publisher offers
+it), and raw: the CDR bytes are stored exactly as received, with
+``log_time`` = the node clock at reception and ``publish_time`` = the
+publisher's source timestamp.  The offered QoS of the publishers is stored
+per topic; DDS discovery does not carry history and depth, so they are
+written as keep_last 1 for transient_local offers and keep_last 10 otherwise.
+The last message of every transient_local topic (e.g. the latched parameter
+set) is also written at the start of each new bag.
+
+A bag is open from ``/rps/recorder/start`` (rps_calib_msgs/srv/StartRecording:
+bag name and topics) to ``/rps/recorder/stop`` (std_srvs/srv/Trigger); or from
+launch when ``bag_name`` is set; or, with ``record_campaigns``, for the span
+of every ``/rps/collect_measurements`` goal (from its action status topic).
+
+Crash safety: the bag file is flushed and fsynced after every message on a
+``flush_topics`` topic (measurement records, parameter sets) and every
+``flush_period`` seconds otherwise, so a recorder killed with SIGKILL loses at
+most the record being written; ``rps-calib bag recover DIR`` rebuilds the bag.
+
+Parameters:
+  output_dir        string   directory that receives the bags (default: current directory)
+  topics            string[] topics recorded by default
+  flush_topics      string[] topics flushed to disk after every message
+  flush_period      double   [s] flush period for the other topics
+  discovery_period  double   [s] how often new publishers are looked for
+  bag_name          string   start recording this bag at launch ('' = wait for a request)
+  record_campaigns  bool     record one bag per /rps/collect_measurements goal
+"""
+import os
+import sys
+from datetime import datetime, timezone
+from pathlib import Path
+
+import rclpy
+from action_msgs.msg import GoalStatus, GoalStatusArray
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, QoSProfile, qos_profile_action_status_default,
+                       ReliabilityPolicy)
+from rclpy.serialization import deserialize_message
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from std_srvs.srv import Trigger
+
+from rps_calib.bag import BagError, BagWriter
+from rps_calib.nodes.replay import from_rclpy_qos, message_class
+from rps_calib_msgs.msg import KinematicParameters, Measurement
+from rps_calib_msgs.srv import StartRecording
+
+DEFAULT_TOPICS = ('/rps/measurements', '/joint_states', '/rps/probe/contact',
+                  '/rps/kinematic_parameters')
+DEFAULT_FLUSH_TOPICS = ('/rps/measurements', '/rps/kinematic_parameters')
+CAMPAIGN_STATUS_TOPIC = '/rps/collect_measurements/_action/status'
+_ACTIVE = (GoalStatus.STATUS_ACCEPTED, GoalStatus.STATUS_EXECUTING,
+           GoalStatus.STATUS_CANCELING)
+#: Keys of custom_data that accumulate ids seen in the messages.
+_ID_FIELDS = {Measurement: ('campaign_ids', 'campaign_id'),
+              KinematicParameters: ('parameter_set_ids', 'id')}
+
+
+def _now_text():
+    return datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%S')
+
+
+def _offered_profile(endpoint_qos):
+    profile = from_rclpy_qos(endpoint_qos)
+    if profile.history in ('keep_last', 'keep_all') and profile.depth > 0:
+        return profile
+    depth = 1 if profile.durability == 'transient_local' else 10
+    return profile.replace(history='keep_last', depth=depth)
+
+
+class _Topic:
+    """A subscribed topic: its type, offered profiles and the last latched message."""
+
+    def __init__(self, name, type_name, message_type, offered, transient_local):
+        self.name = name
+        self.type_name = type_name
+        self.message_type = message_type
+        self.offered = offered
+        self.transient_local = transient_local
+        self.subscription = None
+        self.last = None
+
+
+class Recorder(Node):
+    """Records the configured topics into one bag at a time."""
+
+    def __init__(self):
+        super().__init__('recorder')
+        self.declare_parameter('output_dir', '.', ParameterDescriptor(
+            description='directory that receives the bag directories'))
+        self.declare_parameter('topics', list(DEFAULT_TOPICS), ParameterDescriptor(
+            description='topics recorded when a start request names none'))
+        self.declare_parameter('flush_topics', list(DEFAULT_FLUSH_TOPICS), ParameterDescriptor(
+            description='topics whose every message is flushed and fsynced to disk'))
+        self.declare_parameter('flush_period', 0.5, ParameterDescriptor(
+            description='[s] flush period of the other topics',
+            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)]))
+        self.declare_parameter('discovery_period', 0.1, ParameterDescriptor(
+            description='[s] how often to look for new publishers',
+            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0)],
+            read_only=True))
+        self.declare_parameter('bag_name', '', ParameterDescriptor(
+            description="bag to start recording at launch; '' = wait for a request",
+            read_only=True))
+        self.declare_parameter('record_campaigns', False, ParameterDescriptor(
+            description='record one bag per /rps/collect_measurements goal', read_only=True))
+        self.output_dir = Path(self.get_parameter('output_dir').value)
+        self.default_topics = [t for t in self.get_parameter('topics').value if t]
+        self.flush_topics = set(self.get_parameter('flush_topics').value)
+        self.topics = {}
+        self.writer = None
+        self.bag_topics = ()
+        self.unflushed = False
+        self.ids = {}
+        self.campaign_goal = None
+        self.start_service = self.create_service(
+            StartRecording, '/rps/recorder/start', self.start_callback)
+        self.stop_service = self.create_service(Trigger, '/rps/recorder/stop', self.stop_callback)
+        self.discovery_timer = self.create_timer(
+            self.get_parameter('discovery_period').value, self.discovery_callback)
+        self.flush_timer = self.create_timer(
+            self.get_parameter('flush_period').value, self.flush_callback)
+        if self.get_parameter('record_campaigns').value:
+            self.status_subscription = self.create_subscription(
+                GoalStatusArray, CAMPAIGN_STATUS_TOPIC, self.campaign_status_callback,
+                qos_profile_action_status_default)
+        bag_name = self.get_parameter('bag_name').value
+        if bag_name:
+            self.start(bag_name, [])
+
+    # -- bags ---------------------------------------------------------------------------------
+
+    def start(self, bag_name, topics):
+        """Open a new bag; return its path.
+
+        Raises
+        ------
+        BagError
+            If a bag is already open or the name is not a plain directory name.
+        """
+        if self.writer is not None:
+            raise BagError(f'already recording {self.writer.bag_dir}; stop it first')
+        bag_name = bag_name or f'rps_{_now_text()}'
+        if os.sep in bag_name or bag_name in ('.', '..'):
+            raise BagError(f'bag name {bag_name!r} must be a plain name, not a path')
+        topics = [t for t in topics if t] or self.default_topics
+        bad = [t for t in topics if not t.startswith('/')]
+        if bad:
+            raise BagError(f'topics {bad} are not absolute topic names')
+        writer = BagWriter(self.output_dir / bag_name, custom_data={
+            'recorder': 'rps_calib recorder', 'started': datetime.now(timezone.utc).isoformat(),
+            'topics': ','.join(topics)})
+        self.writer = writer
+        self.bag_topics = tuple(topics)
+        self.ids = {}
+        for topic in self.topics.values():
+            if topic.name in self.bag_topics:
+                self._add_to_bag(topic)
+        self.discovery_callback()
+        self.get_logger().info(f'recording {topics} to {writer.bag_dir}')
+        return writer.bag_dir
+
+    def stop(self):
+        """Close the open bag; return ``(path, message counts per topic)``."""
+        if self.writer is None:
+            raise BagError('not recording')
+        writer, self.writer = self.writer, None
+        counts = {name: info.message_count for name, info in writer.topics.items()}
+        writer.close()
+        self.bag_topics = ()
+        self.get_logger().info(f'closed {writer.bag_dir}: {counts}')
+        return writer.bag_dir, counts
+
+    def _add_to_bag(self, topic):
+        self.writer.add_topic(topic.name, topic.type_name, topic.offered)
+        if topic.last is not None:
+            data, log_time, publish_time, sequence = topic.last
+            self.writer.write(topic.name, data, log_time, publish_time, sequence, sync=True)
+
+    # -- discovery and messages ---------------------------------------------------------------
+
+    def discovery_callback(self):
+        """Subscribe to wanted topics that have publishers now."""
+        wanted = set(self.default_topics) | set(self.bag_topics)
+        types = dict(self.get_topic_names_and_types())
+        for name in sorted(wanted - set(self.topics)):
+            endpoints = self.get_publishers_info_by_topic(name)
+            if not endpoints or name not in types:
+                continue
+            type_name = types[name][0]
+            try:
+                message_type = message_class(type_name)
+            except BagError as exc:
+                self.get_logger().error(f'cannot record {name}: {exc}', once=True)
+                continue
+            offered = tuple(_offered_profile(e.qos_profile) for e in endpoints)
+            reliable = all(p.reliability == 'reliable' for p in offered)
+            latched = all(p.durability == 'transient_local' for p in offered)
+            request = QoSProfile(
+                depth=10,
+                reliability=ReliabilityPolicy.RELIABLE if reliable else
+                ReliabilityPolicy.BEST_EFFORT,
+                durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else
+                DurabilityPolicy.VOLATILE)
+            topic = _Topic(name, type_name, message_type, offered, latched)
+            topic.subscription = self.create_subscription(
+                message_type, name, self._make_callback(topic), request, raw=True)
+            self.topics[name] = topic
+            if self.writer is not None and name in self.bag_topics:
+                self._add_to_bag(topic)
+
+    def _make_callback(self, topic):
+        def callback(data, info):
+            self.message_callback(topic, data, info)
+        return callback
+
+    def message_callback(self, topic, data, info):
+        """Store one received message (CDR bytes) in the open bag."""
+        log_time = self.get_clock().now().nanoseconds
+        publish_time = info.get('source_timestamp') or log_time
+        sequence = info.get('publication_sequence_number') or 0
+        if topic.transient_local:
+            topic.last = (data, log_time, publish_time, sequence)
+        if self.writer is None or topic.name not in self.bag_topics:
+            return
+        sync = topic.name in self.flush_topics
+        self.writer.write(topic.name, data, log_time, publish_time, sequence, sync=sync)
+        self.unflushed = not sync
+        if topic.message_type in _ID_FIELDS:
+            self._note_id(topic.message_type, data)
+
+    def _note_id(self, message_type, data):
+        key, field = _ID_FIELDS[message_type]
+        value = getattr(deserialize_message(data, message_type), field)
+        ids = self.ids.setdefault(key, [])
+        if value and value not in ids:
+            ids.append(value)
+            self.writer.set_custom_data({key: ','.join(ids)})
+
+    def flush_callback(self):
+        """Flush the open bag if messages were written since the last flush."""
+        if self.writer is not None and self.unflushed:
+            self.writer.flush()
+            self.unflushed = False
+
+    # -- services and campaigns ---------------------------------------------------------------
+
+    def start_callback(self, request, response):
+        try:
+            response.path = str(self.start(request.bag_name, list(request.topics)))
+            response.success = True
+            response.message = f'recording to {response.path}'
+        except (BagError, OSError, ValueError) as exc:
+            response.success = False
+            response.message = str(exc)
+        return response
+
+    def stop_callback(self, request, response):
+        try:
+            path, counts = self.stop()
+            response.success = True
+            response.message = f'{path}: {sum(counts.values())} messages {counts}'
+        except (BagError, OSError) as exc:
+            response.success = False
+            response.message = str(exc)
+        return response
+
+    def campaign_status_callback(self, message):
+        """Start a bag when a campaign goal becomes active, stop it when the goal ends."""
+        states = {bytes(s.goal_info.goal_id.uuid).hex(): s.status for s in message.status_list}
+        if self.campaign_goal is not None:
+            if states.get(self.campaign_goal) not in _ACTIVE:
+                self.campaign_goal = None
+                if self.writer is not None:
+                    self.stop()
+            return
+        for goal, status in states.items():
+            if status in _ACTIVE and self.writer is None:
+                try:
+                    self.start(f'campaign_{_now_text()}_{goal[:8]}', [])
+                except (BagError, OSError) as exc:
+                    self.get_logger().error(f'cannot record the campaign: {exc}')
+                    return
+                self.campaign_goal = goal
+                return
+
+    def destroy_node(self):
+        if self.writer is not None:
+            self.stop()
+        return super().destroy_node()
+
+
+HELP = __doc__
+
+
+def main(args=None):
+    """Entry point of the ``recorder`` executable; ``--help`` prints usage without ROS."""
+    argv = sys.argv[1:] if args is None else list(args)
+    if '-h' in argv or '--help' in argv:
+        print(HELP)
+        return 0
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = Recorder()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (BagError, ValueError) as exc:
+        print(f'recorder: error: {exc}', file=sys.stderr)
+        return 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
