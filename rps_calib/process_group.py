@@ -1,0 +1,267 @@
+"""Start and stop a set of node processes together (no ROS import).
+
+Used by ``rps-calib up`` and the demo: every node runs as its own process (its
+own session, so a terminal's Ctrl-C reaches only the supervisor, which then
+stops the nodes in order), with stdout and stderr in one log file per node and
+ROS's own file logs (``ROS_LOG_DIR``) in the same directory.
+
+Environment of every node: the caller's, with ``ROS_AUTOMATIC_DISCOVERY_RANGE``
+defaulting to ``LOCALHOST`` (DDS stays on this machine unless the caller chose
+otherwise), ``ROS_DOMAIN_ID`` passed through as it is, and unbuffered Python
+output so the logs are current.
+
+Stopping: SIGINT to each node's process group (rclpy shuts down cleanly on
+it), then SIGTERM after ``stop_timeout`` seconds, then SIGKILL after as long
+again. A node that exits while the group runs is reported by :meth:`poll`.
+
+Examples
+--------
+>>> group = ProcessGroup([NodeSpec('talker', ('python3', '-c', 'import time; time.sleep(60)'))],
+...                      log_dir='/tmp/logs')                          # doctest: +SKIP
+>>> with group:                                                        # doctest: +SKIP
+...     group.start()
+...     dead = group.poll()
+"""
+from dataclasses import dataclass, field
+import os
+from pathlib import Path
+import signal
+import subprocess
+import time
+
+#: Package whose executables :func:`find_executable` looks up.
+PACKAGE = 'rps_calib'
+#: The nodes ``rps-calib up`` starts, in start order (stopped in reverse).
+SYSTEM_NODES = ('driver', 'kinematics', 'controller', 'calibration', 'recorder')
+#: Default discovery range of every node (DEVELOPERS.md: nothing leaves loopback).
+DEFAULT_DISCOVERY_RANGE = 'LOCALHOST'
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One process to run.
+
+    Attributes
+    ----------
+    name : str
+        Short name (log file ``<name>.log``); unique within a group.
+    argv : tuple of str
+        Command line.
+    env : dict
+        Extra environment variables for this process only.
+    """
+
+    name: str
+    argv: tuple
+    env: dict = field(default_factory=dict)
+
+
+@dataclass
+class NodeProcess:
+    """A started node.
+
+    Attributes
+    ----------
+    spec : NodeSpec
+    process : subprocess.Popen
+    log_path : Path
+        File holding the node's stdout and stderr.
+    started : float
+        ``time.monotonic()`` at start, s.
+    """
+
+    spec: NodeSpec
+    process: subprocess.Popen
+    log_path: Path
+    started: float
+
+    @property
+    def name(self):
+        """The spec's name."""
+        return self.spec.name
+
+    @property
+    def pid(self):
+        """Process id."""
+        return self.process.pid
+
+    @property
+    def returncode(self):
+        """Exit status (negative: killed by that signal), None while running."""
+        return self.process.poll()
+
+
+def node_environment(base=None):
+    """Environment for a node process.
+
+    Parameters
+    ----------
+    base : mapping, optional
+        Starting environment (default: ``os.environ``).
+
+    Returns
+    -------
+    dict
+        ``base`` with ``ROS_AUTOMATIC_DISCOVERY_RANGE`` defaulting to
+        ``LOCALHOST`` (an empty value counts as unset) and
+        ``PYTHONUNBUFFERED=1``; ``ROS_DOMAIN_ID`` unchanged.
+    """
+    env = dict(os.environ if base is None else base)
+    if not env.get('ROS_AUTOMATIC_DISCOVERY_RANGE'):
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = DEFAULT_DISCOVERY_RANGE
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+def find_executable(name, env=None):
+    """Path of ``lib/rps_calib/<name>`` in the first ament prefix that has it.
+
+    Parameters
+    ----------
+    name : str
+        Executable name (a node of setup.py's ``NODES``).
+    env : mapping, optional
+        Where ``AMENT_PREFIX_PATH`` is read (default ``os.environ``).
+
+    Raises
+    ------
+    FileNotFoundError
+        Naming the prefixes searched, if no prefix has the executable.
+    """
+    env = os.environ if env is None else env
+    prefixes = [p for p in env.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    for prefix in prefixes:
+        path = Path(prefix) / 'lib' / PACKAGE / name
+        if path.is_file() and os.access(path, os.X_OK):
+            return str(path)
+    raise FileNotFoundError(
+        f'executable {PACKAGE}/{name} not found under AMENT_PREFIX_PATH '
+        f'({", ".join(prefixes) or "empty"}); run `make build` and `source env.sh`')
+
+
+class ProcessGroup:
+    """Node processes started, watched and stopped together.
+
+    Parameters
+    ----------
+    specs : sequence of NodeSpec
+        Started in order, stopped in reverse order.
+    log_dir : str or Path
+        Directory for ``<name>.log`` files and ROS's file logs (created).
+    env : mapping, optional
+        Base environment (default ``os.environ``), passed through
+        :func:`node_environment`.
+    stop_timeout : float
+        Seconds each stage of :meth:`stop` waits (SIGINT, then SIGTERM) before
+        escalating, > 0.
+
+    Raises
+    ------
+    ValueError
+        On duplicate names, an empty spec list or a bad ``stop_timeout``.
+    """
+
+    def __init__(self, specs, log_dir, env=None, stop_timeout=10.0):
+        specs = list(specs)
+        if not specs:
+            raise ValueError('specs: no node to start')
+        names = [s.name for s in specs]
+        duplicates = sorted({n for n in names if names.count(n) > 1})
+        if duplicates:
+            raise ValueError(f'specs: duplicate names {duplicates}')
+        if not stop_timeout > 0:
+            raise ValueError(f'stop_timeout: {stop_timeout} s, must be > 0')
+        self.specs = specs
+        self.log_dir = Path(log_dir)
+        self.env = node_environment(env)
+        self.stop_timeout = float(stop_timeout)
+        self.nodes = []
+
+    def start(self):
+        """Start every node; return the list of :class:`NodeProcess`.
+
+        If one cannot be started, those already started are stopped and the
+        error is raised.
+        """
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        env = dict(self.env, ROS_LOG_DIR=str(self.log_dir))
+        try:
+            for spec in self.specs:
+                log_path = self.log_dir / f'{spec.name}.log'
+                with open(log_path, 'ab') as log:
+                    process = subprocess.Popen(
+                        list(spec.argv), stdin=subprocess.DEVNULL, stdout=log,
+                        stderr=subprocess.STDOUT, env={**env, **spec.env},
+                        start_new_session=True)
+                self.nodes.append(NodeProcess(spec, process, log_path, time.monotonic()))
+        except BaseException:
+            self.stop()
+            raise
+        return list(self.nodes)
+
+    def poll(self):
+        """Nodes that have exited, as a list of :class:`NodeProcess` (empty: all running)."""
+        return [node for node in self.nodes if node.returncode is not None]
+
+    def wait_any(self, timeout, interval=0.1, stop_requested=None):
+        """Wait until a node exits, ``stop_requested()`` is true, or ``timeout`` s pass.
+
+        Returns
+        -------
+        list of NodeProcess
+            The exited nodes (empty on timeout or stop request).
+        """
+        deadline = time.monotonic() + timeout
+        while True:
+            dead = self.poll()
+            if dead or (stop_requested is not None and stop_requested()):
+                return dead
+            if time.monotonic() >= deadline:
+                return []
+            time.sleep(interval)
+
+    def stop(self):
+        """Stop every running node: SIGINT, then SIGTERM, then SIGKILL.
+
+        Returns
+        -------
+        dict of str to (int, str)
+            Per node: exit status and how it ended: ``'exited'`` (before the
+            stop), ``'SIGINT'``, ``'SIGTERM'`` or ``'SIGKILL'`` (the signal it
+            finally obeyed).
+        """
+        outcome = {node.name: (node.returncode, 'exited')
+                   for node in self.nodes if node.returncode is not None}
+        running = [node for node in reversed(self.nodes) if node.name not in outcome]
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            for node in running:
+                _signal_group(node.process, sig)
+            deadline = time.monotonic() + self.stop_timeout
+            for node in running:
+                try:
+                    node.process.wait(max(0.0, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    continue
+                outcome[node.name] = (node.returncode, signal.Signals(sig).name)
+            running = [node for node in running if node.name not in outcome]
+            if not running:
+                break
+        for node in self.nodes:
+            # Grandchildren left in a node's session: none may outlive the group.
+            _signal_group(node.process, signal.SIGKILL)
+        return outcome
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+        return False
+
+
+def _signal_group(process, sig):
+    """Send ``sig`` to the process group (session) of ``process``; ignore if gone."""
+    try:
+        os.killpg(process.pid, sig)
+    except (ProcessLookupError, PermissionError):
+        pass
