@@ -20,6 +20,17 @@ PYTHON=${PYTHON:-python3.11}
 log() { printf 'setup: %s\n' "$*"; }
 die() { printf 'setup: error: %s\n' "$*" >&2; exit 1; }
 
+step_tools() {
+  # The interface package is C/C++ generated code built by CMake.
+  local missing=()
+  command -v cmake >/dev/null || missing+=(cmake)
+  command -v make >/dev/null || missing+=(make)
+  command -v cc >/dev/null || command -v gcc >/dev/null || missing+=(gcc)
+  command -v c++ >/dev/null || command -v g++ >/dev/null || missing+=(g++)
+  [ ${#missing[@]} -eq 0 ] \
+    || die "missing build tools: ${missing[*]} (Debian: apt-get install cmake g++ make)"
+}
+
 step_venv() {
   if [ -x "$VENV/bin/python" ] && "$VENV/bin/python" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))'; then
     return
@@ -98,6 +109,7 @@ main() {
   # One set-up at a time per checkout (several shells may run make at once).
   exec 9>"$ROOT/.setup-stamp.lock"
   flock 9
+  step_tools
   if [ "$build_only" = 0 ]; then
     step_venv
     step_deps
