@@ -58,7 +58,7 @@ FK_MAX_ITER = 50
 _CHUNK = 4096
 
 #: Below this many rows FK runs row by row on Python floats (less call overhead).
-_SCALAR_ROWS = 4
+_SCALAR_ROWS = 16
 
 #: Tolerance on the norm of an IK axis: |norm - 1| must not exceed it.
 AXIS_NORM_TOL = 1e-6
@@ -514,57 +514,57 @@ def forward(params, legs, geometry=Geometry(), limits=None, *, tol=FK_TOL,
 def _forward(m, s, limits=None, tol=FK_TOL, max_iter=FK_MAX_ITER):
     """FK on validated inputs: ``m`` from :func:`machine`, ``s`` float (N, 3)."""
     n = s.shape[0]
-    cols = np.empty((24, n))
-    hv = np.empty((6, n))
+    table = np.empty((n, 24))   # vertices (9), centre, I, J, K, focus (3 each)
+    hv = np.empty((n, 6))       # h_i = L_i cos psi_i, then v_i = L_i sin psi_i
     step = np.empty(n)
     if n < _SCALAR_ROWS:
-        rows = s.tolist()
-        for r in range(n):
-            h, v, step[r] = _fk_scalar(m, rows[r], tol, max_iter)
-            hv[:, r] = h + v
-            cols[:, r] = _pose_columns(h, v, m)
+        for r, row in enumerate(s.tolist()):
+            h, v, step[r] = _fk_scalar(m, row, tol, max_iter)
+            hv[r] = h + v
+            table[r] = _pose_columns(h, v, m)
     else:
-        for lo in range(0, n, _CHUNK):
-            hi = min(lo + _CHUNK, n)
-            h, v, step[lo:hi] = _fk_block(m, s[lo:hi], tol, max_iter)
-            for i in range(3):
-                hv[i, lo:hi] = h[i]
-                hv[3 + i, lo:hi] = v[i]
-            with np.errstate(invalid='ignore', divide='ignore'):
+        with np.errstate(invalid='ignore', divide='ignore'):
+            for lo in range(0, n, _CHUNK):
+                hi = min(lo + _CHUNK, n)
+                h, v, step[lo:hi] = _fk_block(m, s[lo:hi], tol, max_iter)
+                for i in range(3):
+                    hv[lo:hi, i] = h[i]
+                    hv[lo:hi, 3 + i] = v[i]
                 for c, col in enumerate(_pose_columns(h, v, m)):
-                    cols[c, lo:hi] = col
-    return _fk_result(m, s, cols, hv, step, tol, max_iter, limits)
+                    table[lo:hi, c] = col
+    return _fk_result(m, s, table, hv, step, max_iter, tol, limits)
 
 
-def _fk_result(m, s, cols, hv, step, tol, max_iter, limits):
-    """Classify the rows and pack the FK columns into an :class:`FKResult`."""
+def _fk_result(m, s, table, hv, step, max_iter, tol, limits):
+    """Classify the rows and pack the FK table into an :class:`FKResult` (views)."""
     n = s.shape[0]
+    kz = table[:, 20]
     with np.errstate(invalid='ignore'):
         converged = step <= tol
-        on_branch = (hv[:3] < 0.0).all(axis=0) & (hv[3:] > 0.0).all(axis=0) & (cols[20] > 0.0)
-    status = np.where(converged, 0, int(Status.NOT_CONVERGED))
-    status |= np.where(converged & ~on_branch, int(Status.OFF_BRANCH), 0)
-    valid = converged & on_branch
-    if limits is not None:
-        stroke_bad = ((s < limits.stroke_min) | (s > limits.stroke_max)).any(axis=1)
-        status |= np.where(stroke_bad, int(Status.OUT_OF_STROKE), 0)
-        with np.errstate(invalid='ignore'):
-            tilt_bad = valid & (cols[20] < math.cos(limits.tilt_max))
-        status |= np.where(tilt_bad, int(Status.TILT_LIMIT), 0)
-    legs_angle = np.arctan2(hv[3:], hv[:3]).T
-    if not valid.all():
-        cols[:, ~valid] = np.nan
-        legs_angle[~valid] = np.nan
+        on_branch = (hv[:, :3] < 0.0).all(axis=1) & (hv[:, 3:] > 0.0).all(axis=1) & (kz > 0.0)
+        status = np.where(converged, np.where(on_branch, 0, int(Status.OFF_BRANCH)),
+                          int(Status.NOT_CONVERGED))
+        valid = status == 0
+        if limits is not None:
+            status |= np.where(((s < limits.stroke_min) | (s > limits.stroke_max)).any(axis=1),
+                               int(Status.OUT_OF_STROKE), 0)
+            status |= np.where(valid & (kz < math.cos(limits.tilt_max)),
+                               int(Status.TILT_LIMIT), 0)
+    angles = np.arctan2(hv[:, 3:], hv[:, :3])
     ok = status == 0
     messages = [''] * n
-    for r in np.flatnonzero(~ok):
-        messages[r] = _fk_message(m, s[r], hv[:, r], step[r], int(status[r]), max_iter,
-                                  limits, cols[20, r])
-    table = cols.T
+    if not ok.all():
+        bad = np.flatnonzero(~ok)
+        for r in bad:
+            messages[r] = _fk_message(s[r], hv[r], step[r], int(status[r]), max_iter, limits,
+                                      kz[r])
+        invalid = ~valid
+        table[invalid] = np.nan
+        angles[invalid] = np.nan
     return FKResult(legs=s.copy(), vertices=table[:, :9].reshape(n, 3, 3),
-                    centre=table[:, 9:12].copy(), frame=table[:, 12:21].reshape(n, 3, 3),
-                    focus=table[:, 21:24].copy(), leg_angles=legs_angle, status=status,
-                    ok=ok, messages=messages)
+                    centre=table[:, 9:12], frame=table[:, 12:21].reshape(n, 3, 3),
+                    focus=table[:, 21:24], leg_angles=angles, status=status, ok=ok,
+                    messages=messages)
 
 
 def _stroke_message(s, limits):
@@ -592,7 +592,7 @@ def _branch_message(h, v, kz):
             + ', '.join(parts))
 
 
-def _fk_message(m, s, hv, step, status, max_iter, limits, kz):
+def _fk_message(s, hv, step, status, max_iter, limits, kz):
     parts = []
     if status & Status.NOT_CONVERGED:
         parts.append(f'no assembly found: Newton on the leg angles did not converge in '
@@ -707,26 +707,25 @@ def _inverse(m, z, k, xy, limits):
         pi = m.pinv
         cx = pi[0][0] * res[0] + pi[0][1] * res[1] + pi[0][2] * res[2]
         cy = pi[1][0] * res[0] + pi[1][1] * res[1] + pi[1][2] * res[2]
-        I = [C * e1[c] + S * e2[c] for c in range(3)]
-        J = [C * e2[c] - S * e1[c] for c in range(3)]
-        cz = z - (m.xf * I[2] + m.yf * J[2] + m.zfp * kz)
+        ii = [C * e1[c] + S * e2[c] for c in range(3)]
+        jj = [C * e2[c] - S * e1[c] for c in range(3)]
+        cz = z - (m.xf * ii[2] + m.yf * jj[2] + m.zfp * kz)
         c = (cx, cy, cz)
-        K = (kx, ky, kz)
         verts = np.empty((n, 3, 3))
         legs = np.empty((n, 3))
         hv = np.empty((6, n))
         for i in range(3):
             bx, by = m.b[i]
-            a = [c[q] + bx * I[q] + by * J[q] for q in range(3)]
+            a = [c[q] + bx * ii[q] + by * jj[q] for q in range(3)]
             verts[:, i] = np.stack(a, axis=1)
             lx, ly, lz = a[0] - m.A[i][0], a[1] - m.A[i][1], a[2] - m.A[i][2]
             hv[i] = lx * m.u[i][0] + ly * m.u[i][1]
             hv[3 + i] = lz
             legs[:, i] = np.sqrt(lx * lx + ly * ly + lz * lz) - m.dl[i]
-        focus = np.stack([c[q] + m.xf * I[q] + m.yf * J[q] + m.zfp * K[q] for q in range(3)],
+        focus = np.stack([c[q] + m.xf * ii[q] + m.yf * jj[q] + m.zfp * k[:, q] for q in range(3)],
                          axis=1)
         centre = np.stack(c, axis=1)
-        frame = np.stack([np.stack(I, axis=1), np.stack(J, axis=1), k], axis=1)
+        frame = np.stack([np.stack(ii, axis=1), np.stack(jj, axis=1), k], axis=1)
         finite = np.isfinite(legs).all(axis=1) & np.isfinite(focus).all(axis=1)
         solvable &= finite
         on_branch = (hv[:3] < 0.0).all(axis=0) & (hv[3:] > 0.0).all(axis=0) & (kz > 0.0)

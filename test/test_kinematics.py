@@ -63,8 +63,8 @@ def test_frame_is_orthonormal_and_follows_model_md():
     np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-12)
     a = res.vertices
     np.testing.assert_allclose(res.centre, a.mean(axis=1), atol=1e-12)
-    I = (a[:, 0] - res.centre) / np.linalg.norm(a[:, 0] - res.centre, axis=1)[:, None]
-    np.testing.assert_allclose(R[:, 0], I, atol=1e-12)
+    i_axis = (a[:, 0] - res.centre) / np.linalg.norm(a[:, 0] - res.centre, axis=1)[:, None]
+    np.testing.assert_allclose(R[:, 0], i_axis, atol=1e-12)
     assert (R[:, 2, 2] > 0).all()
     v = p.values
     F = res.centre + v[18] * R[:, 0] + v[19] * R[:, 1] + (244.0 + v[20]) * R[:, 2]
