@@ -518,10 +518,14 @@ def _forward(m, s, limits=None, tol=FK_TOL, max_iter=FK_MAX_ITER):
     hv = np.empty((n, 6))       # h_i = L_i cos psi_i, then v_i = L_i sin psi_i
     step = np.empty(n)
     if n < _SCALAR_ROWS:
+        codes = []
         for r, row in enumerate(s.tolist()):
             h, v, step[r] = _fk_scalar(m, row, tol, max_iter)
             hv[r] = h + v
-            table[r] = _pose_columns(h, v, m)
+            pose = _pose_columns(h, v, m)
+            table[r] = pose
+            codes.append(_row_status(row, h, v, pose[20], step[r], tol, limits))
+        status = np.array(codes, dtype=int)
     else:
         with np.errstate(invalid='ignore', divide='ignore'):
             for lo in range(0, n, _CHUNK):
@@ -532,33 +536,53 @@ def _forward(m, s, limits=None, tol=FK_TOL, max_iter=FK_MAX_ITER):
                     hv[lo:hi, 3 + i] = v[i]
                 for c, col in enumerate(_pose_columns(h, v, m)):
                     table[lo:hi, c] = col
-    return _fk_result(m, s, table, hv, step, max_iter, tol, limits)
+            status = _rows_status(s, hv, table[:, 20], step, tol, limits)
+    return _fk_result(s, table, hv, step, status, max_iter, limits)
 
 
-def _fk_result(m, s, table, hv, step, max_iter, tol, limits):
-    """Classify the rows and pack the FK table into an :class:`FKResult` (views)."""
-    n = s.shape[0]
-    kz = table[:, 20]
-    with np.errstate(invalid='ignore'):
-        converged = step <= tol
-        on_branch = (hv[:, :3] < 0.0).all(axis=1) & (hv[:, 3:] > 0.0).all(axis=1) & (kz > 0.0)
-        status = np.where(converged, np.where(on_branch, 0, int(Status.OFF_BRANCH)),
-                          int(Status.NOT_CONVERGED))
+def _row_status(s, h, v, kz, step, tol, limits):
+    """:class:`Status` code of one FK row (Python floats); see :func:`_rows_status`."""
+    if not step <= tol:
+        code = Status.NOT_CONVERGED
+    elif not (max(h) < 0.0 and min(v) > 0.0 and kz > 0.0):
+        code = Status.OFF_BRANCH
+    else:
+        code = Status.OK
+        if limits is not None and kz < math.cos(limits.tilt_max):
+            code |= Status.TILT_LIMIT
+    if limits is not None and (min(s) < limits.stroke_min or max(s) > limits.stroke_max):
+        code |= Status.OUT_OF_STROKE
+    return int(code)
+
+
+def _rows_status(s, hv, kz, step, tol, limits):
+    """:class:`Status` codes (N,) of FK rows: convergence, branch, stroke, tilt.
+
+    The tilt is only judged on valid rows; the stroke on every row.
+    """
+    converged = step <= tol
+    on_branch = (hv[:, :3].max(axis=1) < 0.0) & (hv[:, 3:].min(axis=1) > 0.0) & (kz > 0.0)
+    status = np.where(converged, np.where(on_branch, 0, int(Status.OFF_BRANCH)),
+                      int(Status.NOT_CONVERGED))
+    if limits is not None:
         valid = status == 0
-        if limits is not None:
-            status |= np.where(((s < limits.stroke_min) | (s > limits.stroke_max)).any(axis=1),
-                               int(Status.OUT_OF_STROKE), 0)
-            status |= np.where(valid & (kz < math.cos(limits.tilt_max)),
-                               int(Status.TILT_LIMIT), 0)
+        stroke = (s.min(axis=1) < limits.stroke_min) | (s.max(axis=1) > limits.stroke_max)
+        status |= np.where(stroke, int(Status.OUT_OF_STROKE), 0)
+        status |= np.where(valid & (kz < math.cos(limits.tilt_max)), int(Status.TILT_LIMIT), 0)
+    return status
+
+
+def _fk_result(s, table, hv, step, status, max_iter, limits):
+    """Pack the FK table into an :class:`FKResult` (views); NaN and messages for bad rows."""
+    n = s.shape[0]
     angles = np.arctan2(hv[:, 3:], hv[:, :3])
     ok = status == 0
     messages = [''] * n
     if not ok.all():
-        bad = np.flatnonzero(~ok)
-        for r in bad:
+        for r in np.flatnonzero(~ok):
             messages[r] = _fk_message(s[r], hv[r], step[r], int(status[r]), max_iter, limits,
-                                      kz[r])
-        invalid = ~valid
+                                      table[r, 20])
+        invalid = (status & _INVALID) != 0
         table[invalid] = np.nan
         angles[invalid] = np.nan
     return FKResult(legs=s.copy(), vertices=table[:, :9].reshape(n, 3, 3),

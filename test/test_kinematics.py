@@ -293,3 +293,16 @@ def test_other_machine_of_the_family():
     fk = forward(NOMINAL, ik.legs, geometry=g)
     np.testing.assert_allclose(fk.focus, ik.focus, atol=1e-9)
     assert fk.focus[0, 2] == pytest.approx(1100.0, abs=1e-9)
+
+
+def test_row_by_row_and_block_paths_classify_alike():
+    legs = np.array([[800.0, 850.0, 900.0], [729.0, 780.0, 780.0], [760.0, 900.0, 900.0],
+                     [850.0, 1200.0, 850.0], [1000.0, 1045.0, 1000.0], [700.0, 1300.0, 700.0]])
+    lim = MachineLimits()
+    few = [forward(NOMINAL, row, limits=lim) for row in legs]
+    many = forward(NOMINAL, np.tile(legs, (10, 1)), limits=lim)
+    assert [int(r.status[0]) for r in few] == many.status[:6].tolist()
+    assert [r.messages[0] for r in few] == many.messages[:6]
+    assert many.status[5] == Status.NOT_CONVERGED | Status.OUT_OF_STROKE
+    np.testing.assert_array_equal(np.isnan(many.focus[:6, 0]),
+                                  [np.isnan(r.focus[0, 0]) for r in few])
