@@ -1,0 +1,376 @@
+"""Messages <-> library objects: SI units on the wire (m, rad), mm and rad in the library.
+
+* ``KinematicParameters`` <-> :class:`~rps_calib.parameter_store.ParameterRecord`
+  (:func:`record_to_msg`, :func:`record_from_msg`), with the hand-off signature
+  (:func:`signed_fields`, :func:`sign_msg`, :func:`verify_msg`).
+* ``Measurement`` <-> rows of :class:`~rps_calib.measurements.MeasurementSet`
+  (:func:`measurement_to_msg`, :func:`measurements_from_msgs`; the latter is
+  :func:`rps_calib.bag.campaign.measurement_set_from_messages`, so live and bagged
+  records give the same numbers bit for bit).
+* ``ForwardKinematics`` / ``InverseKinematics`` requests and responses <-> the batched
+  :func:`~rps_calib.kinematics.forward` / :func:`~rps_calib.kinematics.inverse`
+  (:func:`solve_forward`, :func:`solve_inverse`): rows are checked one by one, a bad
+  row gets ``STATUS_INVALID_INPUT`` and a message, the others are still solved.
+
+Frames: base frame, z up (MODEL.md). Length conversions are ``m * 1000`` and
+``mm / 1000``; angles stay in radians.
+"""
+import json
+import math
+
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, Vector3
+import numpy as np
+
+from rps_calib import handoff
+from rps_calib.bag.campaign import measurement_set_from_messages
+from rps_calib.kinematics import AXIS_NORM_TOL, forward, inverse, Status
+from rps_calib.measurements import HOME
+from rps_calib.parameter_store import ParameterRecord
+from rps_calib.parameters import ANGLE_PARAMS, PARAM_NAMES, ParameterSet
+from rps_calib_msgs.msg import KinematicParameters, Measurement
+from rps_calib_msgs.srv import ForwardKinematics, InverseKinematics
+
+MM_PER_M = 1000.0
+M_PER_MM = 1e-3
+
+#: Scale from vector units (mm, rad) to message units (m, rad), per parameter.
+_TO_SI = np.array([1.0 if n in ANGLE_PARAMS else M_PER_MM for n in PARAM_NAMES])
+
+
+# ------------------------------------------------------------------------------------------
+# Time
+# ------------------------------------------------------------------------------------------
+def time_to_ns(stamp):
+    """``builtin_interfaces/Time`` -> int ns since the epoch."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_time(ns):
+    """int ns since the epoch -> ``builtin_interfaces/Time``."""
+    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+# ------------------------------------------------------------------------------------------
+# Kinematic parameters
+# ------------------------------------------------------------------------------------------
+def vector_to_si(vector):
+    """(21,) vector units (mm, rad) -> list of 21 floats in message units (m, rad)."""
+    return [float(v) for v in np.asarray(vector, dtype=float) * _TO_SI]
+
+
+def vector_from_si(values):
+    """21 message-unit values (m, rad) -> (21,) array in vector units (mm, rad)."""
+    return np.asarray(values, dtype=float) / _TO_SI
+
+
+def record_to_msg(record, stamp_ns=None):
+    """:class:`ParameterRecord` -> unsigned ``KinematicParameters`` (SI units).
+
+    Parameters
+    ----------
+    record : ParameterRecord
+    stamp_ns : int, optional
+        Header stamp, ns since the epoch (default: the record's ``created_ns``).
+    """
+    msg = KinematicParameters()
+    msg.header.stamp = ns_to_time(record.created_ns if stamp_ns is None else stamp_ns)
+    msg.header.frame_id = 'base'
+    msg.id = record.id
+    msg.source = record.source
+    msg.created = ns_to_time(record.created_ns)
+    msg.names = list(PARAM_NAMES)
+    msg.values = vector_to_si(record.params.values)
+    msg.std_devs = [] if record.std_devs is None else vector_to_si(record.std_devs)
+    msg.rms_residual = float(record.rms_residual) * M_PER_MM
+    msg.predicted_max_error = float(record.predicted_max_error) * M_PER_MM
+    msg.record_count = int(record.record_count)
+    msg.summary_json = json.dumps(record.summary) if record.summary else ''
+    return msg
+
+
+def record_from_msg(msg):
+    """``KinematicParameters`` (SI) -> :class:`ParameterRecord` (mm, rad).
+
+    Raises
+    ------
+    ValueError
+        Naming the field: names not exactly the 21 MODEL.md names (any order is
+        accepted), unequal array lengths, a non-finite value, ``summary_json`` that is not
+        a JSON object.
+    """
+    names = list(msg.names)
+    if sorted(names) != sorted(PARAM_NAMES) or len(names) != len(PARAM_NAMES):
+        missing = sorted(set(PARAM_NAMES) - set(names))
+        unknown = sorted(set(names) - set(PARAM_NAMES))
+        raise ValueError(f'names: expected the 21 parameter names exactly once each '
+                         f'(missing: {missing or "none"}, unknown: {unknown or "none"}, '
+                         f'{len(names)} given)')
+    values = list(msg.values)
+    if len(values) != len(names):
+        raise ValueError(f'values: {len(values)} values for {len(names)} names')
+    order = [names.index(n) for n in PARAM_NAMES]
+    si = np.array([values[i] for i in order], dtype=float)
+    bad = ~np.isfinite(si)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(f'values: {PARAM_NAMES[i]} = {si[i]!r} is not finite')
+    std = None
+    if len(msg.std_devs):
+        if len(msg.std_devs) != len(names):
+            raise ValueError(f'std_devs: {len(msg.std_devs)} values for {len(names)} names '
+                             '(empty = unknown)')
+        std = vector_from_si([msg.std_devs[i] for i in order])
+    summary = {}
+    if msg.summary_json:
+        try:
+            summary = json.loads(msg.summary_json)
+        except ValueError as exc:
+            raise ValueError(f'summary_json: not JSON ({exc})') from None
+        if not isinstance(summary, dict):
+            raise ValueError('summary_json: expected a JSON object')
+    return ParameterRecord(
+        params=ParameterSet(vector_from_si(si)), id=str(msg.id), source=str(msg.source),
+        created_ns=time_to_ns(msg.created), std_devs=std,
+        rms_residual=float(msg.rms_residual) * MM_PER_M,
+        predicted_max_error=float(msg.predicted_max_error) * MM_PER_M,
+        record_count=int(msg.record_count), summary=summary)
+
+
+def signed_fields(msg):
+    """The :class:`~rps_calib.handoff.SignedFields` of a ``KinematicParameters`` message.
+
+    The signing stamp is ``msg.header.stamp``; every float exactly as transmitted.
+    """
+    return handoff.SignedFields(
+        id=msg.id, source=msg.source, created_ns=time_to_ns(msg.created),
+        stamp_ns=time_to_ns(msg.header.stamp), names=tuple(msg.names),
+        values=tuple(float(v) for v in msg.values),
+        std_devs=tuple(float(v) for v in msg.std_devs),
+        rms_residual=msg.rms_residual, predicted_max_error=msg.predicted_max_error,
+        record_count=msg.record_count, summary_json=msg.summary_json, nonce=msg.nonce)
+
+
+def sign_msg(msg, key, now_ns=None):
+    """Sign ``msg`` in place for the hand-off: fresh nonce, stamp = now, HMAC signature.
+
+    Parameters
+    ----------
+    msg : KinematicParameters
+    key : bytes
+        The shared key (:func:`rps_calib.handoff.load_key`).
+    now_ns : int, optional
+        Signing time, ns since the epoch (default: the wall clock).
+
+    Returns
+    -------
+    KinematicParameters
+        ``msg`` itself.
+    """
+    msg.header.stamp = ns_to_time(handoff.now_ns() if now_ns is None else now_ns)
+    msg.nonce = handoff.new_nonce()
+    msg.signature = handoff.sign(signed_fields(msg), key)
+    return msg
+
+
+def verify_msg(msg, key, **kwargs):
+    """:func:`rps_calib.handoff.verify` on a message; keyword arguments passed on."""
+    return handoff.verify(signed_fields(msg), msg.signature, key, **kwargs)
+
+
+# ------------------------------------------------------------------------------------------
+# Measurements
+# ------------------------------------------------------------------------------------------
+def measurement_to_msg(campaign_id, index, kind, plane_z, legs, table_xy, tilt=0.0,
+                       azimuth=0.0, stamp_ns=0):
+    """One record (mm, rad) -> ``Measurement`` message (m, rad).
+
+    Parameters
+    ----------
+    campaign_id : str
+    index : int
+        Position of the record in its campaign.
+    kind : str
+        ``'home'`` or ``'pose'`` (:mod:`rps_calib.measurements`).
+    plane_z : float
+        Nominal measuring plane height, mm.
+    legs : array (3,)
+        Leg inputs, mm.
+    table_xy : array (2,)
+        Table offset from that plane's origin, mm.
+    tilt, azimuth : float
+        Commanded focus-axis tilt and azimuth, rad.
+    stamp_ns : int
+        Header stamp, ns since the epoch.
+    """
+    msg = Measurement()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = 'base'
+    msg.campaign_id = str(campaign_id)
+    msg.index = int(index)
+    msg.kind = Measurement.KIND_HOME if kind == HOME else Measurement.KIND_POSE
+    msg.plane_z = float(plane_z) * M_PER_MM
+    msg.legs = [float(v) * M_PER_MM for v in legs]
+    msg.table_x = float(table_xy[0]) * M_PER_MM
+    msg.table_y = float(table_xy[1]) * M_PER_MM
+    msg.commanded_tilt = float(tilt)
+    msg.commanded_azimuth = float(azimuth)
+    return msg
+
+
+def measurements_from_msgs(msgs, comments=()):
+    """``Measurement`` messages (m) -> :class:`~rps_calib.measurements.MeasurementSet` (mm).
+
+    Labels are ``campaign_id:index``; the order is the order given (sort first if they
+    arrived out of order). Raises ValueError as the measurement-set checks do.
+    """
+    return measurement_set_from_messages(msgs, comments=comments)
+
+
+# ------------------------------------------------------------------------------------------
+# Forward / inverse kinematics services
+# ------------------------------------------------------------------------------------------
+_NAN_POINT = (math.nan, math.nan, math.nan)
+
+
+def _points(rows, cls):
+    return [cls(x=float(x), y=float(y), z=float(z)) for x, y, z in rows]
+
+
+def fk_status(code):
+    """Library :class:`~rps_calib.kinematics.Status` flags -> ``ForwardKinematics`` STATUS_*."""
+    code = int(code)
+    r = ForwardKinematics.Response
+    if code == 0:
+        return r.STATUS_OK
+    if code & Status.NOT_CONVERGED:
+        return r.STATUS_NOT_CONVERGED
+    if code & (Status.NO_SOLUTION | Status.OFF_BRANCH):
+        return r.STATUS_NO_SOLUTION
+    return r.STATUS_OUT_OF_RANGE
+
+
+def ik_status(code):
+    """Library :class:`~rps_calib.kinematics.Status` flags -> ``InverseKinematics`` STATUS_*."""
+    code = int(code)
+    r = InverseKinematics.Response
+    if code == 0:
+        return r.STATUS_OK
+    for flag, status in ((Status.NO_SOLUTION | Status.OFF_BRANCH, r.STATUS_NO_SOLUTION),
+                         (Status.NOT_CONVERGED, r.STATUS_NOT_CONVERGED),
+                         (Status.TILT_LIMIT, r.STATUS_TILT_LIMIT),
+                         (Status.OUT_OF_STROKE, r.STATUS_OUT_OF_RANGE),
+                         (Status.TABLE_TRAVEL, r.STATUS_TABLE_LIMIT)):
+        if code & flag:
+            return status
+    return r.STATUS_NO_SOLUTION
+
+
+def _summary(response, n, what):
+    failed = [i for i, s in enumerate(response.status) if s != 0]
+    response.success = not failed
+    if not failed:
+        response.message = f'{n} {what} solved'
+    else:
+        first = failed[0]
+        response.message = (f'{len(failed)} of {n} rows failed; row {first}: '
+                            f'{response.row_messages[first]}')
+    return response
+
+
+def solve_forward(response, params, set_id, legs_m, geometry, limits):
+    """Fill a ``ForwardKinematics`` response for flat leg inputs ``legs_m`` (m, 3N).
+
+    A request whose length is not a positive multiple of 3 is rejected as a whole
+    (``success = false``, no rows). Non-finite rows get ``STATUS_INVALID_INPUT``; the
+    other rows are solved with ``params`` (ParameterSet) in one batched call, with the
+    machine ``limits`` (stroke, tilt) flagged per row. ``success`` is true only when every
+    row is OK. Returns ``response``.
+    """
+    response.parameter_set_id = set_id
+    values = np.asarray(legs_m, dtype=float)
+    if values.size == 0 or values.size % 3:
+        response.success = False
+        response.message = (f'legs: {values.size} values, expected a positive multiple of 3 '
+                            '(s1, s2, s3 per row, m)')
+        return response
+    rows = values.reshape(-1, 3) * MM_PER_M
+    n = rows.shape[0]
+    valid = np.isfinite(rows).all(axis=1)
+    focus = np.full((n, 3), math.nan)
+    axis = np.full((n, 3), math.nan)
+    vertices = np.full((n, 3, 3), math.nan)
+    status = np.full(n, ForwardKinematics.Response.STATUS_INVALID_INPUT, dtype=int)
+    messages = [f'leg inputs {rows[i].tolist()} mm are not finite'
+                if not valid[i] else '' for i in range(n)]
+    if valid.any():
+        fk = forward(params, rows[valid], geometry=geometry, limits=limits)
+        idx = np.flatnonzero(valid)
+        focus[idx] = fk.focus * M_PER_MM
+        axis[idx] = fk.axis
+        vertices[idx] = fk.vertices * M_PER_MM
+        for j, i in enumerate(idx):
+            status[i] = fk_status(fk.status[j])
+            messages[i] = fk.messages[j]
+    response.focus = _points(focus, Point)
+    response.axis = _points(axis, Vector3)
+    response.vertices = _points(vertices.reshape(-1, 3), Point)
+    response.status = [int(s) for s in status]
+    response.row_messages = messages
+    return _summary(response, n, 'rows')
+
+
+def solve_inverse(response, params, set_id, heights_m, axes, targets, geometry, limits):
+    """Fill an ``InverseKinematics`` response (heights m, unit axes, targets m or empty).
+
+    ``targets`` x, y are the library's ``target_xy`` (base frame, m; z ignored): the
+    returned table offset is ``F_xy - target_xy``. Mismatched array lengths reject the
+    request as a whole. Rows with non-finite values or a non-unit axis
+    (|norm - 1| > AXIS_NORM_TOL) get ``STATUS_INVALID_INPUT``; the others are solved in
+    one batched call with the machine ``limits``. Returns ``response``.
+    """
+    response.parameter_set_id = set_id
+    n = len(heights_m)
+    if n == 0 or len(axes) != n or len(targets) not in (0, n):
+        response.success = False
+        response.message = (f'focus_height: {n} rows, axis: {len(axes)} rows, target: '
+                            f'{len(targets)} rows; expected N >= 1 each (target may be '
+                            'empty = origin)')
+        return response
+    z = np.asarray(heights_m, dtype=float) * MM_PER_M
+    k = np.array([[a.x, a.y, a.z] for a in axes], dtype=float)
+    xy = (np.zeros((n, 2)) if len(targets) == 0
+          else np.array([[t.x, t.y] for t in targets], dtype=float) * MM_PER_M)
+    messages = [''] * n
+    finite = np.isfinite(z) & np.isfinite(k).all(axis=1) & np.isfinite(xy).all(axis=1)
+    with np.errstate(invalid='ignore'):
+        norm = np.sqrt((k * k).sum(axis=1))
+        unit = np.abs(norm - 1.0) <= AXIS_NORM_TOL
+    for i in range(n):
+        if not finite[i]:
+            messages[i] = (f'not finite (height {z[i]} mm, axis {k[i].tolist()}, '
+                           f'target {xy[i].tolist()} mm)')
+        elif not unit[i]:
+            messages[i] = (f'axis {k[i].tolist()} has norm {norm[i]:.9g}, expected a '
+                           f'unit vector (|norm - 1| <= {AXIS_NORM_TOL:g})')
+    valid = finite & unit
+    legs = np.full((n, 3), math.nan)
+    focus = np.full((n, 3), math.nan)
+    offset = np.full((n, 2), math.nan)
+    status = np.full(n, InverseKinematics.Response.STATUS_INVALID_INPUT, dtype=int)
+    if valid.any():
+        ik = inverse(params, z[valid], k[valid], xy[valid], geometry=geometry, limits=limits)
+        idx = np.flatnonzero(valid)
+        legs[idx] = ik.legs * M_PER_MM
+        focus[idx] = ik.focus * M_PER_MM
+        offset[idx] = ik.table_offset * M_PER_MM
+        for j, i in enumerate(idx):
+            status[i] = ik_status(ik.status[j])
+            messages[i] = ik.messages[j]
+    response.legs = [float(v) for v in legs.ravel()]
+    response.focus = _points(focus, Point)
+    response.table_offset = [float(v) for v in offset.ravel()]
+    response.status = [int(s) for s in status]
+    response.row_messages = messages
+    return _summary(response, n, 'rows')
