@@ -158,7 +158,7 @@ def error_sensitivity(model, planes=None, geometry=Geometry(), limits=None):
     return out
 
 
-def predicted_accuracy(model, covariance, planes=None, geometry=Geometry(), samples=400,
+def predicted_accuracy(model, covariance, planes=None, geometry=Geometry(), samples=200,
                        rng=None):
     """Expected focus errors over the grid from the parameter covariance.
 
@@ -193,10 +193,11 @@ def predicted_accuracy(model, covariance, planes=None, geometry=Geometry(), samp
     for plane, (_, _, jac, ok) in zip(
             default_planes(geometry) if planes is None else planes,
             error_sensitivity(model, planes, geometry=geometry)):
-        jac = jac[ok]
-        rms = np.sqrt(np.einsum('tij,jk,tik->t', jac, covariance, jac).clip(0.0))
-        errors = np.linalg.norm(np.einsum('tij,sj->sti', jac, draws), axis=2)
-        worst = errors.max(axis=1)
+        rows = jac[ok].reshape(-1, covariance.shape[0])
+        rms = np.sqrt(np.sum((rows @ covariance) * rows, axis=1).reshape(-1, 3).sum(axis=1)
+                      .clip(0.0))
+        errors = rows @ draws.T
+        worst = np.sqrt((errors ** 2).reshape(-1, 3, samples).sum(axis=1)).max(axis=0)
         result.append({'plane_z': float(plane), 'rms_max': float(rms.max()),
                        'rms_mean': float(rms.mean()), 'expected_max': float(worst.mean()),
                        'max_p95': float(np.percentile(worst, 95)),

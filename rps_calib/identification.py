@@ -202,10 +202,15 @@ class IdentificationResult:
     condition_number : float
         Largest over smallest *kept* singular value.
     unidentifiable : tuple of dict
-        Null directions: ``name``, ``expression``, ``coefficients`` (file
-        units, largest magnitude 1), ``singular_value`` (relative).
+        Directions not identified (the solution keeps the initial model's
+        component along them): ``name`` (a named motion such as ``base
+        translation x``, or ``combination``), ``expression`` (e.g.
+        ``d1x + d2x + d3x``), ``coefficients`` and ``vector`` (file units,
+        largest magnitude 1), ``singular_value`` (relative to the largest),
+        ``std_bands`` (standard deviation the data would give it, tolerance
+        bands; None if no residual sees it) and ``reason``.
     weakest : tuple of dict
-        The three weakest identifiable directions, same fields.
+        The three weakest identified directions, same fields.
     correlations : tuple of dict
         Strongest parameter correlations: ``a``, ``b``, ``rho``.
     rejected : tuple of dict
@@ -405,11 +410,16 @@ def _known_directions(free, geometry):
 
 
 def _describe(direction_scaled, free, name='combination', **extra):
-    """A direction of the scaled free space as a JSON-able dict in file units."""
+    """A direction of the scaled free space as a JSON-able dict in file units.
+
+    ``coefficients``: the non-negligible terms, rounded, largest magnitude 1;
+    ``vector``: all 21 components (mm, deg), same normalisation, unrounded.
+    """
     vector = np.zeros(len(PARAM_NAMES))
     vector[free] = direction_scaled * TOLERANCES[free]
     coeffs = _to_file_units(vector)
     largest = max(abs(v) for v in coeffs.values())
+    exact = [v / largest for v in coeffs.values()]
     coeffs = {k: v / largest for k, v in coeffs.items() if abs(v) > 0.02 * largest}
     sign = 1.0 if max(coeffs.values(), key=abs) > 0 else -1.0
     coeffs = {k: round(sign * v, 4) for k, v in coeffs.items()}
@@ -420,7 +430,7 @@ def _describe(direction_scaled, free, name='combination', **extra):
         expression = expression.replace(f' {prefix}', f' {prefix[:-2]}')
     expression = expression.removeprefix('1 ')
     return dict({'name': name, 'expression': expression.replace('  ', ' '),
-                 'coefficients': coeffs}, **extra)
+                 'coefficients': coeffs, 'vector': [sign * v for v in exact]}, **extra)
 
 
 def _complement(basis, size):
@@ -746,16 +756,22 @@ def _result(records, kept, problem, delta, basis, options, status, counters, rej
     std = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
 
     known = _known_directions(free, geometry)
+    # How well the records determine a direction v is judged where the choice
+    # was made, at the initial model: std(v) = sigma * |S^-1 V v| over the
+    # directions the records see at all.
+    _, s0, vt0 = _scaled_svd(problem, np.zeros(free.size))
+    seen = s0 > options.null_tolerance * s0[0]
     unidentifiable, prior = [], np.zeros((size, size))
     for name, vector in _align(_complement(basis, free.size), known):
-        strength = float(np.linalg.norm(scaled @ vector))
-        relative = float(strength / top)
-        if relative <= options.null_tolerance:
+        coords = vt0 @ vector
+        if np.linalg.norm(coords[seen]) < 1e-6:
             reason = 'no residual changes along it'
-            spread = None
+            spread, relative = None, float(np.linalg.norm(scaled @ vector) / top)
         else:
-            spread = sigma / strength
-            reason = (f'the data determine it to +-{spread:.3g} tolerance bands '
+            inverse = float(np.linalg.norm(coords[seen] / s0[seen]))
+            spread = sigma * inverse
+            relative = float(1.0 / (inverse * s0[0]))
+            reason = (f'the records determine it to +-{spread:.3g} tolerance bands '
                       f'(std_limit {options.std_limit:g})')
         unidentifiable.append(_describe(vector, free, name or 'combination',
                                         singular_value=relative, std_bands=spread,

@@ -1,0 +1,62 @@
+"""Simulated calibration campaigns follow MODEL.md's measurement procedure."""
+import numpy as np
+import pytest
+
+from rps_calib.design import random_design
+from rps_calib.kinematics import forward
+from rps_calib.measurements import PoseDesign
+from rps_calib.noise import NoiseModel
+from rps_calib.parameters import ParameterSet
+from rps_calib.simulation import simulate_campaign
+
+
+@pytest.fixture(scope='module')
+def truth():
+    return ParameterSet.random(np.random.default_rng(11))
+
+
+def test_noise_free_records_satisfy_the_record_model(truth):
+    design = random_design(12, planes=(1015.0, 1215.0), rng=np.random.default_rng(2))
+    campaign = simulate_campaign(truth, design, rng=np.random.default_rng(3),
+                                 comments=['seeded test'])
+    records = campaign.measurements
+    assert campaign.skipped == ()
+    assert records.comments == ('seeded test',)
+    assert records.kind.tolist() == ['home'] + ['pose'] * 6 + ['home'] + ['pose'] * 6
+    assert records.planes == (1015.0, 1215.0)
+    fk = forward(truth, records.legs)
+    np.testing.assert_allclose(fk.focus[:, 2], records.plane_z, atol=1e-8)
+    expected = fk.focus[:, :2] - fk.focus[records.home_index, :2]
+    np.testing.assert_allclose(records.table_xy, expected, atol=1e-8)
+    np.testing.assert_allclose(campaign.true_focus, fk.focus, atol=1e-8)
+    # Home rows: equal legs, table origin.
+    home = records.is_home
+    assert np.ptp(records.legs[home], axis=1).max() == 0.0
+    assert np.all(records.table_xy[home] == 0.0)
+    # The poses have the commanded tilts (focus axis of the true machine).
+    tilts = np.degrees(fk.tilt[records.is_pose])
+    np.testing.assert_allclose(np.sort(tilts), np.sort(design.tilt_deg), atol=1e-6)
+
+
+def test_noise_goes_on_the_table_axes_only(truth):
+    design = random_design(400, rng=np.random.default_rng(4))
+    clean = simulate_campaign(truth, design, rng=np.random.default_rng(5)).measurements
+    noisy = simulate_campaign(truth, design, NoiseModel.parse('gauss:0.2'),
+                              rng=np.random.default_rng(5)).measurements
+    np.testing.assert_array_equal(noisy.legs, clean.legs)
+    error = (noisy.table_xy - clean.table_xy)[noisy.is_pose]
+    assert abs(error.std() - 0.2) < 0.02
+    assert abs(error.mean()) < 0.03
+    assert np.all(noisy.table_xy[noisy.is_home] == 0.0)
+    uniform = simulate_campaign(truth, design, NoiseModel.parse('uniform:0.3'),
+                                rng=np.random.default_rng(5)).measurements
+    error = (uniform.table_xy - clean.table_xy)[uniform.is_pose]
+    assert np.abs(error).max() <= 0.3
+
+
+def test_unreachable_poses_are_skipped_with_a_reason(truth):
+    design = PoseDesign.from_degrees([1015, 1015, 1015], [10, 45, 5], [0, 0, 90])
+    campaign = simulate_campaign(truth, design, rng=np.random.default_rng(0))
+    assert [i for i, _ in campaign.skipped] == [1]
+    assert 'tilt' in campaign.skipped[0][1]
+    assert campaign.measurements.n_poses == 2
