@@ -1,0 +1,41 @@
+# rps_calib demo machine: a simulated 3-RPS + X-Y table machine. Its true error
+# parameters were drawn uniformly within the MODEL.md tolerance bands
+# (rps_calib.machine_file.random_machine(29)); the nominal model misses the focus by up to
+# about 7 mm on it. Format: see rps_calib/machine_file.py (mm, deg, s).
+parameters:
+  d1x: -1.7998121185837244
+  d1y: 0.025289194285797567
+  d1z: 0.019234029629711547
+  d2x: -0.9391871442511559
+  d2y: -1.4831134205926637
+  d2z: -0.4792689674231341
+  d3x: -0.42468815630536705
+  d3y: -0.47908559249368166
+  d3z: -0.4765480466599985
+  dr12: -0.5235765227094977
+  dr23: 0.5762127875969572
+  dr31: 0.23519076365933578
+  dl1: 0.9655866528942505
+  dl2: 0.7222237582895688
+  dl3: 0.2628583926645611
+  a1: -0.03135079030488237
+  a2: 0.03418942613263198
+  a3: -0.007874683366016745
+  xf: -4.715934850993795
+  yf: 4.522404087303549
+  zf: 4.438336723172844
+geometry: {base_radius: 200.0, platform_radius: 140.0, focus_offset: 244.0, measuring_plane: 1015.0,
+  highest_plane: 1215.0}
+limits: {stroke_min: 730.0, stroke_max: 1040.0, table_travel: 150.0, tilt_max_deg: 21.0}
+speeds: {leg: 10.0, table: 25.0}
+planes:
+- nominal: 1015.0
+  'true': 1015.0
+- nominal: 1215.0
+  'true': 1215.0
+operator_noise: gauss:0.2
+noise_seed: 29
+probe: {contact_tolerance: 0.005, travel: 10.0}
+initial:
+  legs: [750.0, 750.0, 750.0]
+  table: [0.0, 0.0]
