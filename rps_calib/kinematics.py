@@ -701,81 +701,102 @@ def inverse(params, height, axis, target_xy=None, geometry=Geometry(),
     return _inverse(m, z, k, xy, limits)
 
 
+def _ik_block(m, z, k):
+    """Closed-form IK of one block: return ``(table, hv)``.
+
+    ``table`` (n, 27): legs (3), focus (3), vertices (9), centre (3), I (3), J (3), K (3);
+    ``hv`` (n, 6): h_i, v_i of the legs. Rows without a solution hold NaN.
+    """
+    n = z.shape[0]
+    kx, ky, kz = k[:, 0], k[:, 1], k[:, 2]
+    table = np.empty((n, 27))
+    hv = np.empty((n, 6))
+    # Basis of the platform plane: e1 = unit projection of x, e2 = k x e1.
+    s = 1.0 / np.sqrt(1.0 - kx * kx)
+    e1 = ((1.0 - kx * kx) * s, -kx * ky * s, -kx * kz * s)
+    e2 = (ky * e1[2] - kz * e1[1], kz * e1[0] - kx * e1[2], kx * e1[1] - ky * e1[0])
+    # Leg-plane condition i, with I = C e1 + S e2, J = C e2 - S e1 (g = rotation about k):
+    # n_i . (c_x, c_y) + mc_i C + ms_i S = rhs_i.
+    mc, ms = [], []
+    for i in range(3):
+        nx, ny = m.n[i]
+        e1n = e1[0] * nx + e1[1] * ny
+        e2n = e2[0] * nx + e2[1] * ny
+        bx, by = m.b[i]
+        mc.append(bx * e1n + by * e2n)
+        ms.append(bx * e2n - by * e1n)
+    # Eliminate c_x, c_y with the left null vector w: P C + Q S = T.
+    P = m.w[0] * mc[0] + m.w[1] * mc[1] + m.w[2] * mc[2]
+    Q = m.w[0] * ms[0] + m.w[1] * ms[1] + m.w[2] * ms[2]
+    ratio = m.T / np.hypot(P, Q)
+    g0 = np.arctan2(Q, P)
+    half = np.arccos(ratio)                     # NaN where |ratio| > 1: no solution
+    ga, gb = g0 + half, g0 - half
+    gam = np.where(np.cos(ga) >= np.cos(gb), ga, gb)
+    C, S = np.cos(gam), np.sin(gam)
+    res = [m.rhs[i] - mc[i] * C - ms[i] * S for i in range(3)]
+    pi = m.pinv
+    cx = pi[0][0] * res[0] + pi[0][1] * res[1] + pi[0][2] * res[2]
+    cy = pi[1][0] * res[0] + pi[1][1] * res[1] + pi[1][2] * res[2]
+    ii = [C * e1[q] + S * e2[q] for q in range(3)]
+    jj = [C * e2[q] - S * e1[q] for q in range(3)]
+    kk = (kx, ky, kz)
+    c = (cx, cy, z - (m.xf * ii[2] + m.yf * jj[2] + m.zfp * kz))
+    for i in range(3):
+        bx, by = m.b[i]
+        a = [c[q] + bx * ii[q] + by * jj[q] for q in range(3)]
+        lx, ly, lz = a[0] - m.A[i][0], a[1] - m.A[i][1], a[2] - m.A[i][2]
+        hv[:, i] = lx * m.u[i][0] + ly * m.u[i][1]
+        hv[:, 3 + i] = lz
+        table[:, i] = np.sqrt(lx * lx + ly * ly + lz * lz) - m.dl[i]
+        for q in range(3):
+            table[:, 6 + 3 * i + q] = a[q]
+    for q in range(3):
+        table[:, 3 + q] = c[q] + m.xf * ii[q] + m.yf * jj[q] + m.zfp * kk[q]
+        table[:, 15 + q] = c[q]
+        table[:, 18 + q] = ii[q]
+        table[:, 21 + q] = jj[q]
+        table[:, 24 + q] = kk[q]
+    return table, hv
+
+
 def _inverse(m, z, k, xy, limits):
     """IK on validated inputs: z (N,), unit k (N, 3), xy (N, 2); limits or None."""
     n = z.shape[0]
-    kx, ky, kz = k[:, 0], k[:, 1], k[:, 2]
+    table = np.empty((n, 27))
+    hv = np.empty((n, 6))
     with np.errstate(invalid='ignore', divide='ignore'):
-        # Basis of the platform plane: e1 = projection of x, e2 = k x e1.
-        s = 1.0 / np.sqrt(1.0 - kx * kx)
-        e1 = ((1.0 - kx * kx) * s, -kx * ky * s, -kx * kz * s)
-        e2 = (ky * e1[2] - kz * e1[1], kz * e1[0] - kx * e1[2], kx * e1[1] - ky * e1[0])
-        mc, ms = [], []
-        for i in range(3):
-            nx, ny = m.n[i]
-            e1n = e1[0] * nx + e1[1] * ny
-            e2n = e2[0] * nx + e2[1] * ny
-            bx, by = m.b[i]
-            mc.append(bx * e1n + by * e2n)
-            ms.append(bx * e2n - by * e1n)
-        P = m.w[0] * mc[0] + m.w[1] * mc[1] + m.w[2] * mc[2]
-        Q = m.w[0] * ms[0] + m.w[1] * ms[1] + m.w[2] * ms[2]
-        ratio = m.T / np.hypot(P, Q)
-        solvable = np.abs(ratio) <= 1.0
-        g0 = np.arctan2(Q, P)
-        half = np.arccos(np.clip(ratio, -1.0, 1.0))
-        ga, gb = g0 + half, g0 - half
-        gam = np.where(np.cos(ga) >= np.cos(gb), ga, gb)
-        C, S = np.cos(gam), np.sin(gam)
-        res = [m.rhs[i] - mc[i] * C - ms[i] * S for i in range(3)]
-        pi = m.pinv
-        cx = pi[0][0] * res[0] + pi[0][1] * res[1] + pi[0][2] * res[2]
-        cy = pi[1][0] * res[0] + pi[1][1] * res[1] + pi[1][2] * res[2]
-        ii = [C * e1[c] + S * e2[c] for c in range(3)]
-        jj = [C * e2[c] - S * e1[c] for c in range(3)]
-        cz = z - (m.xf * ii[2] + m.yf * jj[2] + m.zfp * kz)
-        c = (cx, cy, cz)
-        verts = np.empty((n, 3, 3))
-        legs = np.empty((n, 3))
-        hv = np.empty((6, n))
-        for i in range(3):
-            bx, by = m.b[i]
-            a = [c[q] + bx * ii[q] + by * jj[q] for q in range(3)]
-            verts[:, i] = np.stack(a, axis=1)
-            lx, ly, lz = a[0] - m.A[i][0], a[1] - m.A[i][1], a[2] - m.A[i][2]
-            hv[i] = lx * m.u[i][0] + ly * m.u[i][1]
-            hv[3 + i] = lz
-            legs[:, i] = np.sqrt(lx * lx + ly * ly + lz * lz) - m.dl[i]
-        focus = np.stack([c[q] + m.xf * ii[q] + m.yf * jj[q] + m.zfp * k[:, q] for q in range(3)],
-                         axis=1)
-        centre = np.stack(c, axis=1)
-        frame = np.stack([np.stack(ii, axis=1), np.stack(jj, axis=1), k], axis=1)
-        finite = np.isfinite(legs).all(axis=1) & np.isfinite(focus).all(axis=1)
-        solvable &= finite
-        on_branch = (hv[:3] < 0.0).all(axis=0) & (hv[3:] > 0.0).all(axis=0) & (kz > 0.0)
-    status = np.where(solvable, 0, int(Status.NO_SOLUTION))
-    status |= np.where(solvable & ~on_branch, int(Status.OFF_BRANCH), 0)
-    valid = solvable & on_branch
+        for lo in range(0, n, _CHUNK):
+            hi = min(lo + _CHUNK, n)
+            table[lo:hi], hv[lo:hi] = _ik_block(m, z[lo:hi], k[lo:hi])
+        kz = k[:, 2]
+        legs, focus = table[:, :3], table[:, 3:6]
+        solvable = np.isfinite(table[:, :6]).all(axis=1)
+        on_branch = (hv[:, :3].max(axis=1) < 0.0) & (hv[:, 3:].min(axis=1) > 0.0) & (kz > 0.0)
+    status = np.where(solvable, np.where(on_branch, 0, int(Status.OFF_BRANCH)),
+                      int(Status.NO_SOLUTION))
+    valid = status == 0
     offset = focus[:, :2] - xy
     if limits is not None:
-        stroke_bad = valid & ((legs < limits.stroke_min) | (legs > limits.stroke_max)).any(1)
-        status |= np.where(stroke_bad, int(Status.OUT_OF_STROKE), 0)
+        stroke = (legs.min(axis=1) < limits.stroke_min) | (legs.max(axis=1) > limits.stroke_max)
+        status |= np.where(valid & stroke, int(Status.OUT_OF_STROKE), 0)
         status |= np.where(kz < math.cos(limits.tilt_max), int(Status.TILT_LIMIT), 0)
         table_bad = valid & (np.abs(offset) > limits.table_travel).any(axis=1)
         status |= np.where(table_bad, int(Status.TABLE_TRAVEL), 0)
-    if not valid.all():
-        for arr in (legs, focus, offset, verts, centre, frame):
-            arr[~valid] = np.nan
-    angles = np.arctan2(hv[3:], hv[:3]).T
-    angles[~valid] = np.nan
+    angles = np.arctan2(hv[:, 3:], hv[:, :3])
     ok = status == 0
     messages = [''] * n
-    for r in np.flatnonzero(~ok):
-        messages[r] = _ik_message(legs[r], offset[r], hv[:, r], kz[r], int(status[r]),
-                                  limits)
-    return IKResult(legs=legs, focus=focus, table_offset=offset, vertices=verts,
-                    centre=centre, frame=frame, leg_angles=angles, status=status, ok=ok,
-                    messages=messages)
+    if not ok.all():
+        for r in np.flatnonzero(~ok):
+            messages[r] = _ik_message(legs[r], offset[r], hv[r], kz[r], int(status[r]),
+                                      limits)
+        table[~valid] = np.nan
+        offset[~valid] = np.nan
+        angles[~valid] = np.nan
+    return IKResult(legs=legs, focus=focus, table_offset=offset,
+                    vertices=table[:, 6:15].reshape(n, 3, 3), centre=table[:, 15:18],
+                    frame=table[:, 18:27].reshape(n, 3, 3), leg_angles=angles, status=status,
+                    ok=ok, messages=messages)
 
 
 def _ik_message(legs, offset, hv, kz, status, limits):
