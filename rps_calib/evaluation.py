@@ -203,3 +203,24 @@ def predicted_accuracy(model, covariance, planes=None, geometry=Geometry(), samp
                        'max_p95': float(np.percentile(worst, 95)),
                        'targets': int(ok.size), 'failed': int((~ok).sum())})
     return result
+
+
+def predicted_error_map(model, covariance, planes=None, geometry=Geometry()):
+    """RMS predicted focus error of every grid target (for plots).
+
+    Returns
+    -------
+    list of (plane_z, tilt, azimuth, rms)
+        Per plane: height (mm), grid angles (rad) and sqrt(trace(G C Gᵀ)) in
+        mm (NaN where the model's IK failed).
+    """
+    planes = default_planes(geometry) if planes is None else tuple(float(z) for z in planes)
+    covariance = np.asarray(covariance, dtype=float)
+    out = []
+    for plane, (tilt, azimuth, jac, ok) in zip(planes, error_sensitivity(model, planes,
+                                                                        geometry=geometry)):
+        rows = jac.reshape(-1, covariance.shape[0])
+        rms = np.sqrt(np.sum((rows @ covariance) * rows, axis=1).reshape(-1, 3).sum(axis=1)
+                      .clip(0.0))
+        out.append((plane, tilt, azimuth, np.where(ok, rms, np.nan)))
+    return out

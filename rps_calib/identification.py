@@ -178,7 +178,11 @@ class IdentificationResult:
     std : ndarray, shape (21,)
         Standard deviations, vector units; 0 for parameters not fitted.
     covariance : ndarray, shape (21, 21)
-        Parameter covariance, vector units, on the identifiable subspace.
+        Parameter covariance, vector units, on the identified subspace.
+    predictive_covariance : ndarray, shape (21, 21)
+        ``covariance`` plus the prior spread (uniform in the tolerance bands)
+        along the directions not identified: what the truth may differ by.
+        The predicted accuracy uses it.
     status : str
         ``'converged'``, ``'max_iterations'`` or ``'cancelled'``.
     message : str
@@ -227,6 +231,7 @@ class IdentificationResult:
     parameters: ParameterSet
     std: np.ndarray
     covariance: np.ndarray
+    predictive_covariance: np.ndarray
     status: str
     message: str
     iterations: int
@@ -811,7 +816,8 @@ def _result(records, kept, problem, delta, basis, options, status, counters, rej
     if rejected_list:
         message += ', rejected ' + ', '.join(r['label'] for r in rejected_list)
     return IdentificationResult(
-        parameters=parameters, std=std, covariance=covariance, status=status,
+        parameters=parameters, std=std, covariance=covariance,
+        predictive_covariance=covariance + prior, status=status,
         message=message, iterations=counters['iterations'],
         evaluations=counters['evaluations'], cost=float(0.5 * r @ r), sigma=sigma,
         residuals=residuals, rms_xy=rms_xy, max_xy=max_xy, rms_z=rms_z, rank=rank,
