@@ -15,6 +15,7 @@ _COMMAND_MODULES = (
     'rps_calib.cli.calibration_cmds',
     'rps_calib.cli.bag_cmds',
     'rps_calib.cli.system_cmds',
+    'rps_calib.cli.demo_cmds',
 )
 
 

@@ -1,0 +1,53 @@
+"""``rps-calib demo``: calibrate a simulated machine end to end and prove the gain."""
+from datetime import datetime
+from pathlib import Path
+import sys
+
+import click
+
+#: The demo's simulated machine, relative to the checkout (``make demo`` runs there).
+DEFAULT_MACHINE = Path('config') / 'machine_demo.yaml'
+
+
+@click.command()
+@click.option('--machine', type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              default=None, help='Machine file of the simulated machine '
+              '(default: config/machine_demo.yaml).')
+@click.option('--replay', type=click.Path(exists=True, file_okay=False, path_type=Path),
+              default=None, help='Offline path: calibrate from this recorded bag instead.')
+@click.option('--truth', type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              default=None, help='With --replay: true parameters (default: truth.yaml '
+              'beside the bag).')
+@click.option('--out', 'out_dir', type=click.Path(file_okay=False, path_type=Path),
+              default=None, help='Report folder (default: out/demo-<time>).')
+@click.option('--poses', default=30, show_default=True, type=click.IntRange(5, 200),
+              help='Poses of the designed calibration campaign.')
+@click.option('--verify-poses', default=12, show_default=True, type=click.IntRange(2, 200),
+              help='Poses of each verification campaign.')
+@click.option('--time-scale', default=20.0, show_default=True,
+              type=click.FloatRange(min=0.1, max=1000.0),
+              help='Speed-up of the simulated actuators.')
+@click.option('--target', 'target_mm', default=0.5, show_default=True,
+              type=click.FloatRange(min=0.0, min_open=True),
+              help='Pass mark: calibrated max true focus error on every plane, mm.')
+@click.option('--seed', default=1, show_default=True, help='Seed of the verification poses.')
+def demo(machine, replay, truth, out_dir, poses, verify_poses, time_scale, target_mm, seed):
+    """Calibrate a simulated machine through the node suite; print before/after.
+
+    Exits 1 if the calibrated accuracy misses the target.
+    """
+    from rps_calib.demo import flow
+
+    out_dir = out_dir or Path('out') / datetime.now().strftime('demo-%Y%m%d-%H%M%S')
+    if replay is not None:
+        summary = flow.run_replay(replay, out_dir, truth, target_mm)
+    else:
+        options = flow.DemoOptions(machine=(machine or DEFAULT_MACHINE).resolve(),
+                                   out_dir=out_dir.resolve(), calibration_poses=poses,
+                                   verification_poses=verify_poses, time_scale=time_scale,
+                                   target_mm=target_mm, seed=seed)
+        summary = flow.run_live(options)
+    sys.exit(flow.finish(summary, out_dir))
+
+
+COMMANDS = [demo]

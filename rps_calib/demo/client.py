@@ -1,0 +1,236 @@
+"""The demo's ROS 2 client: drives the node suite over DDS like an operator's tool would.
+
+One rclpy node (``rps_demo``) with action clients for
+``/rps/collect_measurements`` and ``/rps/calibrate``, clients of the recorder
+services, and subscriptions to ``/rps/measurements`` and the latched
+``/rps/kinematic_parameters``. An executor spins it on a background thread;
+every public method blocks with a timeout and raises :class:`DemoError`
+(naming the step) instead of hanging.
+
+Units: messages carry SI (m, rad); this module's arguments and results are
+in mm and degrees, like the rest of the CLI.
+"""
+import threading
+import time
+
+import rclpy
+from rclpy.action import ActionClient
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_srvs.srv import Trigger
+
+from rps_calib.bag.campaign import measurement_set_from_messages
+from rps_calib.nodes.conversions import record_from_msg
+from rps_calib_msgs.action import Calibrate, CollectMeasurements
+from rps_calib_msgs.msg import KinematicParameters, Measurement
+from rps_calib_msgs.srv import StartRecording
+
+_M_PER_MM = 1e-3
+
+#: The latched parameter topic's QoS (as the controller publishes it).
+LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class DemoError(RuntimeError):
+    """A demo step failed (its message names the step and why)."""
+
+
+class DemoClient(Node):
+    """Operator-side client of the node suite.
+
+    Parameters
+    ----------
+    progress : callable(str), optional
+        Receives one line per event worth showing (pose measured, LM iteration).
+    """
+
+    def __init__(self, progress=None):
+        super().__init__('rps_demo')
+        self._progress = progress or (lambda line: None)
+        self._lock = threading.Lock()
+        self._records = {}
+        self._active = None
+        self._collect = ActionClient(self, CollectMeasurements, '/rps/collect_measurements')
+        self._calibrate = ActionClient(self, Calibrate, '/rps/calibrate')
+        self._start = self.create_client(StartRecording, '/rps/recorder/start')
+        self._stop = self.create_client(Trigger, '/rps/recorder/stop')
+        self.create_subscription(Measurement, '/rps/measurements', self._measurement_callback,
+                                 QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        self.create_subscription(KinematicParameters, '/rps/kinematic_parameters',
+                                 self._parameters_callback, LATCHED)
+        self._executor = MultiThreadedExecutor(num_threads=2)
+        self._executor.add_node(self)
+        self._thread = threading.Thread(target=self._executor.spin, daemon=True)
+        self._thread.start()
+
+    def _measurement_callback(self, msg):
+        with self._lock:
+            self._records.setdefault(msg.campaign_id, {})[msg.index] = msg
+
+    def _parameters_callback(self, msg):
+        with self._lock:
+            self._active = msg
+
+    def close(self):
+        """Stop the executor and destroy the node."""
+        self._executor.shutdown(timeout_sec=2.0)
+        self.destroy_node()
+
+    # -- waiting -------------------------------------------------------------------------------
+    def wait_ready(self, timeout=60.0):
+        """Wait until every server of the suite answers and a parameter set is published."""
+        deadline = time.monotonic() + timeout
+        for name, client in (('/rps/collect_measurements', self._collect),
+                             ('/rps/calibrate', self._calibrate)):
+            if not client.wait_for_server(timeout_sec=max(deadline - time.monotonic(), 0.1)):
+                raise DemoError(f'waiting for the suite: action server {name} did not appear '
+                                f'within {timeout:.0f} s')
+        for name, client in (('/rps/recorder/start', self._start),
+                             ('/rps/recorder/stop', self._stop)):
+            if not client.wait_for_service(timeout_sec=max(deadline - time.monotonic(), 0.1)):
+                raise DemoError(f'waiting for the suite: service {name} did not appear '
+                                f'within {timeout:.0f} s')
+        self.active_parameters(timeout=max(deadline - time.monotonic(), 0.1))
+
+    def active_parameters(self, timeout=10.0, not_id=None):
+        """The controller's latched parameter set (KinematicParameters message).
+
+        Parameters
+        ----------
+        timeout : float
+            Seconds to wait, s.
+        not_id : str, optional
+            Wait for a set whose id differs from this one.
+        """
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self._lock:
+                active = self._active
+            if active is not None and active.id != not_id:
+                return active
+            time.sleep(0.05)
+        raise DemoError(f'no parameter set on /rps/kinematic_parameters within {timeout:.0f} s'
+                        + (f' other than {not_id!r}' if not_id else ''))
+
+    def _wait_future(self, future, timeout, what):
+        deadline = time.monotonic() + timeout
+        while not future.done():
+            if time.monotonic() > deadline:
+                raise DemoError(f'{what}: no answer within {timeout:.0f} s')
+            time.sleep(0.02)
+        return future.result()
+
+    # -- campaigns -----------------------------------------------------------------------------
+    def collect(self, campaign_id, design, timeout=600.0):
+        """Run ``/rps/collect_measurements`` for a pose design and return its records.
+
+        Parameters
+        ----------
+        campaign_id : str
+            Campaign id (unique per run).
+        design : PoseDesign
+            Planes (mm) and axis tilt/azimuth (rad inside the design).
+        timeout : float
+            Seconds for the whole campaign.
+
+        Returns
+        -------
+        (MeasurementSet, result)
+            The records published for the campaign (mm, labels ``campaign:index``)
+            and the action result (failed poses and reasons).
+        """
+        goal = CollectMeasurements.Goal()
+        goal.campaign_id = campaign_id
+        goal.plane_z = [float(z) * _M_PER_MM for z in design.plane_z]
+        goal.tilt = [float(t) for t in design.tilt]
+        goal.azimuth = [float(a) for a in design.azimuth]
+
+        def feedback(msg):
+            fb = msg.feedback
+            self._progress(f'  pose {fb.pose_index + 1}/{fb.pose_count}: {fb.status}')
+
+        result = self._run_goal(self._collect, goal, feedback, timeout,
+                                f'campaign {campaign_id}')
+        if result.error_code not in (CollectMeasurements.Result.SUCCESSFUL,
+                                     CollectMeasurements.Result.PARTIAL):
+            raise DemoError(f'campaign {campaign_id}: error {result.error_code}: '
+                            f'{result.error_string}')
+        records = self._campaign_records(campaign_id, result.records, timeout=10.0)
+        return records, result
+
+    def _campaign_records(self, campaign_id, count, timeout):
+        deadline = time.monotonic() + timeout
+        while True:
+            with self._lock:
+                got = dict(self._records.get(campaign_id, {}))
+            if len(got) >= count:
+                break
+            if time.monotonic() > deadline:
+                raise DemoError(f'campaign {campaign_id}: the controller reported {count} '
+                                f'records, /rps/measurements delivered {len(got)}')
+            time.sleep(0.05)
+        messages = [got[i] for i in sorted(got)]
+        return measurement_set_from_messages(messages, comments=[f'campaign: {campaign_id}'])
+
+    def calibrate(self, campaign_id='', bag_path='', apply=True, robust=False, timeout=300.0):
+        """Run ``/rps/calibrate``; return the action result (raises on a non-SUCCESS code)."""
+        goal = Calibrate.Goal()
+        goal.campaign_id = campaign_id
+        goal.bag_path = str(bag_path)
+        goal.apply = bool(apply)
+        goal.robust = bool(robust)
+
+        def feedback(msg):
+            fb = msg.feedback
+            self._progress(f'  LM iteration {fb.iteration}: cost {fb.cost * 1e6:.6g} mm^2, '
+                           f'RMS residual {fb.rms_residual * 1e3:.4f} mm')
+
+        result = self._run_goal(self._calibrate, goal, feedback, timeout, 'calibration')
+        if result.error_code != Calibrate.Result.SUCCESS:
+            raise DemoError(f'calibration: error {result.error_code}: {result.error_string}')
+        return result
+
+    def _run_goal(self, client, goal, feedback, timeout, what):
+        handle = self._wait_future(client.send_goal_async(goal, feedback_callback=feedback),
+                                   30.0, f'{what}: sending the goal')
+        if not handle.accepted:
+            raise DemoError(f'{what}: goal rejected by the server')
+        response = self._wait_future(handle.get_result_async(), timeout, what)
+        return response.result
+
+    # -- recording -----------------------------------------------------------------------------
+    def start_recording(self, bag_name, timeout=20.0):
+        """Start the recorder; return the bag directory it writes."""
+        request = StartRecording.Request()
+        request.bag_name = bag_name
+        response = self._wait_future(self._start.call_async(request), timeout,
+                                     'starting the recorder')
+        if not response.success:
+            raise DemoError(f'starting the recorder: {response.message}')
+        return response.path
+
+    def stop_recording(self, timeout=20.0):
+        """Stop the recorder; return its message (bag path and counts)."""
+        response = self._wait_future(self._stop.call_async(Trigger.Request()), timeout,
+                                     'stopping the recorder')
+        if not response.success:
+            raise DemoError(f'stopping the recorder: {response.message}')
+        return response.message
+
+
+def parameter_set_from_message(msg):
+    """The :class:`~rps_calib.parameters.ParameterSet` of a KinematicParameters message."""
+    return record_from_msg(msg).params
+
+
+def init(args=None):
+    """``rclpy.init`` (Jazzy: not a context manager)."""
+    rclpy.init(args=args)
+
+
+def shutdown():
+    """``rclpy.try_shutdown``."""
+    rclpy.try_shutdown()

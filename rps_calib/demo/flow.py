@@ -1,0 +1,271 @@
+"""The main job end to end: calibrate a simulated machine through the node suite.
+
+:func:`run_live` (``rps-calib demo``):
+
+1. starts the node suite (driver on a simulated machine, kinematics,
+   controller, calibration server, recorder), each its own process, on a
+   ROS domain of its own;
+2. measures the nominal model: a verification campaign of fresh random
+   poses through ``/rps/collect_measurements`` scored by held-out residuals
+   (what a real machine can measure) and, the machine being simulated, the
+   true focus error over MODEL.md's grid;
+3. runs a designed (D-optimal, two planes) calibration campaign while the
+   recorder writes a bag;
+4. calibrates through ``/rps/calibrate`` with ``apply``: the controller
+   validates the signed set and activates it;
+5. verifies with a second verification campaign (other fresh poses) and the
+   true error on both planes;
+6. prints the before/after table and writes the report folder.
+
+:func:`run_replay` (``rps-calib demo --replay BAG``) is the offline path:
+the recorded bag's records are calibrated by the library, with every fourth
+pose held out for verification, and scored against the true parameters kept
+beside the bag (``truth.yaml``).
+
+Only the driver reads the machine file (it *is* the machine); the demo reads
+it a second time, after the fact, solely to score against the truth.
+"""
+from dataclasses import dataclass
+import os
+from pathlib import Path
+import sys
+import time
+
+import numpy as np
+
+from rps_calib.design import make_design, random_design
+from rps_calib.evaluation import score_model
+from rps_calib.identification import IdentificationOptions, identify
+from rps_calib.machine_file import load_machine_file
+from rps_calib.parameters import ParameterSet
+from rps_calib.process_group import NodeSpec, ProcessGroup, find_executable
+from rps_calib.verification import holdout_residuals
+from rps_calib.demo.summary import DemoSummary, Stage, write_report
+
+#: Measuring plane and gauge-block plane used by the campaigns, mm.
+PLANES = (1015.0, 1215.0)
+
+
+@dataclass(frozen=True)
+class DemoOptions:
+    """Sizes and targets of one demo run.
+
+    Attributes
+    ----------
+    machine : Path
+        Machine file of the simulated machine (the driver's).
+    out_dir : Path
+        Report folder (created); logs and the bag go beneath it.
+    calibration_poses : int
+        Poses of the designed calibration campaign.
+    verification_poses : int
+        Poses of each verification campaign.
+    time_scale : float
+        Driver speed-up of simulated time (> 0).
+    target_mm : float
+        Pass mark: calibrated max true focus error on every plane, mm.
+    seed : int
+        Seed of the verification poses.
+    """
+
+    machine: Path
+    out_dir: Path
+    calibration_poses: int = 30
+    verification_poses: int = 12
+    time_scale: float = 20.0
+    target_mm: float = 0.5
+    seed: int = 1
+
+
+def _say(line):
+    print(line, file=sys.stderr, flush=True)
+
+
+def suite_specs(options, key_file, state_dir, bag_dir):
+    """The node processes of the suite, with their ROS parameters."""
+    def spec(name, **params):
+        argv = [find_executable(name), '--ros-args']
+        for key, value in params.items():
+            argv += ['-p', f'{key}:={value}']
+        return NodeSpec(name, tuple(argv))
+
+    return [
+        spec('driver', machine_file=str(options.machine), time_scale=options.time_scale),
+        spec('kinematics'),
+        spec('controller', state_dir=str(state_dir), key_file=str(key_file)),
+        spec('calibration', key_file=str(key_file)),
+        spec('recorder', output_dir=str(bag_dir)),
+    ]
+
+
+def run_live(options):
+    """Run the demo through the node suite; return the :class:`DemoSummary`."""
+    from rps_calib.demo import client as ros
+    from rps_calib.handoff import ensure_key
+
+    out = Path(options.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    key_file = ensure_key(out / 'state' / 'handoff.key')
+    env = dict(os.environ)
+    env.setdefault('ROS_DOMAIN_ID', str(os.getpid() % 90 + 5))
+    os.environ['ROS_DOMAIN_ID'] = env['ROS_DOMAIN_ID']
+    rng = np.random.default_rng(options.seed)
+    verify_before = random_design(options.verification_poses, PLANES, rng)
+    verify_after = random_design(options.verification_poses, PLANES, rng)
+    design = make_design(options.calibration_poses, 'doptimal', PLANES)
+    wall = {}
+    group = ProcessGroup(suite_specs(options, key_file, out / 'state', out / 'bags'),
+                         log_dir=out / 'logs', env=env)
+    _say(f'demo: ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, node logs in {out / "logs"}')
+    with group:
+        group.start()
+        ros.init()
+        client = ros.DemoClient(progress=_say)
+        try:
+            start = time.monotonic()
+            client.wait_ready(timeout=60.0)
+            nominal_msg = client.active_parameters()
+            nominal = ros.parameter_set_from_message(nominal_msg)
+            wall['start suite'] = time.monotonic() - start
+
+            _say(f'demo: 1/4 verification campaign with the active model '
+                 f'{nominal_msg.id} ({len(verify_before)} poses)')
+            start = time.monotonic()
+            records_before, _ = client.collect('verify-before', verify_before)
+            wall['verification before'] = time.monotonic() - start
+
+            _say(f'demo: 2/4 calibration campaign ({len(design)} D-optimal poses on '
+                 f'{len(PLANES)} planes), recording a bag')
+            start = time.monotonic()
+            bag = client.start_recording('calibration')
+            records_cal, collected = client.collect('calibration', design)
+            client.stop_recording()
+            wall['calibration campaign'] = time.monotonic() - start
+            if collected.failed_poses:
+                _say(f'demo: {len(collected.failed_poses)} poses failed: '
+                     f'{list(collected.failure_reasons)}')
+
+            _say(f'demo: 3/4 calibrating {len(records_cal)} records through /rps/calibrate')
+            start = time.monotonic()
+            result = client.calibrate(campaign_id='calibration', apply=True)
+            calibrated_msg = client.active_parameters(not_id=nominal_msg.id, timeout=20.0)
+            calibrated = ros.parameter_set_from_message(calibrated_msg)
+            wall['calibration'] = time.monotonic() - start
+
+            _say(f'demo: 4/4 verification campaign with the new model {calibrated_msg.id}')
+            start = time.monotonic()
+            records_after, _ = client.collect('verify-after', verify_after)
+            wall['verification after'] = time.monotonic() - start
+        finally:
+            client.close()
+            ros.shutdown()
+    dead = {name: code for name, (code, how) in group.stop().items() if how == 'exited'}
+    if dead:
+        _say(f'demo: nodes that exited on their own: {dead}')
+    truth = load_machine_file(options.machine).parameters
+    report = _report_json(result.report_json)
+    summary = DemoSummary(
+        before=Stage('nominal', nominal_msg.id, holdout_residuals(nominal, records_before),
+                     score_model(truth, nominal)),
+        after=Stage('calibrated', calibrated_msg.id, holdout_residuals(calibrated, records_after),
+                    score_model(truth, calibrated), report.get('predicted')),
+        target_mm=options.target_mm, parameters=calibrated.to_dict(),
+        std=report.get('std', {}), truth=truth.to_dict(),
+        calibration=_calibration_figures(report, len(records_cal)),
+        bag=str(bag), wall_time=wall)
+    return summary
+
+
+def run_replay(bag_dir, out_dir, truth_path=None, target_mm=0.5, holdout_every=4):
+    """Calibrate from a recorded bag offline; return the :class:`DemoSummary`.
+
+    Parameters
+    ----------
+    bag_dir : Path
+        Bag directory with ``/rps/measurements``.
+    out_dir : Path
+        Report folder.
+    truth_path : Path, optional
+        True parameter YAML of the simulated machine (default: ``truth.yaml``
+        beside the bag, or in it).
+    holdout_every : int
+        Every k-th pose record is held out of the fit and used for verification.
+    """
+    from rps_calib.bag.campaign import read_measurements
+
+    bag_dir = Path(bag_dir)
+    truth_path = Path(truth_path) if truth_path else _find_truth(bag_dir)
+    truth = ParameterSet.from_yaml(truth_path)
+    start = time.monotonic()
+    records = read_measurements(bag_dir)
+    pose = np.flatnonzero(records.is_pose)
+    held = np.zeros(len(records), bool)
+    held[pose[holdout_every - 1::holdout_every]] = True
+    fit = records.select(~held)
+    verify = records.select(held | records.is_home)
+    _say(f'demo: calibrating {fit.n_poses} poses of {bag_dir} offline, '
+         f'{verify.n_poses} held out')
+
+    def progress(iteration, cost, rms):
+        _say(f'  LM iteration {iteration}: cost {cost:.6g} mm^2, RMS residual {rms:.4f} mm')
+        return True
+
+    result = identify(fit, IdentificationOptions(), callback=progress)
+    if not result.success:
+        raise RuntimeError(f'calibration of {bag_dir} failed: {result.message}')
+    nominal = ParameterSet.nominal()
+    report = result.to_dict()
+    return DemoSummary(
+        before=Stage('nominal', 'nominal', holdout_residuals(nominal, verify),
+                     score_model(truth, nominal)),
+        after=Stage('calibrated', f'replay:{bag_dir.name}',
+                    holdout_residuals(result.parameters, verify),
+                    score_model(truth, result.parameters), report.get('predicted')),
+        target_mm=target_mm, parameters=result.parameters.to_dict(), std=result.std_dict(),
+        truth=truth.to_dict(), calibration=_calibration_figures(report, len(fit)),
+        bag=str(bag_dir), wall_time={'calibration': time.monotonic() - start})
+
+
+def _find_truth(bag_dir):
+    for candidate in (bag_dir / 'truth.yaml', bag_dir.parent / f'{bag_dir.name}.truth.yaml',
+                      bag_dir.parent / 'truth.yaml'):
+        if candidate.is_file():
+            return candidate
+    raise FileNotFoundError(f'{bag_dir}: no truth.yaml in or beside the bag; give --truth')
+
+
+def _report_json(text):
+    import json
+    try:
+        return json.loads(text) if text else {}
+    except ValueError:
+        return {}
+
+
+def _calibration_figures(report, n_records):
+    ident = report.get('identifiability', {})
+    residuals = report.get('residuals', {})
+    return {
+        'records': n_records,
+        'iterations': report.get('iterations'),
+        'rms residual xy (mm)': residuals.get('rms_xy_mm'),
+        'condition number': ident.get('condition_number'),
+        'unidentifiable': [d.get('expression', d.get('name')) for d in
+                           ident.get('unidentifiable', [])],
+        'rejected records': [r.get('label') for r in report.get('rejected', [])],
+    }
+
+
+def finish(summary, out_dir):
+    """Print the table, write the report; return the process exit status (0 = passed)."""
+    path = write_report(summary, out_dir)
+    print(summary.table_text())
+    print(f'report: {path}')
+    if summary.bag:
+        print(f'bag: {summary.bag}')
+    verdict = 'PASSED' if summary.passed else 'FAILED'
+    print(f'demo {verdict}: calibrated max true error '
+          + ', '.join(f'{s.stats()["max"]:.4f} mm on plane {s.plane_z:g}'
+                      for s in summary.after.scores)
+          + f' (target <= {summary.target_mm} mm)')
+    return 0 if summary.passed else 1

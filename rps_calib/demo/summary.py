@@ -1,0 +1,223 @@
+"""The demo's before/after comparison and its report (ROS-free).
+
+Collects what the demo measured — held-out residuals of the verification
+campaigns, the calibration's prediction, and (the machine being simulated)
+the true focus error over MODEL.md's grid — into a table, a markdown report
+and PNG plots. Millimetres and degrees throughout.
+"""
+from dataclasses import dataclass, field
+import json
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+
+from rps_calib.parameters import PARAM_NAMES
+
+matplotlib.use('Agg')
+import matplotlib.pyplot as plt  # noqa: E402  (after selecting the headless backend)
+
+
+@dataclass
+class Stage:
+    """One model's accuracy, as the demo measured it.
+
+    Attributes
+    ----------
+    label : str
+        ``'nominal'`` or ``'calibrated'``.
+    parameter_set_id : str
+        The controller's id of the model.
+    holdout : HoldoutResiduals
+        Residuals of the model on a verification campaign it was not fitted to.
+    scores : list of PlaneScore
+        True focus error over the grid, one per plane (simulation only).
+    predicted : list of dict, optional
+        Predicted accuracy per plane (``plane_z``, ``expected_max``, ...), mm.
+    """
+
+    label: str
+    parameter_set_id: str
+    holdout: object
+    scores: list
+    predicted: list = None
+
+
+@dataclass
+class DemoSummary:
+    """Everything the report shows.
+
+    Attributes
+    ----------
+    before, after : Stage
+    target_mm : float
+        The demo's pass mark: calibrated max true error on every plane, mm.
+    parameters : dict
+        Identified parameters ``{name: value}`` (mm, deg).
+    std : dict
+        Their standard deviations (mm, deg).
+    truth : dict
+        The simulated machine's true parameters (mm, deg).
+    calibration : dict
+        Figures of the fit (iterations, RMS residual, condition number,
+        unidentifiable directions, rejected records).
+    bag : str
+        Path of the recorded calibration bag ('' in replay mode).
+    wall_time : dict
+        Seconds per step.
+    """
+
+    before: Stage
+    after: Stage
+    target_mm: float
+    parameters: dict
+    std: dict
+    truth: dict
+    calibration: dict
+    bag: str = ''
+    wall_time: dict = field(default_factory=dict)
+
+    @property
+    def passed(self):
+        """True when the calibrated max true error is within the target on every plane."""
+        return all(s.stats()['max'] is not None and s.stats()['max'] <= self.target_mm
+                   for s in self.after.scores)
+
+    def rows(self):
+        """The before/after table: list of (quantity, before, after) with numbers in mm."""
+        rows = []
+        for b, a in zip(self.before.scores, self.after.scores):
+            sb, sa = b.stats(), a.stats()
+            for key in ('max', 'mean', 'p95'):
+                rows.append((f'true error {key}, plane {b.plane_z:g}', sb[key], sa[key]))
+        hb, ha = self.before.holdout.stats(), self.after.holdout.stats()
+        rows.append(('held-out residual RMS |xy|', hb['xy_rms'], ha['xy_rms']))
+        rows.append(('held-out residual max |xy|', hb['xy_max'], ha['xy_max']))
+        for p in self.after.predicted or []:
+            rows.append((f'predicted expected max, plane {p["plane_z"]:g}', None,
+                         p['expected_max']))
+        return rows
+
+    def table_text(self):
+        """The table as aligned plain text."""
+        lines = [f'{"mm":44s} {"before":>10s} {"after":>10s}']
+        for name, before, after in self.rows():
+            lines.append(f'{name:44s} {_num(before):>10s} {_num(after):>10s}')
+        return '\n'.join(lines)
+
+    def to_dict(self):
+        """JSON-able summary."""
+        return {
+            'passed': self.passed, 'target_mm': self.target_mm,
+            'table': [{'quantity': n, 'before': b, 'after': a} for n, b, a in self.rows()],
+            'before_id': self.before.parameter_set_id, 'after_id': self.after.parameter_set_id,
+            'parameters': self.parameters, 'std': self.std, 'truth': self.truth,
+            'calibration': self.calibration, 'bag': self.bag, 'wall_time_s': self.wall_time,
+        }
+
+
+def _num(value):
+    return '-' if value is None or not np.isfinite(value) else f'{value:.4f}'
+
+
+def write_report(summary, out_dir):
+    """Write ``report.md``, ``summary.json`` and the PNG plots into ``out_dir``.
+
+    Returns
+    -------
+    Path
+        The markdown report.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    _plot_error_maps(summary, out / 'error_map.png')
+    _plot_residuals(summary, out / 'residuals.png')
+    _plot_parameters(summary, out / 'parameters.png')
+    (out / 'summary.json').write_text(json.dumps(summary.to_dict(), indent=2) + '\n')
+    verdict = 'PASSED' if summary.passed else 'FAILED'
+    lines = [
+        '# rps_calib demo: calibration of a simulated machine', '',
+        f'Result: **{verdict}** (target: calibrated max true focus error '
+        f'<= {summary.target_mm} mm on every plane).', '',
+        f'Models: before `{summary.before.parameter_set_id}`, '
+        f'after `{summary.after.parameter_set_id}`.', '',
+        '| quantity (mm) | before | after |', '|---|---:|---:|',
+    ]
+    lines += [f'| {n} | {_num(b)} | {_num(a)} |' for n, b, a in summary.rows()]
+    cal = summary.calibration
+    lines += ['', '## Calibration', '']
+    lines += [f'- {key}: {value}' for key, value in cal.items()]
+    if summary.bag:
+        lines += ['', f'Calibration bag: `{summary.bag}`']
+    if summary.wall_time:
+        lines += ['', '## Wall time (s)', '']
+        lines += [f'- {k}: {v:.1f}' for k, v in summary.wall_time.items()]
+    lines += ['', '## Plots', '',
+              '![True focus error over the grid, before and after](error_map.png)', '',
+              '![Held-out residuals per verification record](residuals.png)', '',
+              '![Identified parameters with 1-sigma error bars, and the truth](parameters.png)',
+              '']
+    path = out / 'report.md'
+    path.write_text('\n'.join(lines))
+    return path
+
+
+def _plot_error_maps(summary, path):
+    planes = len(summary.before.scores)
+    fig, axes = plt.subplots(planes, 2, figsize=(11, 3.6 * planes), squeeze=False,
+                             sharex=True)
+    for row, (before, after) in enumerate(zip(summary.before.scores, summary.after.scores)):
+        for col, (stage, score) in enumerate(((summary.before, before),
+                                              (summary.after, after))):
+            ax = axes[row, col]
+            errors = score.errors
+            tilts = np.unique(np.round(np.degrees(score.tilt), 6))
+            for tilt in tilts:
+                sel = np.isclose(np.degrees(score.tilt), tilt)
+                ax.plot(np.degrees(score.azimuth[sel]), errors[sel], label=f'tilt {tilt:g}°')
+            if stage is summary.after:
+                ax.axhline(summary.target_mm, color='k', ls='--', lw=0.8, label='target')
+            ax.set_title(f'{stage.label}: plane {score.plane_z:g} mm, '
+                         f'max {np.nanmax(errors):.3f} mm')
+            ax.set_ylabel('|e| (mm)')
+            ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel('azimuth (deg)')
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _plot_residuals(summary, path):
+    fig, ax = plt.subplots(figsize=(9, 3.5))
+    for stage, offset in ((summary.before, -0.2), (summary.after, 0.2)):
+        norm = stage.holdout.xy_norm
+        ax.bar(np.arange(norm.size) + offset, norm, width=0.4,
+               label=f'{stage.label} (RMS {stage.holdout.stats()["xy_rms"]:.3f} mm)')
+    ax.set_yscale('log')
+    ax.set_xlabel('verification record')
+    ax.set_ylabel('held-out |r_xy| (mm)')
+    ax.legend()
+    ax.grid(alpha=0.3, which='both')
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _plot_parameters(summary, path):
+    names = list(PARAM_NAMES)
+    x = np.arange(len(names))
+    value = np.array([summary.parameters.get(n, 0.0) for n in names])
+    std = np.array([summary.std.get(n, 0.0) for n in names])
+    truth = np.array([summary.truth.get(n, 0.0) for n in names])
+    fig, ax = plt.subplots(figsize=(11, 3.8))
+    ax.errorbar(x, value, yerr=std, fmt='o', capsize=3, label='identified ± 1σ')
+    ax.plot(x, truth, 'x', color='C3', label='true (simulation)')
+    ax.set_xticks(x, names, rotation=60)
+    ax.set_ylabel('value (mm; a1-a3 in deg)')
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
