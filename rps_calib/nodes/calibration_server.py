@@ -1,0 +1,503 @@
+"""``calibration`` node: the ``/rps/calibrate`` action server (rps_calib_msgs/action/Calibrate).
+
+Run as ``ros2 run rps_calib calibration [--ros-args -p key_file:=PATH ...]``.
+
+It keeps every record published on ``/rps/measurements`` (RELIABLE, per campaign id, a
+re-sent index replacing the earlier record) and identifies the machine's parameters
+(:func:`rps_calib.identification.identify`) from either a bag directory (``bag_path``,
+read with :func:`rps_calib.bag.read_measurements`) or the live records of a campaign
+(``campaign_id``; empty = every campaign received, each in index order). Feedback after
+every Levenberg-Marquardt iteration (iteration, cost in m², RMS x/y residual in m); a
+cancel request is honoured between iterations (result CANCELED, nothing applied). One
+goal at a time: a goal arriving while another runs is rejected, and the node logs why.
+
+With ``apply``, a converged fit is signed with the hand-off key
+(:func:`rps_calib.nodes.conversions.sign_msg`, HMAC-SHA256, fresh nonce) and sent to the
+controller's ``/rps/controller/apply_parameters``; a refusal comes back as
+APPLY_REFUSED with the controller's reason. The identified set is in the result either
+way.
+
+Parameters (read-only, checked at start):
+  key_file                string  hand-off key file (mode 0600) shared with the controller;
+                                  '' = $RPS_CALIB_HANDOFF_KEY or ~/.local/state/rps_calib/
+                                  handoff.key. Loaded at start if present (an unsafe file
+                                  stops the node), else at the first apply.
+  default_max_iterations  integer iteration cap of a goal that gives 0
+  z_weight                double  weight of the F_z = plane residuals against x, y [1]
+  apply_timeout           double  [s] wait for the controller's apply service and answer
+  iteration_pause         double  [s] pause after each iteration (to watch progress; 0)
+  measurement_depth       integer queue depth of the /rps/measurements subscription
+"""
+from datetime import datetime, timezone
+import json
+import math
+import os
+import secrets
+import sys
+import threading
+
+import rclpy
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+from rps_calib import handoff
+from rps_calib.bag import BagError, is_bag_dir, read_measurements
+from rps_calib.identification import CalibrationDataError, identify, IdentificationOptions
+from rps_calib.nodes.conversions import (M_PER_MM, measurements_from_msgs, record_to_msg,
+                                         sign_msg, vector_to_si)
+from rps_calib.parameter_store import ParameterRecord
+from rps_calib.parameters import PARAM_INDEX, PARAM_NAMES
+from rps_calib_msgs.action import Calibrate
+from rps_calib_msgs.msg import Measurement
+from rps_calib_msgs.srv import ApplyParameters
+
+ACTION = '/rps/calibrate'
+MEASUREMENTS_TOPIC = '/rps/measurements'
+APPLY_SERVICE = '/rps/controller/apply_parameters'
+#: Largest iteration cap a goal may ask for.
+MAX_ITERATIONS = 10000
+
+HELP = __doc__
+_R = Calibrate.Result
+
+
+class GoalError(Exception):
+    """A goal that cannot be carried out: a Calibrate result code and the reason."""
+
+    def __init__(self, code, message):
+        super().__init__(message)
+        self.code = code
+
+
+class CampaignStore:
+    """Live measurement records per campaign id (thread-safe).
+
+    Campaigns are kept in order of their first record; within a campaign, records by
+    ``index``; a record whose index was seen before replaces the earlier one.
+    """
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._campaigns = {}
+
+    def add(self, msg):
+        """Keep one ``Measurement`` message."""
+        with self._lock:
+            self._campaigns.setdefault(msg.campaign_id, {})[int(msg.index)] = msg
+
+    def campaign_ids(self):
+        """Campaign ids in order of their first record."""
+        with self._lock:
+            return list(self._campaigns)
+
+    def messages(self, campaign_id=''):
+        """Records of ``campaign_id`` ('' = every campaign, one after the other), by index."""
+        with self._lock:
+            ids = list(self._campaigns) if not campaign_id else [campaign_id]
+            return [self._campaigns[c][i] for c in ids if c in self._campaigns
+                    for i in sorted(self._campaigns[c])]
+
+    def __len__(self):
+        with self._lock:
+            return sum(len(c) for c in self._campaigns.values())
+
+
+def options_from_goal(goal, default_max_iterations, z_weight):
+    """The :class:`IdentificationOptions` a goal asks for.
+
+    Parameters
+    ----------
+    goal : Calibrate.Goal
+    default_max_iterations : int
+        Used when ``goal.max_iterations`` is 0.
+    z_weight : float
+        Weight of the z residuals (node parameter), dimensionless.
+
+    Raises
+    ------
+    GoalError
+        INVALID_GOAL, naming the field: unknown or repeated parameter names, an
+        iteration cap above :data:`MAX_ITERATIONS`.
+    """
+    subset = [str(n) for n in goal.parameter_subset]
+    unknown = [n for n in subset if n not in PARAM_INDEX]
+    if unknown:
+        raise GoalError(_R.INVALID_GOAL, f'parameter_subset: unknown names {unknown} '
+                        f'(known: {" ".join(PARAM_NAMES)})')
+    repeated = sorted({n for n in subset if subset.count(n) > 1})
+    if repeated:
+        raise GoalError(_R.INVALID_GOAL, f'parameter_subset: {repeated} given more than once')
+    iterations = int(goal.max_iterations) or int(default_max_iterations)
+    if iterations > MAX_ITERATIONS:
+        raise GoalError(_R.INVALID_GOAL, f'max_iterations: {iterations}, at most '
+                        f'{MAX_ITERATIONS}')
+    return IdentificationOptions(robust=bool(goal.robust), parameters=tuple(subset) or None,
+                                 max_iterations=iterations, z_weight=float(z_weight))
+
+
+def records_from_goal(goal, store):
+    """The measurement set (mm) a goal names: a bag, or the live records of ``store``.
+
+    Raises
+    ------
+    GoalError
+        INVALID_GOAL for a path that is not a readable bag or records that fail the
+        measurement-set checks; NO_DATA when there is no record (of that campaign) or
+        no pose record.
+    """
+    campaign = str(goal.campaign_id)
+    if goal.bag_path:
+        path = os.path.expanduser(str(goal.bag_path))
+        if not is_bag_dir(path):
+            raise GoalError(_R.INVALID_GOAL, f'bag_path: {path} is not a bag directory')
+        try:
+            records = read_measurements(path, campaign or None)
+        except BagError as exc:
+            code = _R.NO_DATA if 'no measurement record' in str(exc) else _R.INVALID_GOAL
+            raise GoalError(code, f'bag_path: {exc}') from None
+    else:
+        messages = store.messages(campaign)
+        if not messages:
+            known = store.campaign_ids()
+            which = f'of campaign {campaign!r} ' if campaign else ''
+            raise GoalError(_R.NO_DATA, f'no live record {which}received on '
+                            f'{MEASUREMENTS_TOPIC} (campaigns: {known or "none"})')
+        try:
+            records = measurements_from_msgs(messages, comments=[f'live campaign: {campaign}'])
+        except ValueError as exc:
+            raise GoalError(_R.INVALID_GOAL, f'records: {exc}') from None
+    if records.n_poses == 0:
+        raise GoalError(_R.NO_DATA, f'{len(records)} records, none of them a pose record')
+    return records
+
+
+def goal_source(goal):
+    """Provenance text of a goal's records."""
+    campaign = goal.campaign_id or 'all campaigns'
+    if goal.bag_path:
+        return f'calibration of bag {goal.bag_path} ({campaign})'
+    return f'calibration of live records ({campaign})'
+
+
+def new_set_id(now_ns):
+    """A fresh parameter set id: ``calibration-<UTC time>-<6 hex>``."""
+    stamp = datetime.fromtimestamp(now_ns * 1e-9, timezone.utc).strftime('%Y%m%dT%H%M%SZ')
+    return f'calibration-{stamp}-{secrets.token_hex(3)}'
+
+
+def _m(value_mm):
+    """mm -> m, None and NaN kept as NaN."""
+    return math.nan if value_mm is None else float(value_mm) * M_PER_MM
+
+
+def predicted_max_errors(identification):
+    """Predicted worst focus error (m) on (measuring, highest) plane; NaN when unknown.
+
+    The figure is the ``expected_max`` of
+    :func:`rps_calib.evaluation.predicted_accuracy`: the expected grid maximum of the
+    focus error under the fit's parameter covariance.
+    """
+    planes = identification.predicted or []
+    out = [_m(p['expected_max']) for p in planes[:2]]
+    return tuple(out + [math.nan] * (2 - len(out)))
+
+
+def si_report(identification, set_id, source):
+    """The fit as a JSON-able dict in SI units (m, m², rad), for ``report_json``.
+
+    Directions (``unidentifiable``, ``weakest``) keep the library's expressions and
+    coefficients, which are dimensionless ratios of file units (mm, deg).
+    """
+    r = identification
+
+    def directions(items):
+        return [{k: v for k, v in d.items() if k != 'vector'} for d in items]
+
+    return {
+        'units': 'SI (m, m^2, rad); direction coefficients in file units (mm, deg)',
+        'id': set_id, 'source': source, 'status': r.status, 'message': r.message,
+        'records': r.n_records, 'fitted': list(r.fitted), 'iterations': r.iterations,
+        'evaluations': r.evaluations, 'cost': r.cost * M_PER_MM ** 2, 'sigma': _m(r.sigma),
+        'parameters': dict(zip(PARAM_NAMES, vector_to_si(r.parameters.values))),
+        'std_devs': dict(zip(PARAM_NAMES, vector_to_si(r.std))),
+        'residuals': {'rms_xy': _m(r.rms_xy), 'max_xy': _m(r.max_xy), 'rms_z': _m(r.rms_z)},
+        'identifiability': {
+            'rank': r.rank, 'structural_rank': r.structural_rank,
+            'condition_number': r.condition_number,
+            'singular_values': [float(s) for s in r.singular_values],
+            'unidentifiable': directions(r.unidentifiable), 'weakest': directions(r.weakest)},
+        'correlations': list(r.correlations),
+        'rejected': [{'label': d['label'], 'residual': [_m(v) for v in d['residual_mm']],
+                      'score': d['score']} for d in r.rejected],
+        'predicted_accuracy': [
+            {k: (_m(v) if k in ('plane_z', 'rms_max', 'rms_mean', 'expected_max', 'max_p95')
+                 else v) for k, v in plane.items()} for plane in (r.predicted or [])],
+        'elapsed_s': r.elapsed,
+    }
+
+
+def parameter_record(identification, set_id, source, created_ns):
+    """The identified set as a :class:`ParameterRecord` (mm, rad) with its summary (SI)."""
+    r = identification
+    measuring, highest = predicted_max_errors(r)
+    summary = {'units': 'SI', 'status': r.status, 'iterations': r.iterations,
+               'max_residual': _m(r.max_xy), 'rms_z': _m(r.rms_z), 'rank': r.rank,
+               'condition_number': r.condition_number,
+               'unidentifiable': [d['expression'] for d in r.unidentifiable],
+               'rejected_records': [d['label'] for d in r.rejected],
+               'predicted_max_error_measuring': measuring,
+               'predicted_max_error_highest': highest}
+    worst = max(measuring, highest) if not math.isnan(measuring + highest) else math.nan
+    return ParameterRecord(params=r.parameters, id=set_id, source=source,
+                           created_ns=int(created_ns), std_devs=r.std,
+                           rms_residual=r.rms_xy, predicted_max_error=worst / M_PER_MM,
+                           record_count=r.n_records, summary=summary)
+
+
+def fill_result(result, identification, record):
+    """Copy a fit into a ``Calibrate.Result`` (SI units); returns ``result``.
+
+    The error code is SUCCESS for a converged fit, FAILED when the iteration cap
+    stopped it and CANCELED when cancelled; the caller overrides it for apply outcomes.
+    """
+    r = identification
+    result.parameters = record_to_msg(record)
+    result.iterations = int(r.iterations)
+    result.rms_residual = _m(r.rms_xy)
+    result.max_residual = _m(r.max_xy)
+    result.condition_number = float(r.condition_number)
+    result.unidentifiable = [d['expression'] for d in r.unidentifiable]
+    result.rejected_records = [d['label'] for d in r.rejected]
+    result.predicted_max_error_measuring, result.predicted_max_error_highest = (
+        predicted_max_errors(r))
+    result.report_json = json.dumps(si_report(r, record.id, record.source))
+    if r.status == 'converged':
+        result.error_code, result.error_string = _R.SUCCESS, ''
+    elif r.status == 'cancelled':
+        result.error_code, result.error_string = _R.CANCELED, 'canceled during the fit'
+    else:
+        result.error_code, result.error_string = _R.FAILED, r.message
+    return result
+
+
+class CalibrationServer(Node):
+    """Identifies parameters from measurement records; optionally hands them on signed."""
+
+    def __init__(self):
+        super().__init__('calibration')
+        self.declare_parameter('key_file', '', ParameterDescriptor(
+            description="hand-off key file (mode 0600) shared with the controller; '' = "
+                        '$RPS_CALIB_HANDOFF_KEY or ~/.local/state/rps_calib/handoff.key',
+            read_only=True))
+        self.declare_parameter('default_max_iterations', 100, ParameterDescriptor(
+            description='iteration cap of a goal with max_iterations = 0',
+            integer_range=[IntegerRange(from_value=1, to_value=MAX_ITERATIONS, step=1)],
+            read_only=True))
+        self.declare_parameter('z_weight', 10.0, ParameterDescriptor(
+            description='[1] weight of the probe-contact (F_z = plane) residuals relative '
+                        'to the table x, y residuals',
+            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=1000.0)],
+            read_only=True))
+        self.declare_parameter('apply_timeout', 10.0, ParameterDescriptor(
+            description="[s] wait for the controller's apply service and for its answer",
+            floating_point_range=[FloatingPointRange(from_value=0.1, to_value=300.0)],
+            read_only=True))
+        self.declare_parameter('iteration_pause', 0.0, ParameterDescriptor(
+            description='[s] pause after each solver iteration, to watch progress (0 = none)',
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10.0)],
+            read_only=True))
+        self.declare_parameter('measurement_depth', 10000, ParameterDescriptor(
+            description='queue depth (records) of the /rps/measurements subscription',
+            integer_range=[IntegerRange(from_value=1, to_value=1000000, step=1)],
+            read_only=True))
+        self.key_path = self.get_parameter('key_file').value or handoff.default_key_path()
+        self.default_max_iterations = self.get_parameter('default_max_iterations').value
+        self.z_weight = self.get_parameter('z_weight').value
+        self.apply_timeout = self.get_parameter('apply_timeout').value
+        self.iteration_pause = self.get_parameter('iteration_pause').value
+        self.key = None
+        if os.path.lexists(self.key_path):
+            self.key = handoff.load_key(self.key_path)
+        else:
+            self.get_logger().warn(f'no hand-off key at {self.key_path} yet: goals with apply '
+                                   'will load it when they need it')
+        self.store = CampaignStore()
+        self.busy_lock = threading.Lock()
+        self.busy = False
+        self.stop_event = threading.Event()
+        self.group = ReentrantCallbackGroup()
+        self.measurement_subscription = self.create_subscription(
+            Measurement, MEASUREMENTS_TOPIC, self.measurement_callback,
+            QoSProfile(history=HistoryPolicy.KEEP_LAST,
+                       depth=self.get_parameter('measurement_depth').value,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE),
+            callback_group=MutuallyExclusiveCallbackGroup())
+        self.apply_client = self.create_client(ApplyParameters, APPLY_SERVICE,
+                                               callback_group=self.group)
+        self.action_server = ActionServer(
+            self, Calibrate, ACTION, execute_callback=self.execute_callback,
+            goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
+            callback_group=self.group)
+        self.get_logger().info(f'ready: {ACTION}, records from {MEASUREMENTS_TOPIC}, '
+                               f'hand-off key {self.key_path}')
+
+    # -- callbacks ----------------------------------------------------------------------------
+
+    def measurement_callback(self, msg):
+        """Keep a live record."""
+        self.store.add(msg)
+
+    def goal_callback(self, goal):
+        """Accept a goal only when no other one is running."""
+        with self.busy_lock:
+            if self.busy:
+                self.get_logger().warn(
+                    f'rejected a calibration goal ({goal_source(goal)}): another calibration '
+                    'is running; one goal at a time')
+                return GoalResponse.REJECT
+            self.busy = True
+        return GoalResponse.ACCEPT
+
+    def cancel_callback(self, goal_handle):
+        """Accept every cancel request; the fit stops at its next iteration."""
+        self.get_logger().info('cancel requested: stopping at the next iteration')
+        return CancelResponse.ACCEPT
+
+    def execute_callback(self, goal_handle):
+        """Run one calibration goal to its result."""
+        result = Calibrate.Result()
+        try:
+            self._execute(goal_handle, result)
+        except Exception as exc:  # noqa: B902 -- any failure must end the goal with a reason
+            self.get_logger().error(f'calibration failed: {type(exc).__name__}: {exc}')
+            result.error_code = _R.FAILED
+            result.error_string = f'{type(exc).__name__}: {exc}'
+        finally:
+            with self.busy_lock:
+                self.busy = False
+        if result.error_code == _R.SUCCESS:
+            goal_handle.succeed()
+        elif result.error_code == _R.CANCELED and goal_handle.is_cancel_requested:
+            goal_handle.canceled()
+        else:
+            goal_handle.abort()
+        if result.error_code == _R.SUCCESS:
+            self.get_logger().info(f'goal done: {result.parameters.id}')
+        else:
+            self.get_logger().warn(f'goal done: error_code {result.error_code}: '
+                                   f'{result.error_string}')
+        return result
+
+    # -- work ---------------------------------------------------------------------------------
+
+    def _execute(self, goal_handle, result):
+        goal = goal_handle.request
+        source = goal_source(goal)
+        self.get_logger().info(f'calibrating: {source}, robust={goal.robust}, '
+                               f'subset={list(goal.parameter_subset) or "all"}, '
+                               f'apply={goal.apply}')
+        try:
+            options = options_from_goal(goal, self.default_max_iterations, self.z_weight)
+            records = records_from_goal(goal, self.store)
+        except (GoalError, ValueError) as exc:
+            result.error_code = getattr(exc, 'code', _R.INVALID_GOAL)
+            result.error_string = str(exc)
+            return
+        if goal_handle.is_cancel_requested:
+            result.error_code, result.error_string = _R.CANCELED, 'canceled before the fit'
+            return
+        feedback = Calibrate.Feedback()
+
+        def on_iteration(iteration, cost, rms):
+            feedback.iteration = int(iteration)
+            feedback.cost = float(cost) * M_PER_MM ** 2
+            feedback.rms_residual = float(rms) * M_PER_MM
+            goal_handle.publish_feedback(feedback)
+            if self.iteration_pause > 0:
+                self.stop_event.wait(self.iteration_pause)
+            return not (goal_handle.is_cancel_requested or self.stop_event.is_set())
+
+        try:
+            identification = identify(records, options, callback=on_iteration)
+        except CalibrationDataError as exc:
+            result.error_code = _R.NOT_IDENTIFIABLE
+            result.error_string = str(exc)
+            return
+        now = self.get_clock().now().nanoseconds
+        record = parameter_record(identification, new_set_id(now), source, now)
+        fill_result(result, identification, record)
+        if result.error_code == _R.SUCCESS and identification.rank == 0:
+            result.error_code = _R.NOT_IDENTIFIABLE
+            result.error_string = 'no parameter direction is identifiable from the records'
+        if result.error_code != _R.SUCCESS or not goal.apply:
+            return
+        if goal_handle.is_cancel_requested:
+            result.error_code, result.error_string = _R.CANCELED, 'canceled before apply'
+            return
+        accepted, reason, active = self._apply(record)
+        if accepted:
+            self.get_logger().info(f'controller accepted {record.id} (active: {active})')
+        else:
+            result.error_code = _R.APPLY_REFUSED
+            result.error_string = f'controller refused {record.id}: {reason}'
+
+    def _apply(self, record):
+        """Sign ``record`` and call the controller; return (accepted, reason, active id)."""
+        try:
+            if self.key is None:
+                self.key = handoff.load_key(self.key_path)
+        except handoff.KeyFileError as exc:
+            return False, f'cannot sign: {exc}', ''
+        if not self.apply_client.wait_for_service(timeout_sec=self.apply_timeout):
+            return False, f'{APPLY_SERVICE} not available within {self.apply_timeout:g} s', ''
+        request = ApplyParameters.Request()
+        request.parameters = sign_msg(record_to_msg(record), self.key)
+        done = threading.Event()
+        future = self.apply_client.call_async(request)
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(self.apply_timeout):
+            self.apply_client.remove_pending_request(future)
+            return False, f'{APPLY_SERVICE} gave no answer within {self.apply_timeout:g} s', ''
+        response = future.result()
+        return bool(response.accepted), response.error_string, response.active_id
+
+    def destroy_node(self):
+        """Stop a running fit at its next iteration, then destroy the node."""
+        self.stop_event.set()
+        self.action_server.destroy()
+        super().destroy_node()
+
+
+def main(args=None):
+    """Entry point of the ``calibration`` executable; ``--help`` prints usage without ROS."""
+    argv = sys.argv[1:] if args is None else list(args)
+    if '-h' in argv or '--help' in argv:
+        print(HELP)
+        return 0
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = CalibrationServer()
+        executor = MultiThreadedExecutor(num_threads=4)
+        executor.add_node(node)
+        executor.spin()
+        return 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    except (ValueError, ParameterException) as exc:
+        print(f'calibration: error: {exc}', file=sys.stderr)
+        return 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    sys.exit(main())
