@@ -60,6 +60,9 @@ _CHUNK = 4096
 #: Below this many rows FK runs row by row on Python floats (less call overhead).
 _SCALAR_ROWS = 16
 
+#: Leg-input steps of the FK continuation fallback (equal legs -> target).
+_CONTINUATION_STEPS = 16
+
 #: Tolerance on the norm of an IK axis: |norm - 1| must not exceed it.
 AXIS_NORM_TOL = 1e-6
 
@@ -207,7 +210,7 @@ class _Machine:
     """
 
     __slots__ = ('A', 'u', 'n', 'dl', 'side', 'alpha', 'beta', 'cos', 'dz', 'k0',
-                 'xf', 'yf', 'zfp', 'h_start', 'b', 'rhs', 'w', 'T', 'pinv', 'geometry')
+                 'xf', 'yf', 'zfp', 'h_start', 'h_min', 'b', 'rhs', 'w', 'T', 'pinv', 'geometry')
 
     def __init__(self, p, geometry):
         R = geometry.base_radius
@@ -237,6 +240,9 @@ class _Machine:
         self.xf, self.yf = p[ix['xf']], p[ix['yf']]
         self.zfp = geometry.focus_offset + p[ix['zf']]
         self.h_start = -(R - r)
+        # h_i > h_min: spherical joint i stays on its own side of the machine axis.
+        self.h_min = tuple(-(self.A[i][0] * self.u[i][0] + self.A[i][1] * self.u[i][1])
+                           for i in range(3))
         # Platform triangle in its own frame (origin c, x along I): from the side lengths.
         d12, d23, d31 = self.side
         p3x = (d12 ** 2 + d31 ** 2 - d23 ** 2) / (2.0 * d12)
@@ -381,18 +387,24 @@ def _fk_scalar(m, s, tol, max_iter):
     return h, v, step
 
 
-def _fk_block(m, s, tol, max_iter):
+def _fk_block(m, s, tol, max_iter, start=None):
     """FK of one block of rows on numpy columns: return (h, v, last step in mm).
 
-    Rows still moving after a few iterations are compacted so a bad row does not
-    keep the whole block iterating.
+    ``start``: (h, v) lists of columns to start from (rescaled to the new leg
+    lengths); default the level pose. Rows still moving after a few iterations are
+    compacted so a bad row does not keep the whole block iterating.
     """
     L = [s[:, i] + m.dl[i] for i in range(3)]
     kh = [m.k0[k] + 0.5 * (L[k] * L[k] + L[(k + 1) % 3] * L[(k + 1) % 3]) for k in range(3)]
     h0 = m.h_start
     with np.errstate(invalid='ignore', divide='ignore'):
-        v = [np.sqrt(Li * Li - h0 * h0) for Li in L]
-        h = [np.full_like(Li, h0) for Li in L]
+        if start is None:
+            v = [np.sqrt(Li * Li - h0 * h0) for Li in L]
+            h = [np.full_like(Li, h0) for Li in L]
+        else:
+            scale = [Li / np.hypot(hi, vi) for Li, hi, vi in zip(L, *start)]
+            h = [hi * f for hi, f in zip(start[0], scale)]
+            v = [vi * f for vi, f in zip(start[1], scale)]
         n = s.shape[0]
         step = np.full(n, np.inf)
         rows = None  # None: all rows are active; else the indices of the active rows
@@ -429,6 +441,16 @@ def _fk_block(m, s, tol, max_iter):
             for i in range(3):
                 h[i][rows] = wh[i]
                 v[i][rows] = wv[i]
+    return h, v, step
+
+
+def _fk_continuation(m, s, tol, max_iter, steps=_CONTINUATION_STEPS):
+    """FK by continuation from equal legs to ``s`` (n, 3): the fallback for rows where
+    Newton from the level pose did not converge. Returns (h, v, last step in mm)."""
+    mean = s.mean(axis=1, keepdims=True)
+    h, v, step = _fk_block(m, np.repeat(mean, 3, axis=1), tol, max_iter)
+    for tau in np.linspace(0.0, 1.0, steps + 1)[1:]:
+        h, v, step = _fk_block(m, mean + tau * (s - mean), tol, max_iter, start=(h, v))
     return h, v, step
 
 
@@ -521,30 +543,41 @@ def _forward(m, s, limits=None, tol=FK_TOL, max_iter=FK_MAX_ITER):
         codes = []
         for r, row in enumerate(s.tolist()):
             h, v, step[r] = _fk_scalar(m, row, tol, max_iter)
+            if not step[r] <= tol:
+                hc, vc, sc = _fk_continuation(m, s[r:r + 1], tol, max_iter)
+                h, v, step[r] = [x[0] for x in hc], [x[0] for x in vc], sc[0]
             hv[r] = h + v
             pose = _pose_columns(h, v, m)
             table[r] = pose
-            codes.append(_row_status(row, h, v, pose[20], step[r], tol, limits))
+            codes.append(_row_status(row, h, v, pose[20], step[r], tol, limits, m.h_min))
         status = np.array(codes, dtype=int)
-    else:
-        with np.errstate(invalid='ignore', divide='ignore'):
-            for lo in range(0, n, _CHUNK):
-                hi = min(lo + _CHUNK, n)
-                h, v, step[lo:hi] = _fk_block(m, s[lo:hi], tol, max_iter)
-                for i in range(3):
-                    hv[lo:hi, i] = h[i]
-                    hv[lo:hi, 3 + i] = v[i]
-                for c, col in enumerate(_pose_columns(h, v, m)):
-                    table[lo:hi, c] = col
-            status = _rows_status(s, hv, table[:, 20], step, tol, limits)
-    return _fk_result(s, table, hv, step, status, max_iter, limits)
+        return _fk_result(s, table, hv, step, status, max_iter, limits, m.h_min)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        for lo in range(0, n, _CHUNK):
+            hi = min(lo + _CHUNK, n)
+            h, v, step[lo:hi] = _fk_block(m, s[lo:hi], tol, max_iter)
+            _store_block(m, table, hv, slice(lo, hi), h, v)
+        retry = np.flatnonzero(~(step <= tol))
+        if retry.size:
+            h, v, step[retry] = _fk_continuation(m, s[retry], tol, max_iter)
+            _store_block(m, table, hv, retry, h, v)
+        status = _rows_status(s, hv, table[:, 20], step, tol, limits, m.h_min)
+    return _fk_result(s, table, hv, step, status, max_iter, limits, m.h_min)
 
 
-def _row_status(s, h, v, kz, step, tol, limits):
+def _store_block(m, table, hv, rows, h, v):
+    """Write the leg components and the pose columns of ``rows`` into the FK arrays."""
+    hv[rows, :3] = np.stack(h, axis=1)
+    hv[rows, 3:] = np.stack(v, axis=1)
+    table[rows] = np.stack(_pose_columns(h, v, m), axis=1)
+
+
+def _row_status(s, h, v, kz, step, tol, limits, h_min):
     """:class:`Status` code of one FK row (Python floats); see :func:`_rows_status`."""
     if not step <= tol:
         code = Status.NOT_CONVERGED
-    elif not (max(h) < 0.0 and min(v) > 0.0 and kz > 0.0):
+    elif not (max(h) < 0.0 and min(v) > 0.0 and kz > 0.0
+              and h[0] > h_min[0] and h[1] > h_min[1] and h[2] > h_min[2]):
         code = Status.OFF_BRANCH
     else:
         code = Status.OK
@@ -555,14 +588,22 @@ def _row_status(s, h, v, kz, step, tol, limits):
     return int(code)
 
 
-def _rows_status(s, hv, kz, step, tol, limits):
+def _on_branch(hv, kz, h_min):
+    """(N,) bool: legs lean inwards without crossing the machine axis, joints above
+    the base, platform normal up."""
+    h, v = hv[:, :3], hv[:, 3:]
+    return ((h.max(axis=1) < 0.0) & (v.min(axis=1) > 0.0) & (kz > 0.0)
+            & (h > np.array(h_min)).all(axis=1))
+
+
+def _rows_status(s, hv, kz, step, tol, limits, h_min):
     """:class:`Status` codes (N,) of FK rows: convergence, branch, stroke, tilt.
 
     The tilt is only judged on valid rows; the stroke on every row.
     """
     converged = step <= tol
-    on_branch = (hv[:, :3].max(axis=1) < 0.0) & (hv[:, 3:].min(axis=1) > 0.0) & (kz > 0.0)
-    status = np.where(converged, np.where(on_branch, 0, int(Status.OFF_BRANCH)),
+    status = np.where(converged, np.where(_on_branch(hv, kz, h_min), 0,
+                                          int(Status.OFF_BRANCH)),
                       int(Status.NOT_CONVERGED))
     if limits is not None:
         valid = status == 0
@@ -572,7 +613,7 @@ def _rows_status(s, hv, kz, step, tol, limits):
     return status
 
 
-def _fk_result(s, table, hv, step, status, max_iter, limits):
+def _fk_result(s, table, hv, step, status, max_iter, limits, h_min):
     """Pack the FK table into an :class:`FKResult` (views); NaN and messages for bad rows."""
     n = s.shape[0]
     angles = np.arctan2(hv[:, 3:], hv[:, :3])
@@ -581,7 +622,7 @@ def _fk_result(s, table, hv, step, status, max_iter, limits):
     if not ok.all():
         for r in np.flatnonzero(~ok):
             messages[r] = _fk_message(s[r], hv[r], step[r], int(status[r]), max_iter, limits,
-                                      table[r, 20])
+                                      table[r, 20], h_min)
         invalid = (status & _INVALID) != 0
         table[invalid] = np.nan
         angles[invalid] = np.nan
@@ -603,26 +644,29 @@ def _stroke_message(s, limits):
     return parts
 
 
-def _branch_message(h, v, kz):
+def _branch_message(h, v, kz, h_min):
     parts = []
     for i in range(3):
         if not h[i] < 0.0:
             parts.append(f'leg {i + 1} leans outwards')
+        elif not h[i] > h_min[i]:
+            parts.append(f'spherical joint {i + 1} crossed the machine axis')
         if not v[i] > 0.0:
             parts.append(f'spherical joint {i + 1} is not above the base')
     if not kz > 0.0:
         parts.append('platform normal K points down')
-    return ('off the assembly branch (legs inwards, platform above the base, K_z > 0): '
-            + ', '.join(parts))
+    return ('off the assembly branch (legs lean inwards without crossing the axis, platform '
+            'above the base, K_z > 0): ' + ', '.join(parts))
 
 
-def _fk_message(s, hv, step, status, max_iter, limits, kz):
+def _fk_message(s, hv, step, status, max_iter, limits, kz, h_min):
     parts = []
     if status & Status.NOT_CONVERGED:
-        parts.append(f'no assembly found: Newton on the leg angles did not converge in '
-                     f'{max_iter} iterations (last step {step:.3g} mm)')
+        parts.append(f'no assembly found on the machine branch: Newton on the leg angles did '
+                     f'not converge within {max_iter} iterations, neither from the level pose '
+                     f'nor along a path from equal legs (last step {step:.3g} mm)')
     if status & Status.OFF_BRANCH:
-        parts.append(_branch_message(hv[:3], hv[3:], kz))
+        parts.append(_branch_message(hv[:3], hv[3:], kz, h_min))
     if status & Status.OUT_OF_STROKE:
         parts.extend(_stroke_message(s, limits))
     if status & Status.TILT_LIMIT:
@@ -772,7 +816,7 @@ def _inverse(m, z, k, xy, limits):
         kz = k[:, 2]
         legs, focus = table[:, :3], table[:, 3:6]
         solvable = np.isfinite(table[:, :6]).all(axis=1)
-        on_branch = (hv[:, :3].max(axis=1) < 0.0) & (hv[:, 3:].min(axis=1) > 0.0) & (kz > 0.0)
+        on_branch = _on_branch(hv, kz, m.h_min)
     status = np.where(solvable, np.where(on_branch, 0, int(Status.OFF_BRANCH)),
                       int(Status.NO_SOLUTION))
     valid = status == 0
@@ -789,7 +833,7 @@ def _inverse(m, z, k, xy, limits):
     if not ok.all():
         for r in np.flatnonzero(~ok):
             messages[r] = _ik_message(legs[r], offset[r], hv[r], kz[r], int(status[r]),
-                                      limits)
+                                      limits, m.h_min)
         table[~valid] = np.nan
         offset[~valid] = np.nan
         angles[~valid] = np.nan
@@ -799,12 +843,12 @@ def _inverse(m, z, k, xy, limits):
                     ok=ok, messages=messages)
 
 
-def _ik_message(legs, offset, hv, kz, status, limits):
+def _ik_message(legs, offset, hv, kz, status, limits, h_min):
     parts = []
     if status & Status.NO_SOLUTION:
         parts.append('no platform pose of this machine has this focus axis')
     if status & Status.OFF_BRANCH:
-        parts.append(_branch_message(hv[:3], hv[3:], kz))
+        parts.append(_branch_message(hv[:3], hv[3:], kz, h_min))
     if status & Status.OUT_OF_STROKE:
         parts.extend(_stroke_message(legs, limits))
     if status & Status.TILT_LIMIT:

@@ -216,6 +216,15 @@ def test_fk_flags_tilt_limit():
     assert 'exceeds tilt_max 21.0000 deg' in res.messages[0]
 
 
+def test_crossed_assembly_mode_is_not_taken_for_the_machine_branch():
+    # (700, 850, 900) closes only with every spherical joint past the machine axis
+    # (psi ~ 110 deg, platform turned ~180 deg): legs lean inwards, K_z > 0, yet it is
+    # another assembly mode; it must not be reported as a pose.
+    res = forward(NOMINAL, [[700.0, 850.0, 900.0]] * 20)
+    assert (res.status & (Status.NOT_CONVERGED | Status.OFF_BRANCH) != 0).all()
+    assert np.isnan(res.focus).all()
+
+
 def test_fk_without_assembly_is_flagged_with_nan_not_a_wrong_branch():
     res = forward(NOMINAL, [[850.0, 1200.0, 850.0], [800.0, 850.0, 900.0], [10.0, 10.0, 10.0]])
     assert res.status[0] & Status.NOT_CONVERGED and res.status[2] != 0
@@ -302,7 +311,51 @@ def test_row_by_row_and_block_paths_classify_alike():
     few = [forward(NOMINAL, row, limits=lim) for row in legs]
     many = forward(NOMINAL, np.tile(legs, (10, 1)), limits=lim)
     assert [int(r.status[0]) for r in few] == many.status[:6].tolist()
-    assert [r.messages[0] for r in few] == many.messages[:6]
+
+    def reasons(message):   # the last Newton step of a diverging row is not reproducible
+        return message.split(' (last step')[0]
+
+    assert [reasons(r.messages[0]) for r in few] == [reasons(m) for m in many.messages[:6]]
     assert many.status[5] == Status.NOT_CONVERGED | Status.OUT_OF_STROKE
     np.testing.assert_array_equal(np.isnan(many.focus[:6, 0]),
                                   [np.isnan(r.focus[0, 0]) for r in few])
+
+
+def test_branch_verdicts_agree_with_a_multistart_generic_solver():
+    """Where FK finds no pose, scipy from 40 random starts (psi 90-110 deg, every pose
+    whose joints have not crossed the axis) finds none on the branch either;
+    where it finds one, it is the only one on the branch."""
+    from scipy.optimize import root
+
+    rng = np.random.default_rng(11)
+    p = ParameterSet.random(rng)
+    v = p.values
+    th = np.radians([0.0, 120.0, 240.0])
+    A = np.stack([200 * np.cos(th) + v[0:9:3], 200 * np.sin(th) + v[1:9:3], v[2:9:3]], axis=1)
+    phi = th + v[15:18]
+    u = np.stack([np.cos(phi), np.sin(phi), np.zeros(3)], axis=1)
+    side = math.sqrt(3.0) * 140.0 + v[9:12]
+    legs = rng.uniform(730.0, 1040.0, (40, 3))
+    res = forward(p, legs)
+
+    def closure(psi, L):
+        a = A + L[:, None] * (np.cos(psi)[:, None] * u + np.sin(psi)[:, None] * [0, 0, 1])
+        return np.linalg.norm(a - np.roll(a, -1, axis=0), axis=1) - side, a
+
+    for r in range(len(legs)):
+        L = legs[r] + v[12:15]
+        found = []
+        for x0 in rng.uniform(np.radians(90.0), np.radians(110.0), (40, 3)):
+            sol = root(lambda x: closure(x, L)[0], x0)
+            g, a = closure(sol.x, L)
+            h = ((a - A) * u).sum(axis=1)
+            k_z = np.cross(a[1] - a[0], a[2] - a[0])[2]
+            if (sol.success and np.abs(g).max() < 1e-6 and (h < 0).all() and k_z > 0
+                    and ((a - A)[:, 2] > 0).all() and ((a * u).sum(axis=1) > 0).all()):
+                found.append(a)
+        if res.ok[r]:
+            assert found, r
+            for a in found:
+                np.testing.assert_allclose(a, res.vertices[r], atol=1e-6)
+        else:
+            assert not found, (r, legs[r], res.messages[r])
