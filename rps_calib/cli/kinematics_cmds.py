@@ -143,12 +143,13 @@ def _emit(records, fmt, output, single):
 
 
 def _finish(records, single):
+    """Report rows that are not OK on stderr; exit 1 if the only row is not OK."""
     bad = [rec for rec in records if rec['status_code']]
     if single and bad:
-        click.echo(f'error: {bad[0]["status"]}: {bad[0]["message"]}', err=True)
+        click.echo(f'not OK ({bad[0]["status"]}): {bad[0]["message"]}', err=True)
         sys.exit(1)
     if bad:
-        click.echo(f'{len(bad)} of {len(records)} rows are not OK', err=True)
+        click.echo(f'{len(bad)} of {len(records)} rows are not OK (see "status")', err=True)
 
 
 _params_option = click.option(
