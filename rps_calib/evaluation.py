@@ -217,8 +217,8 @@ def predicted_error_map(model, covariance, planes=None, geometry=Geometry()):
     planes = default_planes(geometry) if planes is None else tuple(float(z) for z in planes)
     covariance = np.asarray(covariance, dtype=float)
     out = []
-    for plane, (tilt, azimuth, jac, ok) in zip(planes, error_sensitivity(model, planes,
-                                                                        geometry=geometry)):
+    sensitivity = error_sensitivity(model, planes, geometry=geometry)
+    for plane, (tilt, azimuth, jac, ok) in zip(planes, sensitivity):
         rows = jac.reshape(-1, covariance.shape[0])
         rms = np.sqrt(np.sum((rows @ covariance) * rows, axis=1).reshape(-1, 3).sum(axis=1)
                       .clip(0.0))

@@ -64,6 +64,8 @@ FIT_SETTLE = 1e-9
 #: The first fit only has to estimate the noise: it stops once a step lowers the cost by
 #: less than this fraction (the cost settles long before weakly determined directions do).
 NOISE_FIT_SETTLE = 1e-3
+#: Cap on reject-and-refit rounds of the robust option.
+MAX_REJECTION_ROUNDS = 6
 #: RMS weighted residual (mm) below which the data are fitted exactly: stop.
 RESIDUAL_FLOOR = 1e-11
 #: Residual value standing in for a record the model cannot assemble, mm.
@@ -81,10 +83,11 @@ class IdentificationOptions:
     Attributes
     ----------
     robust : bool
-        Survive gross operator errors: a soft-L1 fit, then records whose
-        residual exceeds ``outlier_threshold`` robust standard deviations are
-        rejected and the least-squares fit is repeated without them (until the
-        rejected set is stable). Rejected records are named in the result.
+        Survive gross operator errors: a soft-L1 fit, then pose records whose
+        studentized x/y residual is beyond the robust threshold (see
+        ``outlier_probability``) are rejected and the least-squares fit is
+        repeated without them, until the rejected set is stable. Rejected
+        records are named in the result.
     parameters : tuple of str or None
         Names to fit (default: all 21); the others keep their initial values.
     max_iterations : int
@@ -103,9 +106,11 @@ class IdentificationOptions:
         (standard deviation sigma / singular value, in the scaled space) are
         unidentifiable *at this noise* and keep their initial value. None
         keeps every direction above ``null_tolerance``.
-    outlier_threshold : float
-        Rejection threshold of the robust option, in robust standard
-        deviations of a record's residual norm.
+    outlier_probability : float
+        Chance that the robust option rejects any record of clean Gaussian
+        data (family-wise): the threshold is sqrt(2 ln(P / p)) standard
+        deviations of the studentized 2-axis residual for P pose records
+        (4.7 for 50 records at p = 0.001).
     max_rejected_fraction : float
         The robust option rejects at most this fraction of the pose records.
     predict_accuracy : bool
@@ -124,7 +129,7 @@ class IdentificationOptions:
     noise_std: float = None
     null_tolerance: float = 1e-9
     std_limit: float = 1.0
-    outlier_threshold: float = 4.0
+    outlier_probability: float = 0.001
     max_rejected_fraction: float = 0.2
     predict_accuracy: bool = True
     jacobian: str = 'analytic'
@@ -142,7 +147,10 @@ class IdentificationOptions:
             object.__setattr__(self, 'parameters', tuple(n for n in PARAM_NAMES if n in names))
         if int(self.max_iterations) < 1:
             raise ValueError(f'options.max_iterations: {self.max_iterations}, must be >= 1')
-        for name in ('z_weight', 'outlier_threshold'):
+        if not 0.0 < self.outlier_probability < 1.0:
+            raise ValueError(f'options.outlier_probability: {self.outlier_probability}, '
+                             'must be in (0, 1)')
+        for name in ('z_weight',):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f'options.{name}: {value}, must be finite and > 0')
@@ -648,24 +656,38 @@ def identify(records, options=None, callback=None, geometry=Geometry(),
     needed = _check(records, options, free, base, geometry, limits)
     counters = {'iterations': 0, 'evaluations': 0}
     zero = np.zeros(free.size)
+    scale = TOLERANCES[free]
+
+    def project(delta, basis):
+        return scale * (basis @ (basis.T @ (delta / scale)))
+
     problem = _Problem(records, base, free, options.z_weight, geometry)
     _, s, vt = _scaled_svd(problem, zero)
-    basis = vt[s > options.null_tolerance * s[0]].T
+    seen = vt[s > options.null_tolerance * s[0]].T
+    basis = seen
     kept = np.arange(len(records))
     rejected = {}
     adaptive = options.std_limit is not None
     if adaptive and options.noise_std is not None:
-        basis = _informative(problem, zero, basis, options.noise_std, options)
+        basis = _informative(problem, zero, seen, options.noise_std, options)
     delta, status = _fit(problem, basis, zero, options, callback, counters,
                          settle=NOISE_FIT_SETTLE if adaptive else FIT_SETTLE)
     if options.robust and status == 'converged':
         sigma = _robust_sigma(problem.evaluate(delta)[0][:2 * problem.pose.size])
+        if adaptive and options.noise_std is None:
+            basis = _informative(problem, zero, seen, sigma, options)
+            delta = project(delta, basis)
         if sigma > 0:
             delta, status = _fit(problem, basis, delta, options, callback, counters,
                                  loss='soft_l1', f_scale=2.0 * sigma)
-        previous = None
-        while status == 'converged':
-            rejected = _outliers(records, base, free, delta, options, geometry, previous)
+        # Screen with the robust noise estimate, then re-test every record with the
+        # classical estimate of the records kept, until the rejected set is stable.
+        previous, sigma = None, None
+        for _ in range(MAX_REJECTION_ROUNDS):
+            if status != 'converged':
+                break
+            rejected = _outliers(records, kept, problem, basis, delta, options, geometry,
+                                 sigma)
             if previous is not None and set(rejected) == set(previous):
                 break
             kept = np.array([i for i in range(len(records)) if i not in rejected])
@@ -674,12 +696,14 @@ def identify(records, options=None, callback=None, geometry=Geometry(),
             problem = _Problem(used, base, free, options.z_weight, geometry)
             delta, status = _fit(problem, basis, delta, options, callback, counters)
             previous = rejected
+            sigma = _sigma(problem, delta, basis, options)
     if adaptive and status == 'converged':
-        basis = _informative(problem, zero, basis, _sigma(problem, delta, basis, options),
-                             options)
-        scale = TOLERANCES[free]
-        delta, status = _fit(problem, basis, scale * (basis @ (basis.T @ (delta / scale))),
-                             options, callback, counters)
+        sigma = _sigma(problem, delta, basis, options)
+        final = _informative(problem, zero, seen, sigma, options)
+        if final.shape[1] != basis.shape[1] or not np.allclose(final, basis):
+            basis = final
+            delta = project(delta, basis)
+        delta, status = _fit(problem, basis, delta, options, callback, counters)
     return _result(records, kept, problem, delta, basis, options, status, counters, rejected,
                    needed, started, geometry)
 
@@ -723,24 +747,41 @@ def _robust_sigma(residuals):
     return float(1.4826 * np.median(np.abs(residuals - np.median(residuals))))
 
 
-def _outliers(records, base, free, delta, options, geometry, previous):
-    """Indices (-> score, residual) of pose records beyond the robust threshold."""
-    full = _Problem(records, base, free, options.z_weight, geometry)
+def _outliers(records, kept, problem, basis, delta, options, geometry, sigma=None):
+    """Pose records whose studentized x/y residual is beyond the robust threshold.
+
+    Residuals of the used records are divided by sqrt(1 - h) (h: leverage of
+    the row in the current fit) so that well-fitted high-leverage records do
+    not hide; the noise is ``sigma`` or, if None, 1.4826 * MAD of those
+    (robust, for the first screening); a record is an outlier when
+    its 2-axis norm exceeds sqrt(2 ln(P / p)) noise units (P pose records,
+    p = ``outlier_probability``: the chance that clean Gaussian data lose a
+    record). Returns ``{index: (score, residual (3,) mm)}``, worst first, at
+    most ``max_rejected_fraction`` of the poses.
+    """
+    full = _Problem(records, problem.base, problem.free, options.z_weight, geometry)
     fk = forward(full.vector(delta), records.legs, geometry=geometry)
     res = full.record_residuals(np.asarray(fk.focus))
-    res[:, 2] *= options.z_weight
-    norm = np.linalg.norm(res, axis=1)
-    inliers = records.is_pose.copy()
-    inliers[list(previous or ())] = False
-    sigma = _robust_sigma(res[inliers, :2].ravel())
-    if sigma <= 0:
+    _, jac = problem.evaluate(delta)
+    u, sv, _ = np.linalg.svd((jac * TOLERANCES[problem.free]) @ basis, full_matrices=False)
+    rank = int(np.count_nonzero(sv > 1e-12 * sv[0])) if sv.size else 0
+    leverage = np.sum(u[:, :rank] ** 2, axis=1)
+    n = problem.pose.size
+    used = kept[problem.pose]
+    student = res[:, :2].copy()
+    for axis in range(2):
+        room = np.clip(1.0 - leverage[axis * n:(axis + 1) * n], 1e-6, None)
+        student[used, axis] /= np.sqrt(room)
+    if sigma is None:
+        sigma = _robust_sigma(student[used].ravel())
+    if not sigma > 0:
         return {}
-    # A record's residual norm over 2 axes: compare to sigma * sqrt(2) scale.
-    score = norm / (sigma * math.sqrt(2.0))
-    candidates = np.flatnonzero(records.is_pose & (score > options.outlier_threshold))
+    score = np.linalg.norm(student, axis=1) / sigma
+    threshold = math.sqrt(2.0 * math.log(records.n_poses / options.outlier_probability))
+    candidates = np.flatnonzero(records.is_pose & (score > threshold))
     limit = int(options.max_rejected_fraction * records.n_poses)
     worst = candidates[np.argsort(-score[candidates])][:limit]
-    return {int(i): (float(score[i]), res[i] / [1.0, 1.0, options.z_weight]) for i in worst}
+    return {int(i): (float(score[i]), res[i]) for i in worst}
 
 
 def _result(records, kept, problem, delta, basis, options, status, counters, rejected,

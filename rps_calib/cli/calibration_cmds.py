@@ -1,0 +1,199 @@
+"""``rps-calib design|simulate|calibrate|evaluate|study``: the calibration workflow.
+
+Every command prints one JSON document on standard output (mm, degrees) and
+progress on standard error. Bad input fails with a message naming the field.
+"""
+import json
+import sys
+
+import click
+import numpy as np
+
+from rps_calib.design import METHODS, make_design
+from rps_calib.evaluation import score_model
+from rps_calib.identification import IdentificationOptions, identify
+from rps_calib.measurements import MeasurementSet, PoseDesign
+from rps_calib.noise import NoiseModel
+from rps_calib.parameters import ParameterSet
+
+
+def _fail(exc):
+    raise click.ClickException(str(exc)) from None
+
+
+def _echo(data):
+    click.echo(json.dumps(data, indent=2))
+
+
+def _progress(text):
+    click.echo(text, err=True)
+
+
+def _planes(text):
+    try:
+        planes = tuple(float(z) for z in text.split(',') if z.strip())
+    except ValueError:
+        raise click.BadParameter(f'{text!r} is not a comma-separated list of heights (mm)')
+    if not planes:
+        raise click.BadParameter('give at least one plane height (mm)')
+    return planes
+
+
+def _load_params(path, what):
+    try:
+        return ParameterSet.from_yaml(path)
+    except (OSError, ValueError) as exc:
+        raise click.ClickException(f'{what}: {exc}') from None
+
+
+@click.command('design')
+@click.option('--poses', 'count', type=int, required=True, help='Number of poses.')
+@click.option('--method', type=click.Choice(METHODS), default='random', show_default=True,
+              help='random: the paper\'s (tilt 0-20 deg, any azimuth); doptimal: maximum '
+                   'information; ioptimal: minimum predicted focus error.')
+@click.option('--planes', default='1015', show_default=True,
+              help='Comma-separated plane heights, mm (e.g. 1015,1215 with a 200 mm gauge '
+                   'block).')
+@click.option('--seed', type=int, default=None, help='Seed of the random design.')
+@click.option('--out', 'output', type=click.Path(dir_okay=False), required=True,
+              help='Pose-design CSV to write (plane_z,tilt_deg,azimuth_deg).')
+def design(count, method, planes, seed, output):
+    """Choose the poses of a calibration campaign."""
+    try:
+        result = make_design(count, method, _planes(planes), np.random.default_rng(seed))
+        result.to_csv(output)
+    except (OSError, ValueError) as exc:
+        _fail(exc)
+    per_plane = {f'{z:g}': int(np.count_nonzero(result.plane_z == z)) for z in result.planes}
+    _echo({'out': output, 'method': method, 'poses': len(result), 'per_plane': per_plane,
+           'tilt_deg': {'min': float(result.tilt_deg.min()),
+                        'max': float(result.tilt_deg.max())},
+           'comments': list(result.comments)})
+
+
+@click.command('simulate')
+@click.option('--truth', type=click.Path(dir_okay=False, exists=True), default=None,
+              help='True parameter set (YAML, mm/deg).')
+@click.option('--random-machine', 'machine_seed', type=int, default=None,
+              help='Or: a random machine (uniform in the MODEL.md tolerances) from this seed.')
+@click.option('--poses', 'poses_path', type=click.Path(dir_okay=False, exists=True),
+              required=True, help='Pose-design CSV.')
+@click.option('--noise', default='none', show_default=True,
+              help='Table alignment noise per axis: gauss:SIGMA, uniform:A (mm) or none.')
+@click.option('--seed', type=int, default=None, help='Seed of the noise.')
+@click.option('--out', 'output', type=click.Path(dir_okay=False), required=True,
+              help='Measurement-set CSV to write.')
+@click.option('--save-truth', type=click.Path(dir_okay=False), default=None,
+              help='Also write the true parameter set (YAML) here.')
+def simulate(truth, machine_seed, poses_path, noise, seed, output, save_truth):
+    """Simulate the paper's measurement campaign on a machine with known parameters."""
+    from rps_calib.simulation import simulate_campaign
+    if (truth is None) == (machine_seed is None):
+        raise click.UsageError('give exactly one of --truth and --random-machine')
+    if truth is not None:
+        params = _load_params(truth, '--truth')
+        source = f'truth {truth}'
+    else:
+        params = ParameterSet.random(np.random.default_rng(machine_seed))
+        source = f'random machine seed {machine_seed}'
+    try:
+        noise_model = NoiseModel.parse(noise)
+        poses = PoseDesign.from_csv(poses_path)
+        campaign = simulate_campaign(
+            params, poses, noise_model, np.random.default_rng(seed),
+            comments=[f'simulated: {source}, poses {poses_path}, noise {noise_model}, '
+                      f'seed {seed}'])
+        campaign.measurements.to_csv(output)
+        if save_truth:
+            params.to_yaml(save_truth)
+    except (OSError, ValueError) as exc:
+        _fail(exc)
+    records = campaign.measurements
+    for index, reason in campaign.skipped:
+        _progress(f'skipped pose {index}: {reason}')
+    _echo({'out': output, 'records': len(records), 'poses': records.n_poses,
+           'homes': records.n_homes, 'skipped': [{'pose': i, 'reason': r}
+                                                 for i, r in campaign.skipped],
+           'noise': str(noise_model), 'truth': params.to_dict(), 'truth_out': save_truth})
+
+
+@click.command('calibrate')
+@click.argument('measurements', type=click.Path(dir_okay=False, exists=True))
+@click.option('--out', 'output', type=click.Path(dir_okay=False), required=True,
+              help='Identified parameter set (YAML) to write.')
+@click.option('--robust', is_flag=True, help='Reject gross operator errors (named in the '
+                                             'result).')
+@click.option('--report', 'report_dir', type=click.Path(file_okay=False), default=None,
+              help='Write a markdown report with PNG plots into this directory.')
+@click.option('--parameters', default=None,
+              help='Comma-separated subset of parameters to fit (default: all 21).')
+@click.option('--max-iterations', type=int, default=100, show_default=True)
+@click.option('--z-weight', type=float, default=IdentificationOptions.z_weight,
+              show_default=True, help='Weight of the F_z = plane_z residuals against x, y.')
+@click.option('--noise-std', type=float, default=None,
+              help='Known table alignment noise per axis, mm (default: estimated).')
+def calibrate(measurements, output, robust, report_dir, parameters, max_iterations, z_weight,
+              noise_std):
+    """Identify the machine's parameters from a measurement-set CSV."""
+    try:
+        records = MeasurementSet.from_csv(measurements)
+        options = IdentificationOptions(
+            robust=robust, max_iterations=max_iterations, z_weight=z_weight,
+            noise_std=noise_std,
+            parameters=None if parameters is None else tuple(
+                p.strip() for p in parameters.split(',') if p.strip()))
+
+        def callback(iteration, cost, rms):
+            _progress(f'iteration {iteration}: cost {cost:.6g} mm^2, rms xy {rms:.4f} mm')
+
+        result = identify(records, options, callback=callback)
+        result.parameters.to_yaml(output)
+        data = result.to_dict()
+        if report_dir:
+            from rps_calib.report import write_calibration_report
+            data['report'] = write_calibration_report(result, records, report_dir)
+    except (OSError, ValueError) as exc:
+        _fail(exc)
+    data['out'] = output
+    _echo(data)
+    if not result.success:
+        sys.exit(1)
+
+
+@click.command('evaluate')
+@click.option('--truth', type=click.Path(dir_okay=False, exists=True), required=True,
+              help='True parameter set (YAML).')
+@click.option('--model', type=click.Path(dir_okay=False, exists=True), default=None,
+              help='Model parameter set (YAML); default nominal.')
+@click.option('--planes', default=None, help='Comma-separated target heights, mm '
+                                             '(default 1015,1215).')
+def evaluate(truth, model, planes):
+    """Score a model against a known truth over MODEL.md's grid (max, mean, p95 in mm)."""
+    true_params = _load_params(truth, '--truth')
+    model_params = ParameterSet.nominal() if model is None else _load_params(model, '--model')
+    try:
+        scores = score_model(true_params, model_params,
+                             planes=None if planes is None else _planes(planes))
+    except ValueError as exc:
+        _fail(exc)
+    _echo({'truth': truth, 'model': model or 'nominal',
+           'planes': [s.stats() for s in scores]})
+
+
+@click.command('study')
+@click.option('--out', 'output', type=click.Path(file_okay=False), default='out/study',
+              show_default=True, help='Directory for study.md, study.json and the plots.')
+@click.option('--quick', is_flag=True, help='A few-second version (fewer repeats).')
+@click.option('--seed', type=int, default=2024, show_default=True)
+def study(output, quick, seed):
+    """Reproduce the paper's numerical study and put the designed poses beside it."""
+    from rps_calib.report import write_study_report
+    from rps_calib.study import StudyConfig, run_study
+    config = StudyConfig.quick(seed) if quick else StudyConfig(seed=seed)
+    result = run_study(config, progress=_progress)
+    path = write_study_report(result, output)
+    _echo({'report': path, 'targets': result['targets'], 'elapsed_s': result['elapsed_s'],
+           'a': {k: v for k, v in result['a'].items() if not isinstance(v, list)}})
+
+
+COMMANDS = [design, simulate, calibrate, evaluate, study]
