@@ -235,6 +235,14 @@ def test_live_campaign_records_are_calibrated(calibration):
     for msg in _messages(campaign.measurements, 'live-1'):
         publisher.publish(msg)
     assert publisher.wait_for_all_acked(Duration(seconds=TIMEOUT))
+
+    def held():  # Acked records may still wait in the server's queue: ask it what it holds.
+        _, wrapped, _ = calibration.run_goal(calibration.client_, _goal(
+            campaign_id='live-1', parameter_subset=['xf'], max_iterations=1))
+        return (wrapped.result.report_json and
+                json.loads(wrapped.result.report_json)['records'] == len(campaign.measurements))
+
+    calibration.wait_for(held, 'the server holds every record')
     _, wrapped, feedback = calibration.run_goal(
         calibration.client_, _goal(campaign_id='live-1', parameter_subset=['xf', 'yf', 'zf']))
     result = wrapped.result
@@ -286,7 +294,8 @@ def test_apply_without_a_controller_is_refused_with_the_reason(calibration):
                                          _goal(bag_path=str(SAMPLE), apply=True))
     result = wrapped.result
     assert result.error_code == R.APPLY_REFUSED
-    assert '/rps/controller/apply_parameters not available within 1 s' in result.error_string
+    assert result.error_string == ('not applied: /rps/controller/apply_parameters not '
+                                   'available within 1 s')
     assert result.parameters.id.startswith('calibration-')
     assert time.monotonic() - started < 15
     assert math.isfinite(result.predicted_max_error_measuring)

@@ -17,16 +17,7 @@ controller's ``/rps/controller/apply_parameters``; a refusal comes back as
 APPLY_REFUSED with the controller's reason. The identified set is in the result either
 way.
 
-Parameters (read-only, checked at start):
-  key_file                string  hand-off key file (mode 0600) shared with the controller;
-                                  '' = $RPS_CALIB_HANDOFF_KEY or ~/.local/state/rps_calib/
-                                  handoff.key. Loaded at start if present (an unsafe file
-                                  stops the node), else at the first apply.
-  default_max_iterations  integer iteration cap of a goal that gives 0
-  z_weight                double  weight of the F_z = plane residuals against x, y [1]
-  apply_timeout           double  [s] wait for the controller's apply service and answer
-  iteration_pause         double  [s] pause after each iteration (to watch progress; 0)
-  measurement_depth       integer queue depth of the /rps/measurements subscription
+The parameters: ``calibration --help``.
 """
 from datetime import datetime, timezone
 import json
@@ -35,19 +26,17 @@ import os
 import secrets
 import sys
 import threading
+import time
 
-import rclpy
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
 from rps_calib import handoff
 from rps_calib.bag import BagError, is_bag_dir, read_measurements
 from rps_calib.identification import CalibrationDataError, identify, IdentificationOptions
+from rps_calib.nodes.common import declare_all, help_text, Param, run_node
 from rps_calib.nodes.conversions import (M_PER_MM, measurements_from_msgs, record_to_msg,
                                          sign_msg, vector_to_si)
 from rps_calib.parameter_store import ParameterRecord
@@ -62,7 +51,23 @@ APPLY_SERVICE = '/rps/controller/apply_parameters'
 #: Largest iteration cap a goal may ask for.
 MAX_ITERATIONS = 10000
 
-HELP = __doc__
+#: The node's ROS parameters (all read-only, checked at start).
+PARAMS = (
+    Param('key_file', '', "hand-off key file (mode 0600) shared with the controller; '' = "
+          '$RPS_CALIB_HANDOFF_KEY or ~/.local/state/rps_calib/handoff.key. Loaded at start '
+          'if present (an unsafe file stops the node), else at the first apply'),
+    Param('default_max_iterations', 100, 'iteration cap of a goal with max_iterations = 0',
+          1, MAX_ITERATIONS),
+    Param('z_weight', 10.0, '[1] weight of the probe-contact (F_z = plane) residuals '
+          'relative to the table x, y residuals', 0.0, 1000.0, low_open=True),
+    Param('apply_timeout', 10.0, "[s] wait for the controller's apply service, and again for "
+          'its answer', 0.0, 300.0, low_open=True),
+    Param('iteration_pause', 0.0, '[s] pause after each solver iteration, to watch progress '
+          '(0 = none)', 0.0, 10.0),
+    Param('measurement_depth', 10000, 'queue depth (records) of the /rps/measurements '
+          'subscription', 1, 1000000),
+)
+HELP = help_text('calibration', __doc__.split('\n\nThe parameters')[0], PARAMS)
 _R = Calibrate.Result
 
 
@@ -290,36 +295,13 @@ class CalibrationServer(Node):
 
     def __init__(self):
         super().__init__('calibration')
-        self.declare_parameter('key_file', '', ParameterDescriptor(
-            description="hand-off key file (mode 0600) shared with the controller; '' = "
-                        '$RPS_CALIB_HANDOFF_KEY or ~/.local/state/rps_calib/handoff.key',
-            read_only=True))
-        self.declare_parameter('default_max_iterations', 100, ParameterDescriptor(
-            description='iteration cap of a goal with max_iterations = 0',
-            integer_range=[IntegerRange(from_value=1, to_value=MAX_ITERATIONS, step=1)],
-            read_only=True))
-        self.declare_parameter('z_weight', 10.0, ParameterDescriptor(
-            description='[1] weight of the probe-contact (F_z = plane) residuals relative '
-                        'to the table x, y residuals',
-            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=1000.0)],
-            read_only=True))
-        self.declare_parameter('apply_timeout', 10.0, ParameterDescriptor(
-            description="[s] wait for the controller's apply service and for its answer",
-            floating_point_range=[FloatingPointRange(from_value=0.1, to_value=300.0)],
-            read_only=True))
-        self.declare_parameter('iteration_pause', 0.0, ParameterDescriptor(
-            description='[s] pause after each solver iteration, to watch progress (0 = none)',
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10.0)],
-            read_only=True))
-        self.declare_parameter('measurement_depth', 10000, ParameterDescriptor(
-            description='queue depth (records) of the /rps/measurements subscription',
-            integer_range=[IntegerRange(from_value=1, to_value=1000000, step=1)],
-            read_only=True))
-        self.key_path = self.get_parameter('key_file').value or handoff.default_key_path()
-        self.default_max_iterations = self.get_parameter('default_max_iterations').value
-        self.z_weight = self.get_parameter('z_weight').value
-        self.apply_timeout = self.get_parameter('apply_timeout').value
-        self.iteration_pause = self.get_parameter('iteration_pause').value
+        values = declare_all(self, PARAMS)
+        self.key_path = values['key_file'] or handoff.default_key_path()
+        self.default_max_iterations = values['default_max_iterations']
+        self.z_weight = values['z_weight']
+        self.apply_timeout = values['apply_timeout']
+        self.iteration_pause = values['iteration_pause']
+        self.measurement_depth = values['measurement_depth']
         self.key = None
         if os.path.lexists(self.key_path):
             self.key = handoff.load_key(self.key_path)
@@ -329,12 +311,11 @@ class CalibrationServer(Node):
         self.store = CampaignStore()
         self.busy_lock = threading.Lock()
         self.busy = False
-        self.stop_event = threading.Event()
         self.group = ReentrantCallbackGroup()
         self.measurement_subscription = self.create_subscription(
             Measurement, MEASUREMENTS_TOPIC, self.measurement_callback,
             QoSProfile(history=HistoryPolicy.KEEP_LAST,
-                       depth=self.get_parameter('measurement_depth').value,
+                       depth=self.measurement_depth,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE),
             callback_group=MutuallyExclusiveCallbackGroup())
@@ -419,9 +400,11 @@ class CalibrationServer(Node):
             feedback.cost = float(cost) * M_PER_MM ** 2
             feedback.rms_residual = float(rms) * M_PER_MM
             goal_handle.publish_feedback(feedback)
-            if self.iteration_pause > 0:
-                self.stop_event.wait(self.iteration_pause)
-            return not (goal_handle.is_cancel_requested or self.stop_event.is_set())
+            deadline = time.monotonic() + self.iteration_pause
+            while time.monotonic() < deadline and self.context.ok():
+                time.sleep(min(0.02, self.iteration_pause))
+            # Stop on a cancel request, and when the node shuts down (Ctrl-C).
+            return not goal_handle.is_cancel_requested and self.context.ok()
 
         try:
             identification = identify(records, options, callback=on_iteration)
@@ -440,22 +423,22 @@ class CalibrationServer(Node):
         if goal_handle.is_cancel_requested:
             result.error_code, result.error_string = _R.CANCELED, 'canceled before apply'
             return
-        accepted, reason, active = self._apply(record)
+        accepted, reason = self._apply(record)
         if accepted:
-            self.get_logger().info(f'controller accepted {record.id} (active: {active})')
+            self.get_logger().info(f'controller accepted {record.id}')
         else:
-            result.error_code = _R.APPLY_REFUSED
-            result.error_string = f'controller refused {record.id}: {reason}'
+            result.error_code, result.error_string = _R.APPLY_REFUSED, reason
 
     def _apply(self, record):
-        """Sign ``record`` and call the controller; return (accepted, reason, active id)."""
+        """Sign ``record`` and call the controller; return (accepted, reason if not)."""
         try:
             if self.key is None:
                 self.key = handoff.load_key(self.key_path)
         except handoff.KeyFileError as exc:
-            return False, f'cannot sign: {exc}', ''
+            return False, f'not applied, cannot sign: {exc}'
         if not self.apply_client.wait_for_service(timeout_sec=self.apply_timeout):
-            return False, f'{APPLY_SERVICE} not available within {self.apply_timeout:g} s', ''
+            return False, (f'not applied: {APPLY_SERVICE} not available within '
+                           f'{self.apply_timeout:g} s')
         request = ApplyParameters.Request()
         request.parameters = sign_msg(record_to_msg(record), self.key)
         done = threading.Event()
@@ -463,40 +446,25 @@ class CalibrationServer(Node):
         future.add_done_callback(lambda _: done.set())
         if not done.wait(self.apply_timeout):
             self.apply_client.remove_pending_request(future)
-            return False, f'{APPLY_SERVICE} gave no answer within {self.apply_timeout:g} s', ''
+            return False, (f'not applied: {APPLY_SERVICE} gave no answer within '
+                           f'{self.apply_timeout:g} s')
         response = future.result()
-        return bool(response.accepted), response.error_string, response.active_id
+        if response.accepted and response.active_id == record.id:
+            return True, ''
+        if response.accepted:
+            return False, (f'controller accepted {record.id} but reports {response.active_id} '
+                           'as active')
+        return False, f'controller refused {record.id}: {response.error_string}'
 
     def destroy_node(self):
-        """Stop a running fit at its next iteration, then destroy the node."""
-        self.stop_event.set()
+        """Destroy the action server, then the node."""
         self.action_server.destroy()
         super().destroy_node()
 
 
 def main(args=None):
     """Entry point of the ``calibration`` executable; ``--help`` prints usage without ROS."""
-    argv = sys.argv[1:] if args is None else list(args)
-    if '-h' in argv or '--help' in argv:
-        print(HELP)
-        return 0
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = CalibrationServer()
-        executor = MultiThreadedExecutor(num_threads=4)
-        executor.add_node(node)
-        executor.spin()
-        return 0
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
-    except (ValueError, ParameterException) as exc:
-        print(f'calibration: error: {exc}', file=sys.stderr)
-        return 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    return run_node(CalibrationServer, 'calibration', HELP, args=args)
 
 
 if __name__ == '__main__':
