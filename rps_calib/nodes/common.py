@@ -1,0 +1,203 @@
+"""Plumbing shared by the rps_calib nodes: parameter specs, ``--help``, ``main()``, QoS.
+
+Each node lists its ROS parameters once, as :class:`Param` specs: :func:`declare_all`
+declares them with a ``ParameterDescriptor`` (description with the unit, range,
+``read_only``) and checks the values given at start; :func:`help_text` prints the same
+list for ``--help`` without touching DDS. :func:`run_node` is the Jazzy ``main()``
+pattern with a multi-threaded executor (the nodes' actions and services use reentrant
+callback groups).
+"""
+import dataclasses
+import math
+import sys
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType)
+
+from rps_calib.geometry import Geometry, MachineLimits
+
+#: The latched state profile (the active parameter set): a late subscriber gets it.
+LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Reliable event streams (probe contact, measurement records).
+RELIABLE = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+_TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
+          float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
+
+
+class StartupError(ValueError):
+    """A node cannot start: bad parameter, unreadable file (the message says which)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Param:
+    """One ROS parameter of a node.
+
+    Attributes
+    ----------
+    name : str
+    default : bool, int, float or str
+        Also fixes the type.
+    description : str
+        What it is, with the unit in brackets, e.g. ``'[mm] leg stroke minimum'``.
+    low, high : float, optional
+        Inclusive range (numbers only); ``low_open`` makes the lower bound exclusive
+        (checked at start; the descriptor's range is always inclusive).
+    read_only : bool
+        Cannot change after start (geometry, files).
+    """
+
+    name: str
+    default: object
+    description: str
+    low: float = None
+    high: float = None
+    low_open: bool = False
+    read_only: bool = True
+
+    @property
+    def type(self):
+        return type(self.default)
+
+    def descriptor(self):
+        d = ParameterDescriptor(name=self.name, type=_TYPES[self.type],
+                                description=self.description, read_only=self.read_only)
+        if self.low is not None and self.type in (int, float):
+            if self.type is int:
+                d.integer_range = [IntegerRange(from_value=int(self.low),
+                                                to_value=int(self.high), step=0)]
+            else:
+                d.floating_point_range = [FloatingPointRange(
+                    from_value=float(self.low), to_value=float(self.high), step=0.0)]
+        return d
+
+    def check(self, value):
+        """Raise StartupError naming the parameter if ``value`` is out of range."""
+        if self.type is float and not math.isfinite(value):
+            raise StartupError(f'parameter {self.name} = {value!r} must be finite')
+        if self.low is not None:
+            below = value <= self.low if self.low_open else value < self.low
+            if below or value > self.high:
+                left = '(' if self.low_open else '['
+                raise StartupError(f'parameter {self.name} = {value!r} is outside '
+                                   f'{left}{self.low:.10g}, {self.high:.10g}]')
+
+    def usage(self):
+        rng = ''
+        if self.low is not None:
+            rng = f' in {"(" if self.low_open else "["}{self.low:.10g}, {self.high:.10g}]'
+        ro = ', read-only' if self.read_only else ''
+        return (f'  {self.name} ({self.type.__name__}, default {self.default!r}{rng}{ro})\n'
+                f'      {self.description}')
+
+
+def declare_all(node, params):
+    """Declare ``params`` on ``node``, check them and return ``{name: value}``.
+
+    Raises
+    ------
+    StartupError
+        A value of the wrong type or outside its range.
+    """
+    values = {}
+    for p in params:
+        try:
+            node.declare_parameter(p.name, p.default, p.descriptor())
+        except Exception as exc:  # noqa: BLE001 -- rclpy raises several types here
+            raise StartupError(f'parameter {p.name}: {exc}') from None
+        value = node.get_parameter(p.name).value
+        if p.type is float and isinstance(value, int):
+            value = float(value)
+        p.check(value)
+        values[p.name] = value
+    return values
+
+
+#: The nominal geometry and machine limits of the model (kinematics and controller nodes).
+MODEL_PARAMS = (
+    Param('base_radius', 200.0, '[mm] R, radius of the revolute joints on the base',
+          1.0, 10000.0),
+    Param('platform_radius', 140.0, '[mm] r, radius of the spherical joints on the platform',
+          1.0, 10000.0),
+    Param('focus_offset', 244.0, '[mm] f, nominal focus distance above the platform centre',
+          0.0, 10000.0),
+    Param('measuring_plane', 1015.0, '[mm] nominal height h_m of the measuring plane',
+          1.0, 10000.0),
+    Param('highest_plane', 1215.0, '[mm] height of the highest plane of the accuracy score',
+          1.0, 10000.0),
+    Param('stroke_min', 730.0, '[mm] smallest leg input', 0.0, 10000.0),
+    Param('stroke_max', 1040.0, '[mm] largest leg input', 0.0, 10000.0),
+    Param('table_travel', 150.0, '[mm] half travel of the X-Y table per axis', 0.0, 10000.0,
+          low_open=True),
+    Param('tilt_max_deg', 21.0, '[deg] largest tilt of the focus axis from z', 0.0, 89.0,
+          low_open=True),
+)
+
+
+def model_from_params(values):
+    """(Geometry, MachineLimits) from the values of :data:`MODEL_PARAMS`.
+
+    Raises
+    ------
+    StartupError
+        Inconsistent values (e.g. stroke_min >= stroke_max), naming them.
+    """
+    try:
+        geometry = Geometry(**{k: values[k] for k in (
+            'base_radius', 'platform_radius', 'focus_offset', 'measuring_plane',
+            'highest_plane')})
+        limits = MachineLimits(stroke_min=values['stroke_min'],
+                               stroke_max=values['stroke_max'],
+                               table_travel=values['table_travel'],
+                               tilt_max=math.radians(values['tilt_max_deg']))
+    except ValueError as exc:
+        raise StartupError(f'parameters: {exc}') from None
+    return geometry, limits
+
+
+def help_text(name, summary, params, extra=''):
+    """The ``--help`` text of a node: usage, summary, parameters, and ``extra``."""
+    lines = [f'usage: {name} [--help] [--ros-args -p NAME:=VALUE ...]', '', summary.strip(),
+             '', 'ROS parameters:']
+    lines += [p.usage() for p in params]
+    if extra:
+        lines += ['', extra.strip()]
+    return '\n'.join(lines)
+
+
+def run_node(factory, name, help_message, args=None, threads=4):
+    """The Jazzy ``main()``: ``--help`` without DDS, then spin ``factory()`` until Ctrl-C.
+
+    Returns the process exit code: 0 after Ctrl-C / external shutdown, 1 when the node
+    could not start (:class:`StartupError` or ValueError, printed to stderr).
+    """
+    argv = sys.argv[1:] if args is None else list(args)
+    ros_part = argv[argv.index('--ros-args'):] if '--ros-args' in argv else []
+    if any(a in ('-h', '--help') for a in argv if a not in ros_part):
+        print(help_message)
+        return 0
+    rclpy.init(args=args)
+    node = None
+    executor = MultiThreadedExecutor(num_threads=threads)
+    try:
+        node = factory()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:
+        print(f'{name}: error: {exc}', file=sys.stderr)
+        return 1
+    finally:
+        executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,348 @@
+"""Shared pytest helper: run rps_calib node processes on a private DDS domain and talk to them.
+
+Usage (one harness per test module)::
+
+    import node_harness
+
+    @pytest.fixture(scope='module')
+    def system(tmp_path_factory):
+        with node_harness.Harness(tmp_path_factory.mktemp('nodes'), offset=3) as h:
+            h.start('kinematics')
+            h.start('driver', machine_file='...', time_scale=50.0)
+            yield h
+
+    def test_fk(system):
+        client = system.client(ForwardKinematics, '/rps/forward_kinematics')
+        response = system.call(client, ForwardKinematics.Request(legs=[...]))
+
+What it guarantees:
+
+* **A private domain.** Every harness leases a ``ROS_DOMAIN_ID`` in
+  [:data:`DOMAIN_MIN`, :data:`DOMAIN_MAX`] (outside ``test/dds_peer.py``'s 1-100 and the
+  demo's 5-94) from this process's pid and the module's ``offset``, holding an exclusive
+  ``flock`` on ``/tmp/rps_calib_test_domains/<id>.lock`` while it runs, so two harnesses
+  on this machine (other modules, other pytest runs) never share a domain. Discovery
+  stays on loopback (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
+* **Real processes.** :meth:`Harness.start` runs ``install/rps_calib/lib/rps_calib/<name>``
+  with ``--ros-args -p key:=value ...`` in its own session, output to
+  ``<tmp>/logs/<name>.log`` (shown by :meth:`Harness.logs` on failure).
+* **Bounded waits.** Every wait takes a timeout and raises :class:`HarnessError`, with
+  the node logs, instead of hanging.
+* **Nothing left behind.** :meth:`Harness.close` (and leaving the ``with`` block, and
+  ``atexit``) sends SIGINT to every process group, then SIGKILL after a grace period.
+
+The test process's own rclpy node lives in a separate ``rclpy.Context`` on the same
+domain, spun by a multi-threaded executor on a background thread.
+"""
+import atexit
+import fcntl
+import os
+from pathlib import Path
+import signal
+import subprocess
+import threading
+import time
+
+import rclpy
+from rclpy.action import ActionClient
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, qos_profile_sensor_data,
+                       ReliabilityPolicy)
+
+ROOT = Path(__file__).resolve().parents[1]
+#: Where colcon installs the node executables.
+BIN_DIR = ROOT / 'install' / 'rps_calib' / 'lib' / 'rps_calib'
+#: Domain ids the harness leases (inclusive); Fast DDS's port mapping allows up to 232.
+DOMAIN_MIN = 102
+DOMAIN_MAX = 230
+LOCK_DIR = Path('/tmp/rps_calib_test_domains')
+#: Default timeout of every wait, s.
+TIMEOUT = 30.0
+#: SIGINT -> SIGKILL grace period when stopping a node, s.
+GRACE = 5.0
+
+#: The latched parameter topic's QoS (RELIABLE, TRANSIENT_LOCAL, depth 1).
+LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Reliable, volatile, deep: for record streams such as /rps/measurements.
+RELIABLE = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+SENSOR = qos_profile_sensor_data
+
+_LIVE = set()
+
+
+class HarnessError(AssertionError):
+    """A wait timed out or a node died; the message carries the node logs."""
+
+
+def executable(name):
+    """Path of the installed node executable ``name``."""
+    path = BIN_DIR / name
+    if not path.exists():
+        raise HarnessError(f'{path} does not exist: run `make build`')
+    return path
+
+
+class DomainLease:
+    """An exclusive ``ROS_DOMAIN_ID`` on this machine (see the module docstring)."""
+
+    def __init__(self, offset=0):
+        LOCK_DIR.mkdir(mode=0o777, exist_ok=True)
+        span = DOMAIN_MAX - DOMAIN_MIN + 1
+        start = (os.getpid() * 7 + int(offset) * 13) % span
+        for k in range(span):
+            domain = DOMAIN_MIN + (start + k) % span
+            fd = os.open(LOCK_DIR / f'{domain}.lock', os.O_RDWR | os.O_CREAT, 0o666)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                continue
+            self.domain_id, self._fd = domain, fd
+            return
+        raise HarnessError(f'no free ROS_DOMAIN_ID in {DOMAIN_MIN}-{DOMAIN_MAX}')
+
+    def release(self):
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
+class NodeProcess:
+    """One node process started by :meth:`Harness.start`."""
+
+    def __init__(self, name, argv, env, log_path):
+        self.name = name
+        self.argv = argv
+        self.log_path = log_path
+        self._log = open(log_path, 'ab')
+        self.popen = subprocess.Popen(argv, env=env, stdout=self._log, stderr=subprocess.STDOUT,
+                                      stdin=subprocess.DEVNULL, start_new_session=True)
+        _LIVE.add(self)
+
+    @property
+    def pid(self):
+        return self.popen.pid
+
+    def alive(self):
+        return self.popen.poll() is None
+
+    def signal(self, sig):
+        """Send ``sig`` to the node's process group (if it still runs)."""
+        if self.alive():
+            try:
+                os.killpg(self.popen.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def stop(self, grace=GRACE):
+        """SIGINT, wait ``grace`` s, then SIGKILL; return the exit code."""
+        if self.alive():
+            self.signal(signal.SIGINT)
+            try:
+                self.popen.wait(timeout=grace)
+            except subprocess.TimeoutExpired:
+                self.signal(signal.SIGKILL)
+                self.popen.wait(timeout=grace)
+        self._log.close()
+        _LIVE.discard(self)
+        return self.popen.returncode
+
+    def kill(self):
+        """SIGKILL at once (a crash), wait, return the exit code."""
+        self.signal(signal.SIGKILL)
+        self.popen.wait(timeout=GRACE)
+        return self.stop()
+
+    def output(self):
+        """Everything the node wrote so far."""
+        self._log.flush()
+        return Path(self.log_path).read_text(errors='replace')
+
+
+@atexit.register
+def _kill_leftovers():
+    for process in list(_LIVE):
+        process.stop(grace=1.0)
+
+
+def _format_param(value):
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, (list, tuple)):
+        return '[' + ','.join(_format_param(v) for v in value) + ']'
+    if isinstance(value, str):
+        return value if value else "''"
+    return repr(value)
+
+
+class Harness:
+    """Node processes on a leased domain plus an in-process rclpy node to talk to them.
+
+    Parameters
+    ----------
+    tmp_dir : path
+        Directory for logs (``logs/``) and whatever the test puts there.
+    offset : int
+        Per-module offset of the domain id search (distinct per test module).
+    timeout : float
+        Default timeout of every wait, s.
+    """
+
+    def __init__(self, tmp_dir, offset=0, timeout=TIMEOUT):
+        self.tmp_dir = Path(tmp_dir)
+        self.log_dir = self.tmp_dir / 'logs'
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.timeout = timeout
+        self.lease = DomainLease(offset)
+        self.domain_id = self.lease.domain_id
+        self.env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id),
+                        ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+        self.env.pop('ROS_STATIC_PEERS', None)
+        self.processes = {}
+        os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=self.domain_id)
+        self.node = rclpy.create_node(f'test_harness_{os.getpid()}', context=self.context)
+        self.group = ReentrantCallbackGroup()
+        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        self.executor.add_node(self.node)
+        self._spinner = threading.Thread(target=self._spin, daemon=True)
+        self._spinner.start()
+
+    def _spin(self):
+        try:
+            self.executor.spin()
+        except Exception:  # noqa: BLE001 -- the context was shut down under the executor
+            pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # -- processes -------------------------------------------------------------------------
+    def start(self, name, key=None, ros_args=(), **params):
+        """Start node executable ``name`` with ROS parameters ``params``.
+
+        ``key`` names the process in :attr:`processes` (default ``name``; use it to run
+        two of a kind or to restart one). Returns the :class:`NodeProcess`.
+        """
+        key = key or name
+        if key in self.processes and self.processes[key].alive():
+            raise HarnessError(f'{key} is already running')
+        argv = [str(executable(name)), '--ros-args']
+        for param, value in params.items():
+            argv += ['-p', f'{param}:={_format_param(value)}']
+        argv += list(ros_args)
+        log = self.log_dir / f'{key}.log'
+        process = NodeProcess(key, argv, self.env, log)
+        self.processes[key] = process
+        return process
+
+    def stop(self, key, grace=GRACE):
+        """Stop process ``key`` (SIGINT, then SIGKILL); return its exit code."""
+        return self.processes[key].stop(grace)
+
+    def check_alive(self):
+        """Raise :class:`HarnessError` (with logs) if a started process has exited."""
+        dead = [p for p in self.processes.values()
+                if not p.alive() and p.popen.returncode is not None and p in _LIVE]
+        if dead:
+            raise HarnessError(f'node(s) exited: '
+                               f'{[(p.name, p.popen.returncode) for p in dead]}\n{self.logs()}')
+
+    def logs(self):
+        """The output of every started process, as one text."""
+        return '\n'.join(f'--- {key} (pid {p.pid}):\n{p.output()[-6000:]}'
+                         for key, p in self.processes.items())
+
+    def close(self):
+        """Stop every process, the executor and the context; release the domain."""
+        for process in self.processes.values():
+            process.stop()
+        try:
+            self.executor.shutdown(timeout_sec=5.0)
+            self.node.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=self.context)
+            self._spinner.join(timeout=5.0)
+            self.lease.release()
+
+    # -- waiting ---------------------------------------------------------------------------
+    def wait_for(self, predicate, what, timeout=None, interval=0.02):
+        """Poll ``predicate()`` until true; HarnessError after ``timeout`` s."""
+        timeout = self.timeout if timeout is None else timeout
+        deadline = time.monotonic() + timeout
+        while True:
+            value = predicate()
+            if value:
+                return value
+            if time.monotonic() > deadline:
+                raise HarnessError(f'{what}: not within {timeout:g} s\n{self.logs()}')
+            self.check_alive()
+            time.sleep(interval)
+
+    def wait_future(self, future, what, timeout=None):
+        """Wait for an rclpy future; return its result."""
+        self.wait_for(future.done, what, timeout)
+        return future.result()
+
+    # -- clients ---------------------------------------------------------------------------
+    def client(self, srv_type, name, timeout=None):
+        """A service client, once the service is available."""
+        client = self.node.create_client(srv_type, name, callback_group=self.group)
+        self.wait_for(lambda: client.service_is_ready(), f'service {name}', timeout)
+        return client
+
+    def call(self, client, request, timeout=None):
+        """Call a service and return the response."""
+        return self.wait_future(client.call_async(request), f'call {client.srv_name}',
+                                timeout)
+
+    def action_client(self, action_type, name, timeout=None):
+        """An action client, once the server is available."""
+        client = ActionClient(self.node, action_type, name, callback_group=self.group)
+        self.wait_for(lambda: client.server_is_ready(), f'action server {name}', timeout)
+        return client
+
+    def send_goal(self, client, goal, timeout=None, feedback=None):
+        """Send ``goal``; return the goal handle (check ``.accepted``)."""
+        future = client.send_goal_async(goal, feedback_callback=feedback)
+        return self.wait_future(future, f'goal to {client._action_name}', timeout)
+
+    def run_goal(self, client, goal, timeout=None):
+        """Send ``goal`` and wait for its result; return ``(handle, wrapped result, feedback)``.
+
+        ``wrapped result`` has ``.status`` and ``.result``; ``feedback`` is the list of
+        feedback messages received. A rejected goal returns ``(handle, None, [])``.
+        """
+        feedback = []
+        handle = self.send_goal(client, goal, timeout,
+                                feedback=lambda msg: feedback.append(msg.feedback))
+        if not handle.accepted:
+            return handle, None, feedback
+        result = self.wait_future(handle.get_result_async(),
+                                  f'result from {client._action_name}', timeout)
+        return handle, result, feedback
+
+    def collect(self, msg_type, topic, qos=RELIABLE):
+        """Subscribe to ``topic``; return the list that the messages are appended to."""
+        messages = []
+        self.node.create_subscription(msg_type, topic, messages.append, qos,
+                                      callback_group=self.group)
+        return messages
+
+    def wait_message(self, messages, predicate=None, what='message', timeout=None):
+        """Wait until ``messages`` (from :meth:`collect`) holds one matching ``predicate``."""
+        def found():
+            for msg in reversed(list(messages)):
+                if predicate is None or predicate(msg):
+                    return msg
+            return None
+        return self.wait_for(found, what, timeout)
