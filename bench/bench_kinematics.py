@@ -197,9 +197,10 @@ def main():
     print('ratios vs scipy root (median rates): ' + ', '.join(
         f'{name.upper()} N={e["n"]}: {e["ratio_vs_scipy_root"]:.3g}x'
         for name in ('fk', 'ik') for e in out[name]))
+    met = out['targets']
     print(f'targets: batched FK {fk_big["poses_per_s_median"]:.3g} poses/s at N={fk_big["n"]} '
-          f'(>= 1e6: {out["targets"]["batched_fk_poses_per_s"]["met"]}); one FK '
-          f'{fk_one["us_per_pose_median"]:.1f} us (<= 50: {out["targets"]["single_fk_us"]["met"]})')
+          f'(>= 1e6: {met["batched_fk_poses_per_s"]["met"]}); one FK '
+          f'{fk_one["us_per_pose_median"]:.1f} us (<= 50: {met["single_fk_us"]["met"]})')
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(out, indent=2) + '\n')
     print(f'wrote {RESULTS}')

@@ -55,7 +55,7 @@ FK_TOL = 1e-9
 FK_MAX_ITER = 50
 
 #: Rows per block in the vectorised FK (keeps the working set in cache).
-_CHUNK = 4096
+_CHUNK = 8192
 
 #: Below this many rows FK runs row by row on Python floats (less call overhead).
 _SCALAR_ROWS = 16
@@ -552,28 +552,41 @@ def _forward(m, s, limits=None, tol=FK_TOL, max_iter=FK_MAX_ITER):
             codes.append(_row_status(row, h, v, pose[20], step[r], tol, limits, m.h_min))
         status = np.array(codes, dtype=int)
         return _fk_result(s, table, hv, step, status, max_iter, limits, m.h_min)
+    status = np.empty(n, dtype=int)
     with np.errstate(invalid='ignore', divide='ignore'):
         for lo in range(0, n, _CHUNK):
-            hi = min(lo + _CHUNK, n)
-            h, v, step[lo:hi] = _fk_block(m, s[lo:hi], tol, max_iter)
-            _store_block(m, table, hv, slice(lo, hi), h, v)
+            rows = slice(lo, min(lo + _CHUNK, n))
+            h, v, step[rows] = _fk_block(m, s[rows], tol, max_iter)
+            _store_block(m, table, hv, status, rows, h, v, step[rows], tol)
         retry = np.flatnonzero(~(step <= tol))
         if retry.size:
             h, v, step[retry] = _fk_continuation(m, s[retry], tol, max_iter)
-            _store_block(m, table, hv, retry, h, v)
-        status = _rows_status(s, hv, table[:, 20], step, tol, limits, m.h_min)
+            _store_block(m, table, hv, status, retry, h, v, step[retry], tol)
+        if limits is not None:
+            _add_limit_status(status, s, table[:, 20], limits)
     return _fk_result(s, table, hv, step, status, max_iter, limits, m.h_min)
 
 
-def _store_block(m, table, hv, rows, h, v):
-    """Write the leg components and the pose columns of ``rows`` into the FK arrays."""
-    hv[rows, :3] = np.stack(h, axis=1)
-    hv[rows, 3:] = np.stack(v, axis=1)
-    table[rows] = np.stack(_pose_columns(h, v, m), axis=1)
+def _store_block(m, table, hv, status, rows, h, v, step, tol):
+    """Write leg components, pose columns and branch status of ``rows`` into the FK arrays.
+
+    Status here is ``NOT_CONVERGED``, ``OFF_BRANCH`` (see :func:`_on_branch`) or 0.
+    """
+    cols = _pose_columns(h, v, m)
+    for c, col in enumerate(cols):
+        table[rows, c] = col
+    on_branch = cols[20] > 0.0
+    for i in range(3):
+        hv[rows, i] = h[i]
+        hv[rows, 3 + i] = v[i]
+        on_branch &= (h[i] < 0.0) & (h[i] > m.h_min[i]) & (v[i] > 0.0)
+    status[rows] = np.where(step <= tol, np.where(on_branch, 0, int(Status.OFF_BRANCH)),
+                            int(Status.NOT_CONVERGED))
 
 
 def _row_status(s, h, v, kz, step, tol, limits, h_min):
-    """:class:`Status` code of one FK row (Python floats); see :func:`_rows_status`."""
+    """:class:`Status` code of one FK row (Python floats), as :func:`_store_block` and
+    :func:`_add_limit_status` give it for a block."""
     if not step <= tol:
         code = Status.NOT_CONVERGED
     elif not (max(h) < 0.0 and min(v) > 0.0 and kz > 0.0
@@ -596,21 +609,12 @@ def _on_branch(hv, kz, h_min):
             & (h > np.array(h_min)).all(axis=1))
 
 
-def _rows_status(s, hv, kz, step, tol, limits, h_min):
-    """:class:`Status` codes (N,) of FK rows: convergence, branch, stroke, tilt.
-
-    The tilt is only judged on valid rows; the stroke on every row.
-    """
-    converged = step <= tol
-    status = np.where(converged, np.where(_on_branch(hv, kz, h_min), 0,
-                                          int(Status.OFF_BRANCH)),
-                      int(Status.NOT_CONVERGED))
-    if limits is not None:
-        valid = status == 0
-        stroke = (s.min(axis=1) < limits.stroke_min) | (s.max(axis=1) > limits.stroke_max)
-        status |= np.where(stroke, int(Status.OUT_OF_STROKE), 0)
-        status |= np.where(valid & (kz < math.cos(limits.tilt_max)), int(Status.TILT_LIMIT), 0)
-    return status
+def _add_limit_status(status, s, kz, limits):
+    """Add ``OUT_OF_STROKE`` (every row) and ``TILT_LIMIT`` (valid rows) to ``status``."""
+    valid = status == 0
+    stroke = (s.min(axis=1) < limits.stroke_min) | (s.max(axis=1) > limits.stroke_max)
+    status |= np.where(stroke, int(Status.OUT_OF_STROKE), 0)
+    status |= np.where(valid & (kz < math.cos(limits.tilt_max)), int(Status.TILT_LIMIT), 0)
 
 
 def _fk_result(s, table, hv, step, status, max_iter, limits, h_min):
