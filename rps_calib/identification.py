@@ -63,7 +63,7 @@ FIT_TOLERANCE = 1e-10
 FIT_SETTLE = 1e-9
 #: The first fit only has to estimate the noise: it stops once a step lowers the cost by
 #: less than this fraction (the cost settles long before weakly determined directions do).
-NOISE_FIT_SETTLE = 1e-3
+NOISE_FIT_SETTLE = 1e-2
 #: Cap on reject-and-refit rounds of the robust option.
 MAX_REJECTION_ROUNDS = 6
 #: RMS weighted residual (mm) below which the data are fitted exactly: stop.
