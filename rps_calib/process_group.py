@@ -12,7 +12,10 @@ output so the logs are current.
 
 Stopping: SIGINT to each node's process group (rclpy shuts down cleanly on
 it), then SIGTERM after ``stop_timeout`` seconds, then SIGKILL after as long
-again. A node that exits while the group runs is reported by :meth:`poll`.
+again. A node that exits while the group runs is reported by :meth:`poll`. On
+Linux every node also gets SIGTERM when the thread that started it dies
+(``PR_SET_PDEATHSIG``), so a killed supervisor leaves no node behind: start the
+group from a thread that outlives it (the main thread).
 
 Examples
 --------
@@ -22,11 +25,13 @@ Examples
 ...     group.start()
 ...     dead = group.poll()
 """
+import ctypes
 from dataclasses import dataclass, field
 import os
 from pathlib import Path
 import signal
 import subprocess
+import sys
 import time
 
 #: Package whose executables :func:`find_executable` looks up.
@@ -35,6 +40,14 @@ PACKAGE = 'rps_calib'
 SYSTEM_NODES = ('driver', 'kinematics', 'controller', 'calibration', 'recorder')
 #: Default discovery range of every node (DEVELOPERS.md: nothing leaves loopback).
 DEFAULT_DISCOVERY_RANGE = 'LOCALHOST'
+#: prctl(2) option that signals a child when the thread that started it exits (Linux).
+_PR_SET_PDEATHSIG = 1
+_PRCTL = ctypes.CDLL(None, use_errno=True).prctl if sys.platform.startswith('linux') else None
+
+
+def _die_with_parent():
+    """In the child before exec: get SIGTERM if the supervisor dies (no orphans)."""
+    _PRCTL(_PR_SET_PDEATHSIG, int(signal.SIGTERM))
 
 
 @dataclass(frozen=True)
@@ -139,6 +152,62 @@ def find_executable(name, env=None):
         f'({", ".join(prefixes) or "empty"}); run `make build` and `source env.sh`')
 
 
+def format_parameter(value):
+    """A ROS parameter value as ``--ros-args -p name:=VALUE`` text (YAML, as rcl parses it).
+
+    Booleans become ``true``/``false``; an empty string ``''``; lists ``[a,b]``.
+    """
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, (list, tuple)):
+        return '[' + ','.join(format_parameter(v) for v in value) + ']'
+    if isinstance(value, str):
+        return value if value else "''"
+    return repr(value)
+
+
+def node_spec(name, env=None, **params):
+    """A :class:`NodeSpec` running executable ``name`` with ROS parameters ``params``.
+
+    Parameters whose value is None are left out (the node's default applies).
+    """
+    argv = [find_executable(name, env), '--ros-args']
+    for key, value in params.items():
+        if value is not None:
+            argv += ['-p', f'{key}:={format_parameter(value)}']
+    return NodeSpec(name, tuple(argv))
+
+
+def system_specs(key_file, state_dir, bag_dir, machine_file=None, time_scale=None,
+                 env=None):
+    """The node suite of :data:`SYSTEM_NODES` with the parameters that tie it together.
+
+    Parameters
+    ----------
+    key_file : path
+        Hand-off key shared by the controller and the calibration server (mode 0600).
+    state_dir : path
+        The controller's persistent state (active set, history, audit log).
+    bag_dir : path
+        Where the recorder writes bags.
+    machine_file : path, optional
+        The driver's simulated machine (its default otherwise).
+    time_scale : float, optional
+        The driver's speed-up of simulated time.
+    env : mapping, optional
+        Where executables are looked up (``AMENT_PREFIX_PATH``).
+    """
+    params = {
+        'driver': {'machine_file': None if machine_file is None else str(machine_file),
+                   'time_scale': None if time_scale is None else float(time_scale)},
+        'kinematics': {},
+        'controller': {'state_dir': str(state_dir), 'key_file': str(key_file)},
+        'calibration': {'key_file': str(key_file)},
+        'recorder': {'output_dir': str(bag_dir)},
+    }
+    return [node_spec(name, env, **params[name]) for name in SYSTEM_NODES]
+
+
 class ProcessGroup:
     """Node processes started, watched and stopped together.
 
@@ -192,7 +261,8 @@ class ProcessGroup:
                     process = subprocess.Popen(
                         list(spec.argv), stdin=subprocess.DEVNULL, stdout=log,
                         stderr=subprocess.STDOUT, env={**env, **spec.env},
-                        start_new_session=True)
+                        start_new_session=True,
+                        preexec_fn=_die_with_parent if _PRCTL is not None else None)
                 self.nodes.append(NodeProcess(spec, process, log_path, time.monotonic()))
         except BaseException:
             self.stop()

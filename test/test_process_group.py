@@ -1,6 +1,7 @@
 """rps_calib.process_group with plain Python child processes (no ROS)."""
 import os
 import signal
+import subprocess
 import sys
 import time
 
@@ -113,3 +114,29 @@ def test_find_executable_names_the_prefixes_searched(tmp_path):
     assert find_executable('driver', env) == str(exe)
     with pytest.raises(FileNotFoundError, match='/nonexistent'):
         find_executable('controller', env)
+
+
+@pytest.mark.skipif(not sys.platform.startswith('linux'), reason='PR_SET_PDEATHSIG is Linux')
+def test_nodes_die_with_a_killed_supervisor(tmp_path):
+    supervisor = (
+        'import sys, time\n'
+        'from rps_calib.process_group import NodeSpec, ProcessGroup\n'
+        f'spec = NodeSpec("a", (sys.executable, "-c", {SLEEPER!r}))\n'
+        f'group = ProcessGroup([spec], {str(tmp_path)!r})\n'
+        'node, = group.start()\n'
+        'print(node.pid, flush=True)\n'
+        'time.sleep(60)\n'
+    )
+    process = subprocess.Popen([sys.executable, '-c', supervisor], stdout=subprocess.PIPE,
+                               text=True)
+    try:
+        pid = int(process.stdout.readline())
+        _wait_for_text(tmp_path / 'a.log', 'log_dir')
+        process.kill()
+        process.wait(10)
+        deadline = time.monotonic() + 10
+        while not _gone(pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert _gone(pid)
+    finally:
+        process.kill()
