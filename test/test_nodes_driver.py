@@ -1,0 +1,176 @@
+"""The ``driver`` node over DDS: motion at finite speed, limits, cancel, probe and operator.
+
+The driver runs a random machine from a machine file; the test compares what it reports
+with the library's kinematics of the same true parameters.
+"""
+import math
+import time
+
+import node_harness
+import numpy as np
+import pytest
+from geometry_msgs.msg import PointStamped
+from rps_calib_msgs.action import MoveActuators
+from rps_calib_msgs.srv import AlignTable
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
+
+from rps_calib.kinematics import axis_from_tilt_azimuth, forward, home_legs, inverse
+from rps_calib.machine_file import random_machine
+
+R = MoveActuators.Result
+TIME_SCALE = 20.0
+MACHINE = random_machine(11, leg_speed=10.0, table_speed=25.0)
+#: Leg inputs within the stroke that tilt the true machine by 24 deg (> tilt_max).
+TILTED = inverse(MACHINE.parameters, 1100.0, axis_from_tilt_azimuth(math.radians(24.0), 0.0),
+                 limits=None).legs[0]
+
+
+@pytest.fixture(scope='module')
+def system(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp('driver')
+    MACHINE.to_yaml(tmp / 'machine.yaml')
+    with node_harness.Harness(tmp, offset=2) as h:
+        h.joints = h.collect(JointState, '/joint_states', node_harness.SENSOR)
+        h.contact = h.collect(Bool, '/rps/probe/contact')
+        h.truth = h.collect(PointStamped, '/rps/driver/true_focus')
+        h.start('driver', machine_file=str(tmp / 'machine.yaml'), time_scale=TIME_SCALE)
+        h.move = h.action_client(MoveActuators, '/rps/driver/move')
+        h.align = h.client(AlignTable, '/rps/driver/align_table')
+        yield h
+        h.check_alive()
+
+
+def _move(system, legs=(), table=()):
+    goal = MoveActuators.Goal(legs=[v * 1e-3 for v in legs], table=[v * 1e-3 for v in table])
+    handle, wrapped, feedback = system.run_goal(system.move, goal)
+    assert handle.accepted
+    return wrapped.result, feedback
+
+
+def _latest_state(system, after):
+    msg = system.wait_message(system.joints, lambda m: _stamp(m) > after, 'fresh joint state')
+    return np.array(msg.position) * 1e3
+
+
+def _stamp(msg):
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def _fresh(system, messages, count=3):
+    start = len(messages)
+    system.wait_for(lambda: len(messages) >= start + count, 'fresh messages')
+    return messages[-1]
+
+
+def test_joint_states_name_the_five_axes_in_metres(system):
+    msg = system.wait_message(system.joints, what='/joint_states')
+    assert list(msg.name) == ['leg1', 'leg2', 'leg3', 'table_x', 'table_y']
+    assert len(msg.position) == 5
+    assert all(0.7 < p < 1.1 for p in msg.position[:3])
+
+
+def test_move_takes_the_time_the_speed_says_and_arrives(system):
+    start = _latest_state(system, 0.0)
+    target_legs = start[:3] + [30.0, 20.0, 10.0]
+    begun = time.monotonic()
+    result, feedback = _move(system, target_legs, [10.0, -5.0])
+    took = time.monotonic() - begun
+    assert result.error_code == R.SUCCESSFUL, result.error_string
+    np.testing.assert_allclose(np.array(result.legs) * 1e3, target_legs, atol=1e-9)
+    np.testing.assert_allclose(np.array(result.table) * 1e3, [10.0, -5.0], atol=1e-9)
+    expected = 30.0 / (MACHINE.leg_speed * TIME_SCALE)
+    assert took >= 0.9 * expected
+    assert len(feedback) >= 3
+    track = [fb.legs[0] for fb in feedback]
+    assert track == sorted(track)
+
+
+def test_out_of_range_and_malformed_goals_are_refused_with_a_reason(system):
+    before, _ = _move(system)        # empty goal: stays, reports where it is
+    assert before.error_code == R.SUCCESSFUL
+    cases = [
+        (dict(legs=[1050.0, 800.0, 800.0]), R.OUT_OF_RANGE, 'leg 1 target 1050.0000 mm is '
+         'outside the stroke [730, 1040] mm'),
+        (dict(legs=[800.0, 720.0, 800.0]), R.OUT_OF_RANGE, 'leg 2 target'),
+        (dict(table=[0.0, 160.0]), R.OUT_OF_RANGE, 'table y target 160.0000 mm is outside'),
+        (dict(legs=[730.0, 1040.0, 730.0]), R.OUT_OF_RANGE, 'no assembly found'),
+        (dict(legs=list(TILTED)), R.OUT_OF_RANGE, 'exceeds tilt_max 21.0000 deg'),
+        (dict(legs=[800.0, 800.0]), R.INVALID_GOAL, 'legs: 2 values, expected 0 or 3'),
+        (dict(legs=[800.0, math.nan, 800.0]), R.INVALID_GOAL, 'non-finite'),
+    ]
+    for goal, code, reason in cases:
+        result, feedback = _move(system, **goal)
+        assert result.error_code == code, (goal, result.error_string)
+        assert reason in result.error_string
+        assert feedback == []
+        assert list(result.legs) == list(before.legs)
+        assert list(result.table) == list(before.table)
+
+
+def test_cancel_stops_where_it_is(system):
+    start, _ = _move(system)
+    target = np.array(start.legs) * 1e3 + 100.0
+    goal = MoveActuators.Goal(legs=[v * 1e-3 for v in target])
+    feedback = []
+    handle = system.send_goal(system.move, goal, feedback=lambda m: feedback.append(m))
+    system.wait_for(lambda: len(feedback) >= 3, 'motion under way')
+    second = system.send_goal(system.move, MoveActuators.Goal(table=[0.0, 0.0]))
+    second_result = system.wait_future(second.get_result_async(), 'second goal').result
+    assert second_result.error_code == R.ABORTED
+    assert 'another motion is in progress' in second_result.error_string
+    system.wait_future(handle.cancel_goal_async(), 'cancel')
+    result = system.wait_future(handle.get_result_async(), 'canceled result').result
+    assert result.error_code == R.CANCELED
+    stopped = np.array(result.legs) * 1e3
+    assert np.all(stopped > np.array(start.legs) * 1e3 + 1.0)
+    assert np.all(stopped < target - 1.0)
+    time.sleep(0.2)
+    after, _ = _move(system)
+    np.testing.assert_allclose(np.array(after.legs) * 1e3, stopped, atol=1e-9)
+
+
+def test_probe_contact_and_true_focus_follow_the_true_machine(system):
+    truth = MACHINE.parameters
+    s_home = home_legs(truth, 1015.0)
+    result, _ = _move(system, s_home - 1.0, [0.0, 0.0])
+    assert result.error_code == R.SUCCESSFUL
+    assert _fresh(system, system.contact).data is False
+    result, _ = _move(system, s_home)
+    assert _fresh(system, system.contact).data is True
+    point = _fresh(system, system.truth).point
+    focus = forward(truth, s_home).focus[0]
+    assert [point.x * 1e3, point.y * 1e3, point.z * 1e3] == pytest.approx(focus, abs=1e-9)
+    result, _ = _move(system, s_home + MACHINE.probe_travel + 1.0)
+    assert _fresh(system, system.contact).data is False
+
+
+def test_operator_marks_home_and_aligns_the_table_with_noise(system):
+    truth = MACHINE.parameters
+    s_home = home_legs(truth, 1015.0)
+    _move(system, s_home - 2.0, [3.0, -4.0])
+    refused = system.call(system.align, AlignTable.Request(plane_z=1.015, mark=True))
+    assert not refused.success and 'does not touch' in refused.message
+    _move(system, s_home)
+    unknown = system.call(system.align, AlignTable.Request(plane_z=1.3, mark=True))
+    assert not unknown.success and 'no measuring plane with nominal height 1300' in \
+        unknown.message
+    marked = system.call(system.align, AlignTable.Request(plane_z=1.015, mark=True))
+    assert marked.success, marked.message
+    home_focus = forward(truth, s_home).focus[0]
+    errors = []
+    for tilt, azimuth in ((15.0, 30.0), (20.0, 200.0), (10.0, 100.0)):
+        ik = inverse(truth, 1015.0, axis_from_tilt_azimuth(math.radians(tilt),
+                                                           math.radians(azimuth)))
+        _move(system, ik.legs[0])
+        answer = system.call(system.align, AlignTable.Request(plane_z=0.0))
+        assert answer.success, answer.message
+        error = np.array([answer.alignment_error_x, answer.alignment_error_y]) * 1e3
+        expected = np.array([3.0, -4.0]) + ik.focus[0, :2] - home_focus[:2] + error
+        table = np.array([answer.table_x, answer.table_y]) * 1e3
+        np.testing.assert_allclose(table, expected, atol=1e-6)
+        joints = _latest_state(system, time.time())
+        np.testing.assert_allclose(joints[3:], table, atol=1e-6)
+        errors.append(error)
+    errors = np.array(errors)
+    assert np.all(errors != 0.0) and np.all(np.abs(errors) < 5 * MACHINE.operator_noise.std)
