@@ -6,6 +6,9 @@ every input x (three legs, 21 parameters), and the vertices move by
 ``da_i/dx = (da_i/dx)|psi + t_i dpsi_i/dx`` with ``t_i = da_i/dpsi_i``. The
 focus follows through the analytic derivative of the platform frame
 ``K = unit((a2 - a1) x (a3 - a1))``, ``I = unit(a1 - c)``, ``J = K x I``.
+In adjoint form: ``W = (dF/dpsi) (dg/dpsi)^-1`` once per pose, then every column
+is a 3x3 product (vertex offsets, leg lengths, axis angles) or a column of W
+(platform sides).
 
 Units are vector units: mm per mm, and mm per rad for ``a1 a2 a3``.
 
@@ -22,13 +25,8 @@ from rps_calib.kinematics import KinematicsError, _as_rows, _forward, machine, s
 from rps_calib.parameters import PARAM_INDEX, PARAM_NAMES
 
 _NP = len(PARAM_NAMES)
-#: Columns of the internal input vector x: legs s1 s2 s3 first, then the 21 parameters.
-_COL_D = 3 + PARAM_INDEX['d1x']
-_COL_DR = 3 + PARAM_INDEX['dr12']
-_COL_DL = 3 + PARAM_INDEX['dl1']
-_COL_A = 3 + PARAM_INDEX['a1']
-_COL_F = 3 + PARAM_INDEX['xf']
 _NEXT = [1, 2, 0]
+_DR_NAMES = ('dr12', 'dr23', 'dr31')
 
 
 def _skew(v):
@@ -83,59 +81,58 @@ def _focus_jacobians(m, s, want_params=True):
             f'{r} legs {s[r].tolist()}: {status_name(fk.status[r])}: {fk.messages[r]}',
             fk.status, rows)
     n = s.shape[0]
-    ncol = 3 + _NP if want_params else 3
     a = fk.vertices                                       # (N, 3 vertices, 3)
     A = np.array(m.A)                                     # (3, 3)
     u = np.array([(ux, uy, 0.0) for ux, uy in m.u])       # (3, 3) outward leg directions
-    nrm = np.array([(nx, ny, 0.0) for nx, ny in m.n])     # (3, 3) = du_i/da_i
     leg = a - A                                           # (N, 3, 3)
-    h = (leg * u).sum(axis=2)                             # (N, 3)
+    h = (leg * u).sum(axis=2)                             # (N, 3) horizontal leg components
     v = leg[:, :, 2]
-    L = np.sqrt((leg * leg).sum(axis=2))
-    e = leg / L[:, :, None]                               # unit leg directions
-    t = -v[:, :, None] * u + h[:, :, None] * np.array([0.0, 0.0, 1.0])  # da_i/dpsi_i
+    e = leg / np.sqrt((leg * leg).sum(axis=2))[:, :, None]   # unit leg directions
+    t = -v[:, :, None] * u                                # t_i = da_i/dpsi_i
+    t[:, :, 2] += h
 
-    # Explicit vertex derivatives (psi fixed): Dx[n, i, c, col].
-    Dx = np.zeros((n, 3, 3, ncol))
-    for i in range(3):
-        Dx[:, i, :, i] = e[:, i]
-        if want_params:
-            Dx[:, i, :, _COL_DL + i] = e[:, i]
-            Dx[:, i, :, _COL_A + i] = h[:, i, None] * nrm[i]
-            for c in range(3):
-                Dx[:, i, c, _COL_D + 3 * i + c] = 1.0
-
-    # Closure g_k = (|a_i - a_j|^2 - d_k^2) / 2 for pairs k = (i, i+1).
-    E = a - a[:, _NEXT]                                   # (N, 3 pairs, 3)
-    G = np.zeros((n, 3, 3))
-    for k in range(3):
-        j = _NEXT[k]
-        G[:, k, k] = (E[:, k] * t[:, k]).sum(axis=1)
-        G[:, k, j] = -(E[:, k] * t[:, j]).sum(axis=1)
-    Gx = np.einsum('nkc,nkcx->nkx', E, Dx - Dx[:, _NEXT])
-    if want_params:
-        for k in range(3):
-            Gx[:, k, _COL_DR + k] -= m.side[k]
-    dpsi = -np.linalg.solve(G, Gx)                        # (N, 3, ncol)
-    Da = Dx + t[:, :, :, None] * dpsi[:, :, None, :]      # total vertex derivatives
-
-    # Focus derivative through the platform frame.
+    # dF/da_i through c, I = unit(a1 - c), K = unit(n), J = K x I, n = sum a_i x a_i+1.
     I, J, K = fk.frame[:, 0], fk.frame[:, 1], fk.frame[:, 2]
-    c = fk.centre
     normal = np.cross(a[:, 1] - a[:, 0], a[:, 2] - a[:, 0])
     n_len = np.sqrt((normal * normal).sum(axis=1))[:, None, None]
-    m_len = np.sqrt(((a[:, 0] - c) ** 2).sum(axis=1))[:, None, None]
+    m_len = np.sqrt(((a[:, 0] - fk.centre) ** 2).sum(axis=1))[:, None, None]
     eye = np.eye(3)
     MI = (m.xf * (eye - _outer(I, I)) + m.yf * (_skew(K) - _outer(J, I))) / m_len
     MK = (m.zfp * (eye - _outer(K, K)) - m.yf * (_skew(I) + _outer(J, K))) / n_len
     mu = (2.0 / 3.0, -1.0 / 3.0, -1.0 / 3.0)
-    dF = np.zeros((n, 3, ncol))
+    # dn/da_i x = x x b_i = -[b_i]x x, and the rows of MK [b_i]x are MK[r] x b_i.
+    M = [eye / 3.0 + mu[i] * MI
+         - np.cross(MK, (a[:, _NEXT[i]] - a[:, _NEXT[_NEXT[i]]])[:, None, :]) for i in range(3)]
+
+    # Closure g_k = (|a_i - a_j|^2 - d_k^2) / 2, pair k = (k, k+1): dg/dpsi = G (cyclic).
+    E = a - a[:, _NEXT]                                   # (N, 3 pairs, 3)
+    p = (E * t).sum(axis=2)                               # G[k, k]
+    q = -(E * t[:, _NEXT]).sum(axis=2)                    # G[k, k+1]
+    p0, p1, p2 = p.T
+    q0, q1, q2 = q.T
+    inv_det = 1.0 / (p0 * p1 * p2 + q0 * q1 * q2)
+    G_inv = np.stack([np.stack([p1 * p2, -q0 * p2, q0 * q1], 1),
+                      np.stack([q1 * q2, p0 * p2, -p0 * q1], 1),
+                      np.stack([-p1 * q2, q0 * q2, p0 * p1], 1)], 1) * inv_det[:, None, None]
+    # W = (dF/dpsi) G^-1: the focus response to a unit closure violation of each pair.
+    F_psi = np.stack([np.einsum('nrc,nc->nr', M[i], t[:, i]) for i in range(3)], axis=2)
+    W = np.einsum('nri,nik->nrk', F_psi, G_inv)
+    # Total sensitivity of F to an explicit move of vertex i (psi adjusting):
+    # N_i = M_i - W_i E_i^T + W_{i-1} E_{i-1}^T  (vertex i is first in pair i, second in i-1).
+    N = [M[i] - _outer(W[:, :, i], E[:, i]) + _outer(W[:, :, i - 1], E[:, i - 1])
+         for i in range(3)]
+
+    dF_ds = np.stack([np.einsum('nrc,nc->nr', N[i], e[:, i]) for i in range(3)], axis=2)
+    if not want_params:
+        return fk.focus, dF_ds, None
+    dF_dp = np.empty((n, 3, _NP))
+    nrm = [np.array([nx, ny, 0.0]) for nx, ny in m.n]     # du_i/da_i
     for i in range(3):
-        b = a[:, _NEXT[i]] - a[:, _NEXT[_NEXT[i]]]
-        dF_da = eye / 3.0 + mu[i] * MI - MK @ _skew(b)
-        dF += dF_da @ Da[:, i]
-    if want_params:
-        dF[:, :, _COL_F] += I
-        dF[:, :, _COL_F + 1] += J
-        dF[:, :, _COL_F + 2] += K
-    return fk.focus, dF[:, :, :3], dF[:, :, 3:]
+        dF_dp[:, :, PARAM_INDEX[f'd{i + 1}x']:PARAM_INDEX[f'd{i + 1}z'] + 1] = N[i]
+        dF_dp[:, :, PARAM_INDEX[f'dl{i + 1}']] = dF_ds[:, :, i]
+        dF_dp[:, :, PARAM_INDEX[f'a{i + 1}']] = h[:, i, None] * (N[i] @ nrm[i])
+        dF_dp[:, :, PARAM_INDEX[_DR_NAMES[i]]] = W[:, :, i] * m.side[i]
+    dF_dp[:, :, PARAM_INDEX['xf']] = I
+    dF_dp[:, :, PARAM_INDEX['yf']] = J
+    dF_dp[:, :, PARAM_INDEX['zf']] = K
+    return fk.focus, dF_ds, dF_dp
