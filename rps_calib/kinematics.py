@@ -20,9 +20,13 @@ Conventions fixed here (MODEL.md is silent):
 
 * Leg angle psi_i is measured in the leg plane from the outward horizontal
   direction u_i towards +z: a_i = A_i + L_i (cos psi_i u_i + sin psi_i z).
-  The assembly branch is ``cos psi_i < 0`` (legs lean inwards),
-  ``sin psi_i > 0`` (platform above the base) and ``K_z > 0``; all three
-  are checked on every FK and IK row.
+  The assembly branch is: legs lean inwards without crossing the machine axis
+  (``-A_i.u_i < L_i cos psi_i < 0``), spherical joints above the base
+  (``sin psi_i > 0``) and ``K_z > 0``; checked on every FK and IK row. (Without
+  the axis condition, a second mode, every joint past the axis and the platform
+  turned by ~180 deg, would also pass.)
+* FK starts Newton from the level pose; rows where it fails are retried by
+  continuation from equal legs; rows that still fail are ``NOT_CONVERGED``.
 * In IK the platform's rotation about K is the root closest to the nominal
   one (I nearest the projection of x onto the platform plane); the other root
   is the platform turned by about 180 deg, which this machine cannot reach.
