@@ -1,0 +1,112 @@
+"""``rps-calib up``: run the node suite, each node its own process, until Ctrl-C.
+
+No ROS import: the nodes are separate processes (:mod:`rps_calib.process_group`).
+"""
+from datetime import datetime, timezone
+import os
+from pathlib import Path
+import signal
+import sys
+
+import click
+
+from rps_calib import handoff
+from rps_calib.process_group import ProcessGroup, system_specs
+
+
+def default_state_dir():
+    """``$XDG_STATE_HOME/rps_calib`` (default ``~/.local/state/rps_calib``)."""
+    state = os.environ.get('XDG_STATE_HOME') or os.path.join(
+        os.path.expanduser('~'), '.local', 'state')
+    return Path(state) / 'rps_calib'
+
+
+def _say(text, err=False):
+    click.echo(f'rps-calib up: {text}', err=err)
+
+
+@click.command('up')
+@click.option('--machine', type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="The driver's simulated machine file (YAML; default: the driver's own).")
+@click.option('--time-scale', type=click.FloatRange(min=0.0, min_open=True),
+              help='Speed-up of simulated actuator time in the driver (default: its own, 1).')
+@click.option('--state-dir', type=click.Path(file_okay=False, path_type=Path),
+              default=default_state_dir, show_default='$XDG_STATE_HOME/rps_calib',
+              help="Persistent state: the controller's parameter sets (controller/), the "
+                   'hand-off key (handoff.key), bags (bags/), logs (logs/).')
+@click.option('--key-file', type=click.Path(dir_okay=False, path_type=Path),
+              help='Hand-off key (mode 0600), created if missing; default '
+                   '$RPS_CALIB_HANDOFF_KEY, else STATE_DIR/handoff.key.')
+@click.option('--log-dir', type=click.Path(file_okay=False, path_type=Path),
+              help='Node logs (one <node>.log each); default STATE_DIR/logs/up-<UTC time>.')
+@click.option('--stop-timeout', type=click.FloatRange(min=0.0, min_open=True), default=10.0,
+              show_default=True, help='Seconds to wait after SIGINT (then SIGTERM, then '
+                                      'SIGKILL) when stopping the nodes.')
+def up(machine, time_scale, state_dir, key_file, log_dir, stop_timeout):
+    """Start every node (driver, kinematics, controller, calibration, recorder).
+
+    Each node runs as its own process with DDS discovery on this machine only
+    (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless set) and the caller's
+    ROS_DOMAIN_ID. Ctrl-C (or SIGTERM) stops them all. Exits 0 after a clean
+    stop, 1 if a node dies (the others are then stopped) or does not stop cleanly.
+    """
+    state_dir = Path(state_dir).expanduser()
+    if key_file is None:
+        key_file = (Path(os.environ[handoff.KEY_ENV]) if os.environ.get(handoff.KEY_ENV)
+                    else state_dir / 'handoff.key')
+    if log_dir is None:
+        stamp = datetime.now(timezone.utc).strftime('%Y%m%dT%H%M%SZ')
+        log_dir = state_dir / 'logs' / f'up-{stamp}-{os.getpid()}'
+    try:
+        handoff.ensure_key(key_file)
+        specs = system_specs(key_file=key_file, state_dir=state_dir / 'controller',
+                             bag_dir=state_dir / 'bags', machine_file=machine,
+                             time_scale=time_scale)
+    except (handoff.KeyFileError, FileNotFoundError) as exc:
+        raise click.ClickException(str(exc)) from None
+    (state_dir / 'bags').mkdir(parents=True, exist_ok=True)
+    group = ProcessGroup(specs, log_dir, stop_timeout=stop_timeout)
+    stop = []
+
+    def request_stop(signum, _frame):
+        stop.append(signum)
+
+    previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        sys.exit(_run(group, stop))
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _run(group, stop):
+    """Start ``group``, wait for a stop request or a death; return the exit status."""
+    env = group.env
+    _say(f'ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0 (unset)")}, '
+         f'ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}')
+    group.start()
+    _say(f'logs in {group.log_dir}')
+    for node in group.nodes:
+        _say(f'  {node.name:<12} pid {node.pid:<8} log {node.log_path}')
+    _say('running; Ctrl-C stops every node')
+    dead = []
+    while not dead and not stop:
+        dead = group.wait_any(timeout=3600.0, interval=0.1, stop_requested=lambda: bool(stop))
+    for node in dead:
+        _say(f'node {node.name} (pid {node.pid}) exited with status {node.returncode}; '
+             f'see {node.log_path}; stopping the others', err=True)
+    if not dead:
+        _say(f'{signal.Signals(stop[0]).name} received: stopping the nodes')
+    outcome = group.stop()
+    clean = not dead
+    for name, (status, how) in outcome.items():
+        if how in ('exited',):
+            continue
+        ok = status == 0 and how in ('SIGINT', 'SIGTERM')
+        clean = clean and ok
+        _say(f'  {name:<12} stopped by {how}, exit status {status}', err=not ok)
+    _say('all nodes stopped' if clean else 'stopped, with errors (see above)', err=not clean)
+    return 0 if clean else 1
+
+
+COMMANDS = [up]
