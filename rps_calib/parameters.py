@@ -19,7 +19,7 @@ Examples
 >>> p = ParameterSet.from_dict({'d1x': 0.5, 'a1': 0.03})
 >>> p['a1']            # degrees at the boundary
 0.03
->>> p.vector[15]       # radians in the vector
+>>> float(p.vector[15])  # radians in the vector
 0.0005235987755982988
 """
 import math
