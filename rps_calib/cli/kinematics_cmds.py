@@ -73,83 +73,72 @@ def _read_table(stream, name, required, optional=(), alternatives=()):
     return {c: np.array(v, dtype=float) for c, v in columns.items()}
 
 
-def _num(x):
-    """Float for JSON: NaN becomes None (null)."""
-    x = float(x)
-    return x if math.isfinite(x) else None
+def _fields(res, extra):
+    """Output fields of an FK/IK result: list of (JSON key, CSV columns, array (N, k)).
+
+    Units are in the names (mm, deg); ``extra`` fields follow the focus.
+    """
+    n = len(res.status)
+    k = res.frame[:, 2]
+    tilt = np.degrees(np.arccos(np.clip(k[:, 2], -1.0, 1.0)))
+    azimuth = np.degrees(np.mod(np.arctan2(k[:, 1], k[:, 0]), 2.0 * np.pi))
+    fields = [('legs_mm', ['s1_mm', 's2_mm', 's3_mm'], res.legs),
+              ('focus_mm', ['focus_x_mm', 'focus_y_mm', 'focus_z_mm'], res.focus)]
+    fields += extra
+    fields += [('axis', ['axis_x', 'axis_y', 'axis_z'], k),
+               ('tilt_deg', ['tilt_deg'], tilt[:, None]),
+               ('azimuth_deg', ['azimuth_deg'], azimuth[:, None]),
+               ('centre_mm', ['centre_x_mm', 'centre_y_mm', 'centre_z_mm'], res.centre),
+               ('vertices_mm', [f'a{i}_{q}_mm' for i in (1, 2, 3) for q in 'xyz'],
+                res.vertices.reshape(n, 9)),
+               ('leg_angles_deg', ['psi1_deg', 'psi2_deg', 'psi3_deg'],
+                np.degrees(res.leg_angles))]
+    return fields
 
 
-def _records(res, extra):
-    """Per-row dicts (mm, deg) of an FK or IK result; ``extra(r)`` adds fields."""
-    tilt = np.degrees(np.arccos(np.clip(res.frame[:, 2, 2], -1.0, 1.0)))
-    azimuth = np.degrees(np.mod(np.arctan2(res.frame[:, 2, 1], res.frame[:, 2, 0]), 2 * np.pi))
-    angles = np.degrees(res.leg_angles)
-    for r in range(len(res.status)):
-        rec = {'legs_mm': [_num(x) for x in res.legs[r]],
-               'focus_mm': [_num(x) for x in res.focus[r]]}
-        rec.update(extra(r))
-        rec.update({
-            'axis': [_num(x) for x in res.frame[r, 2]],
-            'tilt_deg': _num(tilt[r]), 'azimuth_deg': _num(azimuth[r]),
-            'centre_mm': [_num(x) for x in res.centre[r]],
-            'vertices_mm': [[_num(x) for x in a] for a in res.vertices[r]],
-            'leg_angles_deg': [_num(x) for x in angles[r]],
-            'status': status_name(res.status[r]), 'status_code': int(res.status[r]),
-            'message': res.messages[r]})
-        yield rec
+def _json_value(key, row):
+    """JSON value of one field of one row: NaN becomes null, vertices nest 3 x 3."""
+    values = [x if math.isfinite(x) else None for x in row]
+    if key == 'vertices_mm':
+        return [values[0:3], values[3:6], values[6:9]]
+    return values[0] if len(values) == 1 else values
 
 
-def _flatten(rec):
-    """One CSV row (column -> value) from a record."""
-    out = {}
-    for key, value in rec.items():
-        if key == 'vertices_mm':
-            for i, a in enumerate(value):
-                out.update({f'a{i + 1}_{q}_mm': v for q, v in zip('xyz', a)})
-        elif key == 'legs_mm':
-            out.update({f's{i + 1}_mm': v for i, v in enumerate(value)})
-        elif key == 'leg_angles_deg':
-            out.update({f'psi{i + 1}_deg': v for i, v in enumerate(value)})
-        elif isinstance(value, list):
-            stem, _, unit = key.rpartition('_') if key != 'axis' else ('axis', '', '')
-            suffix = f'_{unit}' if unit else ''
-            out.update({f'{stem}_{q}{suffix}': v for q, v in zip('xyz', value)})
-        else:
-            out[key] = value
-    return out
-
-
-def _emit(records, fmt, output, single):
-    """Write records as JSON (one object), JSON lines or CSV; return the records."""
-    records = list(records)
+def _emit(res, extra, fmt, output, single):
+    """Write an FK/IK result as one JSON object, JSON lines or CSV (units in the names)."""
+    fields = _fields(res, extra)
+    names = [status_name(code) for code in res.status]
     stream = open(output, 'w', encoding='utf-8', newline='') if output else sys.stdout
     try:
-        if fmt == 'json' and single:
-            stream.write(json.dumps(records[0], indent=2) + '\n')
-        elif fmt in ('json', 'jsonl'):
-            for rec in records:
-                stream.write(json.dumps(rec) + '\n')
+        if fmt in ('json', 'jsonl'):
+            rows = [arr.tolist() for _, _, arr in fields]
+            for r in range(len(names)):
+                rec = {key: _json_value(key, rows[f][r]) for f, (key, _, _) in enumerate(fields)}
+                rec.update(status=names[r], status_code=int(res.status[r]),
+                           message=res.messages[r])
+                indent = 2 if (fmt == 'json' and single) else None
+                stream.write(json.dumps(rec, indent=indent) + '\n')
         else:
-            rows = [_flatten(rec) for rec in records]
-            writer = csv.DictWriter(stream, fieldnames=list(rows[0]) if rows else ['status'],
-                                    lineterminator='\n')
-            writer.writeheader()
-            for row in rows:
-                writer.writerow({k: ('' if v is None else v) for k, v in row.items()})
+            writer = csv.writer(stream, lineterminator='\n')
+            writer.writerow([c for _, cols, _ in fields for c in cols]
+                            + ['status', 'status_code', 'message'])
+            table = np.hstack([arr for _, _, arr in fields])
+            for r, row in enumerate(table.tolist()):
+                cells = [repr(x) if math.isfinite(x) else '' for x in row]
+                writer.writerow(cells + [names[r], int(res.status[r]), res.messages[r]])
     finally:
         if output:
             stream.close()
-    return records
 
 
-def _finish(records, single):
+def _finish(res, single):
     """Report rows that are not OK on stderr; exit 1 if the only row is not OK."""
-    bad = [rec for rec in records if rec['status_code']]
-    if single and bad:
-        click.echo(f'not OK ({bad[0]["status"]}): {bad[0]["message"]}', err=True)
+    bad = np.flatnonzero(~res.ok)
+    if single and bad.size:
+        click.echo(f'not OK ({status_name(res.status[0])}): {res.messages[0]}', err=True)
         sys.exit(1)
-    if bad:
-        click.echo(f'{len(bad)} of {len(records)} rows are not OK (see "status")', err=True)
+    if bad.size:
+        click.echo(f'{bad.size} of {len(res.ok)} rows are not OK (see "status")', err=True)
 
 
 _params_option = click.option(
@@ -160,7 +149,7 @@ _input_option = click.option(
     help='CSV file with many rows ("-": standard input); see the columns above.')
 _format_option = click.option(
     '--format', 'fmt', type=click.Choice(['json', 'jsonl', 'csv']), default=None,
-    help='Output format: json for one pose (default), csv (default) or jsonl for many.')
+    help='Output format: json (default for one pose), csv (default for many rows), jsonl.')
 _output_option = click.option(
     '-o', '--output', type=click.Path(dir_okay=False), default=None,
     help='Write to this file instead of standard output.')
@@ -195,9 +184,8 @@ def fk(legs, params_path, input_file, fmt, output):
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint='S1 S2 S3') from None
     single = bool(legs)
-    records = _emit(_records(res, lambda r: {}), fmt or ('json' if single else 'csv'), output,
-                    single)
-    _finish(records, single)
+    _emit(res, [], fmt or ('json' if single else 'csv'), output, single)
+    _finish(res, single)
 
 
 @click.command('ik')
@@ -247,14 +235,12 @@ def ik(height, tilt, azimuth, target, params_path, input_file, fmt, output):
     except ValueError as exc:
         hint = '--tilt/--azimuth/--height' if single else '--input'
         raise click.BadParameter(str(exc), param_hint=hint) from None
-    target_xy = np.zeros((len(z), 2)) if xy is None else xy
-
-    def extra(r):
-        return {'table_offset_mm': [_num(x) for x in res.table_offset[r]],
-                'target_mm': [_num(target_xy[r, 0]), _num(target_xy[r, 1]), _num(z[r])]}
-
-    records = _emit(_records(res, extra), fmt or ('json' if single else 'csv'), output, single)
-    _finish(records, single)
+    target = np.zeros((len(res.ok), 2)) if xy is None else np.broadcast_to(xy, (len(res.ok), 2))
+    extra = [('table_offset_mm', ['table_offset_x_mm', 'table_offset_y_mm'], res.table_offset),
+             ('target_mm', ['target_x_mm', 'target_y_mm', 'target_z_mm'],
+              np.column_stack([target, np.broadcast_to(z, len(res.ok))]))]
+    _emit(res, extra, fmt or ('json' if single else 'csv'), output, single)
+    _finish(res, single)
 
 
 COMMANDS = [fk, ik]
