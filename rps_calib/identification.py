@@ -17,24 +17,34 @@ in mm, with ``w = z_weight`` (the x/y alignment noise over the contact error
 of the probe; default 10, i.e. the ball contact is trusted to 1/10 of the
 table alignment).
 
-Unidentifiable directions. Table offsets are differences of F_xy and F_z is
-blind to horizontal motion, so a rigid horizontal translation of the whole
-base (d1x = d2x = d3x, and likewise y) changes no residual: two exact null
-directions for any data. Data can add more (too few or degenerate poses).
-They are found numerically: the SVD of the identification Jacobian, with
-columns scaled by the tolerance bands (so mm and rad compare), at the start
-and again at the solution; singular values below ``rank_tolerance`` times
-the largest span the null space. The fit moves only in the orthogonal
-complement (truncated-SVD Levenberg-Marquardt), so the solution is the
-*minimum-norm* one: its component along every unidentifiable direction equals
-the initial model's (nominal: d1x + d2x + d3x = 0 and d1y + d2y + d3y = 0).
-These directions do not change the accuracy score either (it uses table
-offsets relative to home, and F_z), so fixing them costs nothing.
+Unidentifiable directions, found numerically from the SVD of the
+identification Jacobian with columns scaled by the tolerance bands (so mm
+and rad compare; "scaled space" below):
 
-Weakly identifiable combinations stay in the fit and show up as the weakest
-singular directions and large standard deviations; the strongest is the
-leg offset dl_i against the joint height d_iz (the legs are within a few
-degrees of vertical, so both lengthen leg i by almost the same amount).
+1. *No residual sees them* (singular value below ``null_tolerance`` of the
+   largest). Table offsets are differences of F_xy and F_z is blind to
+   horizontal motion, so a rigid horizontal translation of the whole base
+   (d1x = d2x = d3x, likewise y) changes nothing: two exact null directions
+   for any data. Too few or degenerate poses add more.
+2. *The records determine them worse than the tolerance band* (standard
+   deviation sigma / s above ``std_limit`` bands, sigma the table-alignment
+   noise). The strongest of these is, for each leg i, moving joint A_i
+   along its leg while shortening the leg by the same amount (d_i along the
+   leg, mostly d_iz, against dl_i): the tip circle changes only at second
+   order in the leg-angle excursion (singular value ~1e-7 of the largest).
+   With noise-free records nothing is dropped here and the fit is exact.
+
+The fit moves only in the span of the remaining directions (truncated-SVD
+Levenberg-Marquardt), so the solution is the *minimum-norm* one: its
+component along every unidentifiable direction keeps the initial model's
+value (from nominal: d1x + d2x + d3x = 0 and d1y + d2y + d3y = 0). The
+translations do not change the accuracy score (table offsets relative to
+home, and F_z); the others change it little by construction, and the
+predicted accuracy includes their prior spread.
+
+Stages of :func:`identify`: a first fit in the span of group 1's complement
+that only has to estimate sigma; (with ``robust``) a soft-L1 fit and
+rejection of gross errors; the final least-squares fit without group 2.
 
 The optimiser is scipy's ``least_squares`` (trust-region reflective, the
 bounded variant of Levenberg-Marquardt) with the analytic Jacobian of

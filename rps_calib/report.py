@@ -185,6 +185,8 @@ def write_study_report(study, directory):
         f'| (a) nominal model, max over {a["machines"]} random machines, highest plane | '
         f'~{PAPER["nominal_max"]:g} | {a["max_highest"]:.2f} '
         f'(measuring {a["max_measuring"]:.2f}) |',
+        f'| (a) same, absolute error without home differencing (not MODEL.md\'s score) | '
+        f'~{PAPER["nominal_max"]:g} | {a["absolute_max_highest"]:.2f} |',
     ]
     for label in DESIGNS:
         cell = b['cells'][f'{label} | 0.2']

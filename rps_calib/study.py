@@ -12,8 +12,10 @@ Parts (MODEL.md, "The paper's headline results"):
     plane, 0.1945 ± 0.018 mm on the measuring plane).
 
 "Paper" rows use the paper's procedure: random poses (tilt 0-20°, any
-azimuth) on the measuring plane only. "Designed" rows use D-optimal poses on
-the measuring plane and on a gauge block 200 mm higher. Noise is
+azimuth) on the measuring plane only. "Designed" rows use I-optimal poses
+(minimum predicted focus error over the scoring grid) on the measuring plane
+and on a gauge block 200 mm higher; part (d) also shows D-optimal and
+one-plane designs. Noise is
 ``gauss:SIGMA`` per table axis (the paper's "no more than" is read as the
 standard deviation; see the report). Each repeat draws new poses (random
 designs), new noise and, in (c) and (d), a new random machine.
@@ -27,9 +29,10 @@ import time
 import numpy as np
 
 from rps_calib.design import optimal_design, random_design
-from rps_calib.evaluation import score_model
+from rps_calib.evaluation import default_planes, grid_angles, score_model
 from rps_calib.geometry import Geometry
 from rps_calib.identification import CalibrationDataError, IdentificationOptions, identify
+from rps_calib.kinematics import axis_from_tilt_azimuth, forward, inverse
 from rps_calib.noise import NoiseModel
 from rps_calib.parameters import ParameterSet
 from rps_calib.simulation import simulate_campaign
@@ -53,12 +56,15 @@ PAPER = {
 #: Study designs: label -> (method, planes).
 DESIGNS = {
     'paper (random, 1 plane)': ('random', (1015.0,)),
-    'designed (D-optimal, 2 planes)': ('doptimal', (1015.0, 1215.0)),
+    'designed (I-optimal, 2 planes)': ('ioptimal', (1015.0, 1215.0)),
 }
+#: The headline designed poses (the issue's targets are evaluated on them).
+HEADLINE = 'designed (I-optimal, 2 planes)'
 #: Extra designs compared in part (d) only.
 EXTRA_DESIGNS = {
+    'D-optimal, 2 planes': ('doptimal', (1015.0, 1215.0)),
     'D-optimal, 1 plane': ('doptimal', (1015.0,)),
-    'I-optimal, 2 planes': ('ioptimal', (1015.0, 1215.0)),
+    'I-optimal, 1 plane': ('ioptimal', (1015.0,)),
 }
 
 
@@ -166,15 +172,18 @@ def run_study(config=StudyConfig(), progress=None, geometry=Geometry()):
     say(f'(a) {config.machines} random machines, nominal model')
     nominal = ParameterSet.nominal()
     rows = []
-    for k, child in enumerate(seq_a.spawn(config.machines)):
+    for child in seq_a.spawn(config.machines):
         truth = ParameterSet.random(np.random.default_rng(child))
-        rows.append([s.stats()['max'] for s in score_model(truth, nominal)])
+        rows.append([s.stats()['max'] for s in score_model(truth, nominal)]
+                    + _absolute_max(truth, nominal, geometry))
     rows = np.array(rows)
     out['a'] = {'machines': config.machines, 'measuring': rows[:, 0].tolist(),
                 'highest': rows[:, 1].tolist(),
                 'max_measuring': float(rows[:, 0].max()), 'max_highest': float(rows[:, 1].max()),
                 'mean_measuring': float(rows[:, 0].mean()),
-                'mean_highest': float(rows[:, 1].mean())}
+                'mean_highest': float(rows[:, 1].mean()),
+                'absolute_max_measuring': float(rows[:, 2].max()),
+                'absolute_max_highest': float(rows[:, 3].max())}
 
     say(f'(b) practical machine, 20 records, noise {config.noise_levels} mm, '
         f'{config.repeats} repeats')
@@ -234,6 +243,22 @@ def run_study(config=StudyConfig(), progress=None, geometry=Geometry()):
     return out
 
 
+def _absolute_max(truth, model, geometry):
+    """Grid max of |F(p; s) - F(p̂; s)| per plane, mm: the error *without* home differencing.
+
+    Not MODEL.md's score (which references x, y to the home touch point); shown
+    in part (a) for comparison with the paper's ~12 mm.
+    """
+    tilt, azimuth = grid_angles()
+    axis = axis_from_tilt_azimuth(tilt, azimuth)
+    out = []
+    for plane in default_planes(geometry):
+        ik = inverse(model, np.full(tilt.size, plane), axis, geometry=geometry, limits=None)
+        true = forward(truth, ik.legs[ik.ok], geometry=geometry)
+        out.append(float(np.nanmax(np.linalg.norm(true.focus - ik.focus[ik.ok], axis=1))))
+    return out
+
+
 def _ring(score, values):
     """``values`` (T,) restricted to the 20° tilt ring of the grid, in azimuth order."""
     return np.asarray(values)[np.isclose(score.tilt, math.radians(20.0))]
@@ -254,7 +279,7 @@ def _brief(cell):
 
 def _targets(out):
     """The issue's accuracy targets, evaluated on the study's numbers."""
-    designed = 'designed (D-optimal, 2 planes)'
+    designed = HEADLINE
     fifty = [out['d']['cells'][f'{m} | {designed}'] for m in ('practical', 'random')]
     worst50 = max(max(c['measuring']['max'], c['highest']['max']) for c in fifty)
     mean50 = max(max(c['measuring']['mean'], c['highest']['mean']) for c in fifty)

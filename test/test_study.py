@@ -23,7 +23,7 @@ def test_quick_study_writes_table_and_plots(tmp_path):
     # (d) designed poses beat the paper's random ones.
     d = study['d']['cells']
     for machine in ('practical', 'random'):
-        designed = d[f'{machine} | designed (D-optimal, 2 planes)']['highest']['mean']
+        designed = d[f'{machine} | designed (I-optimal, 2 planes)']['highest']['mean']
         paper = d[f'{machine} | paper (random, 1 plane)']['highest']['mean']
         assert designed < paper
     text = (tmp_path / 'study.md').read_text()
