@@ -16,7 +16,9 @@ set) is also written at the start of each new bag.
 A bag is open from ``/rps/recorder/start`` (rps_calib_msgs/srv/StartRecording:
 bag name and topics) to ``/rps/recorder/stop`` (std_srvs/srv/Trigger); or from
 launch when ``bag_name`` is set; or, with ``record_campaigns``, for the span
-of every ``/rps/collect_measurements`` goal (from its action status topic).
+of every ``/rps/collect_measurements`` goal (from its action status topic:
+from the goal's acceptance stamp, using a ``preroll`` buffer of recent
+messages, to its end).
 
 Crash safety: the bag file is flushed and fsynced after every message on a
 ``flush_topics`` topic (measurement records, parameter sets) and every
@@ -31,7 +33,10 @@ Parameters:
   discovery_period  double   [s] how often new publishers are looked for
   bag_name          string   start recording this bag at launch ('' = wait for a request)
   record_campaigns  bool     record one bag per /rps/collect_measurements goal
+  preroll           double   [s] campaign mode: messages buffered so that a bag starts at
+                             the goal's acceptance stamp even if its status arrives late
 """
+from collections import deque
 import os
 import sys
 from datetime import datetime, timezone
@@ -44,6 +49,7 @@ from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, QoSProfile, qos_profile_action_status_default,
                        ReliabilityPolicy)
 from rclpy.serialization import deserialize_message
+from rclpy.time import Time
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from std_srvs.srv import Trigger
 
@@ -111,6 +117,11 @@ class Recorder(Node):
             read_only=True))
         self.declare_parameter('record_campaigns', False, ParameterDescriptor(
             description='record one bag per /rps/collect_measurements goal', read_only=True))
+        self.declare_parameter('preroll', 10.0, ParameterDescriptor(
+            description='[s] messages kept in memory in campaign mode, so that a campaign '
+                        'bag starts at the goal acceptance even if its status comes late',
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=600.0)],
+            read_only=True))
         self.output_dir = Path(self.get_parameter('output_dir').value)
         self.default_topics = [t for t in self.get_parameter('topics').value if t]
         self.flush_topics = set(self.get_parameter('flush_topics').value)
@@ -127,7 +138,12 @@ class Recorder(Node):
             self.get_parameter('discovery_period').value, self.discovery_callback)
         self.flush_timer = self.create_timer(
             self.get_parameter('flush_period').value, self.flush_callback)
+        self.preroll = deque()
+        self.preroll_period = None
+        self.seen_goals = set()
+        self.started_ns = self.get_clock().now().nanoseconds
         if self.get_parameter('record_campaigns').value:
+            self.preroll_period = int(self.get_parameter('preroll').value * 1e9)
             self.status_subscription = self.create_subscription(
                 GoalStatusArray, CAMPAIGN_STATUS_TOPIC, self.campaign_status_callback,
                 qos_profile_action_status_default)
@@ -137,8 +153,18 @@ class Recorder(Node):
 
     # -- bags ---------------------------------------------------------------------------------
 
-    def start(self, bag_name, topics):
+    def start(self, bag_name, topics, since=None):
         """Open a new bag; return its path.
+
+        Parameters
+        ----------
+        bag_name : str
+            Plain directory name ('' = ``rps_<UTC time>``).
+        topics : list of str
+            Topics to record ([] = the ``topics`` parameter).
+        since : int, optional
+            Also write the buffered messages received at or after this time, ns
+            (campaign mode: the goal's acceptance time).
 
         Raises
         ------
@@ -162,7 +188,11 @@ class Recorder(Node):
         self.ids = {}
         for topic in self.topics.values():
             if topic.name in self.bag_topics:
-                self._add_to_bag(topic)
+                self._add_to_bag(topic, since)
+        if since is not None:
+            for topic, *stored in self.preroll:
+                if stored[1] >= since and topic.name in self.bag_topics:
+                    self._store(topic, *stored)
         self.discovery_callback()
         self.get_logger().info(f'recording {topics} to {writer.bag_dir}')
         return writer.bag_dir
@@ -178,11 +208,17 @@ class Recorder(Node):
         self.get_logger().info(f'closed {writer.bag_dir}: {counts}')
         return writer.bag_dir, counts
 
-    def _add_to_bag(self, topic):
+    def _add_to_bag(self, topic, since=None):
         self.writer.add_topic(topic.name, topic.type_name, topic.offered)
-        if topic.last is not None:
-            data, log_time, publish_time, sequence = topic.last
-            self.writer.write(topic.name, data, log_time, publish_time, sequence, sync=True)
+        if topic.last is not None and (since is None or topic.last[1] < since):
+            self._store(topic, *topic.last)
+
+    def _store(self, topic, data, log_time, publish_time, sequence):
+        sync = topic.name in self.flush_topics or topic.transient_local
+        self.writer.write(topic.name, data, log_time, publish_time, sequence, sync=sync)
+        self.unflushed = not sync
+        if topic.message_type in _ID_FIELDS:
+            self._note_id(topic.message_type, data)
 
     # -- discovery and messages ---------------------------------------------------------------
 
@@ -228,13 +264,13 @@ class Recorder(Node):
         sequence = info.get('publication_sequence_number') or 0
         if topic.transient_local:
             topic.last = (data, log_time, publish_time, sequence)
-        if self.writer is None or topic.name not in self.bag_topics:
-            return
-        sync = topic.name in self.flush_topics
-        self.writer.write(topic.name, data, log_time, publish_time, sequence, sync=sync)
-        self.unflushed = not sync
-        if topic.message_type in _ID_FIELDS:
-            self._note_id(topic.message_type, data)
+        if self.preroll_period is not None:
+            self.preroll.append((topic, data, log_time, publish_time, sequence))
+            oldest = log_time - self.preroll_period
+            while self.preroll and self.preroll[0][2] < oldest:
+                self.preroll.popleft()
+        if self.writer is not None and topic.name in self.bag_topics:
+            self._store(topic, data, log_time, publish_time, sequence)
 
     def _note_id(self, message_type, data):
         key, field = _ID_FIELDS[message_type]
@@ -273,23 +309,35 @@ class Recorder(Node):
         return response
 
     def campaign_status_callback(self, message):
-        """Start a bag when a campaign goal becomes active, stop it when the goal ends."""
-        states = {bytes(s.goal_info.goal_id.uuid).hex(): s.status for s in message.status_list}
-        if self.campaign_goal is not None:
-            if states.get(self.campaign_goal) not in _ACTIVE:
-                self.campaign_goal = None
-                if self.writer is not None:
-                    self.stop()
-            return
-        for goal, status in states.items():
-            if status in _ACTIVE and self.writer is None:
-                try:
-                    self.start(f'campaign_{_now_text()}_{goal[:8]}', [])
-                except (BagError, OSError) as exc:
-                    self.get_logger().error(f'cannot record the campaign: {exc}')
-                    return
+        """Record each /rps/collect_measurements goal from its acceptance to its end.
+
+        A goal first seen already active starts a bag holding the buffered
+        messages since the goal's acceptance stamp; one first seen already
+        finished (the status arrived late) is written from the buffer at once.
+        """
+        for status in message.status_list:
+            goal = bytes(status.goal_info.goal_id.uuid).hex()
+            accepted = Time.from_msg(status.goal_info.stamp).nanoseconds
+            if goal == self.campaign_goal:
+                if status.status not in _ACTIVE:
+                    self.campaign_goal = None
+                    if self.writer is not None:
+                        self.stop()
+                continue
+            if goal in self.seen_goals:
+                continue
+            self.seen_goals.add(goal)
+            if self.writer is not None or accepted < self.started_ns:
+                continue
+            try:
+                self.start(f'campaign_{_now_text()}_{goal[:8]}', [], since=accepted)
+            except (BagError, OSError) as exc:
+                self.get_logger().error(f'cannot record the campaign: {exc}')
+                continue
+            if status.status in _ACTIVE:
                 self.campaign_goal = goal
-                return
+            else:
+                self.stop()
 
     def destroy_node(self):
         if self.writer is not None:

@@ -1,0 +1,284 @@
+"""The ``recorder`` node as a real process over DDS: services, campaigns, SIGKILL mid-run.
+
+Each test starts ``python -m rps_calib.nodes.recorder`` on this module's own
+``ROS_DOMAIN_ID`` (from the pid, offset 37), loopback discovery only, talks to it
+from an rclpy node in this process (own context) and always kills it at the end.
+"""
+from contextlib import contextmanager
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.duration import Duration
+from action_msgs.msg import GoalStatus
+from rcl_interfaces.srv import GetParameters
+from rclpy.action import ActionClient, ActionServer
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.qos import DurabilityPolicy, QoSProfile
+from rosbags.highlevel import AnyReader
+from rps_calib_msgs.action import CollectMeasurements
+from rps_calib_msgs.msg import KinematicParameters, Measurement
+from rps_calib_msgs.srv import StartRecording
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from rps_calib.bag import BagError, BagReader, read_measurements, recover_bag
+
+DOMAIN_ID = (os.getpid() + 37) % 100 + 1
+TIMEOUT = 20.0  # s, every wait
+LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+_NAMES = itertools.count()
+
+
+class Peer:
+    """An rclpy node of the test on the module's domain, spun on demand."""
+
+    def __init__(self):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=DOMAIN_ID)
+        self.node = rclpy.create_node('recorder_test_peer', context=self.context)
+        self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, predicate, timeout=TIMEOUT, what='condition'):
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > deadline:
+                raise TimeoutError(f'{what} not met within {timeout} s')
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def call(self, client, request):
+        assert client.wait_for_service(timeout_sec=TIMEOUT), f'{client.srv_name} not offered'
+        future = client.call_async(request)
+        self.spin_until(future.done, what=f'answer of {client.srv_name}')
+        return future.result()
+
+    def close(self):
+        self.executor.shutdown(timeout_sec=2.0)
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture(scope='module')
+def peer():
+    peer = Peer()
+    yield peer
+    peer.close()
+
+
+@contextmanager
+def recorder(tmp_path, **params):
+    """Run the recorder node as its own process; kill it (and its group) on exit.
+
+    The node gets a name of its own (``recorder_<n>``), so that waits can tell it from
+    the endpoints a killed predecessor leaves in discovery until their lease expires.
+    """
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    name = f'recorder_{next(_NAMES)}'
+    args = [sys.executable, '-m', 'rps_calib.nodes.recorder', '--ros-args',
+            '-r', f'__node:={name}', '-p', f'output_dir:={tmp_path}']
+    for key, value in params.items():
+        args += ['-p', f'{key}:={value}']
+    log = open(tmp_path / 'recorder.log', 'w')
+    process = subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT,
+                               start_new_session=True)
+    process.node_name = name
+    try:
+        yield process
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGINT)
+            try:
+                process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(process.pid, signal.SIGKILL)
+                process.wait(timeout=10)
+        log.close()
+
+
+def wait_subscribed(peer, process, topics):
+    """Wait until this recorder process subscribes to every topic and knows our publishers.
+
+    The second part is a parameter-service round trip with a client made after our
+    publishers: discovery announces endpoints in order, so an answer means the recorder
+    has matched the publishers announced before it.
+    """
+    def subscribed():
+        return all(any(info.node_name == process.node_name
+                       for info in peer.node.get_subscriptions_info_by_topic(topic))
+                   for topic in topics)
+    peer.spin_until(subscribed, what=f'{process.node_name} subscribed to {topics}')
+    client = peer.node.create_client(GetParameters, f'/{process.node_name}/get_parameters')
+    try:
+        answer = peer.call(client, GetParameters.Request(names=['output_dir']))
+        assert answer.values, 'the recorder did not answer its parameter service'
+    finally:
+        peer.node.destroy_client(client)
+
+
+def _measurement(i, campaign='run'):
+    return Measurement(campaign_id=campaign, index=i, kind=0 if i == 0 else 1, plane_z=1.015,
+                       legs=[0.7733311, 0.7733311, 0.7733311] if i == 0 else
+                       [0.74 + 1e-4 * i, 0.81 - 1e-5 * i, 0.8118765],
+                       table_x=0.0 if i == 0 else 0.001 * i, table_y=0.0 if i == 0 else -0.002)
+
+
+def test_help_answers_without_starting_ros():
+    run = subprocess.run([sys.executable, '-m', 'rps_calib.nodes.recorder', '--help'],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0
+    assert '/rps/recorder/start' in run.stdout and 'flush_topics' in run.stdout
+
+
+def test_services_start_and_stop_a_bag_of_every_message(peer, tmp_path):
+    node = peer.node
+    measurements = node.create_publisher(Measurement, '/rps/measurements', 10)
+    parameters = node.create_publisher(KinematicParameters, '/rps/kinematic_parameters', LATCHED)
+    parameters.publish(KinematicParameters(id='set-42', source='test', names=['d1x'],
+                                           values=[1e-3]))
+    start = node.create_client(StartRecording, '/rps/recorder/start')
+    stop = node.create_client(Trigger, '/rps/recorder/stop')
+    try:
+        with recorder(tmp_path) as process:
+            answer = peer.call(stop, Trigger.Request())
+            assert not answer.success and 'not recording' in answer.message
+            bad = peer.call(start, StartRecording.Request(bag_name='a/b'))
+            assert not bad.success and 'plain name' in bad.message
+            started = peer.call(start, StartRecording.Request(bag_name='svc'))
+            assert started.success, started.message
+            assert started.path == str(tmp_path / 'svc')
+            again = peer.call(start, StartRecording.Request(bag_name='other'))
+            assert not again.success and 'already recording' in again.message
+            wait_subscribed(peer, process, ['/rps/measurements'])
+            sent = [_measurement(i, 'svc') for i in range(8)]
+            for message in sent:
+                measurements.publish(message)
+            assert measurements.wait_for_all_acked(Duration(seconds=TIMEOUT))
+            time.sleep(0.5)
+            stopped = peer.call(stop, Trigger.Request())
+            assert stopped.success, stopped.message
+            assert process.poll() is None
+    finally:
+        node.destroy_publisher(measurements)
+        node.destroy_publisher(parameters)
+        node.destroy_client(start)
+        node.destroy_client(stop)
+    bag_dir = tmp_path / 'svc'
+    with BagReader(bag_dir) as reader:
+        counts = {name: t.message_count for name, t in reader.topics.items()}
+        latched = reader.topics['/rps/kinematic_parameters'].offered_qos_profiles
+        decoded = [reader.decode(m) for m in reader.messages(['/rps/measurements'])]
+        stamps = [(m.log_time, m.publish_time) for m in reader.messages()]
+        custom = reader.custom_data
+    assert counts == {'/rps/kinematic_parameters': 1, '/rps/measurements': 8}
+    assert [(p.durability, p.reliability, p.history, p.depth) for p in latched] == [
+        ('transient_local', 'reliable', 'keep_last', 1)]
+    for got, message in zip(decoded, sent):
+        assert (got.campaign_id, got.index, got.kind) == (message.campaign_id, message.index,
+                                                          message.kind)
+        assert list(got.legs) == list(message.legs)
+        assert (got.table_x, got.table_y, got.plane_z) == (message.table_x, message.table_y,
+                                                           message.plane_z)
+    assert all(log >= publish > 0 for log, publish in stamps)
+    assert custom['campaign_ids'] == 'svc' and custom['parameter_set_ids'] == 'set-42'
+    with AnyReader([bag_dir]) as reader:
+        assert sum(1 for _ in reader.messages()) == 9
+
+
+KILL_AFTER = 20  # records published before the SIGKILL
+RECORD_PERIOD = 0.2  # s between records, joint states at 50 Hz in between
+
+
+def test_sigkill_mid_campaign_loses_at_most_the_last_record(peer, tmp_path):
+    node = peer.node
+    measurements = node.create_publisher(Measurement, '/rps/measurements', 10)
+    joints = node.create_publisher(JointState, '/joint_states', 10)
+    sent = []
+    try:
+        with recorder(tmp_path, bag_name='crash', flush_period=0.2) as process:
+            wait_subscribed(peer, process, ['/rps/measurements', '/joint_states'])
+            for i in range(2 * KILL_AFTER):
+                sent.append(_measurement(i, 'crash'))
+                measurements.publish(sent[-1])
+                if len(sent) == KILL_AFTER:
+                    os.killpg(process.pid, signal.SIGKILL)
+                    break
+                for _ in range(10):
+                    joints.publish(JointState(name=['leg1'], position=[0.8 + 1e-3 * i]))
+                    time.sleep(RECORD_PERIOD / 10)
+            assert process.wait(timeout=TIMEOUT) == -signal.SIGKILL
+    finally:
+        node.destroy_publisher(measurements)
+        node.destroy_publisher(joints)
+    bag_dir = tmp_path / 'crash'
+    with pytest.raises(BagError, match='rps-calib bag recover'):
+        BagReader(bag_dir)
+    report = recover_bag(bag_dir)
+    records = read_measurements(bag_dir)
+    kept = len(records)
+    print(f'\ncrash test: kept {kept} of {len(sent)} records sent before SIGKILL; '
+          f'{report.per_topic.get("/joint_states", 0)} joint states; {report.summary()}')
+    assert len(sent) - 1 <= kept <= len(sent), f'kept {kept} of {len(sent)} records'
+    assert records.labels == tuple(f'crash:{i}' for i in range(kept))
+    expected = [[1000.0 * v for v in m.legs] for m in sent[:kept]]
+    np.testing.assert_allclose(records.legs, np.reshape(expected, (-1, 3)), rtol=0, atol=1e-9)
+    assert report.per_topic['/joint_states'] >= 10 * (kept - 2)
+
+
+STATUS_TOPIC = '/rps/collect_measurements/_action/status'
+
+
+class _FakeCampaign:
+    """A CollectMeasurements server that publishes a few records per goal."""
+
+    def __init__(self, node):
+        group = ReentrantCallbackGroup()
+        self.publisher = node.create_publisher(Measurement, '/rps/measurements', 10)
+        self.server = ActionServer(node, CollectMeasurements, '/rps/collect_measurements',
+                                   self.execute, callback_group=group)
+
+    def execute(self, goal_handle):
+        time.sleep(1.0)
+        for i in range(5):
+            self.publisher.publish(_measurement(i, goal_handle.request.campaign_id))
+            time.sleep(0.1)
+        time.sleep(0.5)
+        goal_handle.succeed()
+        return CollectMeasurements.Result(records=5)
+
+    def destroy(self, node):
+        self.server.destroy()
+        node.destroy_publisher(self.publisher)
+
+
+def test_one_bag_per_campaign_goal(peer, tmp_path):
+    node = peer.node
+    campaign = _FakeCampaign(node)
+    client = ActionClient(node, CollectMeasurements, '/rps/collect_measurements')
+    try:
+        with recorder(tmp_path, record_campaigns=True) as process:
+            wait_subscribed(peer, process, ['/rps/measurements', STATUS_TOPIC])
+            for campaign_id in ('first', 'second'):
+                assert client.wait_for_server(timeout_sec=TIMEOUT)
+                sent = client.send_goal_async(CollectMeasurements.Goal(campaign_id=campaign_id))
+                peer.spin_until(sent.done, what='goal accepted')
+                result = sent.result().get_result_async()
+                peer.spin_until(result.done, what='goal result')
+                assert result.result().status == GoalStatus.STATUS_SUCCEEDED
+                peer.spin_until(lambda: len(list(tmp_path.glob('campaign_*/metadata.yaml'))) ==
+                                (1 if campaign_id == 'first' else 2), what='bag closed')
+    finally:
+        client.destroy()
+        campaign.destroy(node)
+    bags = sorted(p.parent for p in tmp_path.glob('campaign_*/metadata.yaml'))
+    ids = sorted(read_measurements(b).labels[0].split(':')[0] for b in bags)
+    assert ids == ['first', 'second']
+    for bag in bags:
+        assert len(read_measurements(bag)) == 5
