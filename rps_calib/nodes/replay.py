@@ -256,6 +256,7 @@ def _run_spinning(node, progress):
         return node.run(progress)
     finally:
         executor.shutdown(timeout_sec=1.0)
+        spinner.join(timeout=5.0)
 
 
 def _spin_quietly(executor):

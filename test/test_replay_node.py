@@ -1,0 +1,238 @@
+"""The ``replay`` node as a real process over DDS: bytes, timing, latched QoS, live calibration.
+
+Processes (``python -m rps_calib.nodes.<node>``) run on this module's own
+``ROS_DOMAIN_ID`` (from the pid, offset 53), loopback discovery only; every wait
+has a timeout and every process is killed at the end of its test.
+"""
+from contextlib import contextmanager
+import itertools
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from rcl_interfaces.srv import GetParameters
+from rclpy.action import ActionClient
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.qos import DurabilityPolicy, QoSProfile
+from rps_calib_msgs.action import Calibrate
+from rps_calib_msgs.msg import KinematicParameters
+from rps_calib_msgs.srv import StartRecording
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from rps_calib.bag import BagReader, BagWriter, DEFAULT, LATCHED, read_measurements
+from rps_calib.bag.codec import encode
+from rps_calib.identification import identify, IdentificationOptions
+from rps_calib.nodes.replay import replay_profile, schedule, to_rclpy_qos
+
+DOMAIN_ID = (os.getpid() + 53) % 100 + 1
+TIMEOUT = 30.0  # s, every wait
+SAMPLE = Path(__file__).resolve().parents[1] / 'bags' / 'sample_campaign'
+START = 1_767_225_600_000_000_000
+_NAMES = itertools.count()
+
+
+class Peer:
+    """The test's rclpy node on the module's domain (own context), spun on demand."""
+
+    def __init__(self):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=DOMAIN_ID)
+        self.node = rclpy.create_node('replay_test_peer', context=self.context)
+        self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, predicate, timeout=TIMEOUT, what='condition'):
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > deadline:
+                raise TimeoutError(f'{what} not met within {timeout} s')
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def call(self, client, request):
+        assert client.wait_for_service(timeout_sec=TIMEOUT), f'{client.srv_name} not offered'
+        future = client.call_async(request)
+        self.spin_until(future.done, what=f'answer of {client.srv_name}')
+        return future.result()
+
+    def wait_ready(self, process, timeout=TIMEOUT):
+        """Wait until a node process answers its parameter service (it is up and matched)."""
+        client = self.node.create_client(GetParameters, f'/{process.node_name}/get_parameters')
+        try:
+            assert client.wait_for_service(timeout_sec=timeout), f'{process.node_name} not up'
+            self.call(client, GetParameters.Request(names=['use_sim_time']))
+        finally:
+            self.node.destroy_client(client)
+
+    def close(self):
+        self.executor.shutdown(timeout_sec=2.0)
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture(scope='module')
+def peer():
+    peer = Peer()
+    yield peer
+    peer.close()
+
+
+@contextmanager
+def node_process(module, log_dir, **params):
+    """Run ``python -m rps_calib.nodes.<module>`` with a unique node name; kill it on exit."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    name = f'{module}_{next(_NAMES)}'
+    args = [sys.executable, '-m', f'rps_calib.nodes.{module}', '--ros-args',
+            '-r', f'__node:={name}']
+    for key, value in params.items():
+        args += ['-p', f'{key}:={value}']
+    log = open(Path(log_dir) / f'{name}.log', 'w')
+    process = subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT,
+                               start_new_session=True)
+    process.node_name = name
+    try:
+        yield process
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGINT)
+            try:
+                process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(process.pid, signal.SIGKILL)
+                process.wait(timeout=10)
+        log.close()
+
+
+def test_help_answers_without_starting_ros():
+    run = subprocess.run([sys.executable, '-m', 'rps_calib.nodes.replay', '--help'],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0 and 'wait_subscribers' in run.stdout
+
+
+def test_schedule_and_qos_follow_the_recording():
+    assert schedule([10, 10 + 2_000_000_000, 10 + 3_000_000_000], 4.0) == [0.0, 0.5, 0.75]
+    with pytest.raises(ValueError, match='rate'):
+        schedule([1], 0.0)
+    qos = to_rclpy_qos(replay_profile((LATCHED,)))
+    assert (qos.durability.name, qos.reliability.name, qos.history.name, qos.depth) == \
+        ('TRANSIENT_LOCAL', 'RELIABLE', 'KEEP_LAST', 1)
+    mixed = replay_profile((LATCHED, DEFAULT))
+    assert mixed == DEFAULT
+    unknown = to_rclpy_qos(LATCHED.replace(history='unknown', depth=0))
+    assert (unknown.history.name, unknown.depth) == ('KEEP_LAST', 10)
+
+
+def test_replay_sends_the_recorded_bytes_in_order_at_the_scaled_pace(peer, tmp_path):
+    bag_dir = tmp_path / 'paced'
+    period = 100_000_000  # ns between recorded messages
+    with BagWriter(bag_dir) as writer:
+        writer.add_topic('/joint_states', 'sensor_msgs/msg/JointState')
+        for i in range(20):
+            writer.write('/joint_states', encode('sensor_msgs/msg/JointState', {
+                'name': ['leg1'], 'position': [0.8 + 1e-3 * i]}), START + i * period)
+    with BagReader(bag_dir) as reader:
+        recorded = [m.data for m in reader.messages()]
+    got = []
+    subscription = peer.node.create_subscription(
+        JointState, '/joint_states', lambda data: got.append((time.monotonic(), data)), 50,
+        raw=True)
+    try:
+        with node_process('replay', tmp_path, bag=str(bag_dir), rate=2.0, wait_subscribers=1,
+                          linger=0.5) as process:
+            peer.spin_until(lambda: len(got) == 20 or process.poll() is not None,
+                            what='20 replayed messages')
+            peer.spin_until(lambda: process.poll() is not None, what='replay exit')
+            assert process.returncode == 0
+    finally:
+        peer.node.destroy_subscription(subscription)
+    assert [data for _, data in got] == recorded
+    span = got[-1][0] - got[0][0]
+    expected = 19 * period / 1e9 / 2.0
+    assert 0.8 * expected <= span <= expected + 5.0, f'{span:.3f} s for {expected:.3f} s'
+
+
+def test_latched_topic_keeps_its_qos_from_recording_to_replay(peer, tmp_path):
+    node = peer.node
+    qos = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    publisher = node.create_publisher(KinematicParameters, '/rps/kinematic_parameters', qos)
+    publisher.publish(KinematicParameters(id='latched-7', source='test', names=['d1x'],
+                                          values=[2e-3]))
+    start = node.create_client(StartRecording, '/rps/recorder/start')
+    stop = node.create_client(Trigger, '/rps/recorder/stop')
+    try:
+        with node_process('recorder', tmp_path, output_dir=str(tmp_path)) as recorder:
+            peer.wait_ready(recorder)
+            assert peer.call(start, StartRecording.Request(bag_name='latched')).success
+            peer.spin_until(lambda: any(i.node_name == recorder.node_name for i in
+                                        node.get_subscriptions_info_by_topic(
+                                            '/rps/kinematic_parameters')),
+                            what='recorder subscribed')
+            time.sleep(1.0)
+            assert peer.call(stop, Trigger.Request()).success
+    finally:
+        node.destroy_publisher(publisher)
+        node.destroy_client(start)
+        node.destroy_client(stop)
+    with BagReader(tmp_path / 'latched') as reader:
+        topic = reader.topics['/rps/kinematic_parameters']
+        assert topic.message_count == 1
+        (profile,) = topic.offered_qos_profiles
+    assert (profile.durability, profile.reliability, profile.depth) == \
+        ('transient_local', 'reliable', 1)
+    late = []
+    with node_process('replay', tmp_path, bag=str(tmp_path / 'latched'), linger=15.0) as replay:
+        peer.spin_until(lambda: any(i.node_name == replay.node_name for i in
+                                    node.get_publishers_info_by_topic(
+                                        '/rps/kinematic_parameters')),
+                        what='replay publisher')
+        time.sleep(1.0)  # the set is published by now; only a latched topic still delivers it
+        subscription = node.create_subscription(
+            KinematicParameters, '/rps/kinematic_parameters', late.append, qos)
+        try:
+            peer.spin_until(lambda: late, what='latched parameter set from the replay')
+        finally:
+            node.destroy_subscription(subscription)
+    assert late[0].id == 'latched-7' and list(late[0].values) == [2e-3]
+
+
+def test_replay_into_live_calibration_equals_offline_calibration(peer, tmp_path):
+    client = ActionClient(peer.node, Calibrate, '/rps/calibrate')
+    results = {}
+    try:
+        with node_process('calibration_server', tmp_path,
+                          key_file=str(tmp_path / 'absent.key')) as calibration:
+            peer.wait_ready(calibration)
+            with node_process('replay', tmp_path, bag=str(SAMPLE), rate=50.0,
+                              topics='[/rps/measurements]', wait_subscribers=1,
+                              linger=1.0) as replay:
+                peer.spin_until(lambda: replay.poll() is not None, what='replay exit')
+                assert replay.returncode == 0
+            assert client.wait_for_server(timeout_sec=TIMEOUT)
+            for source, goal in (('live', Calibrate.Goal(campaign_id='sample-0001')),
+                                 ('bag', Calibrate.Goal(bag_path=str(SAMPLE)))):
+                sent = client.send_goal_async(goal)
+                peer.spin_until(sent.done, what=f'{source} goal accepted')
+                assert sent.result().accepted
+                future = sent.result().get_result_async()
+                peer.spin_until(future.done, timeout=120.0, what=f'{source} result')
+                results[source] = future.result().result
+    finally:
+        client.destroy()
+    for source, result in results.items():
+        assert result.error_code == Calibrate.Result.SUCCESS, (source, result.error_string)
+    live, offline = results['live'], results['bag']
+    assert list(live.parameters.names) == list(offline.parameters.names)
+    assert list(live.parameters.values) == list(offline.parameters.values), \
+        'replayed live records must calibrate bit for bit like the bag'
+    assert live.iterations == offline.iterations
+    assert live.rms_residual == offline.rms_residual
+    local = identify(read_measurements(SAMPLE), IdentificationOptions(max_iterations=100))
+    si = np.asarray(local.parameters.vector) * np.where(
+        np.isin(np.asarray(live.parameters.names), ['a1', 'a2', 'a3']), 1.0, 1e-3)
+    np.testing.assert_allclose(np.asarray(live.parameters.values), si, rtol=0, atol=1e-12)
