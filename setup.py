@@ -32,6 +32,10 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/bags', sorted(glob('bags/*.mcap'))),
+        # sample bag directories (NAME/NAME_0.mcap + metadata.yaml) and their truth/design
+        ('share/' + PACKAGE + '/bags', sorted(glob('bags/*.yaml') + glob('bags/*.csv'))),
+        *[('share/' + PACKAGE + '/' + d.rstrip('/'), sorted(glob(d + '*')))
+          for d in sorted(glob('bags/*/')) if glob(d + 'metadata.yaml')],
         ('share/' + PACKAGE + '/config', sorted(glob('config/*.yaml'))),
         ('share/' + PACKAGE + '/launch', sorted(glob('launch/*.launch.py'))),
     ],
