@@ -6,6 +6,7 @@ has a timeout and every process is killed at the end of its test.
 """
 from contextlib import contextmanager
 import itertools
+import json
 import os
 from pathlib import Path
 import signal
@@ -24,6 +25,7 @@ from rps_calib_msgs.action import Calibrate
 from rps_calib_msgs.msg import KinematicParameters
 from rps_calib_msgs.srv import StartRecording
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from rps_calib.bag import BagReader, BagWriter, DEFAULT, LATCHED, read_measurements
@@ -236,3 +238,34 @@ def test_replay_into_live_calibration_equals_offline_calibration(peer, tmp_path)
     si = np.asarray(local.parameters.vector) * np.where(
         np.isin(np.asarray(live.parameters.names), ['a1', 'a2', 'a3']), 1.0, 1e-3)
     np.testing.assert_allclose(np.asarray(live.parameters.values), si, rtol=0, atol=1e-12)
+
+
+def _cli(*args, timeout=TIMEOUT):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    return subprocess.Popen([sys.executable, '-c', 'import sys; from rps_calib.cli import main; '
+                             'sys.exit(main())', *args], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def test_cli_replay_publishes_the_chosen_topics_and_names_bad_input(peer):
+    got = []
+    subscription = peer.node.create_subscription(
+        Bool, '/rps/probe/contact', lambda message: got.append(message.data), 100)
+    process = _cli('replay', str(SAMPLE), '--rate', '100', '--topics', '/rps/probe/contact',
+                   '--wait-subscribers', '1', '--linger', '0.5')
+    try:
+        peer.spin_until(lambda: process.poll() is not None, what='rps-calib replay exit')
+        out, err = process.communicate(timeout=TIMEOUT)
+        peer.spin_until(lambda: len(got) == 42, timeout=5.0, what='42 probe contact messages')
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait(timeout=10)
+        peer.node.destroy_subscription(subscription)
+    assert process.returncode == 0, err
+    summary = json.loads(out)
+    assert summary['per_topic'] == {'/rps/probe/contact': 42}
+    assert got == [True, False] * 21
+    bad = _cli('replay', str(SAMPLE), '--topics', '/nope')
+    out, err = bad.communicate(timeout=TIMEOUT)
+    assert bad.returncode == 1 and "no topic(s) ['/nope']" in err

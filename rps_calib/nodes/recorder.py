@@ -100,14 +100,16 @@ class Recorder(Node):
     def __init__(self):
         super().__init__('recorder')
         self.declare_parameter('output_dir', '.', ParameterDescriptor(
-            description='directory that receives the bag directories'))
+            description='directory that receives the bag directories', read_only=True))
         self.declare_parameter('topics', list(DEFAULT_TOPICS), ParameterDescriptor(
-            description='topics recorded when a start request names none'))
+            description='topics recorded when a start request names none', read_only=True))
         self.declare_parameter('flush_topics', list(DEFAULT_FLUSH_TOPICS), ParameterDescriptor(
-            description='topics whose every message is flushed and fsynced to disk'))
+            description='topics whose every message is flushed and fsynced to disk',
+            read_only=True))
         self.declare_parameter('flush_period', 0.5, ParameterDescriptor(
             description='[s] flush period of the other topics',
-            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)]))
+            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)],
+            read_only=True))
         self.declare_parameter('discovery_period', 0.1, ParameterDescriptor(
             description='[s] how often to look for new publishers',
             floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0)],
