@@ -40,6 +40,13 @@ NOMINAL_ID = 'nominal'
 ID_PATTERN = re.compile(r'^[A-Za-z0-9._:-]{1,128}$')
 
 
+def default_state_dir():
+    """``$XDG_STATE_HOME/rps_calib/controller`` (default ``~/.local/state/...``)."""
+    state = os.environ.get('XDG_STATE_HOME') or os.path.join(
+        os.path.expanduser('~'), '.local', 'state')
+    return os.path.join(state, 'rps_calib', 'controller')
+
+
 class StoreError(RuntimeError):
     """The state directory cannot be read or written (the message says which file)."""
 
@@ -188,7 +195,7 @@ def validate_record(record, limits=ValidationLimits(), known_ids=()):
             reasons.append(f'std_devs: {std.size} values, expected {len(PARAM_NAMES)}')
         else:
             for i in np.flatnonzero(~(np.isfinite(std) & (std >= 0))):
-                reasons.append(f'std_dev of {PARAM_NAMES[i]} = {std[i]!r} is not a finite '
+                reasons.append(f'std_dev of {PARAM_NAMES[i]} = {float(std[i])} is not a finite '
                                'number >= 0')
     for label, value, limit in (
             ('rms_residual', record.rms_residual, limits.max_rms_residual),

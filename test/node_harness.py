@@ -44,11 +44,12 @@ import threading
 import time
 
 import rclpy
-from rclpy.action import ActionClient
-from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, qos_profile_sensor_data,
                        ReliabilityPolicy)
+
+from rps_calib.nodes.common import LockedActionClient
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Where colcon installs the node executables.
@@ -73,6 +74,22 @@ RELIABLE = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
 SENSOR = qos_profile_sensor_data
 
 _LIVE = set()
+
+
+class Messages(list):
+    """Messages received on a topic, in order, with their source stamps (``source_ns``)."""
+
+    def __init__(self):
+        super().__init__()
+        self.source_ns = []
+
+    def add(self, msg, info):
+        self.source_ns.append(int(info['source_timestamp']))
+        self.append(msg)
+
+    def clear(self):
+        super().clear()
+        self.source_ns.clear()
 
 
 class HarnessError(AssertionError):
@@ -306,8 +323,9 @@ class Harness:
                                 timeout)
 
     def action_client(self, action_type, name, timeout=None):
-        """An action client, once the server is available."""
-        client = ActionClient(self.node, action_type, name, callback_group=self.group)
+        """An action client (thread-safe, see LockedActionClient), once the server is up."""
+        client = LockedActionClient(self.node, action_type, name,
+                                    callback_group=self.group)
         self.wait_for(lambda: client.server_is_ready(), f'action server {name}', timeout)
         return client
 
@@ -332,11 +350,27 @@ class Harness:
         return handle, result, feedback
 
     def collect(self, msg_type, topic, qos=RELIABLE):
-        """Subscribe to ``topic``; return the list that the messages are appended to."""
-        messages = []
-        self.node.create_subscription(msg_type, topic, messages.append, qos,
-                                      callback_group=self.group)
+        """Subscribe to ``topic``; return the :class:`Messages` list they are appended to."""
+        messages = Messages()
+        # A mutually exclusive group of its own: messages are appended in arrival order.
+        self.node.create_subscription(msg_type, topic, messages.add, qos,
+                                      callback_group=MutuallyExclusiveCallbackGroup())
         return messages
+
+    def wait_fresh(self, messages, after_ns=None, what='fresh message', timeout=None):
+        """The first message of ``messages`` published (source stamp) after ``after_ns``.
+
+        ``after_ns`` defaults to now (``time.time_ns()``): the next message published from
+        now on, whatever backlog of older ones the executor still had to deliver.
+        """
+        after_ns = time.time_ns() if after_ns is None else after_ns
+
+        def found():
+            for msg, stamp in zip(list(messages), list(messages.source_ns)):
+                if stamp >= after_ns:
+                    return msg
+            return None
+        return self.wait_for(found, what, timeout)
 
     def wait_message(self, messages, predicate=None, what='message', timeout=None):
         """Wait until ``messages`` (from :meth:`collect`) holds one matching ``predicate``."""

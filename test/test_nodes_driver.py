@@ -48,19 +48,12 @@ def _move(system, legs=(), table=()):
     return wrapped.result, feedback
 
 
-def _latest_state(system, after):
-    msg = system.wait_message(system.joints, lambda m: _stamp(m) > after, 'fresh joint state')
-    return np.array(msg.position) * 1e3
+def _latest_state(system):
+    return np.array(system.wait_fresh(system.joints).position) * 1e3
 
 
-def _stamp(msg):
-    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-
-
-def _fresh(system, messages, count=3):
-    start = len(messages)
-    system.wait_for(lambda: len(messages) >= start + count, 'fresh messages')
-    return messages[-1]
+def _fresh(system, messages):
+    return system.wait_fresh(messages)
 
 
 def test_joint_states_name_the_five_axes_in_metres(system):
@@ -71,7 +64,7 @@ def test_joint_states_name_the_five_axes_in_metres(system):
 
 
 def test_move_takes_the_time_the_speed_says_and_arrives(system):
-    start = _latest_state(system, 0.0)
+    start = _latest_state(system)
     target_legs = start[:3] + [30.0, 20.0, 10.0]
     begun = time.monotonic()
     result, feedback = _move(system, target_legs, [10.0, -5.0])
@@ -169,7 +162,7 @@ def test_operator_marks_home_and_aligns_the_table_with_noise(system):
         expected = np.array([3.0, -4.0]) + ik.focus[0, :2] - home_focus[:2] + error
         table = np.array([answer.table_x, answer.table_y]) * 1e3
         np.testing.assert_allclose(table, expected, atol=1e-6)
-        joints = _latest_state(system, time.time())
+        joints = _latest_state(system)
         np.testing.assert_allclose(joints[3:], table, atol=1e-6)
         errors.append(error)
     errors = np.array(errors)

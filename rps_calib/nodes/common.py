@@ -10,8 +10,10 @@ callback groups).
 import dataclasses
 import math
 import sys
+import threading
 
 import rclpy
+from rclpy.action import ActionClient
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -30,6 +32,37 @@ RELIABLE = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
 
 _TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
           float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
+
+
+class LockedActionClient(ActionClient):
+    """An ``ActionClient`` safe to use from several threads of a multi-threaded executor.
+
+    rclpy 7.1 (Jazzy) sends a goal, result or cancel request *before* it stores the
+    future under the request's sequence number; when the response is taken and executed
+    on another executor thread in between, it is dropped ("Ignoring unexpected ... response")
+    and the future never completes. Here sending and storing, and executing responses,
+    hold one lock.
+    """
+
+    def __init__(self, *args, **kwargs):
+        self._request_lock = threading.RLock()
+        super().__init__(*args, **kwargs)
+
+    async def execute(self, taken_data):
+        with self._request_lock:
+            await super().execute(taken_data)
+
+    def send_goal_async(self, *args, **kwargs):
+        with self._request_lock:
+            return super().send_goal_async(*args, **kwargs)
+
+    def _get_result_async(self, goal_handle):
+        with self._request_lock:
+            return super()._get_result_async(goal_handle)
+
+    def _cancel_goal_async(self, goal_handle):
+        with self._request_lock:
+            return super()._cancel_goal_async(goal_handle)
 
 
 class StartupError(ValueError):

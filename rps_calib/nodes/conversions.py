@@ -115,7 +115,7 @@ def record_from_msg(msg):
     bad = ~np.isfinite(si)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise ValueError(f'values: {PARAM_NAMES[i]} = {si[i]!r} is not finite')
+        raise ValueError(f'values: {PARAM_NAMES[i]} = {float(si[i])} is not finite')
     std = None
     if len(msg.std_devs):
         if len(msg.std_devs) != len(names):

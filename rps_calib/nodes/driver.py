@@ -87,6 +87,7 @@ class DriverNode(Node):
         self._focus = start.focus[0]
         self._state_lock = threading.Lock()
         self._motion_lock = threading.Lock()
+        self._publish_lock = threading.Lock()
         self._rng = np.random.default_rng(m.noise_seed)
         self._marks = {}
         self._leg_speed = m.leg_speed * config['time_scale']
@@ -126,6 +127,10 @@ class DriverNode(Node):
 
     def publish_callback(self):
         """Publish joint states, probe contact and the true focus."""
+        with self._publish_lock:
+            self._publish_state()
+
+    def _publish_state(self):
         legs, table, focus = self._state()
         stamp = self.get_clock().now().to_msg()
         joints = JointState()
@@ -169,7 +174,8 @@ class DriverNode(Node):
                 feedback.legs = [float(v) * M_PER_MM for v in legs]
                 feedback.table = [float(v) * M_PER_MM for v in table]
                 goal_handle.publish_feedback(feedback)
-        self._publish_contact(self._state()[2])
+        with self._publish_lock:      # after any state the timer read before the stop
+            self._publish_contact(self._state()[2])
         return outcome
 
     def goal_callback(self, goal_request):

@@ -1,0 +1,618 @@
+"""``controller`` node: the machine controller and keeper of the active parameter set.
+
+It holds the active kinematic parameter set (persisted by
+:class:`~rps_calib.parameter_store.ParameterStore` in ``state_dir``; restored on restart)
+and publishes it on ``/rps/kinematic_parameters`` (RELIABLE, TRANSIENT_LOCAL, depth 1).
+It moves the machine through the ``driver`` node (action ``/rps/driver/move``, service
+``/rps/driver/align_table``, topic ``/rps/probe/contact``) and uses the library's IK with
+the active set.
+
+Actions (one motion goal at a time; a goal while another runs ends ``FAILED``, "busy"):
+
+* ``/rps/move_focus`` (MoveFocus): target in table coordinates [m] (x, y from the table
+  origin, the mark made at home on the measuring plane; z = focus height) and focus axis.
+  IK with the active set gives the legs; the table goes to
+  ``table_home + F_xy(s) - F_xy(s_home) - target_xy`` (model focus, touched-off home legs).
+  Homes on the measuring plane first if it has not. Feedback: fraction of the motion.
+* ``/rps/collect_measurements`` (CollectMeasurements): the paper's procedure. For each
+  plane (order of first appearance): home by touch-off (equal legs stepped, then bisected,
+  on the probe contact signal; table at 0, the operator marks the touch point: the table
+  origin), publish the home record; then for each pose: touch off along the pose's
+  height direction (IK with the active set for heights around the plane, stepped and
+  bisected on contact), have the operator align the table, record
+  ``(s, table - table_home)``, publish it on ``/rps/measurements`` at once. Feedback per
+  pose; a pose that fails (unreachable, no contact, driver refusal) is reported in
+  ``failed_poses`` / ``failure_reasons`` and skipped; cancel keeps the records made.
+
+Services:
+
+* ``/rps/controller/apply_parameters`` (ApplyParameters): the hand-off. Accepted only if
+  the HMAC-SHA256 signature verifies with the shared key (``key_file``, mode 0600), its
+  nonce is unused and its stamp within ``max_age``; every value is finite and within
+  ``tolerance_multiple`` x the MODEL.md tolerance band; the RMS residual and predicted
+  worst error are under their limits; the id is new. A refused set changes nothing; every
+  attempt is written to the audit log.
+* ``/rps/controller/rollback`` (RollbackParameters): reactivate a set of the history.
+* ``/rps/controller/history`` (GetParameterHistory): the sets held, oldest first.
+"""
+import dataclasses
+import datetime
+import math
+import threading
+import time
+
+import numpy as np
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.node import Node
+from std_msgs.msg import Bool
+
+from rps_calib import handoff
+from rps_calib.kinematics import AXIS_NORM_TOL, forward, home_legs, inverse, KinematicsError
+from rps_calib.measurements import HOME, POSE
+from rps_calib.nodes.common import (declare_all, help_text, LATCHED, LockedActionClient,
+                                    MODEL_PARAMS, model_from_params, Param, RELIABLE,
+                                    run_node, StartupError)
+from rps_calib.nodes.conversions import (M_PER_MM, measurement_to_msg, MM_PER_M, ns_to_time,
+                                         record_from_msg, record_to_msg, verify_msg)
+from rps_calib.parameter_store import (default_state_dir, ParameterStore, StoreError,
+                                       validate_record, ValidationLimits)
+from rps_calib_msgs.action import CollectMeasurements, MoveActuators, MoveFocus
+from rps_calib_msgs.msg import KinematicParameters, Measurement
+from rps_calib_msgs.srv import (AlignTable, ApplyParameters, GetParameterHistory,
+                                RollbackParameters)
+
+PARAMS = MODEL_PARAMS + (
+    Param('state_dir', '', 'directory of the persistent state (active set, history, audit '
+          f'log); empty = {default_state_dir()}'),
+    Param('key_file', '', 'hand-off key file (hex, mode 0600; created if missing); empty = '
+          '$RPS_CALIB_HANDOFF_KEY or ~/.local/state/rps_calib/handoff.key'),
+    Param('require_signature', True, 'refuse hand-offs without a valid signature'),
+    Param('max_age', 300.0, '[s] largest age of a hand-off signature stamp', 0.0, 86400.0,
+          low_open=True),
+    Param('tolerance_multiple', 5.0, '[1] every value must lie within this multiple of its '
+          'MODEL.md tolerance band', 0.0, 1000.0, low_open=True),
+    Param('max_rms_residual', 1.0, '[mm] largest calibration RMS residual accepted',
+          0.0, 1000.0, low_open=True),
+    Param('max_predicted_error', 1.0, '[mm] largest predicted worst focus error accepted',
+          0.0, 1000.0, low_open=True),
+    Param('touch_step', 3.0, '[mm] step of the touch-off search (below the probe travel)',
+          0.0, 50.0, low_open=True),
+    Param('touch_resolution', 0.002, '[mm] bisection resolution of the touch-off',
+          0.0, 1.0, low_open=True),
+    Param('touch_search', 15.0, '[mm] largest distance searched from the predicted touch '
+          'point', 0.0, 200.0, low_open=True),
+    Param('move_timeout', 120.0, '[s] longest wait for one driver motion', 0.0, 3600.0,
+          low_open=True),
+)
+
+HELP = help_text('controller', __doc__, PARAMS)
+
+
+class _Failure(Exception):
+    """A step failed; the message says why (reported, not raised to the executor)."""
+
+
+class _DriverGone(_Failure):
+    """The driver did not answer: the campaign cannot go on."""
+
+
+class _Canceled(Exception):
+    pass
+
+
+@dataclasses.dataclass(frozen=True)
+class Home:
+    """A touched-off home on one plane: equal leg inputs and the table origin (mm)."""
+
+    plane: float
+    legs: np.ndarray
+    table: np.ndarray
+    offset: float
+
+
+def _wait(future, timeout, what):
+    """Block (in a callback thread) until an rclpy future is done; return its result."""
+    done = threading.Event()
+    future.add_done_callback(lambda _: done.set())
+    if not done.wait(timeout):
+        raise _DriverGone(f'{what}: no answer within {timeout:g} s')
+    return future.result()
+
+
+class ControllerNode(Node):
+    """The machine controller (see the module docstring)."""
+
+    def __init__(self):
+        super().__init__('controller')
+        v = self.config = declare_all(self, PARAMS)
+        self.geometry, self.limits = model_from_params(v)
+        try:
+            self.validation = ValidationLimits(v['tolerance_multiple'], v['max_rms_residual'],
+                                               v['max_predicted_error'])
+        except ValueError as exc:
+            raise StartupError(str(exc)) from None
+        self.key = None
+        if v['require_signature']:
+            try:
+                path = handoff.ensure_key(v['key_file'] or handoff.default_key_path())
+                self.key = handoff.load_key(path)
+            except (handoff.KeyFileError, OSError) as exc:
+                raise StartupError(str(exc)) from None
+        try:
+            self.store = ParameterStore(v['state_dir'] or default_state_dir())
+        except StoreError as exc:
+            raise StartupError(str(exc)) from None
+        self._store_lock = threading.Lock()
+        self._busy = threading.Lock()
+        self._homes = {}
+        self._contact = threading.Condition()
+        self._contact_stamp = 0
+        self._contact_value = None
+
+        self._parameters_pub = self.create_publisher(KinematicParameters,
+                                                     '/rps/kinematic_parameters', LATCHED)
+        self._measurements_pub = self.create_publisher(Measurement, '/rps/measurements',
+                                                       RELIABLE)
+        clients = ReentrantCallbackGroup()
+        # Its own mutually exclusive group: contact messages are handled one by one, in order.
+        self.create_subscription(Bool, '/rps/probe/contact', self.contact_callback, RELIABLE,
+                                 callback_group=MutuallyExclusiveCallbackGroup())
+        self._move_client = LockedActionClient(self, MoveActuators, '/rps/driver/move',
+                                               callback_group=clients)
+        self._align_client = self.create_client(AlignTable, '/rps/driver/align_table',
+                                                callback_group=clients)
+        actions = ReentrantCallbackGroup()
+        self._focus_server = ActionServer(
+            self, MoveFocus, '/rps/move_focus', self.move_focus_callback,
+            goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
+            callback_group=actions)
+        self._collect_server = ActionServer(
+            self, CollectMeasurements, '/rps/collect_measurements', self.collect_callback,
+            goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
+            callback_group=actions)
+        services = MutuallyExclusiveCallbackGroup()
+        self.create_service(ApplyParameters, '/rps/controller/apply_parameters',
+                            self.apply_callback, callback_group=services)
+        self.create_service(RollbackParameters, '/rps/controller/rollback',
+                            self.rollback_callback, callback_group=services)
+        self.create_service(GetParameterHistory, '/rps/controller/history',
+                            self.history_callback, callback_group=services)
+        active = self.store.active
+        how = 'restored' if self.store.restored else 'initialised with'
+        self.get_logger().info(f'{how} active parameter set {active.id} ({active.source}); '
+                               f'state in {self.store.state_dir}; signatures '
+                               f'{"required" if self.key else "NOT required"}')
+        self._publish_active()
+
+    # -- parameter sets ------------------------------------------------------------------
+    def _publish_active(self):
+        self._parameters_pub.publish(record_to_msg(self.store.active, time.time_ns()))
+
+    def _refuse(self, msg, code, reason):
+        self.store.audit('refuse', id=msg.id, source=msg.source, code=code, reason=reason,
+                         active_id=self.store.active.id)
+        self.get_logger().warning(f'refused parameter set {msg.id!r}: {reason}')
+        return f'refused ({code}): {reason}'
+
+    def _try_apply(self, msg):
+        """Validate and apply a hand-off; return '' or the reason it was refused."""
+        signed = False
+        if self.key is not None:
+            window = self.config['max_age'] + handoff.DEFAULT_MAX_SKEW
+            verdict = verify_msg(msg, self.key, seen_nonces=self.store.nonces,
+                                 max_age=self.config['max_age'])
+            if not verdict.ok:
+                return self._refuse(msg, verdict.code, verdict.message)
+            self.store.consume_nonce(msg.nonce, int(msg.header.stamp.sec) * 10 ** 9
+                                     + int(msg.header.stamp.nanosec), int(window * 1e9))
+            signed = True
+        try:
+            record = record_from_msg(msg)
+        except ValueError as exc:
+            return self._refuse(msg, 'invalid', str(exc))
+        verdict = validate_record(record, self.validation, self.store.ids)
+        if not verdict.ok:
+            return self._refuse(msg, 'out_of_bounds', verdict.message)
+        self.store.apply(record, signed=signed, nonce=msg.nonce,
+                         rms_residual_mm=record.rms_residual,
+                         predicted_max_error_mm=record.predicted_max_error)
+        self._publish_active()
+        self.get_logger().info(f'applied parameter set {record.id} ({record.source})')
+        return ''
+
+    def apply_callback(self, request, response):
+        """ApplyParameters: the validated hand-off (see the module docstring)."""
+        with self._store_lock:
+            try:
+                reason = self._try_apply(request.parameters)
+            except StoreError as exc:
+                reason = f'refused (store): {exc}'
+                self.get_logger().error(reason)
+            response.accepted = not reason
+            response.error_string = reason
+            response.active_id = self.store.active.id
+        return response
+
+    def rollback_callback(self, request, response):
+        """RollbackParameters: reactivate a history entry."""
+        with self._store_lock:
+            try:
+                self.store.rollback(request.id)
+            except KeyError:
+                response.success = False
+                response.error_string = (f'unknown id {request.id!r}; the history holds '
+                                         f'{list(self.store.ids)}')
+                self.store.audit('rollback_refused', id=request.id,
+                                 active_id=self.store.active.id)
+            except StoreError as exc:
+                response.success = False
+                response.error_string = str(exc)
+            else:
+                response.success = True
+                self._publish_active()
+                self.get_logger().info(f'rolled back to parameter set {request.id}')
+            response.active_id = self.store.active.id
+        return response
+
+    def history_callback(self, request, response):
+        """GetParameterHistory: every set held, oldest first."""
+        with self._store_lock:
+            history = self.store.history
+            response.ids = [r.id for r in history]
+            response.sources = [r.source for r in history]
+            response.created = [ns_to_time(r.created_ns) for r in history]
+            response.active_id = self.store.active.id
+        return response
+
+    # -- driver --------------------------------------------------------------------------
+    def contact_callback(self, msg, info):
+        """Latest probe contact signal and its source (publication) stamp, ns."""
+        with self._contact:
+            self._contact_value = bool(msg.data)
+            self._contact_stamp = int(info['source_timestamp'])
+            self._contact.notify_all()
+
+    def _fresh_contact(self, after_ns):
+        """The contact signal of the first message the driver published after ``after_ns``.
+
+        Called when a motion has ended (its result arrived), so the message shows the
+        probe where the motion left it, whatever backlog of older messages was queued.
+        (Source stamps and this clock are the same host's here; a driver on another host
+        needs synchronised clocks.)
+        """
+        with self._contact:
+            if not self._contact.wait_for(lambda: self._contact_stamp >= after_ns, 5.0):
+                raise _DriverGone('no fresh /rps/probe/contact message from the driver')
+            return self._contact_value
+
+    def _drive(self, legs=None, table=None, goal_handle=None, feedback=None):
+        """Move the driver to legs / table (mm); return the result's positions (mm)."""
+        if not self._move_client.server_is_ready():
+            raise _DriverGone('the driver action /rps/driver/move is not available')
+        goal = MoveActuators.Goal()
+        goal.legs = [] if legs is None else [float(s) * M_PER_MM for s in legs]
+        goal.table = [] if table is None else [float(t) * M_PER_MM for t in table]
+        timeout = self.config['move_timeout']
+        handle = _wait(self._move_client.send_goal_async(goal, feedback_callback=feedback),
+                       timeout, 'driver move goal')
+        if not handle.accepted:
+            raise _Failure('the driver rejected the move goal')
+        result_future = handle.get_result_async()
+        deadline = time.monotonic() + timeout
+        canceled = False
+        while not result_future.done():
+            if time.monotonic() > deadline:
+                raise _DriverGone(f'driver move: no result within {timeout:g} s')
+            if goal_handle is not None and goal_handle.is_cancel_requested and not canceled:
+                handle.cancel_goal_async()
+                canceled = True
+            time.sleep(0.002)
+        result = result_future.result().result
+        if result.error_code == MoveActuators.Result.CANCELED and canceled:
+            raise _Canceled()
+        if result.error_code != MoveActuators.Result.SUCCESSFUL:
+            raise _Failure(f'driver refused the move: {result.error_string}')
+        return np.array(result.legs) * MM_PER_M, np.array(result.table) * MM_PER_M
+
+    def _align(self, plane, mark):
+        if not self._align_client.service_is_ready():
+            raise _DriverGone('the driver service /rps/driver/align_table is not available')
+        request = AlignTable.Request(plane_z=plane * M_PER_MM, mark=mark)
+        answer = _wait(self._align_client.call_async(request), self.config['move_timeout'],
+                       'align_table')
+        if not answer.success:
+            raise _Failure(f'table alignment failed: {answer.message}')
+        return np.array([answer.table_x, answer.table_y]) * MM_PER_M
+
+    def _probe(self, legs, goal_handle):
+        if goal_handle is not None and goal_handle.is_cancel_requested:
+            raise _Canceled()
+        self._drive(legs=legs)
+        return self._fresh_contact(time.time_ns())
+
+    def _touch_off(self, legs_at, start, goal_handle):
+        """Search the contact point along ``legs_at(d)`` from ``d = start``.
+
+        Steps of ``touch_step`` towards the surface, then bisection to
+        ``touch_resolution``; returns ``(d, legs)`` of the touching side, the machine
+        left there.
+        """
+        step, search = self.config['touch_step'], self.config['touch_search']
+        d = start
+        if self._probe(legs_at(d), goal_handle):
+            hi = d
+            while True:
+                d -= step
+                if d < start - search:
+                    raise _Failure(f'probe touches at every point down to {-search:g} mm '
+                                   'from the prediction')
+                if not self._probe(legs_at(d), goal_handle):
+                    lo = d
+                    break
+                hi = d
+        else:
+            lo = d
+            while True:
+                d += step
+                if d > start + search:
+                    raise _Failure(f'no probe contact within {search:g} mm of the predicted '
+                                   'touch point')
+                if self._probe(legs_at(d), goal_handle):
+                    hi = d
+                    break
+                lo = d
+        at_hi = True
+        while hi - lo > self.config['touch_resolution']:
+            mid = 0.5 * (lo + hi)
+            if self._probe(legs_at(mid), goal_handle):
+                hi, at_hi = mid, True
+            else:
+                lo, at_hi = mid, False
+        legs = legs_at(hi)
+        if not at_hi and not self._probe(legs, goal_handle):
+            raise _Failure('lost the probe contact at the touch point')
+        return hi, legs
+
+    def _home(self, plane, params, goal_handle):
+        """Touch off with equal legs on ``plane`` (mm), have the mark made; return Home."""
+        try:
+            predicted = float(home_legs(params, plane, self.geometry)[0])
+        except KinematicsError as exc:
+            raise _Failure(f'no home pose on plane {plane:g} mm: {exc}') from None
+        lim = self.limits
+
+        def legs_at(d):
+            s = predicted + d
+            if not lim.stroke_min <= s <= lim.stroke_max:
+                raise _Failure(f'home leg input {s:.3f} mm outside the stroke')
+            return np.full(3, s)
+
+        self._drive(legs=legs_at(-self.config['touch_step']), table=np.zeros(2),
+                    goal_handle=goal_handle)
+        offset, legs = self._touch_off(legs_at, -self.config['touch_step'], goal_handle)
+        table = self._align(plane, mark=True)
+        home = Home(plane, legs, table, offset)
+        self._homes[plane] = home
+        return home
+
+    def _measure_pose(self, params, plane, axis, start, goal_handle):
+        """Touch off one pose; return (legs mm, table offset mm, touch offset mm)."""
+        def legs_at(d):
+            ik = inverse(params, plane + d, axis, geometry=self.geometry, limits=self.limits)
+            if not ik.ok[0]:
+                raise _Failure(f'unreachable: {ik.messages[0]}')
+            return ik.legs[0]
+
+        legs_at(0.0)
+        offset, legs = self._touch_off(legs_at, start, goal_handle)
+        table = self._align(plane, mark=False)
+        return legs, table, offset
+
+    # -- actions -------------------------------------------------------------------------
+    def goal_callback(self, goal_request):
+        """Accept every goal; the execute callbacks check it and say why not."""
+        return GoalResponse.ACCEPT
+
+    def cancel_callback(self, goal_handle):
+        """Cancel is honoured between driver motions."""
+        return CancelResponse.ACCEPT
+
+    def collect_callback(self, goal_handle):
+        """CollectMeasurements: the paper's procedure (see the module docstring)."""
+        R = CollectMeasurements.Result
+        goal = goal_handle.request
+        result = CollectMeasurements.Result()
+        problem = _check_campaign(goal, self.limits)
+        if problem:
+            return self._end(goal_handle, result, R.INVALID_GOAL, problem)
+        if not self._busy.acquire(blocking=False):
+            return self._end(goal_handle, result, R.FAILED,
+                             'busy: another motion goal is running (one at a time)')
+        try:
+            return self._collect(goal_handle, goal, result)
+        finally:
+            self._busy.release()
+
+    def _collect(self, goal_handle, goal, result):
+        R = CollectMeasurements.Result
+        active = self.store.active
+        campaign = goal.campaign_id or datetime.datetime.now(datetime.timezone.utc).strftime(
+            'campaign-%Y%m%dT%H%M%S')
+        planes = [round(z * MM_PER_M, 6) for z in goal.plane_z]
+        n = len(planes)
+        feedback = CollectMeasurements.Feedback(pose_count=n)
+        failed, reasons, index, poses_done = [], [], 0, 0
+        self.get_logger().info(f'campaign {campaign}: {n} poses with set {active.id}')
+
+        def report(i, status):
+            feedback.pose_index, feedback.status = i, status
+            goal_handle.publish_feedback(feedback)
+
+        def publish(kind, plane, legs, table, tilt, azimuth):
+            nonlocal index
+            self._measurements_pub.publish(measurement_to_msg(
+                campaign, index, kind, plane, legs, table, tilt, azimuth, time.time_ns()))
+            index += 1
+
+        try:
+            for plane in dict.fromkeys(planes):
+                poses = [i for i in range(n) if planes[i] == plane]
+                report(poses[0], f'homing on plane {plane:g} mm')
+                try:
+                    home = self._home(plane, active.params, goal_handle)
+                except _DriverGone:
+                    raise
+                except _Failure as exc:
+                    for i in poses:
+                        failed.append(i)
+                        reasons.append(f'homing on plane {plane:g} mm failed: {exc}')
+                    continue
+                publish(HOME, plane, home.legs, np.zeros(2), 0.0, 0.0)
+                start = home.offset
+                for i in poses:
+                    tilt, azimuth = goal.tilt[i], goal.azimuth[i]
+                    report(i, f'pose {i + 1}/{n}: plane {plane:g} mm, tilt '
+                              f'{math.degrees(tilt):.2f} deg, azimuth '
+                              f'{math.degrees(azimuth):.2f} deg')
+                    axis = np.array([math.sin(tilt) * math.cos(azimuth),
+                                     math.sin(tilt) * math.sin(azimuth), math.cos(tilt)])
+                    try:
+                        legs, table, start = self._measure_pose(active.params, plane, axis,
+                                                                start, goal_handle)
+                    except _DriverGone:
+                        raise
+                    except _Failure as exc:
+                        failed.append(i)
+                        reasons.append(str(exc))
+                        report(i, f'pose {i + 1}/{n} failed: {exc}')
+                        continue
+                    publish(POSE, plane, legs, table - home.table, tilt, azimuth)
+                    poses_done += 1
+        except _Canceled:
+            result.records, result.failed_poses, result.failure_reasons = index, failed, reasons
+            return self._end(goal_handle, result, R.CANCELED,
+                             f'canceled after {index} records (kept)', canceled=True)
+        except _DriverGone as exc:
+            result.records, result.failed_poses, result.failure_reasons = index, failed, reasons
+            return self._end(goal_handle, result, R.FAILED, f'driver unavailable: {exc}')
+        result.records, result.failed_poses, result.failure_reasons = index, failed, reasons
+        if poses_done == 0:
+            return self._end(goal_handle, result, R.FAILED, 'no pose could be measured: '
+                             + '; '.join(reasons[:3]))
+        if failed:
+            return self._end(goal_handle, result, R.PARTIAL,
+                             f'{len(failed)} of {n} poses failed (see failure_reasons)')
+        self.get_logger().info(f'campaign {campaign}: {index} records')
+        return self._end(goal_handle, result, R.SUCCESSFUL, '')
+
+    def move_focus_callback(self, goal_handle):
+        """MoveFocus: IK with the active set, then the driver (see the module docstring)."""
+        R = MoveFocus.Result
+        goal = goal_handle.request
+        result = MoveFocus.Result()
+        t = np.array([goal.target.x, goal.target.y, goal.target.z]) * MM_PER_M
+        k = np.array([goal.axis.x, goal.axis.y, goal.axis.z])
+        if not (np.isfinite(t).all() and np.isfinite(k).all()):
+            return self._end(goal_handle, result, R.INVALID_GOAL,
+                             f'target {t.tolist()} mm / axis {k.tolist()} not finite')
+        if abs(np.linalg.norm(k) - 1.0) > AXIS_NORM_TOL:
+            return self._end(goal_handle, result, R.INVALID_GOAL,
+                             f'axis {k.tolist()} has norm {np.linalg.norm(k):.9g}, expected '
+                             'a unit vector')
+        if not self._busy.acquire(blocking=False):
+            return self._end(goal_handle, result, R.FAILED,
+                             'busy: another motion goal is running (one at a time)')
+        try:
+            return self._move_focus(goal_handle, result, t, k)
+        finally:
+            self._busy.release()
+
+    def _move_focus(self, goal_handle, result, target, axis):
+        R = MoveFocus.Result
+        active = self.store.active
+        result.parameter_set_id = active.id
+        ik = inverse(active.params, target[2], axis, geometry=self.geometry,
+                     limits=self.limits)
+        if not ik.ok[0]:
+            return self._end(goal_handle, result, R.OUT_OF_RANGE,
+                             f'unreachable: {ik.messages[0]}')
+        try:
+            plane = self.geometry.measuring_plane
+            home = self._homes.get(plane) or self._home(plane, active.params, goal_handle)
+            home_focus = forward(active.params, home.legs, self.geometry).focus[0]
+            table = home.table + ik.focus[0, :2] - home_focus[:2] - target[:2]
+            if (np.abs(table) > self.limits.table_travel).any():
+                return self._end(goal_handle, result, R.OUT_OF_RANGE,
+                                 f'unreachable: the table would need {table.round(3).tolist()}'
+                                 f' mm, beyond the travel ±{self.limits.table_travel:g} mm')
+            legs = ik.legs[0]
+            result.legs = [float(s) * M_PER_MM for s in legs]
+            result.table = [float(v) * M_PER_MM for v in table]
+            self._drive(legs, table, goal_handle, _progress(goal_handle, legs, table))
+        except _Canceled:
+            return self._end(goal_handle, result, R.CANCELED, 'canceled', canceled=True)
+        except _Failure as exc:
+            return self._end(goal_handle, result, R.DRIVER_FAILED, str(exc))
+        goal_handle.publish_feedback(MoveFocus.Feedback(progress=1.0))
+        return self._end(goal_handle, result, R.SUCCESSFUL, '')
+
+    def _end(self, goal_handle, result, code, reason, canceled=False):
+        result.error_code = code
+        result.error_string = reason
+        if canceled:
+            goal_handle.canceled()
+        elif code == 0:
+            goal_handle.succeed()
+        else:
+            self.get_logger().warning(f'goal ended with {code}: {reason}')
+            goal_handle.abort()
+        return result
+
+
+def _progress(goal_handle, legs, table):
+    """A driver feedback callback publishing MoveFocus progress (0..1)."""
+    target = np.concatenate([legs, table])
+    state = {}
+
+    def callback(msg):
+        now = np.concatenate([msg.feedback.legs, msg.feedback.table]) * MM_PER_M
+        start = state.setdefault('start', now)
+        total = np.abs(target - start).max()
+        left = np.abs(target - now).max()
+        progress = 1.0 if total <= 0.0 else float(np.clip(1.0 - left / total, 0.0, 1.0))
+        goal_handle.publish_feedback(MoveFocus.Feedback(progress=progress))
+
+    return callback
+
+
+def _check_campaign(goal, limits):
+    """Return why a CollectMeasurements goal is invalid, or ''."""
+    n = len(goal.plane_z)
+    if n == 0:
+        return 'no poses: plane_z, tilt and azimuth are empty'
+    if len(goal.tilt) != n or len(goal.azimuth) != n:
+        return (f'plane_z has {n} values, tilt {len(goal.tilt)}, azimuth '
+                f'{len(goal.azimuth)}: one each per pose')
+    for name, values in (('plane_z', goal.plane_z), ('tilt', goal.tilt),
+                         ('azimuth', goal.azimuth)):
+        bad = [i for i, v in enumerate(values) if not math.isfinite(v)]
+        if bad:
+            return f'{name}[{bad[0]}] = {values[bad[0]]} is not finite'
+    for i, z in enumerate(goal.plane_z):
+        if z <= 0.0:
+            return f'plane_z[{i}] = {z} m must be > 0'
+    for i, tilt in enumerate(goal.tilt):
+        if not 0.0 <= tilt <= limits.tilt_max:
+            return (f'tilt[{i}] = {math.degrees(tilt):.4g} deg is outside [0, '
+                    f'{math.degrees(limits.tilt_max):.4g}] deg')
+    return ''
+
+
+def main(args=None):
+    """Entry point of the ``controller`` executable (``--help`` prints usage without DDS)."""
+    return run_node(ControllerNode, 'controller', HELP, args, threads=8)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

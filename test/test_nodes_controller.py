@@ -1,0 +1,283 @@
+"""The ``controller`` node over DDS, with the ``driver`` and ``kinematics`` nodes.
+
+One random machine (the driver's truth) for the module. In order: the nominal set is
+latched; a campaign publishes its records as taken, each consistent with the true
+machine; ``/rps/move_focus`` with the nominal model misses the target by millimetres
+(the driver's ground truth), then, after a signed hand-off of the TRUE parameters, lands
+within 0.2 mm; forged, unsigned, replayed, stale, NaN and absurd sets are refused and
+change nothing; a restart restores the set; rollback works; bad goals are refused with
+reasons; an unsafe key file stops the controller at start.
+"""
+import json
+import math
+import os
+import time
+
+from geometry_msgs.msg import Point, PointStamped, Vector3
+import node_harness
+import numpy as np
+import pytest
+from rps_calib_msgs.action import CollectMeasurements, MoveFocus
+from rps_calib_msgs.msg import KinematicParameters, Measurement
+from rps_calib_msgs.srv import (ApplyParameters, ForwardKinematics, GetParameterHistory,
+                                RollbackParameters)
+
+from rps_calib import handoff
+from rps_calib.kinematics import axis_from_tilt_azimuth, forward
+from rps_calib.machine_file import random_machine
+from rps_calib.nodes.conversions import measurements_from_msgs, record_to_msg, sign_msg
+from rps_calib.parameter_store import ParameterRecord
+from rps_calib.parameters import ParameterSet
+
+TIME_SCALE = 50.0
+#: The true machine: nominal model misses by up to about 7 mm (MODEL.md tolerances).
+MACHINE = random_machine(29)
+#: Where move_focus aims: table coordinates (mm, from the home mark) and axis.
+TARGET = (12.0, -8.0, 1120.0)
+AXIS = axis_from_tilt_azimuth(math.radians(15.0), math.radians(60.0))
+C = CollectMeasurements.Result
+F = MoveFocus.Result
+
+
+@pytest.fixture(scope='module')
+def system(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp('controller')
+    MACHINE.to_yaml(tmp / 'machine.yaml')
+    key_file = handoff.ensure_key(tmp / 'keys' / 'handoff.key')
+    with node_harness.Harness(tmp, offset=3, timeout=60.0) as h:
+        h.key = handoff.load_key(key_file)
+        h.key_file = key_file
+        h.state_dir = tmp / 'state'
+        h.measurements = h.collect(Measurement, '/rps/measurements')
+        h.parameters = h.collect(KinematicParameters, '/rps/kinematic_parameters',
+                                 node_harness.LATCHED)
+        h.truth = h.collect(PointStamped, '/rps/driver/true_focus')
+        h.start('driver', machine_file=str(tmp / 'machine.yaml'), time_scale=TIME_SCALE)
+        h.start('kinematics')
+        _start_controller(h)
+        h.fk = h.client(ForwardKinematics, '/rps/forward_kinematics')
+        yield h
+        h.check_alive()
+
+
+def _start_controller(h):
+    h.start('controller', state_dir=str(h.state_dir), key_file=str(h.key_file))
+    h.apply = h.client(ApplyParameters, '/rps/controller/apply_parameters')
+    h.rollback = h.client(RollbackParameters, '/rps/controller/rollback')
+    h.history = h.client(GetParameterHistory, '/rps/controller/history')
+    h.collect_action = h.action_client(CollectMeasurements, '/rps/collect_measurements')
+    h.focus_action = h.action_client(MoveFocus, '/rps/move_focus')
+
+
+def _active_id(system):
+    return system.call(system.history, GetParameterHistory.Request()).active_id
+
+
+def _history(system):
+    response = system.call(system.history, GetParameterHistory.Request())
+    return list(response.ids), response.active_id
+
+
+def _move_focus(system, target=TARGET, axis=AXIS):
+    goal = MoveFocus.Goal(target=Point(x=target[0] * 1e-3, y=target[1] * 1e-3,
+                                       z=target[2] * 1e-3),
+                          axis=Vector3(x=float(axis[0]), y=float(axis[1]), z=float(axis[2])))
+    handle, wrapped, feedback = system.run_goal(system.focus_action, goal)
+    assert handle.accepted
+    return wrapped.result, feedback
+
+
+def _true_error(system, home_legs, target=TARGET):
+    """Error (mm, 3-vector) of the true focus from the target: MODEL.md's e."""
+    p = system.wait_fresh(system.truth).point
+    mark = forward(MACHINE.parameters, home_legs).focus[0, :2]   # table at 0 when homed
+    return np.array([p.x * 1e3 - mark[0] - target[0], p.y * 1e3 - mark[1] - target[1],
+                     p.z * 1e3 - target[2]])
+
+
+def _hand_off(system, record, key=None, sign=True, stamp_ns=None):
+    msg = record_to_msg(record)
+    if sign:
+        sign_msg(msg, key or system.key, now_ns=stamp_ns)
+    return msg, system.call(system.apply, ApplyParameters.Request(parameters=msg))
+
+
+def _record(set_id, params, **kw):
+    return ParameterRecord(params, set_id, 'test', time.time_ns(), **kw)
+
+
+def test_nominal_set_is_latched_for_late_subscribers(system):
+    msg = system.wait_message(system.parameters, what='latched parameter set')
+    assert msg.id == 'nominal'
+    assert list(msg.values) == [0.0] * 21
+    assert _history(system) == (['nominal'], 'nominal')
+
+
+def test_campaign_publishes_one_record_per_pose_as_taken(system):
+    rng = np.random.default_rng(5)
+    planes = [1.015] * 7 + [1.215] * 4 + [1.1]    # no plane is mounted at 1100 mm
+    tilt = list(np.radians(rng.uniform(5.0, 20.0, len(planes))))
+    azimuth = list(rng.uniform(0.0, 2 * math.pi, len(planes)))
+    goal = CollectMeasurements.Goal(campaign_id='ctl-1', plane_z=planes, tilt=tilt,
+                                    azimuth=azimuth)
+    handle, wrapped, feedback = system.run_goal(system.collect_action, goal, timeout=300.0)
+    result = wrapped.result
+    assert result.error_code == C.PARTIAL, result.error_string
+    assert result.records == 2 + 11, list(result.failure_reasons)  # two homes, eleven poses
+    assert list(result.failed_poses) == [11]
+    assert 'homing on plane 1100 mm failed' in result.failure_reasons[0]
+    assert 'no probe contact' in result.failure_reasons[0]
+    assert {fb.pose_index for fb in feedback} >= set(range(12))
+    system.wait_for(lambda: len([m for m in system.measurements if m.campaign_id == 'ctl-1'])
+                    >= 13, 'the 13 records on /rps/measurements')
+    msgs = sorted((m for m in system.measurements if m.campaign_id == 'ctl-1'),
+                  key=lambda m: m.index)
+    assert [m.index for m in msgs] == list(range(13))
+    assert [m.kind for m in msgs] == [0] + [1] * 7 + [0] + [1] * 4
+    records = measurements_from_msgs(msgs)
+    assert records.n_homes == 2 and records.n_poses == 11
+    # Every record is what the true machine did: focus on the plane, offsets as measured.
+    truth = MACHINE.parameters
+    focus = forward(truth, records.legs).focus
+    np.testing.assert_allclose(focus[:, 2], records.plane_z, atol=0.02)
+    home_focus = focus[records.home_index]
+    error = records.table_xy - (focus[:, :2] - home_focus[:, :2])
+    assert np.abs(error).max() < 5 * MACHINE.operator_noise.std
+    assert np.abs(error[records.is_pose]).min() > 0.0
+    system.home_legs = records.legs[0]
+
+
+def test_move_focus_with_the_nominal_model_misses_by_millimetres(system):
+    result, feedback = _move_focus(system)
+    assert result.error_code == F.SUCCESSFUL, result.error_string
+    assert result.parameter_set_id == 'nominal'
+    assert feedback and feedback[-1].progress == pytest.approx(1.0)
+    system.nominal_error = np.linalg.norm(_true_error(system, system.home_legs))
+    assert system.nominal_error > 1.0
+
+
+def test_signed_true_parameters_are_applied_and_land_the_focus(system):
+    record = _record('truth-1', MACHINE.parameters, rms_residual=0.1,
+                     predicted_max_error=0.2, record_count=13)
+    msg, answer = _hand_off(system, record)
+    assert answer.accepted, answer.error_string
+    assert answer.active_id == 'truth-1'
+    system.wait_message(system.parameters, lambda m: m.id == 'truth-1', 'latched truth-1')
+    system.wait_for(lambda: system.call(system.fk, ForwardKinematics.Request(
+        legs=[0.8, 0.8, 0.8])).parameter_set_id == 'truth-1', 'kinematics uses truth-1')
+    result, _ = _move_focus(system)
+    assert result.error_code == F.SUCCESSFUL, result.error_string
+    assert result.parameter_set_id == 'truth-1'
+    error = np.linalg.norm(_true_error(system, system.home_legs))
+    assert error < 0.2 < system.nominal_error
+    system.truth_msg = msg
+
+
+def _assert_unchanged(system, ids_before):
+    assert _history(system) == (ids_before, 'truth-1')
+    assert system.parameters[-1].id == 'truth-1'
+
+
+def test_forged_unsigned_replayed_stale_nan_and_absurd_sets_are_refused(system):
+    ids = _history(system)[0]
+    state = json.loads((system.state_dir / 'parameters.json').read_text())
+    wrong_key = bytes(32)
+    absurd = ParameterSet.nominal().replace(d1x=100.0)
+    cases = []
+    cases.append(('unsigned', _hand_off(system, _record('u-1', absurd), sign=False)[1]))
+    cases.append(('bad_signature', _hand_off(system, _record('f-1', ParameterSet.nominal()),
+                                             key=wrong_key)[1]))
+    tampered = record_to_msg(_record('t-1', ParameterSet.nominal()))
+    sign_msg(tampered, system.key)
+    tampered.values[0] = 0.002
+    cases.append(('bad_signature', system.call(system.apply,
+                                               ApplyParameters.Request(parameters=tampered))))
+    cases.append(('replayed', system.call(system.apply,
+                                          ApplyParameters.Request(parameters=system.truth_msg))))
+    old = time.time_ns() - int(3600e9)
+    cases.append(('stale', _hand_off(system, _record('s-1', ParameterSet.nominal()),
+                                     stamp_ns=old)[1]))
+    nan = record_to_msg(_record('n-1', ParameterSet.nominal()))
+    nan.values[4] = math.nan
+    sign_msg(nan, system.key)
+    cases.append(('invalid', system.call(system.apply, ApplyParameters.Request(parameters=nan))))
+    cases.append(('out_of_bounds', _hand_off(system, _record('a-1', absurd))[1]))
+    big = _record('r-1', ParameterSet.nominal(), rms_residual=5.0, predicted_max_error=3.0)
+    cases.append(('out_of_bounds', _hand_off(system, big)[1]))
+    again = _record('truth-1', ParameterSet.nominal())      # an id already in the history
+    cases.append(('out_of_bounds', _hand_off(system, again)[1]))
+    for code, answer in cases:
+        assert not answer.accepted
+        assert f'refused ({code})' in answer.error_string, answer.error_string
+        assert answer.active_id == 'truth-1'
+    reasons = [a.error_string for _, a in cases]
+    assert 'd2y = nan is not finite' in reasons[5]
+    assert 'd1x = 100 mm is outside ±10 mm' in reasons[6]
+    assert 'rms_residual = 5 mm exceeds the limit 1 mm' in reasons[7]
+    assert 'predicted_max_error = 3 mm exceeds' in reasons[7]
+    assert 'already in the history' in reasons[8]
+    _assert_unchanged(system, ids)
+    after = json.loads((system.state_dir / 'parameters.json').read_text())
+    assert after['history'] == state['history'] and after['active_id'] == state['active_id']
+    audit = [json.loads(line) for line in
+             (system.state_dir / 'audit.jsonl').read_text().splitlines()]
+    refused = [e for e in audit if e['event'] == 'refuse']
+    assert [e['code'] for e in refused[-len(cases):]] == [c for c, _ in cases]
+
+
+def test_restart_restores_the_active_set_and_rollback_works(system):
+    ids = _history(system)[0]
+    assert system.stop('controller') == 0
+    system.parameters.clear()
+    _start_controller(system)
+    msg = system.wait_message(system.parameters, what='latched set after restart')
+    assert msg.id == 'truth-1'
+    np.testing.assert_allclose(np.array(msg.values), np.array(system.truth_msg.values),
+                               rtol=0, atol=1e-15)
+    assert _history(system) == (ids, 'truth-1')
+    replay = system.call(system.apply, ApplyParameters.Request(parameters=system.truth_msg))
+    assert not replay.accepted and 'refused (replayed)' in replay.error_string
+
+    answer = system.call(system.rollback, RollbackParameters.Request(id='no-such-set'))
+    assert not answer.success and "unknown id 'no-such-set'" in answer.error_string
+    assert answer.active_id == 'truth-1'
+    answer = system.call(system.rollback, RollbackParameters.Request(id='nominal'))
+    assert answer.success and answer.active_id == 'nominal'
+    system.wait_message(system.parameters, lambda m: m.id == 'nominal', 'latched nominal')
+    assert _history(system) == (ids, 'nominal')
+    system.wait_for(lambda: system.call(system.fk, ForwardKinematics.Request(
+        legs=[0.8, 0.8, 0.8])).parameter_set_id == 'nominal', 'kinematics back on nominal')
+    answer = system.call(system.rollback, RollbackParameters.Request(id='truth-1'))
+    assert answer.success and answer.active_id == 'truth-1'
+
+
+def test_unreachable_and_malformed_goals_are_refused_with_reasons(system):
+    result, _ = _move_focus(system, axis=axis_from_tilt_azimuth(math.radians(30.0), 0.0))
+    assert result.error_code == F.OUT_OF_RANGE and 'exceeds tilt_max' in result.error_string
+    result, _ = _move_focus(system, target=(400.0, 0.0, 1100.0))
+    assert result.error_code == F.OUT_OF_RANGE and 'beyond the travel' in result.error_string
+    result, _ = _move_focus(system, target=(0.0, 0.0, 1400.0))
+    assert result.error_code == F.OUT_OF_RANGE and 'stroke_max' in result.error_string
+    result, _ = _move_focus(system, axis=(0.0, 0.5, 0.5))
+    assert result.error_code == F.INVALID_GOAL and 'unit vector' in result.error_string
+    for goal, text in (
+            (CollectMeasurements.Goal(plane_z=[1.015], tilt=[0.1, 0.2], azimuth=[0.0]),
+             'one each per pose'),
+            (CollectMeasurements.Goal(plane_z=[1.015], tilt=[math.radians(40.0)],
+                                      azimuth=[0.0]), 'tilt[0] = 40 deg is outside'),
+            (CollectMeasurements.Goal(), 'no poses')):
+        _, wrapped, _ = system.run_goal(system.collect_action, goal)
+        assert wrapped.result.error_code == C.INVALID_GOAL
+        assert text in wrapped.result.error_string
+
+
+def test_an_unsafe_key_file_stops_the_controller_at_start(system, tmp_path):
+    key = tmp_path / 'open.key'
+    key.write_text(os.urandom(32).hex())
+    key.chmod(0o644)
+    process = system.start('controller', key='controller-bad-key',
+                           state_dir=str(tmp_path / 'state'), key_file=str(key))
+    system.wait_for(lambda: not process.alive(), 'the controller to refuse the key')
+    assert process.popen.returncode == 1
+    assert 'must be readable only by its owner (chmod 600' in process.output()
+    process.stop()
