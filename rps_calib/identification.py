@@ -74,6 +74,8 @@ FIT_SETTLE = 1e-9
 #: The first fit only has to estimate the noise: it stops once a step lowers the cost by
 #: less than this fraction (the cost settles long before weakly determined directions do).
 NOISE_FIT_SETTLE = 1e-2
+#: Iteration cap of that first fit.
+NOISE_FIT_ITERATIONS = 10
 #: Cap on reject-and-refit rounds of the robust option.
 MAX_REJECTION_ROUNDS = 6
 #: RMS weighted residual (mm) below which the data are fitted exactly: stop.
@@ -99,7 +101,8 @@ class IdentificationOptions:
         repeated without them, until the rejected set is stable. Rejected
         records are named in the result.
     parameters : tuple of str or None
-        Names to fit (default: all 21); the others keep their initial values.
+        Names to fit (None or empty: all 21); the others keep their initial
+        values.
     max_iterations : int
         Cap on optimiser iterations per fit.
     z_weight : float
@@ -152,9 +155,8 @@ class IdentificationOptions:
             if unknown:
                 raise ValueError(f'options.parameters: unknown {unknown} '
                                  f'(known: {", ".join(PARAM_NAMES)})')
-            if not names:
-                raise ValueError('options.parameters: empty; give at least one name')
-            object.__setattr__(self, 'parameters', tuple(n for n in PARAM_NAMES if n in names))
+            object.__setattr__(self, 'parameters',
+                               tuple(n for n in PARAM_NAMES if n in names) or None)
         if int(self.max_iterations) < 1:
             raise ValueError(f'options.max_iterations: {self.max_iterations}, must be >= 1')
         if not 0.0 < self.outlier_probability < 1.0:
@@ -202,7 +204,7 @@ class IdentificationResult:
         along the directions not identified: what the truth may differ by.
         The predicted accuracy uses it.
     status : str
-        ``'converged'``, ``'max_iterations'`` or ``'cancelled'``.
+        ``'converged'``, ``'max_iterations'``, ``'cancelled'`` or ``'failed'``.
     message : str
         Human-readable outcome.
     iterations, evaluations : int
@@ -383,6 +385,10 @@ class _Problem:
         self._cache[token] = (r, jac)
         return r, jac
 
+    def feasible(self, delta):
+        """True when the model at ``delta`` assembles every record."""
+        return not np.all(self.evaluate(delta)[0] == _INFEASIBLE_RESIDUAL)
+
     def record_residuals(self, focus):
         """(N, 3) unweighted residuals per record, mm (x, y zero for home rows)."""
         out = np.zeros((self.legs.shape[0], 3))
@@ -554,12 +560,13 @@ def _check(records, options, free, base, geometry, limits):
 
 
 def _fit(problem, basis, start, options, callback, counters, loss='linear', f_scale=1.0,
-         settle=FIT_SETTLE):
+         settle=FIT_SETTLE, max_iterations=None):
     """Least squares in the coordinates of ``basis`` (scaled identifiable directions).
 
     Stops at scipy's tolerances (:data:`FIT_TOLERANCE`), when the RMS weighted
     residual falls below :data:`RESIDUAL_FLOOR` (exact data), or when an
-    accepted step lowers the cost by less than the fraction ``settle``.
+    accepted step lowers the cost by less than the fraction ``settle``, or
+    after ``max_iterations`` (default ``options.max_iterations``).
     Returns (delta, status).
     """
     scale = TOLERANCES[problem.free]
@@ -595,7 +602,7 @@ def _fit(problem, basis, start, options, callback, counters, loss='linear', f_sc
         previous, state['cost'] = state['cost'], cost
         if cost <= floor or previous > cost > previous * (1.0 - settle):
             raise StopIteration
-        if intermediate_result.nit >= options.max_iterations:
+        if intermediate_result.nit >= (max_iterations or options.max_iterations):
             state['stop'] = 'max_iterations'
             raise StopIteration
 
@@ -668,8 +675,10 @@ def identify(records, options=None, callback=None, geometry=Geometry(),
     zero = np.zeros(free.size)
     scale = TOLERANCES[free]
 
-    def project(delta, basis):
-        return scale * (basis @ (basis.T @ (delta / scale)))
+    def restart(problem, delta, basis):
+        """``delta`` projected on ``basis``, or the initial model if that does not assemble."""
+        projected = scale * (basis @ (basis.T @ (delta / scale)))
+        return projected if problem.feasible(projected) else zero
 
     problem = _Problem(records, base, free, options.z_weight, geometry)
     _, s, vt = _scaled_svd(problem, zero)
@@ -680,13 +689,17 @@ def identify(records, options=None, callback=None, geometry=Geometry(),
     adaptive = options.std_limit is not None
     if adaptive and options.noise_std is not None:
         basis = _informative(problem, zero, seen, options.noise_std, options)
-    delta, status = _fit(problem, basis, zero, options, callback, counters,
-                         settle=NOISE_FIT_SETTLE if adaptive else FIT_SETTLE)
+    if adaptive:
+        delta, status = _fit(problem, basis, zero, options, callback, counters,
+                             settle=NOISE_FIT_SETTLE, max_iterations=NOISE_FIT_ITERATIONS)
+        status = 'cancelled' if status == 'cancelled' else 'converged'
+    else:
+        delta, status = _fit(problem, basis, zero, options, callback, counters)
     if options.robust and status == 'converged':
         sigma = _robust_sigma(problem.evaluate(delta)[0][:2 * problem.pose.size])
         if adaptive and options.noise_std is None:
             basis = _informative(problem, zero, seen, sigma, options)
-            delta = project(delta, basis)
+            delta = restart(problem, delta, basis)
         if sigma > 0:
             delta, status = _fit(problem, basis, delta, options, callback, counters,
                                  loss='soft_l1', f_scale=2.0 * sigma)
@@ -712,7 +725,7 @@ def identify(records, options=None, callback=None, geometry=Geometry(),
         final = _informative(problem, zero, seen, sigma, options)
         if final.shape[1] != basis.shape[1] or not np.allclose(final, basis):
             basis = final
-            delta = project(delta, basis)
+            delta = restart(problem, delta, basis)
         delta, status = _fit(problem, basis, delta, options, callback, counters)
     return _result(records, kept, problem, delta, basis, options, status, counters, rejected,
                    needed, started, geometry)
@@ -730,6 +743,8 @@ def _informative(problem, delta, basis, sigma, options):
     Uses the SVD at ``delta`` (the initial model): a direction with scaled
     singular value s has standard deviation sigma / s tolerance bands.
     """
+    if not math.isfinite(sigma):
+        return basis
     _, s, vt = _scaled_svd(problem, delta)
     with np.errstate(divide='ignore'):
         keep = (s > options.null_tolerance * s[0]) & (sigma / s <= options.std_limit)
@@ -747,7 +762,7 @@ def _sigma(problem, delta, basis, options):
     n_xy = 2 * problem.pose.size
     rank = int(np.count_nonzero(sv > 1e-12 * sv[0])) if sv.size else 0
     dof = n_xy - np.sum(u[:n_xy, :rank] ** 2)
-    return float(np.sqrt(np.sum(r[:n_xy] ** 2) / dof)) if dof > 0.5 else float('nan')
+    return float(np.sqrt(np.sum(r[:n_xy] ** 2) / dof)) if dof >= 1.0 else float('nan')
 
 
 def _robust_sigma(residuals):
@@ -798,6 +813,8 @@ def _result(records, kept, problem, delta, basis, options, status, counters, rej
             needed, started, geometry):
     free = problem.free
     scale = TOLERANCES[free]
+    if not problem.feasible(delta):
+        status, delta = 'failed', np.zeros(free.size)
     r, jac = problem.evaluate(delta)
     scaled = jac * scale
     s_all = np.linalg.svd(scaled, compute_uv=False)
@@ -805,7 +822,8 @@ def _result(records, kept, problem, delta, basis, options, status, counters, rej
     _, sb, vbt = np.linalg.svd(scaled @ basis, full_matrices=False)
     sigma = _sigma(problem, delta, basis, options)
     directions = basis @ vbt.T
-    cov_scaled = (sigma ** 2) * (directions / sb ** 2) @ directions.T
+    inverse_s2 = np.divide(1.0, sb ** 2, out=np.zeros_like(sb), where=sb > 0)
+    cov_scaled = (sigma ** 2) * (directions * inverse_s2) @ directions.T
     size = len(PARAM_NAMES)
     covariance = np.zeros((size, size))
     covariance[np.ix_(free, free)] = cov_scaled * np.outer(scale, scale)
@@ -837,7 +855,7 @@ def _result(records, kept, problem, delta, basis, options, status, counters, rej
         prior += np.outer(full, full) / 3.0
     weakest = tuple(_describe(directions[:, k], free, 'weakest identified',
                               singular_value=float(sb[k] / top),
-                              std_bands=float(sigma / sb[k]))
+                              std_bands=float(sigma / sb[k]) if sb[k] > 0 else None)
                     for k in range(sb.size - 1, max(sb.size - 4, -1), -1))
 
     vector = problem.vector(delta)
@@ -859,7 +877,9 @@ def _result(records, kept, problem, delta, basis, options, status, counters, rej
         predicted = predicted_accuracy(parameters, covariance + prior, geometry=geometry)
     messages = {'converged': 'converged', 'max_iterations':
                 f'stopped after max_iterations = {options.max_iterations}',
-                'cancelled': 'cancelled by the callback'}
+                'cancelled': 'cancelled by the callback',
+                'failed': 'failed: the fit left the region where the model assembles every '
+                          'record; the initial model is returned'}
     rank = int(basis.shape[1])
     message = (f'{messages[status]}: {counters["iterations"]} iterations, rms xy '
                f'{rms_xy:.4g} mm, {rank} of {free.size} directions identified '
@@ -873,7 +893,7 @@ def _result(records, kept, problem, delta, basis, options, status, counters, rej
         evaluations=counters['evaluations'], cost=float(0.5 * r @ r), sigma=sigma,
         residuals=residuals, rms_xy=rms_xy, max_xy=max_xy, rms_z=rms_z, rank=rank,
         singular_values=s_all / top,
-        condition_number=float(sb[0] / sb[-1]) if sb.size else float('inf'),
+        condition_number=float(sb[0] / sb[-1]) if sb.size and sb[-1] > 0 else float('inf'),
         unidentifiable=tuple(unidentifiable), weakest=weakest,
         correlations=_correlations(covariance, free), rejected=rejected_list,
         predicted=predicted, fitted=options.fitted, n_records=int(kept.size),
