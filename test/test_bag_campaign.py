@@ -161,3 +161,17 @@ def test_cli_info_export_and_recover(tmp_path):
     assert json.loads(result.output)['kept'] == info['message_count']
     result = runner.invoke(cli, ['bag', 'info', str(tmp_path / 'absent')])
     assert result.exit_code == 1 and 'not a bag directory' in result.output
+
+
+def test_cli_calibrate_accepts_a_bag_and_gives_the_same_parameters_every_time(tmp_path):
+    runner = CliRunner()
+    outputs = []
+    for run in ('first', 'second'):
+        out = tmp_path / f'{run}.yaml'
+        result = runner.invoke(cli, ['calibrate', str(SAMPLE), '--out', str(out)])
+        assert result.exit_code == 0, result.output
+        outputs.append(out.read_text())
+    assert outputs[0] == outputs[1]
+    offline = identify(read_measurements(SAMPLE))
+    assert np.array_equal(ParameterSet.from_yaml(tmp_path / 'first.yaml').vector,
+                          ParameterSet.from_dict(offline.parameters.to_dict()).vector)

@@ -9,6 +9,7 @@ import sys
 import click
 import numpy as np
 
+from rps_calib.bag import BagError, is_bag_dir, read_measurements
 from rps_calib.design import METHODS, make_design
 from rps_calib.evaluation import score_model
 from rps_calib.identification import IdentificationOptions, identify
@@ -118,7 +119,7 @@ def simulate(truth, machine_seed, poses_path, noise, seed, output, save_truth):
 
 
 @click.command('calibrate')
-@click.argument('measurements', type=click.Path(dir_okay=False, exists=True))
+@click.argument('measurements', type=click.Path(exists=True))
 @click.option('--out', 'output', type=click.Path(dir_okay=False), required=True,
               help='Identified parameter set (YAML) to write.')
 @click.option('--robust', is_flag=True, help='Reject gross operator errors (named in the '
@@ -134,9 +135,10 @@ def simulate(truth, machine_seed, poses_path, noise, seed, output, save_truth):
               help='Known table alignment noise per axis, mm (default: estimated).')
 def calibrate(measurements, output, robust, report_dir, parameters, max_iterations, z_weight,
               noise_std):
-    """Identify the machine's parameters from a measurement-set CSV."""
+    """Identify the machine's parameters from a measurement-set CSV or a bag directory."""
     try:
-        records = MeasurementSet.from_csv(measurements)
+        records = (read_measurements(measurements) if is_bag_dir(measurements)
+                   else MeasurementSet.from_csv(measurements))
         options = IdentificationOptions(
             robust=robust, max_iterations=max_iterations, z_weight=z_weight,
             noise_std=noise_std,
@@ -152,7 +154,7 @@ def calibrate(measurements, output, robust, report_dir, parameters, max_iteratio
         if report_dir:
             from rps_calib.report import write_calibration_report
             data['report'] = write_calibration_report(result, records, report_dir)
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, BagError) as exc:
         _fail(exc)
     data['out'] = output
     _echo(data)
