@@ -1,0 +1,139 @@
+"""``rps-calib up``: the node suite as processes, log locations, stop on SIGINT, exit on a death.
+
+``up`` runs as a real process on a private domain (test/node_harness.py's lease); this
+process checks over DDS that every node serves, then signals ``up`` or kills a node.
+"""
+import os
+from pathlib import Path
+import re
+import signal
+import subprocess
+import time
+
+from click.testing import CliRunner
+import node_harness
+import pytest
+from rps_calib_msgs.action import Calibrate, CollectMeasurements, MoveFocus
+from rps_calib_msgs.srv import ApplyParameters, ForwardKinematics, StartRecording
+
+from rps_calib.cli import main as cli
+from rps_calib.process_group import SYSTEM_NODES
+
+ROOT = Path(__file__).resolve().parents[1]
+MACHINE = ROOT / 'config' / 'machine_demo.yaml'
+TIMEOUT = 60.0
+#: One line per node: name, pid, log path.
+NODE_LINE = re.compile(r'^rps-calib up: +(\w+) +pid (\d+) +log (\S+)$', re.MULTILINE)
+
+
+@pytest.fixture(scope='module')
+def harness(tmp_path_factory):
+    with node_harness.Harness(tmp_path_factory.mktemp('up'), offset=44,
+                              timeout=TIMEOUT) as h:
+        yield h
+
+
+class _Up:
+    """One ``rps-calib up`` process; its output goes to a file that is polled."""
+
+    def __init__(self, harness, tmp, *args):
+        self.out_path = tmp / 'up.out'
+        env = dict(harness.env)
+        env.pop('RPS_CALIB_HANDOFF_KEY', None)
+        self.out = open(self.out_path, 'wb')
+        self.process = subprocess.Popen(
+            [str(node_harness.BIN_DIR / 'rps-calib'), 'up', '--state-dir', str(tmp / 'state'),
+             '--stop-timeout', '5', *args],
+            env=env, stdout=self.out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+            start_new_session=True)
+        self.harness = harness
+
+    def text(self):
+        return self.out_path.read_text(errors='replace')
+
+    def nodes(self):
+        """{name: (pid, log path)} once every node line is printed."""
+        def ready():
+            if self.process.poll() is not None:
+                raise AssertionError(f'up exited early ({self.process.returncode}):\n'
+                                     f'{self.text()}')
+            found = {m[0]: (int(m[1]), Path(m[2])) for m in NODE_LINE.findall(self.text())}
+            return found if len(found) == len(SYSTEM_NODES) else None
+        return self.harness.wait_for(ready, 'up prints every node')
+
+    def wait(self):
+        try:
+            return self.process.wait(TIMEOUT)
+        finally:
+            self.close()
+
+    def close(self):
+        if self.process.poll() is None:
+            os.killpg(self.process.pid, signal.SIGKILL)
+            self.process.wait(TIMEOUT)
+        self.out.close()
+
+
+def _gone(pid, timeout=TIMEOUT):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_help_lists_the_options():
+    result = CliRunner().invoke(cli, ['up', '--help'])
+    assert result.exit_code == 0
+    for option in ('--machine', '--time-scale', '--state-dir', '--log-dir', '--key-file'):
+        assert option in result.output
+
+
+def test_up_starts_every_node_and_stops_them_on_sigint(harness, tmp_path):
+    up = _Up(harness, tmp_path, '--machine', str(MACHINE), '--time-scale', '50')
+    try:
+        nodes = up.nodes()
+        assert list(nodes) == list(SYSTEM_NODES)
+        assert f'ROS_DOMAIN_ID={harness.domain_id}' in up.text()
+        assert 'ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST' in up.text()
+        # Every node serves over DDS.
+        fk = harness.client(ForwardKinematics, '/rps/forward_kinematics')
+        harness.client(ApplyParameters, '/rps/controller/apply_parameters')
+        harness.client(StartRecording, '/rps/recorder/start')
+        for action, name in ((Calibrate, '/rps/calibrate'),
+                             (CollectMeasurements, '/rps/collect_measurements'),
+                             (MoveFocus, '/rps/move_focus')):
+            harness.action_client(action, name)
+        answer = harness.wait_for(lambda: (lambda r: r if r.success else None)(
+            harness.call(fk, ForwardKinematics.Request(legs=[0.8, 0.8, 0.8]))),
+            'an FK answer with the active set')
+        assert answer.parameter_set_id == 'nominal'
+        assert all(log.is_file() for _, log in nodes.values())
+        assert 'time scale 50' in nodes['driver'][1].read_text()
+        assert oct((tmp_path / 'state' / 'handoff.key').stat().st_mode & 0o777) == '0o600'
+        os.kill(up.process.pid, signal.SIGINT)
+        assert up.wait() == 0, up.text()
+    finally:
+        up.close()
+    assert 'all nodes stopped' in up.text()
+    for name, (pid, _) in nodes.items():
+        assert f'{name:<12} stopped by SIGINT, exit status 0' in up.text()
+        assert _gone(pid), f'{name} (pid {pid}) still runs'
+
+
+def test_up_exits_non_zero_when_a_node_dies(harness, tmp_path):
+    up = _Up(harness, tmp_path, '--time-scale', '50')
+    try:
+        nodes = up.nodes()
+        pid = nodes['kinematics'][0]
+        os.kill(pid, signal.SIGKILL)
+        assert up.wait() == 1, up.text()
+    finally:
+        up.close()
+    assert (f'node kinematics (pid {pid}) exited with status -9; see '
+            f'{nodes["kinematics"][1]}; stopping the others') in up.text()
+    for name, (other, _) in nodes.items():
+        assert _gone(other), f'{name} (pid {other}) still runs'
