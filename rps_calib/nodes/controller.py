@@ -299,15 +299,16 @@ class ControllerNode(Node):
         if not handle.accepted:
             raise _Failure('the driver rejected the move goal')
         result_future = handle.get_result_async()
+        done = threading.Event()
+        result_future.add_done_callback(lambda _: done.set())
         deadline = time.monotonic() + timeout
         canceled = False
-        while not result_future.done():
+        while not done.wait(0.02):
             if time.monotonic() > deadline:
                 raise _DriverGone(f'driver move: no result within {timeout:g} s')
             if goal_handle is not None and goal_handle.is_cancel_requested and not canceled:
-                handle.cancel_goal_async()
+                handle.cancel_goal_async()      # the driver stops where it is
                 canceled = True
-            time.sleep(0.002)
         result = result_future.result().result
         if result.error_code == MoveActuators.Result.CANCELED and canceled:
             raise _Canceled()
@@ -537,9 +538,18 @@ class ControllerNode(Node):
         if not ik.ok[0]:
             return self._end(goal_handle, result, R.OUT_OF_RANGE,
                              f'unreachable: {ik.messages[0]}')
+        plane = self.geometry.measuring_plane
+        home = self._homes.get(plane)
         try:
-            plane = self.geometry.measuring_plane
-            home = self._homes.get(plane) or self._home(plane, active.params, goal_handle)
+            if home is None:
+                home = self._home(plane, active.params, goal_handle)
+        except _Canceled:
+            return self._end(goal_handle, result, R.CANCELED, 'canceled while homing',
+                             canceled=True)
+        except _Failure as exc:
+            return self._end(goal_handle, result, R.FAILED,
+                             f'homing on the measuring plane {plane:g} mm failed: {exc}')
+        try:
             home_focus = forward(active.params, home.legs, self.geometry).focus[0]
             table = home.table + ik.focus[0, :2] - home_focus[:2] - target[:2]
             if (np.abs(table) > self.limits.table_travel).any():
