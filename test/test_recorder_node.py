@@ -74,19 +74,19 @@ def peer():
 
 
 @contextmanager
-def recorder(tmp_path, **params):
-    """Run the recorder node as its own process; kill it (and its group) on exit.
+def node_process(module, tmp_path, **params):
+    """Run ``python -m rps_calib.nodes.<module>`` as its own process; kill its group on exit.
 
-    The node gets a name of its own (``recorder_<n>``), so that waits can tell it from
+    The node gets a name of its own (``<module>_<n>``), so that waits can tell it from
     the endpoints a killed predecessor leaves in discovery until their lease expires.
     """
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    name = f'recorder_{next(_NAMES)}'
-    args = [sys.executable, '-m', 'rps_calib.nodes.recorder', '--ros-args',
-            '-r', f'__node:={name}', '-p', f'output_dir:={tmp_path}']
+    name = f'{module}_{next(_NAMES)}'
+    args = [sys.executable, '-m', f'rps_calib.nodes.{module}', '--ros-args',
+            '-r', f'__node:={name}']
     for key, value in params.items():
         args += ['-p', f'{key}:={value}']
-    log = open(tmp_path / 'recorder.log', 'w')
+    log = open(tmp_path / f'{name}.log', 'w')
     process = subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT,
                                start_new_session=True)
     process.node_name = name
@@ -101,6 +101,11 @@ def recorder(tmp_path, **params):
                 os.killpg(process.pid, signal.SIGKILL)
                 process.wait(timeout=10)
         log.close()
+
+
+def recorder(tmp_path, **params):
+    """The recorder node writing its bags into ``tmp_path``."""
+    return node_process('recorder', tmp_path, output_dir=str(tmp_path), **params)
 
 
 def wait_subscribed(peer, process, topics):
@@ -282,3 +287,67 @@ def test_one_bag_per_campaign_goal(peer, tmp_path):
     assert ids == ['first', 'second']
     for bag in bags:
         assert len(read_measurements(bag)) == 5
+
+
+def test_a_real_campaign_of_the_node_suite_is_recorded_whole(peer, tmp_path):
+    """driver + controller + recorder: the campaign bag holds what the suite published."""
+    from rps_calib import handoff
+    from rps_calib.bag import measurement_set_from_messages
+    from rps_calib.design import random_design
+    from rps_calib.machine_file import random_machine
+
+    random_machine(5).to_yaml(tmp_path / 'machine.yaml')
+    key = handoff.ensure_key(tmp_path / 'keys' / 'handoff.key')
+    design = random_design(5, rng=np.random.default_rng(3))
+    live = []
+    subscription = peer.node.create_subscription(Measurement, '/rps/measurements', live.append,
+                                                 100)
+    client = ActionClient(peer.node, CollectMeasurements, '/rps/collect_measurements')
+    bags = tmp_path / 'bags'
+    bags.mkdir()
+    try:
+        with node_process('driver', tmp_path, machine_file=str(tmp_path / 'machine.yaml'),
+                          time_scale=50.0), \
+                node_process('controller', tmp_path, state_dir=str(tmp_path / 'state'),
+                             key_file=str(key)), \
+                recorder(bags, record_campaigns=True) as process:
+            wait_subscribed(peer, process, ['/rps/measurements', STATUS_TOPIC])
+            peer.spin_until(lambda: len(peer.node.get_publishers_info_by_topic(
+                '/joint_states')) > 0, what='driver up')
+            assert client.wait_for_server(timeout_sec=TIMEOUT)
+            goal = CollectMeasurements.Goal(
+                campaign_id='suite-1', plane_z=[float(z) * 1e-3 for z in design.plane_z],
+                tilt=[float(t) for t in design.tilt], azimuth=[float(a) for a in design.azimuth])
+            sent = client.send_goal_async(goal)
+            peer.spin_until(sent.done, what='campaign accepted')
+            assert sent.result().accepted
+            result = sent.result().get_result_async()
+            peer.spin_until(result.done, timeout=240.0, what='campaign result')
+            outcome = result.result().result
+            assert outcome.error_code == CollectMeasurements.Result.SUCCESSFUL, \
+                outcome.error_string
+            peer.spin_until(lambda: list(bags.glob('campaign_*/metadata.yaml')),
+                            what='campaign bag closed')
+            peer.spin_until(lambda: len(live) >= outcome.records, what='live records')
+    finally:
+        client.destroy()
+        peer.node.destroy_subscription(subscription)
+    (bag_dir,) = [p.parent for p in bags.glob('campaign_*/metadata.yaml')]
+    with BagReader(bag_dir) as reader:
+        topics = reader.topics
+        assert topics['/rps/measurements'].message_count == outcome.records
+        assert topics['/joint_states'].message_count > 10
+        assert topics['/rps/probe/contact'].message_count > 0
+        (latched,) = topics['/rps/kinematic_parameters'].offered_qos_profiles
+        assert (latched.durability, latched.reliability, latched.depth) == \
+            ('transient_local', 'reliable', 1)
+        assert topics['/rps/kinematic_parameters'].message_count == 1
+        assert reader.custom_data['campaign_ids'] == 'suite-1'
+    recorded = read_measurements(bag_dir)
+    received = measurement_set_from_messages([m for m in live if m.campaign_id == 'suite-1'])
+    for field in ('plane_z', 'legs', 'table_xy'):
+        assert np.array_equal(getattr(recorded, field), getattr(received, field)), field
+    assert recorded.labels == received.labels
+    with AnyReader([bag_dir]) as reader:
+        assert sum(1 for _ in reader.messages()) == sum(t.message_count
+                                                        for t in topics.values())

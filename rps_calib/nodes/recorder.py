@@ -18,7 +18,7 @@ bag name and topics) to ``/rps/recorder/stop`` (std_srvs/srv/Trigger); or from
 launch when ``bag_name`` is set; or, with ``record_campaigns``, for the span
 of every ``/rps/collect_measurements`` goal (from its action status topic:
 from the goal's acceptance stamp, using a ``preroll`` buffer of recent
-messages, to its end).
+messages, to ``campaign_grace`` seconds after its end).
 
 Crash safety: the bag file is flushed and fsynced after every message on a
 ``flush_topics`` topic (measurement records, parameter sets) and every
@@ -35,6 +35,8 @@ Parameters:
   record_campaigns  bool     record one bag per /rps/collect_measurements goal
   preroll           double   [s] campaign mode: messages buffered so that a bag starts at
                              the goal's acceptance stamp even if its status arrives late
+  campaign_grace    double   [s] campaign mode: the bag stays open this long after the
+                             goal ended, for records still in flight
 """
 from collections import deque
 import os
@@ -119,6 +121,11 @@ class Recorder(Node):
             read_only=True))
         self.declare_parameter('record_campaigns', False, ParameterDescriptor(
             description='record one bag per /rps/collect_measurements goal', read_only=True))
+        self.declare_parameter('campaign_grace', 1.0, ParameterDescriptor(
+            description='[s] campaign mode: how long the bag stays open after the goal '
+                        'ended, for records still in flight',
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=60.0)],
+            read_only=True))
         self.declare_parameter('preroll', 10.0, ParameterDescriptor(
             description='[s] messages kept in memory in campaign mode, so that a campaign '
                         'bag starts at the goal acceptance even if its status comes late',
@@ -143,6 +150,8 @@ class Recorder(Node):
         self.preroll = deque()
         self.preroll_period = None
         self.seen_goals = set()
+        self.pending_stop = None
+        self.campaign_grace = self.get_parameter('campaign_grace').value
         self.started_ns = self.get_clock().now().nanoseconds
         if self.get_parameter('record_campaigns').value:
             self.preroll_period = int(self.get_parameter('preroll').value * 1e9)
@@ -315,7 +324,8 @@ class Recorder(Node):
 
         A goal first seen already active starts a bag holding the buffered
         messages since the goal's acceptance stamp; one first seen already
-        finished (the status arrived late) is written from the buffer at once.
+        finished (the status arrived late) is written from the buffer.  Either
+        bag closes ``campaign_grace`` seconds after the goal ended.
         """
         for status in message.status_list:
             goal = bytes(status.goal_info.goal_id.uuid).hex()
@@ -323,12 +333,14 @@ class Recorder(Node):
             if goal == self.campaign_goal:
                 if status.status not in _ACTIVE:
                     self.campaign_goal = None
-                    if self.writer is not None:
-                        self.stop()
+                    self.pending_stop = self.create_timer(self.campaign_grace,
+                                                          self.pending_stop_callback)
                 continue
             if goal in self.seen_goals:
                 continue
             self.seen_goals.add(goal)
+            if self.pending_stop is not None:
+                self.pending_stop_callback()
             if self.writer is not None or accepted < self.started_ns:
                 continue
             try:
@@ -339,7 +351,16 @@ class Recorder(Node):
             if status.status in _ACTIVE:
                 self.campaign_goal = goal
             else:
-                self.stop()
+                self.pending_stop = self.create_timer(self.campaign_grace,
+                                                      self.pending_stop_callback)
+
+    def pending_stop_callback(self):
+        """Close a finished campaign's bag once its last messages had time to arrive."""
+        timer, self.pending_stop = self.pending_stop, None
+        if timer is not None:
+            self.destroy_timer(timer)
+        if self.writer is not None:
+            self.stop()
 
     def destroy_node(self):
         if self.writer is not None:
