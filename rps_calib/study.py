@@ -22,6 +22,7 @@ designs), new noise and, in (c) and (d), a new random machine.
 Every number is a grid maximum of the focus error (MODEL.md's score); a
 "mean ± std" is over repeats.
 """
+import dataclasses
 from dataclasses import asdict, dataclass, field
 import math
 import time
@@ -66,6 +67,9 @@ EXTRA_DESIGNS = {
     'D-optimal, 1 plane': ('doptimal', (1015.0,)),
     'I-optimal, 1 plane': ('ioptimal', (1015.0,)),
 }
+#: Part (d) also repeats the paper's design with z residuals weighted like x, y
+#: (z_weight 1, as the paper's plain stacked least squares) to show that weight's share.
+PAPER_WEIGHTS = 'paper (random, 1 plane), z_weight 1'
 
 
 @dataclass(frozen=True)
@@ -223,17 +227,19 @@ def run_study(config=StudyConfig(), progress=None, geometry=Geometry()):
 
     say(f'(d) 50 records at 0.2 mm, {config.repeats} repeats, practical and random machines')
     out['d'] = {'cells': {}}
-    all_designs = dict(DESIGNS, **EXTRA_DESIGNS)
-    for machine in ('practical', 'random'):
-        for label, (method, planes) in all_designs.items():
+    cells = [(label, method, planes, options) for label, (method, planes)
+             in dict(DESIGNS, **EXTRA_DESIGNS).items()]
+    cells.append((PAPER_WEIGHTS, 'random', (1015.0,), dataclasses.replace(options, z_weight=1.0)))
+    for machine, child in zip(('practical', 'random'), seq_d.spawn(2)):
+        # Common random numbers: every design sees the same machines and noise streams.
+        streams = child.spawn(config.repeats)
+        for label, method, planes, cell_options in cells:
             trials = []
-            for grandchild in np.random.SeedSequence([config.seed, len(label),
-                                                      machine == 'random']).spawn(
-                                                          config.repeats):
+            for grandchild in streams:
                 rng = np.random.default_rng(grandchild)
                 truth = practical if machine == 'practical' else ParameterSet.random(rng)
                 trials.append(_trial(truth, designs.get(method, planes, 50, rng), 0.2, rng,
-                                     options))
+                                     cell_options))
             key = f'{machine} | {label}'
             out['d']['cells'][key] = _summary(trials)
             say(f'    {key}: {_brief(out["d"]["cells"][key])}')
