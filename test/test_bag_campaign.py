@@ -175,3 +175,16 @@ def test_cli_calibrate_accepts_a_bag_and_gives_the_same_parameters_every_time(tm
     offline = identify(read_measurements(SAMPLE))
     assert np.array_equal(ParameterSet.from_yaml(tmp_path / 'first.yaml').vector,
                           ParameterSet.from_dict(offline.parameters.to_dict()).vector)
+
+
+def test_wrong_types_and_undecodable_records_are_named(tmp_path):
+    with BagWriter(tmp_path / 'wrongtype') as writer:
+        writer.add_topic(MEASUREMENT_TOPIC, 'std_msgs/msg/String')
+        writer.write(MEASUREMENT_TOPIC, encode('std_msgs/msg/String', {'data': 'x'}), START)
+    with pytest.raises(BagError, match="'/rps/measurements': 'std_msgs/msg/String'"):
+        read_measurements(tmp_path / 'wrongtype')
+    with BagWriter(tmp_path / 'garbled') as writer:
+        writer.add_topic(MEASUREMENT_TOPIC, MEASUREMENT_TYPE)
+        writer.write(MEASUREMENT_TOPIC, b'\x00\x01\x00\x00\xff', START)
+    with pytest.raises(BagError, match='rps_calib_msgs/msg/Measurement does not decode'):
+        read_measurements(tmp_path / 'garbled')

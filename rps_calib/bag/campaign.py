@@ -123,8 +123,8 @@ def read_measurements(bag_dir, campaign_id=None):
     with BagReader(bag_dir) as reader:
         topics = measurement_topics(reader)
         if not topics:
-            raise BagError(f'{bag_dir}: no topic of type {MEASUREMENT_TYPE} (topics: '
-                           f'{sorted(reader.topics)})')
+            found = {name: info.type for name, info in reader.topics.items()}
+            raise BagError(f'{bag_dir}: no topic of type {MEASUREMENT_TYPE} (topics: {found})')
         decoded = [reader.decode(m) for m in reader.messages(topics)]
         custom = reader.custom_data
     if campaign_id is not None:
