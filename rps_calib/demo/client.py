@@ -149,8 +149,7 @@ class DemoClient(Node):
         goal.azimuth = [float(a) for a in design.azimuth]
 
         def feedback(msg):
-            fb = msg.feedback
-            self._progress(f'  pose {fb.pose_index + 1}/{fb.pose_count}: {fb.status}')
+            self._progress(f'  {msg.feedback.status}')
 
         result = self._run_goal(self._collect, goal, feedback, timeout,
                                 f'campaign {campaign_id}')

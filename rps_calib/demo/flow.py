@@ -102,6 +102,7 @@ def run_live(options):
     """Run the demo through the node suite; return the :class:`DemoSummary`."""
     from rps_calib.demo import client as ros
     from rps_calib.handoff import ensure_key
+    from rps_calib.nodes.conversions import record_from_msg
 
     out = Path(options.out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -156,22 +157,30 @@ def run_live(options):
             start = time.monotonic()
             records_after, _ = client.collect('verify-after', verify_after)
             wall['verification after'] = time.monotonic() - start
+            dead = {node.name: node.returncode for node in group.poll()}
         finally:
             client.close()
             ros.shutdown()
-    dead = {name: code for name, (code, how) in group.stop().items() if how == 'exited'}
     if dead:
-        _say(f'demo: nodes that exited on their own: {dead}')
+        raise RuntimeError(f'demo: nodes died during the run (exit codes {dead}); '
+                           f'see the logs in {out / "logs"}')
     truth = load_machine_file(options.machine).parameters
-    report = _report_json(result.report_json)
+    predicted = [{'plane_z': z, 'expected_max': e * 1e3} for z, e in zip(
+        PLANES, (result.predicted_max_error_measuring, result.predicted_max_error_highest))]
+    std = record_from_msg(result.parameters).std_devs
     summary = DemoSummary(
         before=Stage('nominal', nominal_msg.id, holdout_residuals(nominal, records_before),
                      score_model(truth, nominal)),
         after=Stage('calibrated', calibrated_msg.id, holdout_residuals(calibrated, records_after),
-                    score_model(truth, calibrated), report.get('predicted')),
+                    score_model(truth, calibrated), predicted),
         target_mm=options.target_mm, parameters=calibrated.to_dict(),
-        std=report.get('std', {}), truth=truth.to_dict(),
-        calibration=_calibration_figures(report, len(records_cal)),
+        std={} if std is None else ParameterSet.from_vector(std).to_dict(),
+        truth=truth.to_dict(),
+        calibration={'records': len(records_cal), 'iterations': result.iterations,
+                     'rms residual xy (mm)': result.rms_residual * 1e3,
+                     'condition number': result.condition_number,
+                     'unidentifiable': list(result.unidentifiable),
+                     'rejected records': list(result.rejected_records)},
         bag=str(bag), wall_time=wall)
     return summary
 
@@ -222,7 +231,7 @@ def run_replay(bag_dir, out_dir, truth_path=None, target_mm=0.5, holdout_every=4
                     holdout_residuals(result.parameters, verify),
                     score_model(truth, result.parameters), report.get('predicted')),
         target_mm=target_mm, parameters=result.parameters.to_dict(), std=result.std_dict(),
-        truth=truth.to_dict(), calibration=_calibration_figures(report, len(fit)),
+        truth=truth.to_dict(), calibration=_calibration_figures(report),
         bag=str(bag_dir), wall_time={'calibration': time.monotonic() - start})
 
 
@@ -234,25 +243,16 @@ def _find_truth(bag_dir):
     raise FileNotFoundError(f'{bag_dir}: no truth.yaml in or beside the bag; give --truth')
 
 
-def _report_json(text):
-    import json
-    try:
-        return json.loads(text) if text else {}
-    except ValueError:
-        return {}
-
-
-def _calibration_figures(report, n_records):
-    ident = report.get('identifiability', {})
-    residuals = report.get('residuals', {})
+def _calibration_figures(report):
+    """The fit's headline figures from :meth:`IdentificationResult.to_dict` (mm)."""
+    ident = report['identifiability']
     return {
-        'records': n_records,
-        'iterations': report.get('iterations'),
-        'rms residual xy (mm)': residuals.get('rms_xy_mm'),
-        'condition number': ident.get('condition_number'),
-        'unidentifiable': [d.get('expression', d.get('name')) for d in
-                           ident.get('unidentifiable', [])],
-        'rejected records': [r.get('label') for r in report.get('rejected', [])],
+        'records': report['records'],
+        'iterations': report['iterations'],
+        'rms residual xy (mm)': report['residuals']['rms_xy_mm'],
+        'condition number': ident['condition_number'],
+        'unidentifiable': [d['expression'] for d in ident['unidentifiable']],
+        'rejected records': [r['label'] for r in report['rejected']],
     }
 
 
