@@ -8,6 +8,7 @@ test_calibration_system.py.
 import json
 import math
 from pathlib import Path
+import subprocess
 import time
 
 from action_msgs.msg import GoalStatus
@@ -310,3 +311,33 @@ def test_signed_parameters_verify_with_the_shared_key(tmp_path):
     assert verify_msg(msg, key).ok
     msg.values[0] += 1e-9
     assert verify_msg(msg, key).code == 'bad_signature'
+
+
+def test_too_few_records_are_not_identifiable(calibration, tmp_path):
+    _, campaign = _campaign(poses=3, planes=(1015.0,))
+    bag = tmp_path / 'few'
+    with BagWriter(bag) as writer:
+        writer.add_topic(MEASUREMENT_TOPIC, MEASUREMENT_TYPE, [DEFAULT])
+        for i, message in enumerate(measurement_messages(campaign.measurements, 'few')):
+            writer.write(MEASUREMENT_TOPIC, encode(MEASUREMENT_TYPE, message), 1 + i)
+    _, wrapped, feedback = calibration.run_goal(calibration.client_, _goal(bag_path=str(bag)))
+    assert wrapped.result.error_code == R.NOT_IDENTIFIABLE
+    assert 'measure at least' in wrapped.result.error_string
+    assert feedback == []
+
+
+@pytest.mark.parametrize('params, text', [
+    (['-p', 'default_max_iterations:=0'], 'default_max_iterations out of range. Min: 1'),
+    (['-p', 'z_weight:=fast'], 'parameter z_weight'),
+    ('unsafe key', 'lets others read it'),
+])
+def test_bad_parameters_stop_the_node_at_start(calibration, tmp_path, params, text):
+    if params == 'unsafe key':
+        key = tmp_path / 'key'
+        key.write_text('00' * 32)
+        key.chmod(0o644)
+        params = ['-p', f'key_file:={key}']
+    done = subprocess.run([str(node_harness.executable('calibration')), '--ros-args', *params],
+                          env=calibration.env, capture_output=True, text=True, timeout=TIMEOUT)
+    assert done.returncode == 1
+    assert text in done.stderr
