@@ -355,7 +355,7 @@ class CalibrationServer(Node):
         result = Calibrate.Result()
         try:
             self._execute(goal_handle, result)
-        except Exception as exc:  # noqa: B902 -- any failure must end the goal with a reason
+        except Exception as exc:  # noqa: BLE001 -- any failure must end the goal with a reason
             self.get_logger().error(f'calibration failed: {type(exc).__name__}: {exc}')
             result.error_code = _R.FAILED
             result.error_string = f'{type(exc).__name__}: {exc}'
