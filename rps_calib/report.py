@@ -312,12 +312,13 @@ def _plot_counts(study, directory):
         paper = PAPER['fifty_highest' if plane == 'highest' else 'fifty_measuring']
         ax.errorbar([50], [paper[0]], yerr=[paper[1]], fmt='ks', capsize=4, label='paper, 50')
         ax.set_xscale('log')
+        ax.set_yscale('log')
         ax.set_xlabel('records (poses)')
         ax.set_title(f'{plane} plane')
     axes[0].set_ylabel('grid max focus error (mm)')
     axes[1].legend(fontsize=8)
     fig.suptitle('(c) error against the number of records, 0.2 mm (paper Fig 12); '
-                 'band: min-max over repeats')
+                 'band: min-max over repeats', y=1.03)
     return _save(fig, directory, 'c_records.png')
 
 
