@@ -1,0 +1,100 @@
+"""``rps-calib demo`` end to end at a small size: the node suite calibrates a simulated machine.
+
+Runs the real command (which starts every node as its own process on a leased
+ROS domain), then checks what it wrote: the before/after figures, the
+activated parameter set, the recorded bag and the report. Also the offline
+``--replay`` path on the sample bag, and the non-zero exit when the target is
+missed.
+"""
+import json
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+
+import node_harness
+import pytest
+
+from rps_calib.bag.campaign import read_measurements
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE_BAG = ROOT / 'bags' / 'sample_campaign'
+#: Whole-run limit of one demo, s (a small live run takes about 30 s here).
+DEMO_TIMEOUT = 300.0
+
+
+def _run_demo(args, tmp_path, domain_id=None):
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    if domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(domain_id)
+    process = subprocess.Popen([sys.executable, '-m', 'rps_calib.cli', 'demo', *args],
+                               cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
+    try:
+        out, err = process.communicate(timeout=DEMO_TIMEOUT)
+    except subprocess.TimeoutExpired:
+        process.send_signal(signal.SIGINT)   # the demo stops its nodes on SIGINT
+        try:
+            out, err = process.communicate(timeout=30.0)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            out, err = process.communicate()
+        pytest.fail(f'demo did not finish within {DEMO_TIMEOUT} s\n{out}\n{err}')
+    return process.returncode, out, err
+
+
+@pytest.fixture(scope='module')
+def live(tmp_path_factory):
+    out_dir = tmp_path_factory.mktemp('demo') / 'report'
+    lease = node_harness.DomainLease(offset=61)
+    try:
+        code, out, err = _run_demo(['--out', str(out_dir), '--poses', '14',
+                                    '--verify-poses', '4', '--time-scale', '100'],
+                                   out_dir.parent, lease.domain_id)
+    finally:
+        lease.release()
+    return code, out, err, out_dir
+
+
+def test_live_demo_passes_and_gains_accuracy(live):
+    code, out, err, out_dir = live
+    assert code == 0, f'{out}\n{err}'
+    summary = json.loads((out_dir / 'summary.json').read_text())
+    table = {row['quantity']: row for row in summary['table']}
+    for plane in (1015, 1215):
+        row = table[f'true error max, plane {plane}']
+        assert row['before'] > 1.0            # the nominal model misses by millimetres
+        assert row['after'] < row['before'] / 5
+        assert row['after'] <= summary['target_mm']
+    held_out = table['held-out residual RMS |xy|']
+    assert held_out['after'] < held_out['before']
+    assert summary['after_id'] != summary['before_id']
+    assert 'demo PASSED' in out
+
+
+def test_live_demo_writes_report_and_bag(live):
+    _, _, err, out_dir = live
+    for name in ('report.md', 'error_map.png', 'residuals.png', 'parameters.png'):
+        assert (out_dir / name).stat().st_size > 0
+    summary = json.loads((out_dir / 'summary.json').read_text())
+    records = read_measurements(summary['bag'], campaign_id='calibration')
+    assert records.n_poses == summary['calibration']['records'] - records.n_homes
+    assert 'LM iteration' in err                # progress while it runs
+
+
+def test_replay_demo_on_the_sample_bag(tmp_path):
+    code, out, err = _run_demo(['--replay', str(SAMPLE_BAG), '--out', str(tmp_path)], tmp_path)
+    assert code == 0, f'{out}\n{err}'
+    summary = json.loads((tmp_path / 'summary.json').read_text())
+    table = {row['quantity']: row for row in summary['table']}
+    assert table['true error max, plane 1215']['after'] < (
+        table['true error max, plane 1215']['before'] / 5)
+    assert (tmp_path / 'report.md').is_file()
+
+
+def test_replay_demo_fails_when_the_target_is_missed(tmp_path):
+    code, out, err = _run_demo(['--replay', str(SAMPLE_BAG), '--out', str(tmp_path),
+                                '--target', '0.001'], tmp_path)
+    assert code == 1, f'{out}\n{err}'
+    assert 'demo FAILED' in out
