@@ -225,6 +225,27 @@ def test_forged_unsigned_replayed_stale_nan_and_absurd_sets_are_refused(system):
     assert [e['code'] for e in refused[-len(cases):]] == [c for c, _ in cases]
 
 
+def test_cancel_mid_campaign_keeps_the_records_made(system):
+    goal = CollectMeasurements.Goal(campaign_id='ctl-cancel', plane_z=[1.015] * 6,
+                                    tilt=[math.radians(10.0)] * 6,
+                                    azimuth=[math.radians(a) for a in range(0, 360, 60)])
+    feedback = []
+    handle = system.send_goal(system.collect_action, goal,
+                              feedback=lambda m: feedback.append(m.feedback))
+    assert handle.accepted
+    system.wait_for(lambda: any(fb.pose_index >= 1 for fb in feedback), 'pose 2 under way')
+    system.wait_future(handle.cancel_goal_async(), 'cancel')
+    result = system.wait_future(handle.get_result_async(), 'canceled campaign').result
+    assert result.error_code == C.CANCELED, result.error_string
+    assert 1 <= result.records < 7 and 'kept' in result.error_string
+    system.wait_for(lambda: len([m for m in system.measurements
+                                 if m.campaign_id == 'ctl-cancel']) >= result.records,
+                    'the records made before the cancel')
+    time.sleep(0.3)
+    assert len([m for m in system.measurements if m.campaign_id == 'ctl-cancel']) == \
+        result.records
+
+
 def test_restart_restores_the_active_set_and_rollback_works(system):
     ids = _history(system)[0]
     assert system.stop('controller') == 0

@@ -167,3 +167,16 @@ def test_operator_marks_home_and_aligns_the_table_with_noise(system):
         errors.append(error)
     errors = np.array(errors)
     assert np.all(errors != 0.0) and np.all(np.abs(errors) < 5 * MACHINE.operator_noise.std)
+
+
+@pytest.mark.parametrize('params, message', [
+    ({'machine_file': '/nonexistent/machine.yaml'}, 'machine: [Errno 2]'),
+    ({'time_scale': 0.0}, 'time_scale'),
+    ({'publish_rate': 5000.0}, 'publish_rate'),
+])
+def test_bad_parameters_stop_the_driver_at_start_with_the_reason(system, params, message):
+    process = system.start('driver', key='driver-bad', **params)
+    system.wait_for(lambda: not process.alive(), 'the driver to refuse its parameters')
+    assert process.popen.returncode == 1
+    assert message in process.output()
+    process.stop()
