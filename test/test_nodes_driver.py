@@ -102,8 +102,11 @@ def test_out_of_range_and_malformed_goals_are_refused_with_a_reason(system):
 
 
 def test_cancel_stops_where_it_is(system):
-    start, _ = _move(system)
-    target = np.array(start.legs) * 1e3 + 100.0
+    # The longest level stroke (290 mm, about 1.5 s at the test's speed), so that the
+    # second goal and the cancel arrive mid-motion even on a loaded machine.
+    start, _ = _move(system, [740.0, 740.0, 740.0])
+    assert start.error_code == R.SUCCESSFUL
+    target = np.full(3, 1030.0)
     goal = MoveActuators.Goal(legs=[v * 1e-3 for v in target])
     feedback = []
     handle = system.send_goal(system.move, goal, feedback=lambda m: feedback.append(m))

@@ -14,13 +14,13 @@ import threading
 import time
 
 import rclpy
-from rclpy.action import ActionClient
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
 from rps_calib.bag.campaign import measurement_set_from_messages
+from rps_calib.nodes.common import LockedActionClient
 from rps_calib.nodes.conversions import record_from_msg
 from rps_calib_msgs.action import Calibrate, CollectMeasurements
 from rps_calib_msgs.msg import KinematicParameters, Measurement
@@ -53,8 +53,8 @@ class DemoClient(Node):
         self._lock = threading.Lock()
         self._records = {}
         self._active = None
-        self._collect = ActionClient(self, CollectMeasurements, '/rps/collect_measurements')
-        self._calibrate = ActionClient(self, Calibrate, '/rps/calibrate')
+        self._collect = LockedActionClient(self, CollectMeasurements, '/rps/collect_measurements')
+        self._calibrate = LockedActionClient(self, Calibrate, '/rps/calibrate')
         self._start = self.create_client(StartRecording, '/rps/recorder/start')
         self._stop = self.create_client(Trigger, '/rps/recorder/stop')
         self.create_subscription(Measurement, '/rps/measurements', self._measurement_callback,

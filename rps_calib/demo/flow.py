@@ -38,7 +38,7 @@ from rps_calib.evaluation import score_model
 from rps_calib.identification import IdentificationOptions, identify
 from rps_calib.machine_file import load_machine_file
 from rps_calib.parameters import ParameterSet
-from rps_calib.process_group import NodeSpec, ProcessGroup, find_executable
+from rps_calib.process_group import ProcessGroup, system_specs
 from rps_calib.verification import holdout_residuals
 from rps_calib.demo.summary import DemoSummary, Stage, write_report
 
@@ -81,23 +81,6 @@ def _say(line):
     print(line, file=sys.stderr, flush=True)
 
 
-def suite_specs(options, key_file, state_dir, bag_dir):
-    """The node processes of the suite, with their ROS parameters."""
-    def spec(name, **params):
-        argv = [find_executable(name), '--ros-args']
-        for key, value in params.items():
-            argv += ['-p', f'{key}:={value}']
-        return NodeSpec(name, tuple(argv))
-
-    return [
-        spec('driver', machine_file=str(options.machine), time_scale=options.time_scale),
-        spec('kinematics'),
-        spec('controller', state_dir=str(state_dir), key_file=str(key_file)),
-        spec('calibration', key_file=str(key_file)),
-        spec('recorder', output_dir=str(bag_dir)),
-    ]
-
-
 def run_live(options):
     """Run the demo through the node suite; return the :class:`DemoSummary`."""
     from rps_calib.demo import client as ros
@@ -115,8 +98,9 @@ def run_live(options):
     verify_after = random_design(options.verification_poses, PLANES, rng)
     design = make_design(options.calibration_poses, 'doptimal', PLANES)
     wall = {}
-    group = ProcessGroup(suite_specs(options, key_file, out / 'state', out / 'bags'),
-                         log_dir=out / 'logs', env=env)
+    specs = system_specs(key_file, out / 'state', out / 'bags', options.machine,
+                         options.time_scale, env)
+    group = ProcessGroup(specs, log_dir=out / 'logs', env=env)
     _say(f'demo: ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, node logs in {out / "logs"}')
     with group:
         group.start()

@@ -16,7 +16,7 @@ Interfaces (SI units, REP 103):
   focus, ``F_xy - table``; z: F_z). Ground truth for tests and demos.
 * action ``/rps/driver/move`` (rps_calib_msgs/MoveActuators): legs and/or table move at
   their speeds x ``time_scale``, independently, all arriving when the slowest does;
-  feedback with the positions every step. Goals with wrong lengths or non-finite values
+  feedback with the positions at up to 20 Hz. Goals with wrong lengths or non-finite values
   end ``INVALID_GOAL``; targets outside the stroke or table travel, or leg inputs the true
   machine cannot assemble or that tilt it beyond ``tilt_max``, end ``OUT_OF_RANGE`` with
   the reason, nothing moved; a goal while another motion runs ends ``ABORTED``; cancel
@@ -51,16 +51,21 @@ from rps_calib_msgs.srv import AlignTable
 
 JOINT_NAMES = ('leg1', 'leg2', 'leg3', 'table_x', 'table_y')
 
+#: Shortest interval between two feedback messages of a move, s (wall time): 20 Hz is
+#: plenty to watch a motion, and a faster stream floods Python clients' executors.
+FEEDBACK_PERIOD = 0.05
+
 PARAMS = (
     Param('machine_file', '', 'machine file (YAML, see rps_calib/machine_file.py); empty = '
           'a random machine from seed'),
     Param('seed', 0, 'seed of the random machine when machine_file is empty', 0, 2 ** 31 - 1),
     Param('time_scale', 1.0, '[1] simulated time runs this many times faster than wall '
           'time (actuator and operator speed multiplier)', 0.0, 10000.0, low_open=True),
-    Param('publish_rate', 100.0, '[Hz] rate of /joint_states, /rps/probe/contact and '
-          '/rps/driver/true_focus', 1.0, 1000.0),
-    Param('sim_rate', 200.0, '[Hz] motion integration rate (feedback rate of a move)',
-          10.0, 2000.0),
+    Param('publish_rate', 25.0, '[Hz] rate of /joint_states, /rps/probe/contact and '
+          '/rps/driver/true_focus (contact is also published at the end of every motion; '
+          'rclpy subscribers on a busy machine fall behind at 100 Hz)', 1.0, 1000.0),
+    Param('sim_rate', 200.0, '[Hz] motion integration rate (moves send feedback at up to '
+          f'{1.0 / FEEDBACK_PERIOD:g} Hz)', 10.0, 2000.0),
 )
 
 HELP = help_text('driver', __doc__, PARAMS)
@@ -155,6 +160,7 @@ class DriverNode(Node):
         """Move towards the targets (mm) at the actuator speeds; return ``'done'`` or
         ``'canceled'``. The caller holds ``_motion_lock``."""
         last = time.monotonic()
+        last_feedback = -math.inf
         feedback = MoveActuators.Feedback()
         while True:
             legs, table, _ = self._state()
@@ -170,7 +176,8 @@ class DriverNode(Node):
             legs = _advance(legs, legs_target, self._leg_speed * elapsed)
             table = _advance(table, table_target, self._table_speed * elapsed)
             self._set_state(legs, table)
-            if goal_handle is not None:
+            if goal_handle is not None and now - last_feedback >= FEEDBACK_PERIOD:
+                last_feedback = now
                 feedback.legs = [float(v) * M_PER_MM for v in legs]
                 feedback.table = [float(v) * M_PER_MM for v in table]
                 goal_handle.publish_feedback(feedback)
