@@ -50,6 +50,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, qos_profile_
                        ReliabilityPolicy)
 
 from rps_calib.nodes.common import LockedActionClient
+from rps_calib.process_group import format_parameter
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Where colcon installs the node executables.
@@ -63,10 +64,6 @@ TIMEOUT = 30.0
 #: SIGINT -> SIGKILL grace period when stopping a node, s.
 GRACE = 5.0
 
-#: The latched parameter topic's QoS (RELIABLE, TRANSIENT_LOCAL, depth 1).
-LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
-                     reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: Reliable, volatile, deep: for record streams such as /rps/measurements.
 RELIABLE = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE,
@@ -187,16 +184,6 @@ def _kill_leftovers():
         process.stop(grace=1.0)
 
 
-def _format_param(value):
-    if isinstance(value, bool):
-        return 'true' if value else 'false'
-    if isinstance(value, (list, tuple)):
-        return '[' + ','.join(_format_param(v) for v in value) + ']'
-    if isinstance(value, str):
-        return value if value else "''"
-    return repr(value)
-
-
 class Harness:
     """Node processes on a leased domain plus an in-process rclpy node to talk to them.
 
@@ -255,7 +242,7 @@ class Harness:
             raise HarnessError(f'{key} is already running')
         argv = [str(executable(name)), '--ros-args']
         for param, value in params.items():
-            argv += ['-p', f'{param}:={_format_param(value)}']
+            argv += ['-p', f'{param}:={format_parameter(value)}']
         argv += list(ros_args)
         log = self.log_dir / f'{key}.log'
         process = NodeProcess(key, argv, self.env, log)

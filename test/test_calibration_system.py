@@ -18,6 +18,7 @@ import node_harness
 import numpy as np
 import pytest
 
+from rps_calib.nodes.common import LATCHED
 from rps_calib import handoff
 from rps_calib.design import make_design
 from rps_calib.evaluation import score_model
@@ -53,7 +54,7 @@ def system(tmp_path_factory):
     with node_harness.Harness(tmp, offset=43, timeout=60.0) as h:
         h.measurements = h.collect(Measurement, '/rps/measurements')
         h.parameters = h.collect(KinematicParameters, '/rps/kinematic_parameters',
-                                 node_harness.LATCHED)
+                                 LATCHED)
         h.truth = h.collect(PointStamped, '/rps/driver/true_focus')
         h.start('driver', machine_file=str(tmp / 'machine.yaml'), time_scale=TIME_SCALE)
         h.start('kinematics')

@@ -22,6 +22,7 @@ from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import (ApplyParameters, ForwardKinematics, GetParameterHistory,
                                 RollbackParameters)
 
+from rps_calib.nodes.common import LATCHED
 from rps_calib import handoff
 from rps_calib.kinematics import axis_from_tilt_azimuth, forward
 from rps_calib.machine_file import random_machine
@@ -50,7 +51,7 @@ def system(tmp_path_factory):
         h.state_dir = tmp / 'state'
         h.measurements = h.collect(Measurement, '/rps/measurements')
         h.parameters = h.collect(KinematicParameters, '/rps/kinematic_parameters',
-                                 node_harness.LATCHED)
+                                 LATCHED)
         h.truth = h.collect(PointStamped, '/rps/driver/true_focus')
         h.start('driver', machine_file=str(tmp / 'machine.yaml'), time_scale=TIME_SCALE)
         h.start('kinematics')

@@ -13,6 +13,7 @@ import pytest
 from rps_calib_msgs.msg import KinematicParameters
 from rps_calib_msgs.srv import ForwardKinematics, InverseKinematics
 
+from rps_calib.nodes.common import LATCHED
 from rps_calib.geometry import Geometry, MachineLimits
 from rps_calib.kinematics import axis_from_tilt_azimuth, forward, inverse
 from rps_calib.nodes.conversions import record_to_msg
@@ -30,7 +31,7 @@ def system(tmp_path_factory):
         h.fk = h.client(ForwardKinematics, '/rps/forward_kinematics')
         h.ik = h.client(InverseKinematics, '/rps/inverse_kinematics')
         h.publisher = h.node.create_publisher(KinematicParameters, '/rps/kinematic_parameters',
-                                              node_harness.LATCHED)
+                                              LATCHED)
         yield h
         h.check_alive()
 

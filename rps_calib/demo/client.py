@@ -16,22 +16,17 @@ import time
 import rclpy
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
 from rps_calib.bag.campaign import measurement_set_from_messages
-from rps_calib.nodes.common import LockedActionClient
+from rps_calib.nodes.common import LATCHED, LockedActionClient
 from rps_calib.nodes.conversions import record_from_msg
 from rps_calib_msgs.action import Calibrate, CollectMeasurements
 from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import StartRecording
 
 _M_PER_MM = 1e-3
-
-#: The latched parameter topic's QoS (as the controller publishes it).
-LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
-                     reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class DemoError(RuntimeError):
