@@ -279,8 +279,12 @@ class Harness:
             self.lease.release()
 
     # -- waiting ---------------------------------------------------------------------------
-    def wait_for(self, predicate, what, timeout=None, interval=0.02):
-        """Poll ``predicate()`` until true; HarnessError after ``timeout`` s."""
+    def wait_for(self, predicate, what, timeout=None, interval=0.02, watch=True):
+        """Poll ``predicate()`` until true; HarnessError after ``timeout`` s.
+
+        With ``watch`` (the default) a started process that exits meanwhile also raises
+        (:meth:`check_alive`); pass ``watch=False`` to wait for a process to exit.
+        """
         timeout = self.timeout if timeout is None else timeout
         deadline = time.monotonic() + timeout
         while True:
@@ -289,8 +293,14 @@ class Harness:
                 return value
             if time.monotonic() > deadline:
                 raise HarnessError(f'{what}: not within {timeout:g} s\n{self.logs()}')
-            self.check_alive()
+            if watch:
+                self.check_alive()
             time.sleep(interval)
+
+    def wait_exit(self, process, what, timeout=None):
+        """Wait until ``process`` (from :meth:`start`) has exited; return its exit code."""
+        self.wait_for(lambda: not process.alive(), what, timeout, watch=False)
+        return process.popen.returncode
 
     def wait_future(self, future, what, timeout=None):
         """Wait for an rclpy future; return its result."""

@@ -299,7 +299,7 @@ def test_an_unsafe_key_file_stops_the_controller_at_start(system, tmp_path):
     key.chmod(0o644)
     process = system.start('controller', key='controller-bad-key',
                            state_dir=str(tmp_path / 'state'), key_file=str(key))
-    system.wait_for(lambda: not process.alive(), 'the controller to refuse the key')
+    system.wait_exit(process, 'the controller to refuse the key')
     assert process.popen.returncode == 1
     assert 'must be readable only by its owner (chmod 600' in process.output()
     process.stop()

@@ -179,7 +179,7 @@ def test_operator_marks_home_and_aligns_the_table_with_noise(system):
 ])
 def test_bad_parameters_stop_the_driver_at_start_with_the_reason(system, params, message):
     process = system.start('driver', key='driver-bad', **params)
-    system.wait_for(lambda: not process.alive(), 'the driver to refuse its parameters')
+    system.wait_exit(process, 'the driver to refuse its parameters')
     assert process.popen.returncode == 1
     assert message in process.output()
     process.stop()

@@ -62,6 +62,10 @@ from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import (AlignTable, ApplyParameters, GetParameterHistory,
                                 RollbackParameters)
 
+#: How long a motion waits for the driver's action server / service to be discovered, s
+#: (right after start-up or a driver restart DDS discovery takes a moment).
+DRIVER_DISCOVERY_TIMEOUT = 5.0
+
 PARAMS = MODEL_PARAMS + (
     Param('state_dir', '', 'directory of the persistent state (active set, history, audit '
           f'log); empty = {default_state_dir()}'),
@@ -288,8 +292,9 @@ class ControllerNode(Node):
 
     def _drive(self, legs=None, table=None, goal_handle=None, feedback=None):
         """Move the driver to legs / table (mm); return the result's positions (mm)."""
-        if not self._move_client.server_is_ready():
-            raise _DriverGone('the driver action /rps/driver/move is not available')
+        if not self._move_client.wait_for_server(timeout_sec=DRIVER_DISCOVERY_TIMEOUT):
+            raise _DriverGone('the driver action /rps/driver/move is not available '
+                              f'(waited {DRIVER_DISCOVERY_TIMEOUT:g} s)')
         goal = MoveActuators.Goal()
         goal.legs = [] if legs is None else [float(s) * M_PER_MM for s in legs]
         goal.table = [] if table is None else [float(t) * M_PER_MM for t in table]
@@ -317,8 +322,9 @@ class ControllerNode(Node):
         return np.array(result.legs) * MM_PER_M, np.array(result.table) * MM_PER_M
 
     def _align(self, plane, mark):
-        if not self._align_client.service_is_ready():
-            raise _DriverGone('the driver service /rps/driver/align_table is not available')
+        if not self._align_client.wait_for_service(timeout_sec=DRIVER_DISCOVERY_TIMEOUT):
+            raise _DriverGone('the driver service /rps/driver/align_table is not available '
+                              f'(waited {DRIVER_DISCOVERY_TIMEOUT:g} s)')
         request = AlignTable.Request(plane_z=plane * M_PER_MM, mark=mark)
         answer = _wait(self._align_client.call_async(request), self.config['move_timeout'],
                        'align_table')
