@@ -67,7 +67,7 @@ def test_live_demo_passes_and_gains_accuracy(live):
         assert row['before'] > 1.0            # the nominal model misses by millimetres
         assert row['after'] < row['before'] / 5
         assert row['after'] <= summary['target_mm']
-    held_out = table['held-out residual RMS |xy|']
+    held_out = table['held-out residual RMS ‖r_xy‖']
     assert held_out['after'] < held_out['before']
     assert summary['after_id'] != summary['before_id']
     assert 'demo PASSED' in out

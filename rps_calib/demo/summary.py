@@ -91,8 +91,8 @@ class DemoSummary:
             for key in ('max', 'mean', 'p95'):
                 rows.append((f'true error {key}, plane {b.plane_z:g}', sb[key], sa[key]))
         hb, ha = self.before.holdout.stats(), self.after.holdout.stats()
-        rows.append(('held-out residual RMS |xy|', hb['xy_rms'], ha['xy_rms']))
-        rows.append(('held-out residual max |xy|', hb['xy_max'], ha['xy_max']))
+        rows.append(('held-out residual RMS ‖r_xy‖', hb['xy_rms'], ha['xy_rms']))
+        rows.append(('held-out residual max ‖r_xy‖', hb['xy_max'], ha['xy_max']))
         for p in self.after.predicted or []:
             rows.append((f'predicted expected max, plane {p["plane_z"]:g}', None,
                          p['expected_max']))
@@ -146,7 +146,14 @@ def write_report(summary, out_dir):
     lines += [f'| {n} | {_num(b)} | {_num(a)} |' for n, b, a in summary.rows()]
     cal = summary.calibration
     lines += ['', '## Calibration', '']
-    lines += [f'- {key}: {value}' for key, value in cal.items()]
+    for key, value in cal.items():
+        if isinstance(value, (list, tuple)):
+            lines.append(f'- {key}: {len(value)}')
+            lines += [f'  - `{item}`' for item in value]
+        elif isinstance(value, float):
+            lines.append(f'- {key}: {value:.4g}')
+        else:
+            lines.append(f'- {key}: {value}')
     if summary.bag:
         lines += ['', f'Calibration bag: `{summary.bag}`']
     if summary.wall_time:
