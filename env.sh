@@ -6,13 +6,15 @@
 # this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless you already chose otherwise.
 # Run `make setup` (or scripts/setup.sh) first to create .venv and install/.
 
-if [ -n "${RPS_CALIB_ROOT:-}" ]; then
-  _rps_root=$RPS_CALIB_ROOT
-elif [ -n "${BASH_SOURCE[0]:-}" ]; then
+# The checkout is where this file is (a RPS_CALIB_ROOT left over from sourcing another
+# checkout's env.sh must not win); RPS_CALIB_ROOT only for shells that cannot tell.
+if [ -n "${BASH_SOURCE[0]:-}" ]; then
   _rps_root=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 elif [ -n "${ZSH_VERSION:-}" ]; then
   # shellcheck disable=SC2296
   _rps_root=$(cd "$(dirname "${(%):-%x}")" && pwd)
+elif [ -n "${RPS_CALIB_ROOT:-}" ]; then
+  _rps_root=$RPS_CALIB_ROOT
 else
   _rps_root=$PWD
 fi
