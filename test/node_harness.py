@@ -61,6 +61,8 @@ DOMAIN_MAX = 230
 LOCK_DIR = Path('/tmp/rps_calib_test_domains')
 #: Default timeout of every wait, s.
 TIMEOUT = 30.0
+#: Pause after a service is discovered before it is called, s (see :meth:`Harness.client`).
+SERVICE_SETTLE = 0.3
 #: SIGINT -> SIGKILL grace period when stopping a node, s.
 GRACE = 5.0
 
@@ -312,6 +314,10 @@ class Harness:
         """A service client, once the service is available."""
         client = self.node.create_client(srv_type, name, callback_group=self.group)
         self.wait_for(lambda: client.service_is_ready(), f'service {name}', timeout)
+        # The client sees the server before the server has matched the client's response
+        # reader; a response sent in that gap is dropped by Fast DDS ("failed to send
+        # response (timeout)"). Give that side of discovery a moment before the first call.
+        time.sleep(SERVICE_SETTLE)
         return client
 
     def call(self, client, request, timeout=None):

@@ -68,7 +68,19 @@ class Peer:
         client = self.node.create_client(GetParameters, f'/{process.node_name}/get_parameters')
         try:
             assert client.wait_for_service(timeout_sec=timeout), f'{process.node_name} not up'
-            self.call(client, GetParameters.Request(names=['use_sim_time']))
+            # Discovery of the service's request topic can run ahead of its response topic,
+            # and a response sent before that match is lost: ask again until one arrives.
+            deadline = time.monotonic() + timeout
+            while True:
+                future = client.call_async(GetParameters.Request(names=['use_sim_time']))
+                try:
+                    self.spin_until(future.done, timeout=2.0, what='parameter answer')
+                    return
+                except TimeoutError:
+                    client.remove_pending_request(future)
+                    if time.monotonic() > deadline:
+                        raise TimeoutError(f'{process.node_name} did not answer its '
+                                           f'parameter service within {timeout} s') from None
         finally:
             self.node.destroy_client(client)
 
