@@ -122,8 +122,20 @@ def wait_subscribed(peer, process, topics):
     peer.spin_until(subscribed, what=f'{process.node_name} subscribed to {topics}')
     client = peer.node.create_client(GetParameters, f'/{process.node_name}/get_parameters')
     try:
-        answer = peer.call(client, GetParameters.Request(names=['output_dir']))
-        assert answer.values, 'the recorder did not answer its parameter service'
+        assert client.wait_for_service(timeout_sec=TIMEOUT), f'{client.srv_name} not offered'
+        # A response sent before the recorder matched this new client's reader is dropped
+        # by Fast DDS ("failed to send response (timeout)"): ask again until one arrives.
+        deadline = time.monotonic() + TIMEOUT
+        while True:
+            future = client.call_async(GetParameters.Request(names=['output_dir']))
+            try:
+                peer.spin_until(future.done, timeout=2.0, what='parameter answer')
+                break
+            except TimeoutError:
+                client.remove_pending_request(future)
+                if time.monotonic() > deadline:
+                    raise
+        assert future.result().values, 'the recorder did not answer its parameter service'
     finally:
         peer.node.destroy_client(client)
 

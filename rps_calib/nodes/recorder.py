@@ -44,7 +44,9 @@ import sys
 from datetime import datetime, timezone
 from pathlib import Path
 
+import rclpy
 from action_msgs.msg import GoalStatus, GoalStatusArray
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, QoSProfile, qos_profile_action_status_default,
                        ReliabilityPolicy)
@@ -54,7 +56,6 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from std_srvs.srv import Trigger
 
 from rps_calib.bag import BagError, BagWriter
-from rps_calib.nodes.common import run_node
 from rps_calib.nodes.replay import from_rclpy_qos, message_class
 from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import StartRecording
@@ -372,7 +373,25 @@ HELP = __doc__
 
 def main(args=None):
     """Entry point of the ``recorder`` executable; ``--help`` prints usage without ROS."""
-    return run_node(Recorder, 'recorder', HELP, args, threads=2, errors=(BagError, ValueError))
+    argv = sys.argv[1:] if args is None else list(args)
+    if '-h' in argv or '--help' in argv:
+        print(HELP)
+        return 0
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = Recorder()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (BagError, ValueError) as exc:
+        print(f'recorder: error: {exc}', file=sys.stderr)
+        return 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
 
 
 if __name__ == '__main__':
