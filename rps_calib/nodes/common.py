@@ -10,14 +10,13 @@ callback groups).
 import dataclasses
 import faulthandler
 import math
-import signal
 import sys
 import threading
 
 import rclpy
 from rclpy.action import ActionClient
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
-from rclpy.signals import SignalHandlerOptions
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
@@ -208,18 +207,13 @@ def help_text(name, summary, params, extra=''):
     return '\n'.join(lines)
 
 
-#: Longest a node's spin loop waits for work before it looks at the stop flag, s.
-SPIN_PERIOD = 0.1
-
-
 def run_node(factory, name, help_message, args=None, threads=4, errors=(ValueError,)):
-    """The Jazzy ``main()``: ``--help`` without DDS, then spin ``factory()`` until stopped.
+    """The Jazzy ``main()``: ``--help`` without DDS, then spin ``factory()`` until Ctrl-C.
 
-    SIGINT and SIGTERM set a stop flag that the spin loop checks every
-    :data:`SPIN_PERIOD`; the node is then destroyed and the context shut down in
-    that order. (rclpy's own signal handler shuts the context down under the running
-    executor, which makes the next wait set fail with ``RCLError`` or crashes a worker
-    thread: a clean Ctrl-C then exits 1 or -11 now and then.)
+    rclpy's SIGINT handler shuts the context down under the running executor; the
+    executor's next wait set then fails with ``RCLError`` ("context is not valid")
+    instead of raising ``ExternalShutdownException`` now and then. That is a shutdown
+    too, not a failure: it is recognised by the context no longer being ok.
 
     Parameters
     ----------
@@ -239,38 +233,13 @@ def run_node(factory, name, help_message, args=None, threads=4, errors=(ValueErr
     Returns
     -------
     int
-        0 after SIGINT / SIGTERM / external shutdown, 1 when the node could not start.
+        0 after Ctrl-C / external shutdown, 1 when the node could not start.
     """
     argv = sys.argv[1:] if args is None else list(args)
     ros_part = argv[argv.index('--ros-args'):] if '--ros-args' in argv else []
     if any(a in ('-h', '--help') for a in argv if a not in ros_part):
         print(help_message)
         return 0
-    faulthandler.enable()   # a crash in the C layers leaves a Python traceback in the log
-    stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set())
-                for sig in (signal.SIGINT, signal.SIGTERM)}
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    executor = MultiThreadedExecutor(num_threads=threads)
-    try:
-        node = factory()
-        executor.add_node(node)
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=SPIN_PERIOD)
-    except ExternalShutdownException:
-        pass
-    except errors as exc:
-        print(f'{name}: error: {exc}', file=sys.stderr)
-        return 1
-    finally:
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    return 0
     faulthandler.enable()   # a crash in the C layers leaves a Python traceback in the log
     rclpy.init(args=args)
     node = None
@@ -281,7 +250,10 @@ def run_node(factory, name, help_message, args=None, threads=4, errors=(ValueErr
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ValueError as exc:
+    except RCLError:
+        if rclpy.ok():
+            raise
+    except errors as exc:
         print(f'{name}: error: {exc}', file=sys.stderr)
         return 1
     finally:
