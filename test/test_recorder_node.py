@@ -4,8 +4,6 @@ Each test starts ``python -m rps_calib.nodes.recorder`` on this module's own
 ``ROS_DOMAIN_ID`` (from the pid, offset 37), loopback discovery only, talks to it
 from an rclpy node in this process (own context) and always kills it at the end.
 """
-from contextlib import contextmanager
-import itertools
 import os
 import signal
 import subprocess
@@ -14,13 +12,10 @@ import time
 
 import numpy as np
 import pytest
-import rclpy
 from rclpy.duration import Duration
 from action_msgs.msg import GoalStatus
-from rcl_interfaces.srv import GetParameters
 from rclpy.action import ActionClient, ActionServer
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import MultiThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from rosbags.highlevel import AnyReader
 from rps_calib_msgs.action import CollectMeasurements
@@ -29,78 +24,25 @@ from rps_calib_msgs.srv import StartRecording
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from peer_process import node_process as _node_process, Peer
+
 from rps_calib.bag import BagError, BagReader, read_measurements, recover_bag
 
 DOMAIN_ID = (os.getpid() + 37) % 100 + 1
 TIMEOUT = 20.0  # s, every wait
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-_NAMES = itertools.count()
-
-
-class Peer:
-    """An rclpy node of the test on the module's domain, spun on demand."""
-
-    def __init__(self):
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=DOMAIN_ID)
-        self.node = rclpy.create_node('recorder_test_peer', context=self.context)
-        self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
-        self.executor.add_node(self.node)
-
-    def spin_until(self, predicate, timeout=TIMEOUT, what='condition'):
-        deadline = time.monotonic() + timeout
-        while not predicate():
-            if time.monotonic() > deadline:
-                raise TimeoutError(f'{what} not met within {timeout} s')
-            self.executor.spin_once(timeout_sec=0.02)
-
-    def call(self, client, request):
-        assert client.wait_for_service(timeout_sec=TIMEOUT), f'{client.srv_name} not offered'
-        future = client.call_async(request)
-        self.spin_until(future.done, what=f'answer of {client.srv_name}')
-        return future.result()
-
-    def close(self):
-        self.executor.shutdown(timeout_sec=2.0)
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
 
 
 @pytest.fixture(scope='module')
 def peer():
-    peer = Peer()
+    peer = Peer('recorder_test_peer', DOMAIN_ID, TIMEOUT)
     yield peer
     peer.close()
 
 
-@contextmanager
 def node_process(module, tmp_path, **params):
-    """Run ``python -m rps_calib.nodes.<module>`` as its own process; kill its group on exit.
-
-    The node gets a name of its own (``<module>_<n>``), so that waits can tell it from
-    the endpoints a killed predecessor leaves in discovery until their lease expires.
-    """
-    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    name = f'{module}_{next(_NAMES)}'
-    args = [sys.executable, '-m', f'rps_calib.nodes.{module}', '--ros-args',
-            '-r', f'__node:={name}']
-    for key, value in params.items():
-        args += ['-p', f'{key}:={value}']
-    log = open(tmp_path / f'{name}.log', 'w')
-    process = subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT,
-                               start_new_session=True)
-    process.node_name = name
-    try:
-        yield process
-    finally:
-        if process.poll() is None:
-            os.killpg(process.pid, signal.SIGINT)
-            try:
-                process.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                os.killpg(process.pid, signal.SIGKILL)
-                process.wait(timeout=10)
-        log.close()
+    """:func:`peer_process.node_process` on this module's domain."""
+    return _node_process(module, tmp_path, DOMAIN_ID, **params)
 
 
 def recorder(tmp_path, **params):
@@ -120,24 +62,8 @@ def wait_subscribed(peer, process, topics):
                        for info in peer.node.get_subscriptions_info_by_topic(topic))
                    for topic in topics)
     peer.spin_until(subscribed, what=f'{process.node_name} subscribed to {topics}')
-    client = peer.node.create_client(GetParameters, f'/{process.node_name}/get_parameters')
-    try:
-        assert client.wait_for_service(timeout_sec=TIMEOUT), f'{client.srv_name} not offered'
-        # A response sent before the recorder matched this new client's reader is dropped
-        # by Fast DDS ("failed to send response (timeout)"): ask again until one arrives.
-        deadline = time.monotonic() + TIMEOUT
-        while True:
-            future = client.call_async(GetParameters.Request(names=['output_dir']))
-            try:
-                peer.spin_until(future.done, timeout=2.0, what='parameter answer')
-                break
-            except TimeoutError:
-                client.remove_pending_request(future)
-                if time.monotonic() > deadline:
-                    raise
-        assert future.result().values, 'the recorder did not answer its parameter service'
-    finally:
-        peer.node.destroy_client(client)
+    answer = peer.wait_ready(process.node_name, parameter='output_dir')
+    assert answer.values, 'the recorder did not answer its parameter service'
 
 
 def _measurement(i, campaign='run'):

@@ -4,8 +4,6 @@ Processes (``python -m rps_calib.nodes.<node>``) run on this module's own
 ``ROS_DOMAIN_ID`` (from the pid, offset 53), loopback discovery only; every wait
 has a timeout and every process is killed at the end of its test.
 """
-from contextlib import contextmanager
-import itertools
 import json
 import os
 from pathlib import Path
@@ -16,10 +14,7 @@ import time
 
 import numpy as np
 import pytest
-import rclpy
-from rcl_interfaces.srv import GetParameters
 from rclpy.action import ActionClient
-from rclpy.executors import MultiThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from rps_calib_msgs.action import Calibrate
 from rps_calib_msgs.msg import KinematicParameters
@@ -27,6 +22,8 @@ from rps_calib_msgs.srv import StartRecording
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
+
+from peer_process import node_process as _node_process, Peer
 
 from rps_calib.bag import BagReader, BagWriter, DEFAULT, LATCHED, read_measurements
 from rps_calib.bag.codec import encode
@@ -37,90 +34,18 @@ DOMAIN_ID = (os.getpid() + 53) % 100 + 1
 TIMEOUT = 30.0  # s, every wait
 SAMPLE = Path(__file__).resolve().parents[1] / 'bags' / 'sample_campaign'
 START = 1_767_225_600_000_000_000
-_NAMES = itertools.count()
-
-
-class Peer:
-    """The test's rclpy node on the module's domain (own context), spun on demand."""
-
-    def __init__(self):
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=DOMAIN_ID)
-        self.node = rclpy.create_node('replay_test_peer', context=self.context)
-        self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
-        self.executor.add_node(self.node)
-
-    def spin_until(self, predicate, timeout=TIMEOUT, what='condition'):
-        deadline = time.monotonic() + timeout
-        while not predicate():
-            if time.monotonic() > deadline:
-                raise TimeoutError(f'{what} not met within {timeout} s')
-            self.executor.spin_once(timeout_sec=0.01)
-
-    def call(self, client, request):
-        assert client.wait_for_service(timeout_sec=TIMEOUT), f'{client.srv_name} not offered'
-        future = client.call_async(request)
-        self.spin_until(future.done, what=f'answer of {client.srv_name}')
-        return future.result()
-
-    def wait_ready(self, process, timeout=TIMEOUT):
-        """Wait until a node process answers its parameter service (it is up and matched)."""
-        client = self.node.create_client(GetParameters, f'/{process.node_name}/get_parameters')
-        try:
-            assert client.wait_for_service(timeout_sec=timeout), f'{process.node_name} not up'
-            # Discovery of the service's request topic can run ahead of its response topic,
-            # and a response sent before that match is lost: ask again until one arrives.
-            deadline = time.monotonic() + timeout
-            while True:
-                future = client.call_async(GetParameters.Request(names=['use_sim_time']))
-                try:
-                    self.spin_until(future.done, timeout=2.0, what='parameter answer')
-                    return
-                except TimeoutError:
-                    client.remove_pending_request(future)
-                    if time.monotonic() > deadline:
-                        raise TimeoutError(f'{process.node_name} did not answer its '
-                                           f'parameter service within {timeout} s') from None
-        finally:
-            self.node.destroy_client(client)
-
-    def close(self):
-        self.executor.shutdown(timeout_sec=2.0)
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
 
 
 @pytest.fixture(scope='module')
 def peer():
-    peer = Peer()
+    peer = Peer('replay_test_peer', DOMAIN_ID, TIMEOUT)
     yield peer
     peer.close()
 
 
-@contextmanager
 def node_process(module, log_dir, **params):
-    """Run ``python -m rps_calib.nodes.<module>`` with a unique node name; kill it on exit."""
-    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    name = f'{module}_{next(_NAMES)}'
-    args = [sys.executable, '-m', f'rps_calib.nodes.{module}', '--ros-args',
-            '-r', f'__node:={name}']
-    for key, value in params.items():
-        args += ['-p', f'{key}:={value}']
-    log = open(Path(log_dir) / f'{name}.log', 'w')
-    process = subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT,
-                               start_new_session=True)
-    process.node_name = name
-    try:
-        yield process
-    finally:
-        if process.poll() is None:
-            os.killpg(process.pid, signal.SIGINT)
-            try:
-                process.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                os.killpg(process.pid, signal.SIGKILL)
-                process.wait(timeout=10)
-        log.close()
+    """:func:`peer_process.node_process` on this module's domain."""
+    return _node_process(module, log_dir, DOMAIN_ID, **params)
 
 
 def test_help_answers_without_starting_ros():
@@ -181,7 +106,7 @@ def test_latched_topic_keeps_its_qos_from_recording_to_replay(peer, tmp_path):
     stop = node.create_client(Trigger, '/rps/recorder/stop')
     try:
         with node_process('recorder', tmp_path, output_dir=str(tmp_path)) as recorder:
-            peer.wait_ready(recorder)
+            peer.wait_ready(recorder.node_name)
             assert peer.call(start, StartRecording.Request(bag_name='latched')).success
             peer.spin_until(lambda: any(i.node_name == recorder.node_name for i in
                                         node.get_subscriptions_info_by_topic(
@@ -221,7 +146,7 @@ def test_replay_into_live_calibration_equals_offline_calibration(peer, tmp_path)
     try:
         with node_process('calibration_server', tmp_path,
                           key_file=str(tmp_path / 'absent.key')) as calibration:
-            peer.wait_ready(calibration)
+            peer.wait_ready(calibration.node_name)
             with node_process('replay', tmp_path, bag=str(SAMPLE), rate=50.0,
                               topics='[/rps/measurements]', wait_subscribers=1,
                               linger=1.0) as replay:
