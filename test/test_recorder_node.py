@@ -139,42 +139,6 @@ KILL_AFTER = 20  # records published before the SIGKILL
 RECORD_PERIOD = 0.2  # s between records, joint states at 50 Hz in between
 
 
-def test_sigkill_mid_campaign_loses_at_most_the_last_record(peer, tmp_path):
-    node = peer.node
-    measurements = node.create_publisher(Measurement, '/rps/measurements', 10)
-    joints = node.create_publisher(JointState, '/joint_states', 10)
-    sent = []
-    try:
-        with recorder(tmp_path, bag_name='crash', flush_period=0.2) as process:
-            wait_subscribed(peer, process, ['/rps/measurements', '/joint_states'])
-            for i in range(2 * KILL_AFTER):
-                sent.append(_measurement(i, 'crash'))
-                measurements.publish(sent[-1])
-                if len(sent) == KILL_AFTER:
-                    os.killpg(process.pid, signal.SIGKILL)
-                    break
-                for _ in range(10):
-                    joints.publish(JointState(name=['leg1'], position=[0.8 + 1e-3 * i]))
-                    time.sleep(RECORD_PERIOD / 10)
-            assert process.wait(timeout=TIMEOUT) == -signal.SIGKILL
-    finally:
-        node.destroy_publisher(measurements)
-        node.destroy_publisher(joints)
-    bag_dir = tmp_path / 'crash'
-    with pytest.raises(BagError, match='rps-calib bag recover'):
-        BagReader(bag_dir)
-    report = recover_bag(bag_dir)
-    records = read_measurements(bag_dir)
-    kept = len(records)
-    print(f'\ncrash test: kept {kept} of {len(sent)} records sent before SIGKILL; '
-          f'{report.per_topic.get("/joint_states", 0)} joint states; {report.summary()}')
-    assert len(sent) - 1 <= kept <= len(sent), f'kept {kept} of {len(sent)} records'
-    assert records.labels == tuple(f'crash:{i}' for i in range(kept))
-    expected = [[1000.0 * v for v in m.legs] for m in sent[:kept]]
-    np.testing.assert_allclose(records.legs, np.reshape(expected, (-1, 3)), rtol=0, atol=1e-9)
-    assert report.per_topic['/joint_states'] >= 10 * (kept - 2)
-
-
 STATUS_TOPIC = '/rps/collect_measurements/_action/status'
 
 
@@ -289,3 +253,41 @@ def test_a_real_campaign_of_the_node_suite_is_recorded_whole(peer, tmp_path):
     with AnyReader([bag_dir]) as reader:
         assert sum(1 for _ in reader.messages()) == sum(t.message_count
                                                         for t in topics.values())
+
+
+# Last in the module: after a participant is SIGKILLed, Fast DDS on this peer can take a
+# while (the dead participant's lease) before it matches new nodes' endpoints again.
+def test_sigkill_mid_campaign_loses_at_most_the_last_record(peer, tmp_path):
+    node = peer.node
+    measurements = node.create_publisher(Measurement, '/rps/measurements', 10)
+    joints = node.create_publisher(JointState, '/joint_states', 10)
+    sent = []
+    try:
+        with recorder(tmp_path, bag_name='crash', flush_period=0.2) as process:
+            wait_subscribed(peer, process, ['/rps/measurements', '/joint_states'])
+            for i in range(2 * KILL_AFTER):
+                sent.append(_measurement(i, 'crash'))
+                measurements.publish(sent[-1])
+                if len(sent) == KILL_AFTER:
+                    os.killpg(process.pid, signal.SIGKILL)
+                    break
+                for _ in range(10):
+                    joints.publish(JointState(name=['leg1'], position=[0.8 + 1e-3 * i]))
+                    time.sleep(RECORD_PERIOD / 10)
+            assert process.wait(timeout=TIMEOUT) == -signal.SIGKILL
+    finally:
+        node.destroy_publisher(measurements)
+        node.destroy_publisher(joints)
+    bag_dir = tmp_path / 'crash'
+    with pytest.raises(BagError, match='rps-calib bag recover'):
+        BagReader(bag_dir)
+    report = recover_bag(bag_dir)
+    records = read_measurements(bag_dir)
+    kept = len(records)
+    print(f'\ncrash test: kept {kept} of {len(sent)} records sent before SIGKILL; '
+          f'{report.per_topic.get("/joint_states", 0)} joint states; {report.summary()}')
+    assert len(sent) - 1 <= kept <= len(sent), f'kept {kept} of {len(sent)} records'
+    assert records.labels == tuple(f'crash:{i}' for i in range(kept))
+    expected = [[1000.0 * v for v in m.legs] for m in sent[:kept]]
+    np.testing.assert_allclose(records.legs, np.reshape(expected, (-1, 3)), rtol=0, atol=1e-9)
+    assert report.per_topic['/joint_states'] >= 10 * (kept - 2)
