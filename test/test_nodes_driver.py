@@ -101,26 +101,45 @@ def test_out_of_range_and_malformed_goals_are_refused_with_a_reason(system):
         assert list(result.table) == list(before.table)
 
 
-def test_cancel_stops_where_it_is(system):
-    # The longest level stroke (290 mm, about 1.5 s at the test's speed), so that the
-    # second goal and the cancel arrive mid-motion even on a loaded machine.
-    start, _ = _move(system, [740.0, 740.0, 740.0])
-    assert start.error_code == R.SUCCESSFUL
-    target = np.full(3, 1030.0)
+#: Time scale of the cancel test's own driver: 20 mm/s, so that a stroke of 145 mm or more
+#: lasts 7 s or longer and the second goal and the cancel arrive mid-motion even when the
+#: machine is loaded.
+SLOW_TIME_SCALE = 2.0
+
+
+@pytest.fixture()
+def slow_system(tmp_path):
+    MACHINE.to_yaml(tmp_path / 'machine.yaml')
+    with node_harness.Harness(tmp_path, offset=5) as h:
+        h.joints = h.collect(JointState, '/joint_states', node_harness.SENSOR)
+        h.start('driver', machine_file=str(tmp_path / 'machine.yaml'),
+                time_scale=SLOW_TIME_SCALE)
+        h.move = h.action_client(MoveActuators, '/rps/driver/move')
+        yield h
+        h.check_alive()
+
+
+def test_cancel_stops_where_it_is(slow_system):
+    system = slow_system
+    start = _latest_state(system)[:3]
+    # Towards the farther end of the stroke: at least 145 mm away.
+    target = np.full(3, 1030.0 if start.mean() < 885.0 else 740.0)
+    direction = np.sign(target - start)
     goal = MoveActuators.Goal(legs=[v * 1e-3 for v in target])
     feedback = []
-    handle = system.send_goal(system.move, goal, feedback=lambda m: feedback.append(m))
-    system.wait_for(lambda: len(feedback) >= 3, 'motion under way')
+    handle = system.send_goal(system.move, goal, feedback=lambda m: feedback.append(m.feedback))
+    system.wait_for(lambda: feedback and np.all(
+        (np.array(feedback[-1].legs) * 1e3 - start) * direction > 1.0), 'motion under way')
     second = system.send_goal(system.move, MoveActuators.Goal(table=[0.0, 0.0]))
     second_result = system.wait_future(second.get_result_async(), 'second goal').result
     assert second_result.error_code == R.ABORTED
     assert 'another motion is in progress' in second_result.error_string
     system.wait_future(handle.cancel_goal_async(), 'cancel')
     result = system.wait_future(handle.get_result_async(), 'canceled result').result
-    assert result.error_code == R.CANCELED
+    assert result.error_code == R.CANCELED, result.error_string
     stopped = np.array(result.legs) * 1e3
-    assert np.all(stopped > np.array(start.legs) * 1e3 + 1.0)
-    assert np.all(stopped < target - 1.0)
+    assert np.all((stopped - start) * direction > 1.0)
+    assert np.all((target - stopped) * direction > 1.0)
     time.sleep(0.2)
     after, _ = _move(system)
     np.testing.assert_allclose(np.array(after.legs) * 1e3, stopped, atol=1e-9)
