@@ -329,6 +329,8 @@ def test_too_few_records_are_not_identifiable(calibration, tmp_path):
 @pytest.mark.parametrize('params, text', [
     (['-p', 'default_max_iterations:=0'], 'default_max_iterations out of range. Min: 1'),
     (['-p', 'z_weight:=fast'], 'parameter z_weight'),
+    (['-p', 'stroke_min:=1000.0', '-p', 'stroke_max:=900.0'],
+     'stroke_min (1000.0 mm) must be smaller than stroke_max (900.0 mm)'),
     ('unsafe key', 'lets others read it'),
 ])
 def test_bad_parameters_stop_the_node_at_start(calibration, tmp_path, params, text):

@@ -17,6 +17,10 @@ controller's ``/rps/controller/apply_parameters``; a refusal comes back as
 APPLY_REFUSED with the controller's reason. The identified set is in the result either
 way.
 
+The nominal geometry and limits of the machine family (``base_radius`` ... ``tilt_max_deg``)
+are node parameters with the controller's names and defaults; the fit starts from that
+geometry and refuses records whose leg inputs are outside its stroke.
+
 The parameters: ``calibration --help``.
 """
 from datetime import datetime, timezone
@@ -36,7 +40,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rps_calib import handoff
 from rps_calib.bag import BagError, is_bag_dir, read_measurements
 from rps_calib.identification import CalibrationDataError, identify, IdentificationOptions
-from rps_calib.nodes.common import declare_all, help_text, Param, run_node
+from rps_calib.nodes.common import (declare_all, help_text, MODEL_PARAMS, model_from_params,
+                                    Param, run_node)
 from rps_calib.nodes.conversions import (M_PER_MM, measurements_from_msgs, record_to_msg,
                                          sign_msg, vector_to_si)
 from rps_calib.parameter_store import ParameterRecord
@@ -51,8 +56,9 @@ APPLY_SERVICE = '/rps/controller/apply_parameters'
 #: Largest iteration cap a goal may ask for.
 MAX_ITERATIONS = 10000
 
-#: The node's ROS parameters (all read-only, checked at start).
-PARAMS = (
+#: The node's ROS parameters (all read-only, checked at start): the machine family's nominal
+#: geometry and limits (as the controller's) and the fit's settings.
+PARAMS = MODEL_PARAMS + (
     Param('key_file', '', "hand-off key file (mode 0600) shared with the controller; '' = "
           '$RPS_CALIB_HANDOFF_KEY or ~/.local/state/rps_calib/handoff.key. Loaded at start '
           'if present (an unsafe file stops the node), else at the first apply'),
@@ -299,6 +305,7 @@ class CalibrationServer(Node):
         self.key_path = values['key_file'] or handoff.default_key_path()
         self.default_max_iterations = values['default_max_iterations']
         self.z_weight = values['z_weight']
+        self.geometry, self.limits = model_from_params(values)
         self.apply_timeout = values['apply_timeout']
         self.iteration_pause = values['iteration_pause']
         self.measurement_depth = values['measurement_depth']
@@ -407,7 +414,8 @@ class CalibrationServer(Node):
             return not goal_handle.is_cancel_requested and self.context.ok()
 
         try:
-            identification = identify(records, options, callback=on_iteration)
+            identification = identify(records, options, callback=on_iteration,
+                                      geometry=self.geometry, limits=self.limits)
         except CalibrationDataError as exc:
             result.error_code = _R.NOT_IDENTIFIABLE
             result.error_string = str(exc)
