@@ -289,13 +289,18 @@ def _targets(out):
     fifty = [out['d']['cells'][f'{m} | {designed}'] for m in ('practical', 'random')]
     worst50 = max(max(c['measuring']['max'], c['highest']['max']) for c in fifty)
     mean50 = max(max(c['measuring']['mean'], c['highest']['mean']) for c in fifty)
-    reach = None
+    reach = worst_ok = None
     for n in out['c']['counts']:
         cell = out['c']['cells'][f'{designed} | {n}']
-        if 'highest' in cell and cell['highest']['mean'] <= PAPER['fifty_highest'][0]:
+        if 'highest' not in cell:
+            continue
+        if reach is None and cell['highest']['mean'] <= PAPER['fifty_highest'][0]:
             reach = n
-            break
+        if worst_ok is None and max(cell['measuring']['max'], cell['highest']['max']) <= 0.15:
+            worst_ok = n
     return {'fifty_designed_mean_max_mm': mean50, 'fifty_designed_worst_mm': worst50,
             'fifty_designed_target_mm': 0.15, 'fifty_designed_met': worst50 <= 0.15,
+            'fifty_designed_mean_met': mean50 <= 0.15,
+            'records_for_worst_within_target': worst_ok,
             'records_to_paper_highest': reach, 'records_to_paper_highest_target': 20,
             'records_to_paper_highest_met': reach is not None and reach <= 20}

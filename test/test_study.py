@@ -26,6 +26,9 @@ def test_quick_study_writes_table_and_plots(tmp_path):
         designed = d[f'{machine} | designed (I-optimal, 2 planes)']['highest']['mean']
         paper = d[f'{machine} | paper (random, 1 plane)']['highest']['mean']
         assert designed < paper
+    targets = study['targets']
+    assert targets['fifty_designed_mean_max_mm'] <= targets['fifty_designed_worst_mm']
+    assert targets['records_for_worst_within_target'] in [None, *study['c']['counts']]
     text = (tmp_path / 'study.md').read_text()
     assert '| quantity | paper | ours |' in text and '0.2748 ± 0.089' in text
     for name in ('a_nominal.png', 'b_practical_rings.png', 'c_records.png', 'd_fifty.png'):
