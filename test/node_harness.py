@@ -176,7 +176,8 @@ class NodeProcess:
 
     def output(self):
         """Everything the node wrote so far."""
-        self._log.flush()
+        if not self._log.closed:
+            self._log.flush()
         return Path(self.log_path).read_text(errors='replace')
 
 

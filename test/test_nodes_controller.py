@@ -247,9 +247,19 @@ def test_cancel_mid_campaign_keeps_the_records_made(system):
         result.records
 
 
-def test_restart_restores_the_active_set_and_rollback_works(system):
+def test_ctrl_c_mid_campaign_then_restart_restores_the_active_set_and_rollback_works(system):
     ids = _history(system)[0]
+    goal = CollectMeasurements.Goal(campaign_id='ctl-stop', plane_z=[1.015] * 3,
+                                    tilt=[math.radians(10.0)] * 3,
+                                    azimuth=[math.radians(a) for a in (0.0, 120.0, 240.0)])
+    feedback = []
+    handle = system.send_goal(system.collect_action, goal,
+                              feedback=lambda m: feedback.append(m.feedback))
+    assert handle.accepted
+    system.wait_for(lambda: feedback, 'campaign under way')
     assert system.stop('controller') == 0
+    log = system.processes['controller'].output()
+    assert 'Traceback' not in log and 'Fatal Python error' not in log, log
     system.parameters.clear()
     _start_controller(system)
     msg = system.wait_message(system.parameters, what='latched set after restart')

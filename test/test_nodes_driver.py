@@ -145,6 +145,19 @@ def test_cancel_stops_where_it_is(slow_system):
     np.testing.assert_allclose(np.array(after.legs) * 1e3, stopped, atol=1e-9)
 
 
+def test_ctrl_c_mid_motion_stops_the_driver_cleanly(slow_system):
+    system = slow_system
+    start = _latest_state(system)[:3]
+    target = np.full(3, 1030.0 if start.mean() < 885.0 else 740.0)
+    feedback = []
+    system.send_goal(system.move, MoveActuators.Goal(legs=[v * 1e-3 for v in target]),
+                     feedback=lambda m: feedback.append(m.feedback))
+    system.wait_for(lambda: len(feedback) >= 3, 'motion under way')
+    assert system.stop('driver') == 0
+    log = system.processes['driver'].output()
+    assert 'Traceback' not in log and 'Fatal Python error' not in log, log
+
+
 def test_probe_contact_and_true_focus_follow_the_true_machine(system):
     truth = MACHINE.parameters
     s_home = home_legs(truth, 1015.0)

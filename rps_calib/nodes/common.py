@@ -32,6 +32,10 @@ RELIABLE = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
 
+#: How long a stopping node waits for its running callbacks, s (they end when they see the
+#: context shut down).
+CALLBACK_GRACE = 3.0
+
 _TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
           float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
 
@@ -258,7 +262,30 @@ def run_node(factory, name, help_message, args=None, threads=4, errors=(ValueErr
         return 1
     finally:
         executor.shutdown()
-        if node is not None:
+        # Destroying the node under a callback that still runs can crash (rclpy #893);
+        # a callback that outlives the grace keeps the node until the process exits.
+        if _join_callbacks(executor, CALLBACK_GRACE) and node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def _join_callbacks(executor, timeout):
+    """Wait up to ``timeout`` s for callbacks still running on ``executor``'s thread pool.
+
+    rclpy 7.1.6's ``MultiThreadedExecutor.shutdown()`` leaves its pool running (fixed
+    upstream by ros2/rclpy#1309, in Jazzy from #1670); this joins it. Call it only after
+    ``spin()`` has returned, so nothing submits to the pool any more.
+
+    Returns
+    -------
+    bool
+        True when no callback is running any more.
+    """
+    pool = getattr(executor, '_executor', None)
+    if pool is None:
+        return True
+    joiner = threading.Thread(target=pool.shutdown, kwargs={'wait': True}, daemon=True)
+    joiner.start()
+    joiner.join(timeout)
+    return not joiner.is_alive()

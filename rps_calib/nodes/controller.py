@@ -115,12 +115,22 @@ class Home:
     offset: float
 
 
-def _wait(future, timeout, what):
-    """Block (in a callback thread) until an rclpy future is done; return its result."""
+def _wait(future, timeout, what, context, poll=None):
+    """Block (in a callback thread) until an rclpy future is done; return its result.
+
+    ``poll()``, if given, is called every 20 ms while waiting. Raises :class:`_DriverGone`
+    after ``timeout`` s, or at once when ``context`` is shut down (the node is stopping).
+    """
     done = threading.Event()
     future.add_done_callback(lambda _: done.set())
-    if not done.wait(timeout):
-        raise _DriverGone(f'{what}: no answer within {timeout:g} s')
+    deadline = time.monotonic() + timeout
+    while not done.wait(0.02):
+        if not context.ok():
+            raise _DriverGone(f'{what}: the controller is shutting down')
+        if time.monotonic() > deadline:
+            raise _DriverGone(f'{what}: no answer within {timeout:g} s')
+        if poll is not None:
+            poll()
     return future.result()
 
 
@@ -300,21 +310,18 @@ class ControllerNode(Node):
         goal.table = [] if table is None else [float(t) * M_PER_MM for t in table]
         timeout = self.config['move_timeout']
         handle = _wait(self._move_client.send_goal_async(goal, feedback_callback=feedback),
-                       timeout, 'driver move goal')
+                       timeout, 'driver move goal', self.context)
         if not handle.accepted:
             raise _Failure('the driver rejected the move goal')
-        result_future = handle.get_result_async()
-        done = threading.Event()
-        result_future.add_done_callback(lambda _: done.set())
-        deadline = time.monotonic() + timeout
-        canceled = False
-        while not done.wait(0.02):
-            if time.monotonic() > deadline:
-                raise _DriverGone(f'driver move: no result within {timeout:g} s')
+        canceled = []
+
+        def forward_cancel():
             if goal_handle is not None and goal_handle.is_cancel_requested and not canceled:
                 handle.cancel_goal_async()      # the driver stops where it is
-                canceled = True
-        result = result_future.result().result
+                canceled.append(True)
+
+        result = _wait(handle.get_result_async(), timeout, 'driver move', self.context,
+                       poll=forward_cancel).result
         if result.error_code == MoveActuators.Result.CANCELED and canceled:
             raise _Canceled()
         if result.error_code != MoveActuators.Result.SUCCESSFUL:
@@ -327,7 +334,7 @@ class ControllerNode(Node):
                               f'(waited {DRIVER_DISCOVERY_TIMEOUT:g} s)')
         request = AlignTable.Request(plane_z=plane * M_PER_MM, mark=mark)
         answer = _wait(self._align_client.call_async(request), self.config['move_timeout'],
-                       'align_table')
+                       'align_table', self.context)
         if not answer.success:
             raise _Failure(f'table alignment failed: {answer.message}')
         return np.array([answer.table_x, answer.table_y]) * MM_PER_M
@@ -576,6 +583,10 @@ class ControllerNode(Node):
     def _end(self, goal_handle, result, code, reason, canceled=False):
         result.error_code = code
         result.error_string = reason
+        if not self.context.ok():
+            # Shutting down (Ctrl-C): the goal's state and result can no longer be sent.
+            self.get_logger().info(f'shutting down; the goal ended with {code}: {reason}')
+            return result
         if canceled:
             goal_handle.canceled()
         elif code == 0:

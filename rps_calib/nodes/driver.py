@@ -158,7 +158,8 @@ class DriverNode(Node):
     # -- motion --------------------------------------------------------------------------
     def _run_motion(self, legs_target, table_target, goal_handle=None):
         """Move towards the targets (mm) at the actuator speeds; return ``'done'`` or
-        ``'canceled'``. The caller holds ``_motion_lock``."""
+        ``'canceled'``, or ``'shutdown'`` (stopped where it was: the node's context is shut
+        down, nothing can be published any more). The caller holds ``_motion_lock``."""
         last = time.monotonic()
         last_feedback = -math.inf
         feedback = MoveActuators.Feedback()
@@ -170,6 +171,8 @@ class DriverNode(Node):
             if goal_handle is not None and goal_handle.is_cancel_requested:
                 outcome = 'canceled'
                 break
+            if not self.context.ok():    # the node is shutting down (Ctrl-C)
+                return 'shutdown'
             time.sleep(self._dt)
             now = time.monotonic()
             elapsed, last = now - last, now
@@ -237,6 +240,9 @@ class DriverNode(Node):
                 outcome = self._run_motion(legs, table, goal_handle)
             finally:
                 self._motion_lock.release()
+            if outcome == 'shutdown':
+                self.get_logger().info('shutting down: the motion stopped where it was')
+                return result
             if outcome == 'canceled':
                 code, reason = r.CANCELED, 'canceled: stopped where it was'
                 goal_handle.canceled()
