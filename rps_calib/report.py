@@ -206,8 +206,9 @@ def write_study_report(study, directory):
         f'| same target read as the mean over repeats | — | '
         f'{t["fifty_designed_mean_max_mm"]:.3f} '
         f'({"met" if t["fifty_designed_mean_met"] else "NOT met"}) |',
-        f'| (c) designed records for the worst repeat ≤ 0.15 on both planes, random machines '
-        f'| — | {t["records_for_worst_within_target"] or "none of the counts"} |',
+        f'| (c) designed records from which on the worst repeat is ≤ 0.15 on both planes, '
+        f'random machines (a worst of {study["config"]["repeats"]} is itself noisy: compare '
+        f'(d)) | — | {t["records_for_worst_within_target"] or "none of the counts"} |',
         f'| target: designed records to reach the paper\'s {hi} on the highest plane ≤ 20 | '
         f'50 (random) | {t["records_to_paper_highest"]} '
         f'({"met" if t["records_to_paper_highest_met"] else "NOT met"}) |', '',

@@ -296,7 +296,9 @@ def _targets(out):
             continue
         if reach is None and cell['highest']['mean'] <= PAPER['fifty_highest'][0]:
             reach = n
-        if worst_ok is None and max(cell['measuring']['max'], cell['highest']['max']) <= 0.15:
+        if max(cell['measuring']['max'], cell['highest']['max']) > 0.15:
+            worst_ok = None                 # from this count on, every larger one must meet it
+        elif worst_ok is None:
             worst_ok = n
     return {'fifty_designed_mean_max_mm': mean50, 'fifty_designed_worst_mm': worst50,
             'fifty_designed_target_mm': 0.15, 'fifty_designed_met': worst50 <= 0.15,
