@@ -217,7 +217,9 @@ def run_node(factory, name, help_message, args=None, threads=4, errors=(ValueErr
     rclpy's SIGINT handler shuts the context down under the running executor; the
     executor's next wait set then fails with ``RCLError`` ("context is not valid")
     instead of raising ``ExternalShutdownException`` now and then. That is a shutdown
-    too, not a failure: it is recognised by the context no longer being ok.
+    too, not a failure: it is recognised by the context no longer being ok. Callbacks that
+    are still running (a motion, a campaign) see the context shut down and end; the node is
+    destroyed only after they have (:func:`_join_callbacks`).
 
     Parameters
     ----------
