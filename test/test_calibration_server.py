@@ -343,3 +343,16 @@ def test_bad_parameters_stop_the_node_at_start(calibration, tmp_path, params, te
                           env=calibration.env, capture_output=True, text=True, timeout=TIMEOUT)
     assert done.returncode == 1
     assert text in done.stderr
+
+
+# Last in the module: it stops the module's calibration node.
+def test_ctrl_c_mid_goal_stops_the_node_cleanly(calibration):
+    feedback = []
+    handle = calibration.send_goal(calibration.client_, _goal(bag_path=str(SAMPLE)),
+                                   feedback=lambda m: feedback.append(m.feedback))
+    assert handle.accepted
+    calibration.wait_for(lambda: feedback, 'the fit under way')
+    assert calibration.stop('calibration') == 0
+    log = calibration.processes['calibration'].output()
+    assert 'Traceback' not in log and 'Fatal Python error' not in log, log
+    assert 'shutting down; the goal ended' in log

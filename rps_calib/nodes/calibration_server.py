@@ -369,6 +369,11 @@ class CalibrationServer(Node):
         finally:
             with self.busy_lock:
                 self.busy = False
+        if not self.context.ok():
+            # Shutting down (Ctrl-C): the goal's state and result can no longer be sent.
+            self.get_logger().info(f'shutting down; the goal ended with {result.error_code}: '
+                                   f'{result.error_string}')
+            return result
         if result.error_code == _R.SUCCESS:
             goal_handle.succeed()
         elif result.error_code == _R.CANCELED and goal_handle.is_cancel_requested:
