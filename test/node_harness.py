@@ -256,6 +256,15 @@ class Harness:
         """Stop process ``key`` (SIGINT, then SIGKILL); return its exit code."""
         return self.processes[key].stop(grace)
 
+    def stop_cleanly(self, key):
+        """Stop process ``key`` with SIGINT; raise unless it exits 0 with no Python traceback
+        or fatal error in its log. Returns the log."""
+        code = self.stop(key)
+        log = self.processes[key].output()
+        if code != 0 or 'Traceback' in log or 'Fatal Python error' in log:
+            raise HarnessError(f'{key} did not stop cleanly (exit code {code}):\n{log}')
+        return log
+
     def check_alive(self):
         """Raise :class:`HarnessError` (with logs) if a started process has exited."""
         dead = [p for p in self.processes.values()
@@ -337,6 +346,20 @@ class Harness:
         """Send ``goal``; return the goal handle (check ``.accepted``)."""
         future = client.send_goal_async(goal, feedback_callback=feedback)
         return self.wait_future(future, f'goal to {client._action_name}', timeout)
+
+    def goal_under_way(self, client, goal, what, until=bool, timeout=None):
+        """Send ``goal``; wait until ``until(feedback)`` holds for the feedback received.
+
+        Returns ``(handle, feedback)``, ``feedback`` the list of feedback messages (it keeps
+        growing). Raises :class:`HarnessError` if the goal is rejected.
+        """
+        feedback = []
+        handle = self.send_goal(client, goal, timeout,
+                                feedback=lambda msg: feedback.append(msg.feedback))
+        if not handle.accepted:
+            raise HarnessError(f'{what}: the goal was rejected')
+        self.wait_for(lambda: until(feedback), what, timeout)
+        return handle, feedback
 
     def run_goal(self, client, goal, timeout=None):
         """Send ``goal`` and wait for its result; return ``(handle, wrapped result, feedback)``.

@@ -268,11 +268,8 @@ def test_invalid_goal_is_aborted_with_the_reason(calibration):
 
 
 def test_second_concurrent_goal_is_rejected_and_cancel_is_honoured(calibration):
-    feedback = []
-    first = calibration.send_goal(calibration.client_, _goal(bag_path=str(SAMPLE)),
-                                  feedback=lambda msg: feedback.append(msg.feedback))
-    assert first.accepted
-    calibration.wait_for(lambda: feedback, 'first feedback')
+    first, feedback = calibration.goal_under_way(calibration.client_,
+                                                 _goal(bag_path=str(SAMPLE)), 'first feedback')
     second = calibration.send_goal(calibration.client_, _goal(bag_path=str(SAMPLE)))
     assert not second.accepted
     calibration.wait_for(lambda: 'another calibration is running' in
@@ -347,12 +344,6 @@ def test_bad_parameters_stop_the_node_at_start(calibration, tmp_path, params, te
 
 # Last in the module: it stops the module's calibration node.
 def test_ctrl_c_mid_goal_stops_the_node_cleanly(calibration):
-    feedback = []
-    handle = calibration.send_goal(calibration.client_, _goal(bag_path=str(SAMPLE)),
-                                   feedback=lambda m: feedback.append(m.feedback))
-    assert handle.accepted
-    calibration.wait_for(lambda: feedback, 'the fit under way')
-    assert calibration.stop('calibration') == 0
-    log = calibration.processes['calibration'].output()
-    assert 'Traceback' not in log and 'Fatal Python error' not in log, log
-    assert 'shutting down; the goal ended' in log
+    calibration.goal_under_way(calibration.client_, _goal(bag_path=str(SAMPLE)),
+                               'the fit under way')
+    assert 'shutting down; the goal ended' in calibration.stop_cleanly('calibration')

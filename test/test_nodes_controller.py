@@ -230,11 +230,8 @@ def test_cancel_mid_campaign_keeps_the_records_made(system):
     goal = CollectMeasurements.Goal(campaign_id='ctl-cancel', plane_z=[1.015] * 6,
                                     tilt=[math.radians(10.0)] * 6,
                                     azimuth=[math.radians(a) for a in range(0, 360, 60)])
-    feedback = []
-    handle = system.send_goal(system.collect_action, goal,
-                              feedback=lambda m: feedback.append(m.feedback))
-    assert handle.accepted
-    system.wait_for(lambda: any(fb.pose_index >= 1 for fb in feedback), 'pose 2 under way')
+    handle, _ = system.goal_under_way(system.collect_action, goal, 'pose 2 under way',
+                                      until=lambda fb: any(m.pose_index >= 1 for m in fb))
     system.wait_future(handle.cancel_goal_async(), 'cancel')
     result = system.wait_future(handle.get_result_async(), 'canceled campaign').result
     assert result.error_code == C.CANCELED, result.error_string
@@ -252,14 +249,8 @@ def test_ctrl_c_mid_campaign_then_restart_restores_the_active_set_and_rollback_w
     goal = CollectMeasurements.Goal(campaign_id='ctl-stop', plane_z=[1.015] * 3,
                                     tilt=[math.radians(10.0)] * 3,
                                     azimuth=[math.radians(a) for a in (0.0, 120.0, 240.0)])
-    feedback = []
-    handle = system.send_goal(system.collect_action, goal,
-                              feedback=lambda m: feedback.append(m.feedback))
-    assert handle.accepted
-    system.wait_for(lambda: feedback, 'campaign under way')
-    assert system.stop('controller') == 0
-    log = system.processes['controller'].output()
-    assert 'Traceback' not in log and 'Fatal Python error' not in log, log
+    system.goal_under_way(system.collect_action, goal, 'campaign under way')
+    system.stop_cleanly('controller')
     system.parameters.clear()
     _start_controller(system)
     msg = system.wait_message(system.parameters, what='latched set after restart')

@@ -126,10 +126,8 @@ def test_cancel_stops_where_it_is(slow_system):
     target = np.full(3, 1030.0 if start.mean() < 885.0 else 740.0)
     direction = np.sign(target - start)
     goal = MoveActuators.Goal(legs=[v * 1e-3 for v in target])
-    feedback = []
-    handle = system.send_goal(system.move, goal, feedback=lambda m: feedback.append(m.feedback))
-    system.wait_for(lambda: feedback and np.all(
-        (np.array(feedback[-1].legs) * 1e3 - start) * direction > 1.0), 'motion under way')
+    handle, _ = system.goal_under_way(system.move, goal, 'motion under way', until=lambda fb: (
+        fb and np.all((np.array(fb[-1].legs) * 1e3 - start) * direction > 1.0)))
     second = system.send_goal(system.move, MoveActuators.Goal(table=[0.0, 0.0]))
     second_result = system.wait_future(second.get_result_async(), 'second goal').result
     assert second_result.error_code == R.ABORTED
@@ -149,13 +147,9 @@ def test_ctrl_c_mid_motion_stops_the_driver_cleanly(slow_system):
     system = slow_system
     start = _latest_state(system)[:3]
     target = np.full(3, 1030.0 if start.mean() < 885.0 else 740.0)
-    feedback = []
-    system.send_goal(system.move, MoveActuators.Goal(legs=[v * 1e-3 for v in target]),
-                     feedback=lambda m: feedback.append(m.feedback))
-    system.wait_for(lambda: len(feedback) >= 3, 'motion under way')
-    assert system.stop('driver') == 0
-    log = system.processes['driver'].output()
-    assert 'Traceback' not in log and 'Fatal Python error' not in log, log
+    system.goal_under_way(system.move, MoveActuators.Goal(legs=[v * 1e-3 for v in target]),
+                          'motion under way', until=lambda fb: len(fb) >= 3)
+    system.stop_cleanly('driver')
 
 
 def test_probe_contact_and_true_focus_follow_the_true_machine(system):
