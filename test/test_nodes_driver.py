@@ -66,13 +66,16 @@ def test_joint_states_name_the_five_axes_in_metres(system):
 def test_move_takes_the_time_the_speed_says_and_arrives(system):
     start = _latest_state(system)
     target_legs = start[:3] + [30.0, 20.0, 10.0]
-    begun = time.monotonic()
+    begun, sent_ns = time.monotonic(), time.time_ns()
     result, feedback = _move(system, target_legs, [10.0, -5.0])
-    took = time.monotonic() - begun
+    took, received_ns = time.monotonic() - begun, time.time_ns()
     assert result.error_code == R.SUCCESSFUL, result.error_string
+    # The stamp is the end of the motion (system clock, shared with this host).
+    ended_ns = result.stamp.sec * 10 ** 9 + result.stamp.nanosec
+    expected = 30.0 / (MACHINE.leg_speed * TIME_SCALE)
+    assert sent_ns + 0.9 * expected * 1e9 <= ended_ns <= received_ns
     np.testing.assert_allclose(np.array(result.legs) * 1e3, target_legs, atol=1e-9)
     np.testing.assert_allclose(np.array(result.table) * 1e3, [10.0, -5.0], atol=1e-9)
-    expected = 30.0 / (MACHINE.leg_speed * TIME_SCALE)
     assert took >= 0.9 * expected
     assert len(feedback) >= 3
     track = [fb.legs[0] for fb in feedback]

@@ -51,7 +51,8 @@ EXPECTED = {
     (srv.StartRecording, 'Response'): {'success': B, 'message': S, 'path': S},
     (action.MoveActuators, 'Goal'): {'legs': SD, 'table': SD},
     (action.MoveActuators, 'Result'): {
-        'error_code': I32, 'error_string': S, 'legs': SD, 'table': SD},
+        'error_code': I32, 'error_string': S, 'legs': SD, 'table': SD,
+        'stamp': 'builtin_interfaces/Time'},
     (action.MoveActuators, 'Feedback'): {'legs': SD, 'table': SD},
     (action.MoveFocus, 'Goal'): {'target': POINT, 'axis': VEC},
     (action.MoveFocus, 'Result'): {

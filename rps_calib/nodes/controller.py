@@ -290,10 +290,11 @@ class ControllerNode(Node):
     def _fresh_contact(self, after_ns):
         """The contact signal of the first message the driver published after ``after_ns``.
 
-        Called when a motion has ended (its result arrived), so the message shows the
-        probe where the motion left it, whatever backlog of older messages was queued.
-        (Source stamps and this clock are the same host's here; a driver on another host
-        needs synchronised clocks.)
+        ``after_ns`` is the end of a motion (the driver's result stamp): the driver publishes
+        the contact there right after, so the message shows the probe where the motion left
+        it, whatever backlog of older messages was queued, without waiting for the next
+        periodic publication. (The DDS source stamps and the driver's clock are the same
+        host's system clock; a driver on another host needs synchronised clocks.)
         """
         with self._contact:
             if not self._contact.wait_for(lambda: self._contact_stamp >= after_ns, 5.0):
@@ -301,7 +302,8 @@ class ControllerNode(Node):
             return self._contact_value
 
     def _drive(self, legs=None, table=None, goal_handle=None, feedback=None):
-        """Move the driver to legs / table (mm); return the result's positions (mm)."""
+        """Move the driver to legs / table (mm); return when the motion ended (driver clock,
+        ns since the epoch)."""
         if not self._move_client.wait_for_server(timeout_sec=DRIVER_DISCOVERY_TIMEOUT):
             raise _DriverGone('the driver action /rps/driver/move is not available '
                               f'(waited {DRIVER_DISCOVERY_TIMEOUT:g} s)')
@@ -326,7 +328,7 @@ class ControllerNode(Node):
             raise _Canceled()
         if result.error_code != MoveActuators.Result.SUCCESSFUL:
             raise _Failure(f'driver refused the move: {result.error_string}')
-        return np.array(result.legs) * MM_PER_M, np.array(result.table) * MM_PER_M
+        return result.stamp.sec * 10 ** 9 + result.stamp.nanosec
 
     def _align(self, plane, mark):
         if not self._align_client.wait_for_service(timeout_sec=DRIVER_DISCOVERY_TIMEOUT):
@@ -342,8 +344,7 @@ class ControllerNode(Node):
     def _probe(self, legs, goal_handle):
         if goal_handle is not None and goal_handle.is_cancel_requested:
             raise _Canceled()
-        self._drive(legs=legs)
-        return self._fresh_contact(time.time_ns())
+        return self._fresh_contact(self._drive(legs=legs))
 
     def _touch_off(self, legs_at, start, goal_handle):
         """Search the contact point along ``legs_at(d)`` from ``d = start``.

@@ -20,7 +20,9 @@ Interfaces (SI units, REP 103):
   end ``INVALID_GOAL``; targets outside the stroke or table travel, or leg inputs the true
   machine cannot assemble or that tilt it beyond ``tilt_max``, end ``OUT_OF_RANGE`` with
   the reason, nothing moved; a goal while another motion runs ends ``ABORTED``; cancel
-  stops the motion where it is (``CANCELED``).
+  stops the motion where it is (``CANCELED``). The result's ``stamp`` is when the motion
+  ended; the probe contact published at the stop is stamped after it, so a client waits
+  for that message rather than the next periodic one.
 * service ``/rps/driver/align_table`` (rps_calib_msgs/AlignTable): the simulated
   operator. ``mark = true``: marks the touch point on the table (the home pose; the
   plane's table origin). Otherwise jogs the table until that mark lies under the probe
@@ -157,9 +159,12 @@ class DriverNode(Node):
 
     # -- motion --------------------------------------------------------------------------
     def _run_motion(self, legs_target, table_target, goal_handle=None):
-        """Move towards the targets (mm) at the actuator speeds; return ``'done'`` or
-        ``'canceled'``, or ``'shutdown'`` (stopped where it was: the node's context is shut
-        down, nothing can be published any more). The caller holds ``_motion_lock``."""
+        """Move towards the targets (mm) at the actuator speeds.
+
+        Returns ``(outcome, ended)``: outcome ``'done'``, ``'canceled'`` or ``'shutdown'``
+        (stopped where it was: the node's context is shut down, nothing can be published any
+        more; ``ended`` None), ``ended`` the clock time at the stop, taken just before the
+        probe contact there is published. The caller holds ``_motion_lock``."""
         last = time.monotonic()
         last_feedback = -math.inf
         feedback = MoveActuators.Feedback()
@@ -172,7 +177,7 @@ class DriverNode(Node):
                 outcome = 'canceled'
                 break
             if not self.context.ok():    # the node is shutting down (Ctrl-C)
-                return 'shutdown'
+                return 'shutdown', None
             time.sleep(self._dt)
             now = time.monotonic()
             elapsed, last = now - last, now
@@ -185,8 +190,9 @@ class DriverNode(Node):
                 feedback.table = [float(v) * M_PER_MM for v in table]
                 goal_handle.publish_feedback(feedback)
         with self._publish_lock:      # after any state the timer read before the stop
+            ended = self.get_clock().now()
             self._publish_contact(self._state()[2])
-        return outcome
+        return outcome, ended
 
     def goal_callback(self, goal_request):
         """Accept every goal; :meth:`execute_callback` checks it and reports why not."""
@@ -230,6 +236,7 @@ class DriverNode(Node):
         r = MoveActuators.Result
         result = MoveActuators.Result()
         code, reason, legs, table = self._check_goal(goal_handle.request)
+        ended = self.get_clock().now()     # refused: nothing moved
         if code == r.SUCCESSFUL and not self._motion_lock.acquire(blocking=False):
             code, reason = r.ABORTED, 'another motion is in progress (one goal at a time)'
         if code != r.SUCCESSFUL:
@@ -237,7 +244,7 @@ class DriverNode(Node):
             goal_handle.abort()
         else:
             try:
-                outcome = self._run_motion(legs, table, goal_handle)
+                outcome, ended = self._run_motion(legs, table, goal_handle)
             finally:
                 self._motion_lock.release()
             if outcome == 'shutdown':
@@ -249,6 +256,7 @@ class DriverNode(Node):
             else:
                 goal_handle.succeed()
         legs_now, table_now, _ = self._state()
+        result.stamp = ended.to_msg()
         result.error_code = code
         result.error_string = reason
         result.legs = [float(v) * M_PER_MM for v in legs_now]
