@@ -56,6 +56,10 @@ JOINT_NAMES = ('leg1', 'leg2', 'leg3', 'table_x', 'table_y')
 #: Shortest interval between two feedback messages of a move, s (wall time): 20 Hz is
 #: plenty to watch a motion, and a faster stream floods Python clients' executors.
 FEEDBACK_PERIOD = 0.05
+#: How long a finished move goal's result is kept for its client, s. rclpy's default (900 s)
+#: keeps every goal of a campaign (hundreds of touch-off moves) in the goal status array
+#: the server publishes at each goal's state change, which slows every later move.
+RESULT_TIMEOUT = 10.0
 
 PARAMS = (
     Param('machine_file', '', 'machine file (YAML, see rps_calib/machine_file.py); empty = '
@@ -112,7 +116,7 @@ class DriverNode(Node):
         self._move_server = ActionServer(
             self, MoveActuators, '/rps/driver/move', self.execute_callback,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
-            callback_group=group)
+            callback_group=group, result_timeout=RESULT_TIMEOUT)
         self._align_service = self.create_service(
             AlignTable, '/rps/driver/align_table', self.align_callback, callback_group=group)
         self.get_logger().info(
