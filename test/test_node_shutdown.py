@@ -1,9 +1,13 @@
-"""Node shutdown without DDS: ``run_node`` waits for the callbacks still running."""
+"""Node shutdown without DDS: ``run_node`` waits for the callbacks still running, and a
+goal whose publish fails because the context was shut down ends quietly."""
 from concurrent.futures import ThreadPoolExecutor
 import threading
 import time
 
-from rps_calib.nodes.common import _join_callbacks
+import pytest
+from rclpy._rclpy_pybind11 import RCLError
+
+from rps_calib.nodes.common import _join_callbacks, quiet_on_shutdown
 
 
 class _Executor:
@@ -30,3 +34,45 @@ def test_join_gives_up_on_a_callback_that_outlives_the_grace():
 
 def test_an_executor_without_a_pool_has_nothing_to_wait_for():
     assert _join_callbacks(object(), timeout=0.0)
+
+
+class _Context:
+    def __init__(self, ok):
+        self._ok = ok
+
+    def ok(self):
+        return self._ok
+
+
+class _Logger:
+    def __init__(self):
+        self.lines = []
+
+    def info(self, text):
+        self.lines.append(text)
+
+
+class _Node:
+    """Stands in for an rclpy node: ``context`` and ``get_logger``."""
+
+    def __init__(self, context_ok):
+        self.context = _Context(context_ok)
+        self.logger = _Logger()
+
+    def get_logger(self):
+        return self.logger
+
+    @quiet_on_shutdown(dict)
+    def execute_callback(self, goal_handle):
+        raise RCLError('feedback publisher is invalid')
+
+
+def test_a_publish_failing_after_shutdown_ends_the_goal_quietly():
+    node = _Node(context_ok=False)
+    assert node.execute_callback(object()) == {}
+    assert node.logger.lines == ['shutting down: the goal ended unfinished']
+
+
+def test_the_same_error_while_running_is_raised():
+    with pytest.raises(RCLError, match='feedback publisher is invalid'):
+        _Node(context_ok=True).execute_callback(object())

@@ -9,6 +9,7 @@ callback groups).
 """
 import dataclasses
 import faulthandler
+import functools
 import math
 import sys
 import threading
@@ -38,6 +39,29 @@ CALLBACK_GRACE = 3.0
 
 _TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
           float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
+
+
+def quiet_on_shutdown(result_type):
+    """Decorate an action execute callback (a node method) for Ctrl-C mid-goal.
+
+    rclpy's SIGINT handler shuts the context down while the callback runs; its next
+    ``publish`` / ``publish_feedback`` then raises ``RCLError`` however recently the
+    callback checked ``context.ok()``. Such an error ends the goal with an empty
+    ``result_type()`` (nothing can be sent any more) and a log line instead of a traceback;
+    an ``RCLError`` while the context is still ok is raised as before.
+    """
+    def decorate(callback):
+        @functools.wraps(callback)
+        def run(node, goal_handle):
+            try:
+                return callback(node, goal_handle)
+            except RCLError:
+                if node.context.ok():
+                    raise
+                node.get_logger().info('shutting down: the goal ended unfinished')
+                return result_type()
+        return run
+    return decorate
 
 
 class LockedActionClient(ActionClient):

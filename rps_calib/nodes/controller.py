@@ -51,8 +51,8 @@ from rps_calib import handoff
 from rps_calib.kinematics import AXIS_NORM_TOL, forward, home_legs, inverse, KinematicsError
 from rps_calib.measurements import HOME, POSE
 from rps_calib.nodes.common import (declare_all, help_text, LATCHED, LockedActionClient,
-                                    MODEL_PARAMS, model_from_params, Param, RELIABLE,
-                                    run_node, StartupError)
+                                    MODEL_PARAMS, model_from_params, Param,
+                                    quiet_on_shutdown, RELIABLE, run_node, StartupError)
 from rps_calib.nodes.conversions import (M_PER_MM, measurement_to_msg, MM_PER_M, ns_to_time,
                                          record_from_msg, record_to_msg, verify_msg)
 from rps_calib.parameter_store import (default_state_dir, ParameterStore, StoreError,
@@ -433,6 +433,7 @@ class ControllerNode(Node):
         """Cancel is honoured between driver motions."""
         return CancelResponse.ACCEPT
 
+    @quiet_on_shutdown(CollectMeasurements.Result)
     def collect_callback(self, goal_handle):
         """CollectMeasurements: the paper's procedure (see the module docstring)."""
         R = CollectMeasurements.Result
@@ -521,6 +522,7 @@ class ControllerNode(Node):
         self.get_logger().info(f'campaign {campaign}: {index} records')
         return self._end(goal_handle, result, R.SUCCESSFUL, '')
 
+    @quiet_on_shutdown(MoveFocus.Result)
     def move_focus_callback(self, goal_handle):
         """MoveFocus: IK with the active set, then the driver (see the module docstring)."""
         R = MoveFocus.Result

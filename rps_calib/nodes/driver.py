@@ -45,8 +45,8 @@ from std_msgs.msg import Bool
 
 from rps_calib.kinematics import forward
 from rps_calib.machine_file import load_machine_file, random_machine
-from rps_calib.nodes.common import (declare_all, help_text, Param, RELIABLE, run_node,
-                                    StartupError)
+from rps_calib.nodes.common import (declare_all, help_text, Param, quiet_on_shutdown,
+                                    RELIABLE, run_node, StartupError)
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib_msgs.action import MoveActuators
 from rps_calib_msgs.srv import AlignTable
@@ -235,6 +235,7 @@ class DriverNode(Node):
                     f'{fk.messages[0]}', None, None)
         return r.SUCCESSFUL, '', legs, table
 
+    @quiet_on_shutdown(MoveActuators.Result)
     def execute_callback(self, goal_handle):
         """Run one MoveActuators goal (see the module docstring)."""
         r = MoveActuators.Result
