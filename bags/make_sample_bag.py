@@ -2,13 +2,13 @@
 
     python bags/make_sample_bag.py [--out DIR]        (after ``source env.sh``)
 
-The campaign is simulated with the calibration core (``rps_calib.simulation``)
+The campaign is simulated with the calibration core (``rps_calib.calibration.simulation``)
 on a random machine drawn from MODEL.md's tolerances with seed ``MACHINE_SEED``:
 its true parameters are written beside the bag as ``sample_campaign.truth.yaml``
 (mm, degrees) and its pose design as ``sample_campaign.poses.csv``.  The
 records follow the paper's procedure (home on the measuring plane, then
 ``POSES`` random poses, table-alignment noise ``NOISE``).  The bag is written
-with the same :class:`rps_calib.bag.BagWriter` the ``recorder`` node uses,
+with the same :class:`rps_calib.io.bag.BagWriter` the ``recorder`` node uses,
 with the topics and QoS of the node suite on a synthesized timeline (one
 record every ``RECORD_PERIOD`` s, joint states at ``JOINT_STATE_RATE`` Hz, the
 probe contact on change, the nominal parameter set latched at the start).  It
@@ -21,14 +21,14 @@ import shutil
 
 import numpy as np
 
-from rps_calib.bag import BagWriter, DEFAULT, LATCHED, measurement_messages
-from rps_calib.bag.campaign import (MEASUREMENT_TOPIC, MEASUREMENT_TYPE, PARAMETERS_TOPIC,
-                                    PARAMETERS_TYPE)
-from rps_calib.bag.codec import encode
-from rps_calib.design import random_design
-from rps_calib.noise import NoiseModel
-from rps_calib.parameters import ANGLE_PARAMS, PARAM_NAMES, ParameterSet
-from rps_calib.simulation import simulate_campaign
+from rps_calib.io.bag import BagWriter, DEFAULT, LATCHED, measurement_messages
+from rps_calib.io.bag.campaign import (MEASUREMENT_TOPIC, MEASUREMENT_TYPE, PARAMETERS_TOPIC,
+                                       PARAMETERS_TYPE)
+from rps_calib.io.bag.codec import encode
+from rps_calib.calibration.design import random_design
+from rps_calib.calibration.noise import NoiseModel
+from rps_calib.model.parameters import ANGLE_PARAMS, PARAM_NAMES, ParameterSet
+from rps_calib.calibration.simulation import simulate_campaign
 
 NAME = 'sample_campaign'
 MACHINE_SEED = 7

@@ -3,7 +3,7 @@
 Writes bench/results/bag.json with, measured side by side in one run:
 - write rate of Measurement records with a flush + fsync after every record (what the
   recorder does for /rps/measurements) and with one flush at close, and their ratio;
-- reading the records back as a measurement set (rps_calib.bag) and with rosbags;
+- reading the records back as a measurement set (rps_calib.io.bag) and with rosbags;
 - recovering the same recording left unclosed (as after SIGKILL).
 """
 import json
@@ -13,9 +13,9 @@ import time
 
 from rosbags.highlevel import AnyReader
 
-from rps_calib.bag import BagWriter, DEFAULT, read_measurements, recover_bag
-from rps_calib.bag.campaign import MEASUREMENT_TOPIC, MEASUREMENT_TYPE
-from rps_calib.bag.codec import encode
+from rps_calib.io.bag import BagWriter, DEFAULT, read_measurements, recover_bag
+from rps_calib.io.bag.campaign import MEASUREMENT_TOPIC, MEASUREMENT_TYPE
+from rps_calib.io.bag.codec import encode
 
 RECORDS = 2000
 START = 1_767_225_600_000_000_000

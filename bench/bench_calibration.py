@@ -1,7 +1,7 @@
 """Benchmark of the identification: wall time and iterations, analytic vs finite differences.
 
 Prints a table and writes ``bench/results/calibration.json``. Measured in this
-run, on one core (BLAS threads pinned to 1): :func:`rps_calib.identification.identify`
+run, on one core (BLAS threads pinned to 1): :func:`rps_calib.calibration.identification.identify`
 on simulated campaigns of 20, 50, 500 and 5000 records (random machine, the
 paper's random poses on the measuring plane, gauss:0.2 noise) with the analytic
 Jacobian, and the same fit with scipy's 2-point finite-difference Jacobian.
@@ -33,12 +33,12 @@ import scipy  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rps_calib.design import random_design  # noqa: E402
-from rps_calib.evaluation import predicted_accuracy, score_model  # noqa: E402
-from rps_calib.identification import IdentificationOptions, identify  # noqa: E402
-from rps_calib.noise import NoiseModel  # noqa: E402
-from rps_calib.parameters import ParameterSet  # noqa: E402
-from rps_calib.simulation import simulate_campaign  # noqa: E402
+from rps_calib.calibration.design import random_design  # noqa: E402
+from rps_calib.calibration.evaluation import predicted_accuracy, score_model  # noqa: E402
+from rps_calib.calibration.identification import IdentificationOptions, identify  # noqa: E402
+from rps_calib.calibration.noise import NoiseModel  # noqa: E402
+from rps_calib.model.parameters import ParameterSet  # noqa: E402
+from rps_calib.calibration.simulation import simulate_campaign  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / 'results' / 'calibration.json'
 SIZES = (20, 50, 500, 5000)

@@ -33,10 +33,10 @@ from scipy.optimize import root  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rps_calib.geometry import Geometry  # noqa: E402
-from rps_calib.jacobians import focus_jacobians  # noqa: E402
-from rps_calib.kinematics import axis_from_tilt_azimuth, forward, inverse  # noqa: E402
-from rps_calib.parameters import ParameterSet  # noqa: E402
+from rps_calib.model.geometry import Geometry  # noqa: E402
+from rps_calib.model.jacobians import focus_jacobians  # noqa: E402
+from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, inverse  # noqa: E402
+from rps_calib.model.parameters import ParameterSet  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / 'results' / 'kinematics.json'
 BASELINE_POSES = 200

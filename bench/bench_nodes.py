@@ -1,7 +1,7 @@
 """Benchmark of the node suite over DDS (loopback, Fast DDS): services, a campaign, a fit.
 
 Starts the driver (a random machine, seed 31, at the tests' time scale), kinematics,
-controller and calibration nodes as processes (:mod:`rps_calib.process_group`) and
+controller and calibration nodes as processes (:mod:`rps_calib.suite.process_group`) and
 measures from this process, in this run:
 
 * ``/rps/forward_kinematics`` round trips (request sent -> response in hand) with 1 and
@@ -36,12 +36,12 @@ import rclpy  # noqa: E402
 from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 
 from rps_calib import handoff  # noqa: E402
-from rps_calib.design import random_design  # noqa: E402
-from rps_calib.kinematics import axis_from_tilt_azimuth, forward, inverse  # noqa: E402
-from rps_calib.machine_file import random_machine  # noqa: E402
+from rps_calib.calibration.design import random_design  # noqa: E402
+from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, inverse  # noqa: E402
+from rps_calib.io.machine_file import random_machine  # noqa: E402
 from rps_calib.nodes.common import LockedActionClient  # noqa: E402
-from rps_calib.parameters import ParameterSet  # noqa: E402
-from rps_calib.process_group import node_spec, ProcessGroup  # noqa: E402
+from rps_calib.model.parameters import ParameterSet  # noqa: E402
+from rps_calib.suite.process_group import node_spec, ProcessGroup  # noqa: E402
 from rps_calib_msgs.action import Calibrate, CollectMeasurements  # noqa: E402
 from rps_calib_msgs.srv import ForwardKinematics  # noqa: E402
 

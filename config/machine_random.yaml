@@ -1,6 +1,6 @@
 # A random machine: true error parameters drawn uniformly within ±scale x the MODEL.md
 # tolerance bands from the seed (the seed also drives the operator's alignment errors).
-# Keys not given take their defaults (rps_calib/machine_file.py). mm, deg, s.
+# Keys not given take their defaults (rps_calib/io/machine_file.py). mm, deg, s.
 random:
   seed: 7
   scale: 1.0

@@ -50,7 +50,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, qos_profile_
                        ReliabilityPolicy)
 
 from rps_calib.nodes.common import LockedActionClient
-from rps_calib.process_group import format_parameter
+from rps_calib.suite.process_group import format_parameter
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Where colcon installs the node executables.

@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 
-from rps_calib.bag import (BagError, BagReader, BagWriter, DEFAULT, export_csv, is_bag_dir,
-                           measurement_messages, read_measurements)
-from rps_calib.bag.campaign import MEASUREMENT_TOPIC, MEASUREMENT_TYPE
-from rps_calib.bag.codec import encode
+from rps_calib.io.bag import (BagError, BagReader, BagWriter, DEFAULT, export_csv, is_bag_dir,
+                              measurement_messages, read_measurements)
+from rps_calib.io.bag.campaign import MEASUREMENT_TOPIC, MEASUREMENT_TYPE
+from rps_calib.io.bag.codec import encode
 from rps_calib.cli import main as cli
-from rps_calib.identification import identify
-from rps_calib.measurements import MeasurementSet
-from rps_calib.parameters import ParameterSet
+from rps_calib.calibration.identification import identify
+from rps_calib.calibration.measurements import MeasurementSet
+from rps_calib.model.parameters import ParameterSet
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / 'bags' / 'sample_campaign'
@@ -125,7 +125,7 @@ def test_sample_bag_regenerates_from_its_script(tmp_path):
 
 
 def test_calibration_from_the_sample_bag_is_deterministic_and_beats_nominal():
-    from rps_calib.evaluation import score_model
+    from rps_calib.calibration.evaluation import score_model
     first = identify(read_measurements(SAMPLE))
     second = identify(read_measurements(SAMPLE))
     assert first.success

@@ -1,9 +1,9 @@
 """Bags as rosbag2 (Jazzy, storage mcap) writes them: checked with mcap, rosbags and our reader.
 
-Every bag here is written with :class:`rps_calib.bag.BagWriter` to ``tmp_path`` and read
+Every bag here is written with :class:`rps_calib.io.bag.BagWriter` to ``tmp_path`` and read
 back three ways: the ``mcap`` library (raw records), ``rosbags`` (the independent reader,
 with a typestore built from the definitions embedded in the bag) and
-:class:`rps_calib.bag.BagReader`.
+:class:`rps_calib.io.bag.BagReader`.
 """
 from mcap.reader import make_reader
 import pytest
@@ -11,11 +11,11 @@ from rosbags.highlevel import AnyReader
 from rosbags.interfaces import QosDurability, QosHistory, QosReliability
 import yaml
 
-from rps_calib.bag import BagError, BagReader, BagWriter, DEFAULT, LATCHED, QosProfile
-from rps_calib.bag.codec import encode
-from rps_calib.bag.definitions import (DELIMITER, find_interface_file, message_definition,
-                                       type_description_hash)
-from rps_calib.bag.qos import INFINITE, profiles_to_yaml
+from rps_calib.io.bag import BagError, BagReader, BagWriter, DEFAULT, LATCHED, QosProfile
+from rps_calib.io.bag.codec import encode
+from rps_calib.io.bag.definitions import (DELIMITER, find_interface_file, message_definition,
+                                          type_description_hash)
+from rps_calib.io.bag.qos import INFINITE, profiles_to_yaml
 
 START = 1_767_225_600_000_000_000  # 2026-01-01T00:00:00Z, ns
 JOINT_STATE = 'sensor_msgs/msg/JointState'

@@ -5,8 +5,8 @@ import pytest
 from rosbags.highlevel import AnyReader
 import yaml
 
-from rps_calib.bag import BagError, BagReader, BagWriter, LATCHED, recover_bag
-from rps_calib.bag.codec import encode
+from rps_calib.io.bag import BagError, BagReader, BagWriter, LATCHED, recover_bag
+from rps_calib.io.bag.codec import encode
 
 START = 1_767_225_600_000_000_000
 BOOL = 'std_msgs/msg/Bool'

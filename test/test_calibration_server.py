@@ -19,19 +19,19 @@ from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from rps_calib import handoff
-from rps_calib.bag import BagWriter, DEFAULT, measurement_messages, read_measurements
-from rps_calib.bag.campaign import MEASUREMENT_TOPIC, MEASUREMENT_TYPE
-from rps_calib.bag.codec import encode
-from rps_calib.design import random_design
-from rps_calib.evaluation import score_model
-from rps_calib.identification import identify, IdentificationOptions
-from rps_calib.noise import NoiseModel
+from rps_calib.io.bag import BagWriter, DEFAULT, measurement_messages, read_measurements
+from rps_calib.io.bag.campaign import MEASUREMENT_TOPIC, MEASUREMENT_TYPE
+from rps_calib.io.bag.codec import encode
+from rps_calib.calibration.design import random_design
+from rps_calib.calibration.evaluation import score_model
+from rps_calib.calibration.identification import identify, IdentificationOptions
+from rps_calib.calibration.noise import NoiseModel
 from rps_calib.nodes import calibration_server as cs
 from rps_calib.nodes.conversions import (measurement_to_msg, record_to_msg, sign_msg,
                                          vector_from_si, verify_msg)
-from rps_calib.parameter_store import validate_record
-from rps_calib.parameters import PARAM_NAMES, ParameterSet
-from rps_calib.simulation import simulate_campaign
+from rps_calib.handoff.parameter_store import validate_record
+from rps_calib.model.parameters import PARAM_NAMES, ParameterSet
+from rps_calib.calibration.simulation import simulate_campaign
 from rps_calib_msgs.action import Calibrate
 from rps_calib_msgs.msg import Measurement
 

@@ -20,12 +20,12 @@ import pytest
 
 from rps_calib.nodes.common import LATCHED
 from rps_calib import handoff
-from rps_calib.design import make_design
-from rps_calib.evaluation import score_model
-from rps_calib.kinematics import axis_from_tilt_azimuth, forward
-from rps_calib.machine_file import random_machine
+from rps_calib.calibration.design import make_design
+from rps_calib.calibration.evaluation import score_model
+from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward
+from rps_calib.io.machine_file import random_machine
 from rps_calib.nodes.conversions import vector_from_si
-from rps_calib.parameters import ParameterSet
+from rps_calib.model.parameters import ParameterSet
 from rps_calib_msgs.action import Calibrate, CollectMeasurements, MoveFocus
 from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import ForwardKinematics, GetParameterHistory

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from rps_calib.cli import main
-from rps_calib.measurements import MeasurementSet, PoseDesign
-from rps_calib.parameters import ParameterSet
+from rps_calib.calibration.measurements import MeasurementSet, PoseDesign
+from rps_calib.model.parameters import ParameterSet
 
 
 def _run(*args):

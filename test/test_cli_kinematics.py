@@ -8,8 +8,8 @@ import pytest
 from click.testing import CliRunner
 
 from rps_calib.cli import main
-from rps_calib.kinematics import axis_from_tilt_azimuth, forward, inverse
-from rps_calib.parameters import ParameterSet
+from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, inverse
+from rps_calib.model.parameters import ParameterSet
 
 
 @pytest.fixture

@@ -16,7 +16,7 @@ import sys
 import node_harness
 import pytest
 
-from rps_calib.bag.campaign import read_measurements
+from rps_calib.io.bag.campaign import read_measurements
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE_BAG = ROOT / 'bags' / 'sample_campaign'

@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 
-from rps_calib.design import (candidate_pool, information_blocks, make_design,
-                              optimal_design, random_design)
-from rps_calib.geometry import MachineLimits
-from rps_calib.kinematics import inverse
-from rps_calib.parameters import ParameterSet
+from rps_calib.calibration.design import (candidate_pool, information_blocks, make_design,
+                                          optimal_design, random_design)
+from rps_calib.model.geometry import MachineLimits
+from rps_calib.model.kinematics import inverse
+from rps_calib.model.parameters import ParameterSet
 
 
 def test_random_design_is_the_papers():

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from rps_calib.evaluation import (error_sensitivity, grid_angles, predicted_accuracy,
-                                  score_model)
-from rps_calib.parameters import TOLERANCES, ParameterSet
+from rps_calib.calibration.evaluation import (error_sensitivity, grid_angles, predicted_accuracy,
+                                              score_model)
+from rps_calib.model.parameters import TOLERANCES, ParameterSet
 
 
 def test_grid_is_models_grid():

@@ -4,15 +4,15 @@ import json
 import numpy as np
 import pytest
 
-from rps_calib.design import random_design
-from rps_calib.evaluation import score_model
-from rps_calib.identification import (CalibrationDataError, IdentificationOptions,
-                                      identify)
-from rps_calib.kinematics import forward
-from rps_calib.measurements import MeasurementSet
-from rps_calib.noise import NoiseModel
-from rps_calib.parameters import ANGLE_PARAMS, PARAM_NAMES, TOLERANCES, ParameterSet
-from rps_calib.simulation import simulate_campaign
+from rps_calib.calibration.design import random_design
+from rps_calib.calibration.evaluation import score_model
+from rps_calib.calibration.identification import (CalibrationDataError, IdentificationOptions,
+                                                  identify)
+from rps_calib.model.kinematics import forward
+from rps_calib.calibration.measurements import MeasurementSet
+from rps_calib.calibration.noise import NoiseModel
+from rps_calib.model.parameters import ANGLE_PARAMS, PARAM_NAMES, TOLERANCES, ParameterSet
+from rps_calib.calibration.simulation import simulate_campaign
 
 FAST = IdentificationOptions(predict_accuracy=False)
 

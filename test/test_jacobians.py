@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from rps_calib.jacobians import focus_jacobians
-from rps_calib.kinematics import KinematicsError, axis_from_tilt_azimuth, forward, inverse
-from rps_calib.parameters import ANGLE_PARAMS, PARAM_INDEX, PARAM_NAMES, ParameterSet
+from rps_calib.model.jacobians import focus_jacobians
+from rps_calib.model.kinematics import KinematicsError, axis_from_tilt_azimuth, forward, inverse
+from rps_calib.model.parameters import ANGLE_PARAMS, PARAM_INDEX, PARAM_NAMES, ParameterSet
 
 DEG = np.pi / 180.0
 ANGLE_COLS = [PARAM_INDEX[n] for n in ANGLE_PARAMS]

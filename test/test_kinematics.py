@@ -4,11 +4,11 @@ import math
 import numpy as np
 import pytest
 
-from rps_calib.geometry import Geometry, MachineLimits
-from rps_calib.kinematics import (
+from rps_calib.model.geometry import Geometry, MachineLimits
+from rps_calib.model.kinematics import (
     STATUS_NAMES, Status, axis_from_tilt_azimuth, forward, home_legs, inverse, status_name,
     tilt_azimuth_from_axis)
-from rps_calib.parameters import ParameterSet
+from rps_calib.model.parameters import ParameterSet
 
 NOMINAL = ParameterSet.nominal()
 DEG = math.pi / 180.0

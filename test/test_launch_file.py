@@ -12,7 +12,7 @@ import sys
 import pytest
 import setuptools
 
-from rps_calib.process_group import SYSTEM_NODES
+from rps_calib.suite.process_group import SYSTEM_NODES
 
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH_FILE = ROOT / 'launch' / 'rps_calib.launch.py'

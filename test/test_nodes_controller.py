@@ -24,11 +24,11 @@ from rps_calib_msgs.srv import (ApplyParameters, ForwardKinematics, GetParameter
 
 from rps_calib.nodes.common import LATCHED
 from rps_calib import handoff
-from rps_calib.kinematics import axis_from_tilt_azimuth, forward
-from rps_calib.machine_file import random_machine
+from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward
+from rps_calib.io.machine_file import random_machine
 from rps_calib.nodes.conversions import measurements_from_msgs, record_to_msg, sign_msg
-from rps_calib.parameter_store import ParameterRecord
-from rps_calib.parameters import ParameterSet
+from rps_calib.handoff.parameter_store import ParameterRecord
+from rps_calib.model.parameters import ParameterSet
 
 TIME_SCALE = 50.0
 #: The true machine: nominal model misses by up to about 7 mm (MODEL.md tolerances).

@@ -15,8 +15,8 @@ from rps_calib_msgs.srv import AlignTable
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
-from rps_calib.kinematics import axis_from_tilt_azimuth, forward, home_legs, inverse
-from rps_calib.machine_file import random_machine
+from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, home_legs, inverse
+from rps_calib.io.machine_file import random_machine
 
 R = MoveActuators.Result
 TIME_SCALE = 20.0

@@ -14,11 +14,11 @@ from rps_calib_msgs.msg import KinematicParameters
 from rps_calib_msgs.srv import ForwardKinematics, InverseKinematics
 
 from rps_calib.nodes.common import LATCHED
-from rps_calib.geometry import Geometry, MachineLimits
-from rps_calib.kinematics import axis_from_tilt_azimuth, forward, inverse
+from rps_calib.model.geometry import Geometry, MachineLimits
+from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, inverse
 from rps_calib.nodes.conversions import record_to_msg
-from rps_calib.parameter_store import ParameterRecord
-from rps_calib.parameters import ParameterSet
+from rps_calib.handoff.parameter_store import ParameterRecord
+from rps_calib.model.parameters import ParameterSet
 
 FK = ForwardKinematics.Response
 IK = InverseKinematics.Response

@@ -6,10 +6,10 @@ import os
 import numpy as np
 import pytest
 
-from rps_calib import parameter_store
-from rps_calib.parameter_store import (ParameterRecord, ParameterStore, StoreError,
-                                       validate_record, ValidationLimits)
-from rps_calib.parameters import PARAM_NAMES, ParameterSet, TOLERANCES
+from rps_calib.handoff import parameter_store
+from rps_calib.handoff.parameter_store import (ParameterRecord, ParameterStore, StoreError,
+                                               validate_record, ValidationLimits)
+from rps_calib.model.parameters import PARAM_NAMES, ParameterSet, TOLERANCES
 
 
 class Clock:

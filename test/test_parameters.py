@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from rps_calib.geometry import Geometry, MachineLimits
-from rps_calib.parameters import (
+from rps_calib.model.geometry import Geometry, MachineLimits
+from rps_calib.model.parameters import (
     ANGLE_PARAMS, PARAM_INDEX, PARAM_NAMES, TOLERANCES, ParameterSet)
 
 

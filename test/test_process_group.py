@@ -1,4 +1,4 @@
-"""rps_calib.process_group with plain Python child processes (no ROS)."""
+"""rps_calib.suite.process_group with plain Python child processes (no ROS)."""
 import os
 import signal
 import subprocess
@@ -7,8 +7,7 @@ import time
 
 import pytest
 
-from rps_calib.process_group import (find_executable, node_environment, NodeSpec,
-                                     ProcessGroup)
+from rps_calib.suite.process_group import find_executable, node_environment, NodeSpec, ProcessGroup
 
 #: A child that prints its environment, then runs until signalled (exit 0 on SIGINT).
 SLEEPER = (
@@ -120,7 +119,7 @@ def test_find_executable_names_the_prefixes_searched(tmp_path):
 def test_nodes_die_with_a_killed_supervisor(tmp_path):
     supervisor = (
         'import sys, time\n'
-        'from rps_calib.process_group import NodeSpec, ProcessGroup\n'
+        'from rps_calib.suite.process_group import NodeSpec, ProcessGroup\n'
         f'spec = NodeSpec("a", (sys.executable, "-c", {SLEEPER!r}))\n'
         f'group = ProcessGroup([spec], {str(tmp_path)!r})\n'
         'node, = group.start()\n'

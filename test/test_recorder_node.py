@@ -26,7 +26,7 @@ from std_srvs.srv import Trigger
 
 from peer_process import node_process as _node_process, Peer
 
-from rps_calib.bag import BagError, BagReader, read_measurements, recover_bag
+from rps_calib.io.bag import BagError, BagReader, read_measurements, recover_bag
 
 DOMAIN_ID = (os.getpid() + 37) % 100 + 1
 TIMEOUT = 20.0  # s, every wait
@@ -194,9 +194,9 @@ def test_one_bag_per_campaign_goal(peer, tmp_path):
 def test_a_real_campaign_of_the_node_suite_is_recorded_whole(peer, tmp_path):
     """driver + controller + recorder: the campaign bag holds what the suite published."""
     from rps_calib import handoff
-    from rps_calib.bag import measurement_set_from_messages
-    from rps_calib.design import random_design
-    from rps_calib.machine_file import random_machine
+    from rps_calib.io.bag import measurement_set_from_messages
+    from rps_calib.calibration.design import random_design
+    from rps_calib.io.machine_file import random_machine
 
     random_machine(5).to_yaml(tmp_path / 'machine.yaml')
     key = handoff.ensure_key(tmp_path / 'keys' / 'handoff.key')

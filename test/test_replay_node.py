@@ -25,9 +25,9 @@ from std_srvs.srv import Trigger
 
 from peer_process import node_process as _node_process, Peer
 
-from rps_calib.bag import BagReader, BagWriter, DEFAULT, LATCHED, read_measurements
-from rps_calib.bag.codec import encode
-from rps_calib.identification import identify, IdentificationOptions
+from rps_calib.io.bag import BagReader, BagWriter, DEFAULT, LATCHED, read_measurements
+from rps_calib.io.bag.codec import encode
+from rps_calib.calibration.identification import identify, IdentificationOptions
 from rps_calib.nodes.replay import replay_profile, schedule, to_rclpy_qos
 
 DOMAIN_ID = (os.getpid() + 53) % 100 + 1

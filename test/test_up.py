@@ -17,7 +17,7 @@ from rps_calib_msgs.action import Calibrate, CollectMeasurements, MoveFocus
 from rps_calib_msgs.srv import ApplyParameters, ForwardKinematics, StartRecording
 
 from rps_calib.cli import main as cli
-from rps_calib.process_group import SYSTEM_NODES
+from rps_calib.suite.process_group import SYSTEM_NODES
 
 ROOT = Path(__file__).resolve().parents[1]
 MACHINE = ROOT / 'config' / 'machine_demo.yaml'

@@ -1,6 +1,6 @@
 """``rps-calib bag info|recover|export`` and ``rps-calib replay``: recorded campaigns.
 
-Bags are rosbag2 (Jazzy, storage ``mcap``) directories; see :mod:`rps_calib.bag`.
+Bags are rosbag2 (Jazzy, storage ``mcap``) directories; see :mod:`rps_calib.io.bag`.
 """
 import json
 import sys
@@ -8,7 +8,7 @@ import tempfile
 
 import click
 
-from rps_calib.bag import BagError, bag_info, export_csv, format_info, recover_bag
+from rps_calib.io.bag import BagError, bag_info, export_csv, format_info, recover_bag
 
 
 def _fail(exc):

@@ -9,13 +9,13 @@ import sys
 import click
 import numpy as np
 
-from rps_calib.bag import BagError, is_bag_dir, read_measurements
-from rps_calib.design import METHODS, make_design
-from rps_calib.evaluation import score_model
-from rps_calib.identification import IdentificationOptions, identify
-from rps_calib.measurements import MeasurementSet, PoseDesign
-from rps_calib.noise import NoiseModel
-from rps_calib.parameters import ParameterSet
+from rps_calib.io.bag import BagError, is_bag_dir, read_measurements
+from rps_calib.calibration.design import METHODS, make_design
+from rps_calib.calibration.evaluation import score_model
+from rps_calib.calibration.identification import IdentificationOptions, identify
+from rps_calib.calibration.measurements import MeasurementSet, PoseDesign
+from rps_calib.calibration.noise import NoiseModel
+from rps_calib.model.parameters import ParameterSet
 
 
 def _fail(exc):
@@ -88,7 +88,7 @@ def design(count, method, planes, seed, output):
               help='Also write the true parameter set (YAML) here.')
 def simulate(truth, machine_seed, poses_path, noise, seed, output, save_truth):
     """Simulate the paper's measurement campaign on a machine with known parameters."""
-    from rps_calib.simulation import simulate_campaign
+    from rps_calib.calibration.simulation import simulate_campaign
     if (truth is None) == (machine_seed is None):
         raise click.UsageError('give exactly one of --truth and --random-machine')
     if truth is not None:
@@ -152,7 +152,7 @@ def calibrate(measurements, output, robust, report_dir, parameters, max_iteratio
         result.parameters.to_yaml(output)
         data = result.to_dict()
         if report_dir:
-            from rps_calib.report import write_calibration_report
+            from rps_calib.io.report import write_calibration_report
             data['report'] = write_calibration_report(result, records, report_dir)
     except (OSError, ValueError, BagError) as exc:
         _fail(exc)
@@ -189,8 +189,8 @@ def evaluate(truth, model, planes):
 @click.option('--seed', type=int, default=2024, show_default=True)
 def study(output, quick, seed):
     """Reproduce the paper's numerical study and put the designed poses beside it."""
-    from rps_calib.report import write_study_report
-    from rps_calib.study import StudyConfig, run_study
+    from rps_calib.io.report import write_study_report
+    from rps_calib.calibration.study import StudyConfig, run_study
     config = StudyConfig.quick(seed) if quick else StudyConfig(seed=seed)
     result = run_study(config, progress=_progress)
     path = write_study_report(result, output)

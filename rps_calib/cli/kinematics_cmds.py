@@ -17,9 +17,9 @@ import sys
 import click
 import numpy as np
 
-from rps_calib.geometry import MachineLimits
-from rps_calib.kinematics import axis_from_tilt_azimuth, forward, inverse, status_name
-from rps_calib.parameters import ParameterSet
+from rps_calib.model.geometry import MachineLimits
+from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, inverse, status_name
+from rps_calib.model.parameters import ParameterSet
 
 _LEG_COLUMNS = ('s1', 's2', 's3')
 

@@ -1,6 +1,6 @@
 """``rps-calib up``: run the node suite, each node its own process, until Ctrl-C.
 
-No ROS import: the nodes are separate processes (:mod:`rps_calib.process_group`).
+No ROS import: the nodes are separate processes (:mod:`rps_calib.suite.process_group`).
 """
 from datetime import datetime, timezone
 import os
@@ -11,7 +11,7 @@ import sys
 import click
 
 from rps_calib import handoff
-from rps_calib.process_group import ProcessGroup, system_specs
+from rps_calib.suite.process_group import ProcessGroup, system_specs
 
 
 def default_state_dir():

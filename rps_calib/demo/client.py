@@ -19,7 +19,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
-from rps_calib.bag.campaign import measurement_set_from_messages
+from rps_calib.io.bag.campaign import measurement_set_from_messages
 from rps_calib.nodes.common import LATCHED, LockedActionClient
 from rps_calib.nodes.conversions import record_from_msg
 from rps_calib_msgs.action import Calibrate, CollectMeasurements
@@ -216,7 +216,7 @@ class DemoClient(Node):
 
 
 def parameter_set_from_message(msg):
-    """The :class:`~rps_calib.parameters.ParameterSet` of a KinematicParameters message."""
+    """The :class:`~rps_calib.model.parameters.ParameterSet` of a KinematicParameters message."""
     return record_from_msg(msg).params
 
 

@@ -33,13 +33,13 @@ import time
 
 import numpy as np
 
-from rps_calib.design import make_design, random_design
-from rps_calib.evaluation import score_model
-from rps_calib.identification import IdentificationOptions, identify
-from rps_calib.machine_file import load_machine_file
-from rps_calib.parameters import ParameterSet
-from rps_calib.process_group import ProcessGroup, system_specs
-from rps_calib.verification import holdout_residuals
+from rps_calib.calibration.design import make_design, random_design
+from rps_calib.calibration.evaluation import score_model
+from rps_calib.calibration.identification import IdentificationOptions, identify
+from rps_calib.io.machine_file import load_machine_file
+from rps_calib.model.parameters import ParameterSet
+from rps_calib.suite.process_group import ProcessGroup, system_specs
+from rps_calib.calibration.verification import holdout_residuals
 from rps_calib.demo.summary import DemoSummary, Stage, write_report
 
 #: Measuring plane and gauge-block plane used by the campaigns, mm.
@@ -184,7 +184,7 @@ def run_replay(bag_dir, out_dir, truth_path=None, target_mm=0.5, holdout_every=4
     holdout_every : int
         Every k-th pose record is held out of the fit and used for verification.
     """
-    from rps_calib.bag.campaign import read_measurements
+    from rps_calib.io.bag.campaign import read_measurements
 
     bag_dir = Path(bag_dir)
     truth_path = Path(truth_path) if truth_path else _find_truth(bag_dir)

@@ -12,7 +12,7 @@ from pathlib import Path
 import matplotlib
 import numpy as np
 
-from rps_calib.parameters import PARAM_NAMES
+from rps_calib.model.parameters import PARAM_NAMES
 
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402  (after selecting the headless backend)

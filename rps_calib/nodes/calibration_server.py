@@ -4,8 +4,8 @@ Run as ``ros2 run rps_calib calibration [--ros-args -p key_file:=PATH ...]``.
 
 It keeps every record published on ``/rps/measurements`` (RELIABLE, per campaign id, a
 re-sent index replacing the earlier record) and identifies the machine's parameters
-(:func:`rps_calib.identification.identify`) from either a bag directory (``bag_path``,
-read with :func:`rps_calib.bag.read_measurements`) or the live records of a campaign
+(:func:`rps_calib.calibration.identification.identify`) from either a bag directory (``bag_path``,
+read with :func:`rps_calib.io.bag.read_measurements`) or the live records of a campaign
 (``campaign_id``; empty = every campaign received, each in index order). Feedback after
 every Levenberg-Marquardt iteration (iteration, cost in m², RMS x/y residual in m); a
 cancel request is honoured between iterations (result CANCELED, nothing applied). One
@@ -38,14 +38,15 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from rps_calib import handoff
-from rps_calib.bag import BagError, is_bag_dir, read_measurements
-from rps_calib.identification import CalibrationDataError, identify, IdentificationOptions
+from rps_calib.io.bag import BagError, is_bag_dir, read_measurements
+from rps_calib.calibration.identification import (CalibrationDataError, identify,
+                                                  IdentificationOptions)
 from rps_calib.nodes.common import (declare_all, help_text, MODEL_PARAMS, model_from_params,
                                     Param, run_node)
 from rps_calib.nodes.conversions import (M_PER_MM, measurements_from_msgs, record_to_msg,
                                          sign_msg, vector_to_si)
-from rps_calib.parameter_store import ParameterRecord
-from rps_calib.parameters import PARAM_INDEX, PARAM_NAMES
+from rps_calib.handoff.parameter_store import ParameterRecord
+from rps_calib.model.parameters import PARAM_INDEX, PARAM_NAMES
 from rps_calib_msgs.action import Calibrate
 from rps_calib_msgs.msg import Measurement
 from rps_calib_msgs.srv import ApplyParameters
@@ -210,7 +211,7 @@ def predicted_max_errors(identification):
     """Predicted worst focus error (m) on (measuring, highest) plane; NaN when unknown.
 
     The figure is the ``expected_max`` of
-    :func:`rps_calib.evaluation.predicted_accuracy`: the expected grid maximum of the
+    :func:`rps_calib.calibration.evaluation.predicted_accuracy`: the expected grid maximum of the
     focus error under the fit's parameter covariance.
     """
     planes = identification.predicted or []

@@ -22,7 +22,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
 
-from rps_calib.geometry import Geometry, MachineLimits
+from rps_calib.model.geometry import Geometry, MachineLimits
 
 #: The latched state profile (the active parameter set): a late subscriber gets it.
 LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,

@@ -1,7 +1,7 @@
 """``controller`` node: the machine controller and keeper of the active parameter set.
 
 It holds the active kinematic parameter set (persisted by
-:class:`~rps_calib.parameter_store.ParameterStore` in ``state_dir``; restored on restart)
+:class:`~rps_calib.handoff.parameter_store.ParameterStore` in ``state_dir``; restored on restart)
 and publishes it on ``/rps/kinematic_parameters`` (RELIABLE, TRANSIENT_LOCAL, depth 1).
 It moves the machine through the ``driver`` node (action ``/rps/driver/move``, service
 ``/rps/driver/align_table``, topic ``/rps/probe/contact``) and uses the library's IK with
@@ -48,15 +48,15 @@ from rclpy.node import Node
 from std_msgs.msg import Bool
 
 from rps_calib import handoff
-from rps_calib.kinematics import AXIS_NORM_TOL, forward, home_legs, inverse, KinematicsError
-from rps_calib.measurements import HOME, POSE
+from rps_calib.model.kinematics import AXIS_NORM_TOL, forward, home_legs, inverse, KinematicsError
+from rps_calib.calibration.measurements import HOME, POSE
 from rps_calib.nodes.common import (declare_all, help_text, LATCHED, LockedActionClient,
                                     MODEL_PARAMS, model_from_params, Param,
                                     quiet_on_shutdown, RELIABLE, run_node, StartupError)
 from rps_calib.nodes.conversions import (M_PER_MM, measurement_to_msg, MM_PER_M, ns_to_time,
                                          record_from_msg, record_to_msg, verify_msg)
-from rps_calib.parameter_store import (default_state_dir, ParameterStore, StoreError,
-                                       validate_record, ValidationLimits)
+from rps_calib.handoff.parameter_store import (default_state_dir, ParameterStore, StoreError,
+                                               validate_record, ValidationLimits)
 from rps_calib_msgs.action import CollectMeasurements, MoveActuators, MoveFocus
 from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import (AlignTable, ApplyParameters, GetParameterHistory,

@@ -1,14 +1,14 @@
 """Messages <-> library objects: SI units on the wire (m, rad), mm and rad in the library.
 
-* ``KinematicParameters`` <-> :class:`~rps_calib.parameter_store.ParameterRecord`
+* ``KinematicParameters`` <-> :class:`~rps_calib.handoff.parameter_store.ParameterRecord`
   (:func:`record_to_msg`, :func:`record_from_msg`), with the hand-off signature
   (:func:`signed_fields`, :func:`sign_msg`, :func:`verify_msg`).
-* ``Measurement`` <-> rows of :class:`~rps_calib.measurements.MeasurementSet`
+* ``Measurement`` <-> rows of ``MeasurementSet``
   (:func:`measurement_to_msg`, :func:`measurements_from_msgs`; the latter is
-  :func:`rps_calib.bag.campaign.measurement_set_from_messages`, so live and bagged
+  :func:`rps_calib.io.bag.campaign.measurement_set_from_messages`, so live and bagged
   records give the same numbers bit for bit).
 * ``ForwardKinematics`` / ``InverseKinematics`` requests and responses <-> the batched
-  :func:`~rps_calib.kinematics.forward` / :func:`~rps_calib.kinematics.inverse`
+  :func:`~rps_calib.model.kinematics.forward` / :func:`~rps_calib.model.kinematics.inverse`
   (:func:`solve_forward`, :func:`solve_inverse`): rows are checked one by one, a bad
   row gets ``STATUS_INVALID_INPUT`` and a message, the others are still solved.
 
@@ -23,11 +23,11 @@ from geometry_msgs.msg import Point, Vector3
 import numpy as np
 
 from rps_calib import handoff
-from rps_calib.bag.campaign import measurement_set_from_messages
-from rps_calib.kinematics import AXIS_NORM_TOL, forward, inverse, Status
-from rps_calib.measurements import HOME
-from rps_calib.parameter_store import ParameterRecord
-from rps_calib.parameters import ANGLE_PARAMS, PARAM_NAMES, ParameterSet
+from rps_calib.io.bag.campaign import measurement_set_from_messages
+from rps_calib.model.kinematics import AXIS_NORM_TOL, forward, inverse, Status
+from rps_calib.calibration.measurements import HOME
+from rps_calib.handoff.parameter_store import ParameterRecord
+from rps_calib.model.parameters import ANGLE_PARAMS, PARAM_NAMES, ParameterSet
 from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import ForwardKinematics, InverseKinematics
 
@@ -192,7 +192,7 @@ def measurement_to_msg(campaign_id, index, kind, plane_z, legs, table_xy, tilt=0
     index : int
         Position of the record in its campaign.
     kind : str
-        ``'home'`` or ``'pose'`` (:mod:`rps_calib.measurements`).
+        ``'home'`` or ``'pose'`` (:mod:`rps_calib.calibration.measurements`).
     plane_z : float
         Nominal measuring plane height, mm.
     legs : array (3,)
@@ -220,7 +220,7 @@ def measurement_to_msg(campaign_id, index, kind, plane_z, legs, table_xy, tilt=0
 
 
 def measurements_from_msgs(msgs, comments=()):
-    """``Measurement`` messages (m) -> :class:`~rps_calib.measurements.MeasurementSet` (mm).
+    """``Measurement`` messages (m) -> ``MeasurementSet`` (mm).
 
     Labels are ``campaign_id:index``; the order is the order given (sort first if they
     arrived out of order). Raises ValueError as the measurement-set checks do.
@@ -239,7 +239,7 @@ def _points(rows, cls):
 
 
 def fk_status(code):
-    """Library :class:`~rps_calib.kinematics.Status` flags -> ``ForwardKinematics`` STATUS_*."""
+    """Library :class:`~rps_calib.model.Status` flags -> ``ForwardKinematics`` STATUS_*."""
     code = int(code)
     r = ForwardKinematics.Response
     if code == 0:
@@ -252,7 +252,7 @@ def fk_status(code):
 
 
 def ik_status(code):
-    """Library :class:`~rps_calib.kinematics.Status` flags -> ``InverseKinematics`` STATUS_*."""
+    """Library :class:`~rps_calib.model.Status` flags -> ``InverseKinematics`` STATUS_*."""
     code = int(code)
     r = InverseKinematics.Response
     if code == 0:

@@ -1,6 +1,6 @@
 """``driver`` node: the simulated machine (3-RPS legs, X-Y table, probe, operator).
 
-It *is* the true machine: it loads a machine file (:mod:`rps_calib.machine_file`) or
+It *is* the true machine: it loads a machine file (:mod:`rps_calib.io.machine_file`) or
 draws a random machine from a seed, and computes everything it reports from the true
 parameters. A real machine replaces only this node.
 
@@ -43,8 +43,8 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
-from rps_calib.kinematics import forward
-from rps_calib.machine_file import load_machine_file, random_machine
+from rps_calib.model.kinematics import forward
+from rps_calib.io.machine_file import load_machine_file, random_machine
 from rps_calib.nodes.common import (declare_all, help_text, Param, quiet_on_shutdown,
                                     RELIABLE, run_node, StartupError)
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
@@ -62,7 +62,7 @@ FEEDBACK_PERIOD = 0.05
 RESULT_TIMEOUT = 10.0
 
 PARAMS = (
-    Param('machine_file', '', 'machine file (YAML, see rps_calib/machine_file.py); empty = '
+    Param('machine_file', '', 'machine file (YAML, see rps_calib/io/machine_file.py); empty = '
           'a random machine from seed'),
     Param('seed', 0, 'seed of the random machine when machine_file is empty', 0, 2 ** 31 - 1),
     Param('time_scale', 1.0, '[1] simulated time runs this many times faster than wall '

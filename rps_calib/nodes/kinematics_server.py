@@ -26,7 +26,7 @@ from rclpy.node import Node
 from rps_calib.nodes.common import (declare_all, help_text, LATCHED, MODEL_PARAMS,
                                     model_from_params, Param, run_node)
 from rps_calib.nodes.conversions import record_from_msg, solve_forward, solve_inverse
-from rps_calib.parameter_store import ParameterRecord
+from rps_calib.handoff.parameter_store import ParameterRecord
 from rps_calib_msgs.msg import KinematicParameters
 from rps_calib_msgs.srv import ForwardKinematics, InverseKinematics
 

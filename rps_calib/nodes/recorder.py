@@ -55,7 +55,7 @@ from rclpy.time import Time
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from std_srvs.srv import Trigger
 
-from rps_calib.bag import BagError, BagWriter
+from rps_calib.io.bag import BagError, BagWriter
 from rps_calib.nodes.replay import from_rclpy_qos, message_class
 from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import StartRecording

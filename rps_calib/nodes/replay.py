@@ -32,9 +32,9 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSPro
                        ReliabilityPolicy)
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
-from rps_calib.bag import BagError, BagReader, QosProfile
-from rps_calib.bag.definitions import split_type_name
-from rps_calib.bag.qos import DEFAULT
+from rps_calib.io.bag import BagError, BagReader, QosProfile
+from rps_calib.io.bag.definitions import split_type_name
+from rps_calib.io.bag.qos import DEFAULT
 
 _POLICIES = {
     'history': HistoryPolicy,
@@ -48,7 +48,7 @@ DEFAULT_DEPTH = 10
 
 
 def to_rclpy_qos(profile):
-    """Convert a bag :class:`~rps_calib.bag.QosProfile` to an rclpy ``QoSProfile``.
+    """Convert a bag :class:`~rps_calib.io.bag.QosProfile` to an rclpy ``QoSProfile``.
 
     An ``unknown`` or ``system_default`` history, or a keep_last depth of 0,
     becomes keep_last :data:`DEFAULT_DEPTH`.

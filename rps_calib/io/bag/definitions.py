@@ -19,7 +19,7 @@ import re
 import sys
 from pathlib import Path
 
-from rps_calib.bag.errors import DefinitionNotFoundError
+from rps_calib.io.bag.errors import DefinitionNotFoundError
 
 _NAME = r'[a-zA-Z][a-zA-Z0-9_]*'
 _TYPE_RE = re.compile(rf'^({_NAME})/(?:({_NAME})/)?({_NAME})$')

@@ -1,6 +1,6 @@
 """Nominal geometry and machine limits of a 3-RPS machine of the HIFU family.
 
-The error parameters (:mod:`rps_calib.parameters`) describe how one machine
+The error parameters (:mod:`rps_calib.model.parameters`) describe how one machine
 deviates from its nominal design; :class:`Geometry` is that design and
 :class:`MachineLimits` the envelope the machine may move in. Both are frozen
 dataclasses so a different machine of the same family is described by

@@ -14,9 +14,9 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 import numpy as np  # noqa: E402
 
-from rps_calib.evaluation import predicted_error_map  # noqa: E402
-from rps_calib.parameters import ANGLE_PARAMS, PARAM_NAMES, TOLERANCES  # noqa: E402
-from rps_calib.study import DESIGNS, PAPER  # noqa: E402
+from rps_calib.calibration.evaluation import predicted_error_map  # noqa: E402
+from rps_calib.model.parameters import ANGLE_PARAMS, PARAM_NAMES, TOLERANCES  # noqa: E402
+from rps_calib.calibration.study import DESIGNS, PAPER  # noqa: E402
 
 
 def _save(fig, directory, name):
@@ -40,7 +40,7 @@ def write_calibration_report(result, records, directory, title='Calibration repo
     ----------
     result : IdentificationResult
     records : MeasurementSet
-        The records given to :func:`rps_calib.identification.identify`.
+        The records given to :func:`rps_calib.calibration.identification.identify`.
     directory : str or path
         Created if missing.
 

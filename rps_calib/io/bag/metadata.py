@@ -29,8 +29,8 @@ from pathlib import Path
 
 import yaml
 
-from rps_calib.bag.errors import BagError
-from rps_calib.bag.qos import profiles_from_value, profiles_to_list
+from rps_calib.io.bag.errors import BagError
+from rps_calib.io.bag.qos import profiles_from_value, profiles_to_list
 
 VERSION = 9
 STORAGE_IDENTIFIER = 'mcap'

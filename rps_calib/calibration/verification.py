@@ -14,7 +14,7 @@ model shows the noise floor, a poor one millimetres.
 
 Examples
 --------
->>> from rps_calib.parameters import ParameterSet
+>>> from rps_calib.model.parameters import ParameterSet
 >>> res = holdout_residuals(ParameterSet.nominal(), records)   # doctest: +SKIP
 >>> res.stats()['xy_rms']                                        # doctest: +SKIP
 """
@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rps_calib.geometry import Geometry
-from rps_calib.kinematics import forward
+from rps_calib.model.geometry import Geometry
+from rps_calib.model.kinematics import forward
 
 
 @dataclass(frozen=True)

@@ -10,11 +10,11 @@
 ``ioptimal``
     Selection that minimises the *predicted focus error* instead: the mean
     over MODEL.md's scoring grid (both planes) of trace(G M⁻¹ Gᵀ), where G
-    is the linearised score of :func:`rps_calib.evaluation.error_sensitivity`
+    is the linearised score of :func:`rps_calib.calibration.evaluation.error_sensitivity`
     (an I-optimal design for the accuracy the product is judged by).
 
 Both designed methods use the nominal model (the truth is unknown when the
-poses are planned) and the record model of :mod:`rps_calib.identification`
+poses are planned) and the record model of :mod:`rps_calib.calibration.identification`
 (x, y relative to each plane's home, z weighted by ``z_weight``); the
 information matrix lives in the tolerance-scaled parameter space restricted
 to its identifiable subspace. A second plane (a gauge block of known height
@@ -25,12 +25,12 @@ import math
 
 import numpy as np
 
-from rps_calib.evaluation import error_sensitivity
-from rps_calib.geometry import Geometry, MachineLimits, WORKING_TILT_DEG
-from rps_calib.jacobians import focus_jacobians
-from rps_calib.kinematics import axis_from_tilt_azimuth, home_legs, inverse
-from rps_calib.measurements import PoseDesign
-from rps_calib.parameters import TOLERANCES, ParameterSet
+from rps_calib.calibration.evaluation import error_sensitivity
+from rps_calib.model.geometry import Geometry, MachineLimits, WORKING_TILT_DEG
+from rps_calib.model.jacobians import focus_jacobians
+from rps_calib.model.kinematics import axis_from_tilt_azimuth, home_legs, inverse
+from rps_calib.calibration.measurements import PoseDesign
+from rps_calib.model.parameters import TOLERANCES, ParameterSet
 
 METHODS = ('random', 'doptimal', 'ioptimal')
 

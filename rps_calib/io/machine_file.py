@@ -16,7 +16,7 @@ A machine file is a YAML mapping (mm, degrees, seconds)::
     planes:                  # the measuring planes mounted: nominal height -> true height
       - {nominal: 1015.0, true: 1015.0}     #   (mm, base frame z); the gauge-block plane
       - {nominal: 1215.0, true: 1215.0}     #   is the second one
-    operator_noise: gauss:0.2               # table-alignment error (rps_calib.noise)
+    operator_noise: gauss:0.2               # table-alignment error (rps_calib.calibration.noise)
     noise_seed: 0                           # seed of the operator's errors
     probe: {contact_tolerance: 0.005, travel: 10.0}   # mm
     initial: {legs: [750.0, 750.0, 750.0], table: [0.0, 0.0]}   # mm
@@ -40,9 +40,9 @@ import numbers
 import numpy as np
 import yaml
 
-from rps_calib.geometry import Geometry, MachineLimits
-from rps_calib.noise import NoiseModel
-from rps_calib.parameters import ParameterSet
+from rps_calib.model.geometry import Geometry, MachineLimits
+from rps_calib.calibration.noise import NoiseModel
+from rps_calib.model.parameters import ParameterSet
 
 _TOP_KEYS = ('parameters', 'random', 'geometry', 'limits', 'speeds', 'planes',
              'operator_noise', 'noise_seed', 'probe', 'initial')

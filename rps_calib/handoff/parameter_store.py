@@ -28,7 +28,7 @@ import time
 import numpy as np
 
 from rps_calib.handoff import NonceLedger
-from rps_calib.parameters import ANGLE_PARAMS, PARAM_NAMES, TOLERANCES, ParameterSet
+from rps_calib.model.parameters import ANGLE_PARAMS, PARAM_NAMES, TOLERANCES, ParameterSet
 
 STATE_FILE = 'parameters.json'
 AUDIT_FILE = 'audit.jsonl'
@@ -131,7 +131,7 @@ class ValidationLimits:
     ----------
     tolerance_multiple : float
         |value| of every parameter must not exceed this multiple of its MODEL.md
-        tolerance band half-width (:data:`~rps_calib.parameters.TOLERANCES`).
+        tolerance band half-width (:data:`~rps_calib.model.parameters.TOLERANCES`).
     max_rms_residual : float
         Largest calibration RMS residual, mm.
     max_predicted_error : float

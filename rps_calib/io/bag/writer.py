@@ -2,9 +2,9 @@
 
 A bag ``NAME/`` holds ``NAME_0.mcap`` and ``metadata.yaml``.  The MCAP file has
 profile ``ros2``; one schema per type (name ``pkg/msg/Type``, encoding
-``ros2msg``, data from :func:`~rps_calib.bag.definitions.message_definition`);
+``ros2msg``, data from :func:`~rps_calib.io.bag.definitions.message_definition`);
 one channel per topic with message encoding ``cdr`` and the channel metadata
-``offered_qos_profiles`` (YAML, see :mod:`rps_calib.bag.qos`) and
+``offered_qos_profiles`` (YAML, see :mod:`rps_calib.io.bag.qos`) and
 ``topic_type_hash`` (RIHS01); messages with ``log_time`` = receive time and
 ``publish_time`` = send time in ns; chunks with message indexes and a summary;
 on close an MCAP metadata record ``rosbag2`` with ``serialized_metadata``, as
@@ -12,7 +12,7 @@ rosbag2 writes it.  Messages are stored as the CDR bytes given, never re-encoded
 
 Crash safety: :meth:`BagWriter.flush` closes the open chunk, writes it with its
 message indexes and fsyncs the file, so everything written before the last
-flush survives a SIGKILL and :func:`rps_calib.bag.recover.recover_bag`
+flush survives a SIGKILL and :func:`rps_calib.io.bag.recover.recover_bag`
 rebuilds it.  Campaign metadata (``custom_data``) is also written as MCAP
 metadata records named ``rps_calib`` as soon as it is set, so that a recovered
 bag keeps it.
@@ -24,11 +24,11 @@ from pathlib import Path
 import mcap
 from mcap.writer import CompressionType, Writer
 
-from rps_calib.bag.definitions import (message_definition, normalize_type_name,
-                                       type_description_hash)
-from rps_calib.bag.errors import BagError
-from rps_calib.bag.metadata import TopicInfo, build_metadata, dump_metadata, write_metadata
-from rps_calib.bag.qos import DEFAULT, profiles_to_yaml
+from rps_calib.io.bag.definitions import (message_definition, normalize_type_name,
+                                          type_description_hash)
+from rps_calib.io.bag.errors import BagError
+from rps_calib.io.bag.metadata import TopicInfo, build_metadata, dump_metadata, write_metadata
+from rps_calib.io.bag.qos import DEFAULT, profiles_to_yaml
 
 #: MCAP metadata record holding the campaign's custom_data.
 CUSTOM_DATA_RECORD = 'rps_calib'

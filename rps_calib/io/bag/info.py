@@ -1,8 +1,8 @@
 """Summaries of bags for people (``rps-calib bag info``) and scripts (JSON)."""
 from datetime import datetime, timezone
 
-from rps_calib.bag.campaign import campaigns, measurement_topics
-from rps_calib.bag.reader import BagReader
+from rps_calib.io.bag.campaign import campaigns, measurement_topics
+from rps_calib.io.bag.reader import BagReader
 
 
 def _iso(ns):
@@ -20,7 +20,7 @@ def bag_info(bag_dir):
     Raises
     ------
     BagError
-        If the bag cannot be read (see :class:`~rps_calib.bag.reader.BagReader`).
+        If the bag cannot be read (see :class:`~rps_calib.io.bag.reader.BagReader`).
     """
     with BagReader(bag_dir) as reader:
         info = {

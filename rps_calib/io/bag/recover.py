@@ -23,11 +23,11 @@ from mcap.exceptions import McapError
 from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 
-from rps_calib.bag.errors import BagError
-from rps_calib.bag.metadata import read_metadata
-from rps_calib.bag.qos import profiles_from_value
-from rps_calib.bag.reader import BagReader
-from rps_calib.bag.writer import CUSTOM_DATA_RECORD, BagWriter
+from rps_calib.io.bag.errors import BagError
+from rps_calib.io.bag.metadata import read_metadata
+from rps_calib.io.bag.qos import profiles_from_value
+from rps_calib.io.bag.reader import BagReader
+from rps_calib.io.bag.writer import CUSTOM_DATA_RECORD, BagWriter
 
 _READ_ERRORS = (McapError, struct.error, ValueError, EOFError, OSError, UnicodeDecodeError,
                 IndexError, KeyError)

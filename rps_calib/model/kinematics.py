@@ -48,8 +48,8 @@ import math
 
 import numpy as np
 
-from rps_calib.geometry import BASE_ANGLES, Geometry, MachineLimits
-from rps_calib.parameters import PARAM_INDEX, PARAM_NAMES, ParameterSet
+from rps_calib.model.geometry import BASE_ANGLES, Geometry, MachineLimits
+from rps_calib.model.parameters import PARAM_INDEX, PARAM_NAMES, ParameterSet
 
 #: Default convergence tolerance of FK: largest leg-tip step of the last Newton
 #: iteration, mm (the error left after it is far smaller: Newton converges quadratically).
@@ -884,7 +884,7 @@ def home_legs(params, height, geometry=Geometry(), *, tol=FK_TOL, max_iter=FK_MA
     KinematicsError
         If no equal-leg assembly reaches ``height``.
     """
-    from rps_calib.jacobians import _focus_jacobians
+    from rps_calib.model.jacobians import _focus_jacobians
 
     m = machine(params, geometry)
     z = float(_as_column(height, 'height')[0]) if np.ndim(height) == 0 else None

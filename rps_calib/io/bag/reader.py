@@ -1,4 +1,4 @@
-"""Read bag directories written by :class:`~rps_calib.bag.writer.BagWriter` or rosbag2.
+"""Read bag directories written by :class:`~rps_calib.io.bag.writer.BagWriter` or rosbag2.
 
 :class:`BagReader` checks what other tools silently trip on before it yields
 anything: every ``metadata.yaml`` key is present; the MCAP file has its
@@ -14,10 +14,10 @@ from pathlib import Path
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
-from rps_calib.bag.codec import decode
-from rps_calib.bag.errors import BagError
-from rps_calib.bag.metadata import TopicInfo, read_metadata
-from rps_calib.bag.qos import profiles_from_value
+from rps_calib.io.bag.codec import decode
+from rps_calib.io.bag.errors import BagError
+from rps_calib.io.bag.metadata import TopicInfo, read_metadata
+from rps_calib.io.bag.qos import profiles_from_value
 
 
 @dataclass(frozen=True)

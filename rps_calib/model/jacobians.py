@@ -20,9 +20,9 @@ Examples
 """
 import numpy as np
 
-from rps_calib.geometry import Geometry
-from rps_calib.kinematics import KinematicsError, _as_rows, _forward, machine, status_name
-from rps_calib.parameters import PARAM_INDEX, PARAM_NAMES
+from rps_calib.model.geometry import Geometry
+from rps_calib.model.kinematics import KinematicsError, _as_rows, _forward, machine, status_name
+from rps_calib.model.parameters import PARAM_INDEX, PARAM_NAMES
 
 _NP = len(PARAM_NAMES)
 _NEXT = [1, 2, 0]
@@ -55,7 +55,7 @@ def focus_jacobians(params, legs, geometry=Geometry()):
     -------
     F : (N, 3) focus in the base frame, mm.
     dF_dlegs : (N, 3, 3) ``dF_dlegs[n, :, i] = dF/ds_i``, mm/mm.
-    dF_dparams : (N, 3, 21) ``dF/dp_j`` in :data:`~rps_calib.parameters.PARAM_NAMES`
+    dF_dparams : (N, 3, 21) ``dF/dp_j`` in :data:`~rps_calib.model.parameters.PARAM_NAMES`
         order, mm/mm and mm/rad.
 
     Raises

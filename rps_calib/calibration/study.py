@@ -29,14 +29,15 @@ import time
 
 import numpy as np
 
-from rps_calib.design import optimal_design, random_design
-from rps_calib.evaluation import default_planes, grid_angles, score_model
-from rps_calib.geometry import Geometry
-from rps_calib.identification import CalibrationDataError, IdentificationOptions, identify
-from rps_calib.kinematics import axis_from_tilt_azimuth, forward, inverse
-from rps_calib.noise import NoiseModel
-from rps_calib.parameters import ParameterSet
-from rps_calib.simulation import simulate_campaign
+from rps_calib.calibration.design import optimal_design, random_design
+from rps_calib.calibration.evaluation import default_planes, grid_angles, score_model
+from rps_calib.model.geometry import Geometry
+from rps_calib.calibration.identification import (CalibrationDataError, IdentificationOptions,
+                                                  identify)
+from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, inverse
+from rps_calib.calibration.noise import NoiseModel
+from rps_calib.model.parameters import ParameterSet
+from rps_calib.calibration.simulation import simulate_campaign
 
 #: The paper's Table 1 "practical" machine (mm, deg; others 0).
 PRACTICAL_MACHINE = {

@@ -21,9 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rps_calib.geometry import Geometry
-from rps_calib.jacobians import focus_jacobians
-from rps_calib.kinematics import axis_from_tilt_azimuth, forward, home_legs, inverse
+from rps_calib.model.geometry import Geometry
+from rps_calib.model.jacobians import focus_jacobians
+from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, home_legs, inverse
 
 GRID_TILTS_DEG = (0.0, 5.0, 10.0, 15.0, 20.0)
 GRID_AZIMUTH_STEP_DEG = 1.1

@@ -1,7 +1,7 @@
 """The 21 kinematic error parameters of a 3-RPS machine (MODEL.md).
 
 A :class:`ParameterSet` holds one machine's deviations from the nominal
-:class:`~rps_calib.geometry.Geometry`. Internally, and in every vector handed
+:class:`~rps_calib.model.geometry.Geometry`. Internally, and in every vector handed
 to an optimiser, the values are in *vector units*: millimetres, and radians
 for the revolute-axis angles ``a1 a2 a3``. Files, dictionaries and the
 command line use millimetres and degrees.

@@ -1,7 +1,7 @@
 """CDR encoding and decoding of ROS 2 messages from their schema text, without ROS.
 
 Uses mcap-ros2-support's dynamic (de)serializers built from a ``ros2msg``
-schema (the text of :func:`~rps_calib.bag.definitions.message_definition`).
+schema (the text of :func:`~rps_calib.io.bag.definitions.message_definition`).
 Decoded messages are plain objects with one attribute per field; encoders
 accept such objects or nested dicts (missing fields take their defaults).
 """
@@ -11,8 +11,8 @@ from mcap.records import Schema
 from mcap_ros2._dynamic import serialize_dynamic
 from mcap_ros2.decoder import DecoderFactory
 
-from rps_calib.bag.definitions import message_definition, normalize_type_name
-from rps_calib.bag.errors import BagError
+from rps_calib.io.bag.definitions import message_definition, normalize_type_name
+from rps_calib.io.bag.errors import BagError
 
 
 @functools.lru_cache(maxsize=None)

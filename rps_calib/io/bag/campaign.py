@@ -11,9 +11,9 @@ times), so the same bag always gives the same measurement set, bit for bit.
 """
 import numpy as np
 
-from rps_calib.bag.errors import BagError
-from rps_calib.bag.reader import BagReader
-from rps_calib.measurements import HOME, POSE, MeasurementSet
+from rps_calib.io.bag.errors import BagError
+from rps_calib.io.bag.reader import BagReader
+from rps_calib.calibration.measurements import HOME, POSE, MeasurementSet
 
 MEASUREMENT_TOPIC = '/rps/measurements'
 MEASUREMENT_TYPE = 'rps_calib_msgs/msg/Measurement'

@@ -3,7 +3,7 @@
 For each measuring plane of a pose design (in order of first appearance):
 
 1. *Home*: the equal leg inputs with the true focus on the plane,
-   F_z(p; s_home) = plane_z (:func:`rps_calib.kinematics.home_legs`). The touch
+   F_z(p; s_home) = plane_z (:func:`rps_calib.model.kinematics.home_legs`). The touch
    point is that plane's table origin, so the row has x = y = 0 and no noise.
 2. *Poses*: for each (tilt, azimuth) of the plane, the true machine's hybrid
    inverse kinematics puts the probe on the plane with the focus axis at that
@@ -19,10 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rps_calib.geometry import Geometry, MachineLimits
-from rps_calib.kinematics import forward, home_legs, inverse
-from rps_calib.measurements import HOME, POSE, MeasurementSet
-from rps_calib.noise import NoiseModel
+from rps_calib.model.geometry import Geometry, MachineLimits
+from rps_calib.model.kinematics import forward, home_legs, inverse
+from rps_calib.calibration.measurements import HOME, POSE, MeasurementSet
+from rps_calib.calibration.noise import NoiseModel
 
 
 @dataclass(frozen=True)

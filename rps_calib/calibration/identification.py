@@ -48,7 +48,7 @@ rejection of gross errors; the final least-squares fit without group 2.
 
 The optimiser is scipy's ``least_squares`` (trust-region reflective, the
 bounded variant of Levenberg-Marquardt) with the analytic Jacobian of
-:func:`rps_calib.jacobians.focus_jacobians`, starting from nominal.
+:func:`rps_calib.model.jacobians.focus_jacobians`, starting from nominal.
 """
 from dataclasses import dataclass, field
 import functools
@@ -58,12 +58,13 @@ import time
 import numpy as np
 from scipy.optimize import least_squares
 
-from rps_calib.geometry import BASE_ANGLES, Geometry, MachineLimits
-from rps_calib.jacobians import focus_jacobians
-from rps_calib.kinematics import (KinematicsError, axis_from_tilt_azimuth, forward, home_legs,
-                                  inverse)
-from rps_calib.measurements import MeasurementSet
-from rps_calib.parameters import ANGLE_PARAMS, PARAM_INDEX, PARAM_NAMES, TOLERANCES, ParameterSet
+from rps_calib.model.geometry import BASE_ANGLES, Geometry, MachineLimits
+from rps_calib.model.jacobians import focus_jacobians
+from rps_calib.model.kinematics import (KinematicsError, axis_from_tilt_azimuth, forward,
+                                        home_legs, inverse)
+from rps_calib.calibration.measurements import MeasurementSet
+from rps_calib.model.parameters import (ANGLE_PARAMS, PARAM_INDEX, PARAM_NAMES, TOLERANCES,
+                                        ParameterSet)
 
 #: Legs within this distance (mm) on the same plane count as the same pose.
 DUPLICATE_TOLERANCE = 1e-6
@@ -241,7 +242,7 @@ class IdentificationResult:
         Records the robust option rejected (``index``, ``label``, the record,
         ``residual_mm`` and ``score`` in robust standard deviations).
     predicted : list of dict or None
-        :func:`rps_calib.evaluation.predicted_accuracy` of the model.
+        :func:`rps_calib.calibration.evaluation.predicted_accuracy` of the model.
     fitted : tuple of str
         Fitted parameter names.
     elapsed : float
@@ -873,7 +874,7 @@ def _result(records, kept, problem, delta, basis, options, status, counters, rej
         for i, (score, res) in sorted(rejected.items()))
     predicted = None
     if options.predict_accuracy and math.isfinite(sigma):
-        from rps_calib.evaluation import predicted_accuracy
+        from rps_calib.calibration.evaluation import predicted_accuracy
         predicted = predicted_accuracy(parameters, covariance + prior, geometry=geometry)
     messages = {'converged': 'converged', 'max_iterations':
                 f'stopped after max_iterations = {options.max_iterations}',

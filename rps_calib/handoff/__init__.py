@@ -1,0 +1,16 @@
+"""The hand-off of an identified parameter set to the controller.
+
+:mod:`~rps_calib.handoff.signing` signs and verifies sets (HMAC-SHA256 with a shared key
+file); :mod:`~rps_calib.handoff.parameter_store` keeps the controller's active set and
+its history on disk. The signing names are re-exported here, where callers use them
+(``from rps_calib import handoff; handoff.sign(...)``).
+"""
+
+from rps_calib.handoff.signing import (DEFAULT_MAX_AGE, DEFAULT_MAX_SKEW, KEY_BYTES, KEY_ENV,
+                                       MIN_KEY_BYTES, KeyFileError, NonceLedger, SignedFields,
+                                       Verification, canonical_bytes, default_key_path,
+                                       ensure_key, load_key, new_nonce, now_ns, sign, verify)
+
+__all__ = ['DEFAULT_MAX_AGE', 'DEFAULT_MAX_SKEW', 'KEY_BYTES', 'KEY_ENV', 'MIN_KEY_BYTES',
+           'KeyFileError', 'NonceLedger', 'SignedFields', 'Verification', 'canonical_bytes',
+           'default_key_path', 'ensure_key', 'load_key', 'new_nonce', 'now_ns', 'sign', 'verify']

@@ -1,0 +1,4 @@
+"""Files: machine files (YAML), MCAP bags (:mod:`rps_calib.io.bag`) and reports.
+
+No ROS package: bags are written and read with ``mcap`` / ``mcap-ros2-support``.
+"""
