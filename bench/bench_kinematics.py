@@ -5,7 +5,9 @@ in this run, on one core (BLAS threads pinned to 1): FK and IK poses/s at
 N = 1, 10^3, 10^6 through the public :func:`forward` / :func:`inverse`, and the
 same problems solved pose by pose with ``scipy.optimize.root`` (finite-difference
 Jacobian; the generic-solver way) on a small sample. Also the focus Jacobians at
-the identification's sizes. The outputs of both ways are compared.
+the identification's sizes, and, for N below the switch-over of
+:mod:`rps_calib.model.forward_kinematics`, its row-by-row path against its block path on the
+same rows (the reason the row path exists). The outputs of both ways are compared.
 
 Targets (issue 3): batched FK >= 10^6 poses/s, one FK <= 50 us.
 
@@ -33,9 +35,11 @@ from scipy.optimize import root  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from rps_calib.model import forward_kinematics as fk_module  # noqa: E402
 from rps_calib.model.geometry import Geometry  # noqa: E402
 from rps_calib.model.jacobians import focus_jacobians  # noqa: E402
 from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, inverse  # noqa: E402
+from rps_calib.model.machine import machine  # noqa: E402
 from rps_calib.model.parameters import ParameterSet  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / 'results' / 'kinematics.json'
@@ -115,6 +119,25 @@ class GenericModel:
         return sol.x[3:], sol.success
 
 
+def _small_n_paths(params, legs_all, min_total, out):
+    """FK row-by-row path against the block path on the same few rows, side by side."""
+    m = machine(params)
+    for n in (1, 4, fk_module._SCALAR_ROWS - 1):
+        s = legs_all[:n]
+        entry = {'n': n}
+        for name, solve in (('rows', fk_module._solve_rows), ('blocks', fk_module._solve_blocks)):
+            table, hv = np.empty((n, 24)), np.empty((n, 6))
+            times = _time(lambda: solve(m, s, table, hv, fk_module.FK_TOL,
+                                        fk_module.FK_MAX_ITER), n, min_total)
+            entry[f'{name}_median_us_per_call'] = statistics.median(times) * 1e6
+        entry['blocks_over_rows'] = (entry['blocks_median_us_per_call']
+                                     / entry['rows_median_us_per_call'])
+        out['fk_small_n_paths'].append(entry)
+        print(f'FK solve N={n}: rows {entry["rows_median_us_per_call"]:.1f} us, blocks '
+              f'{entry["blocks_median_us_per_call"]:.1f} us per call '
+              f'(blocks / rows {entry["blocks_over_rows"]:.2f})')
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--quick', action='store_true', help='largest N 10^5, shorter runs')
@@ -134,9 +157,9 @@ def main():
                        platform.machine(), 'load_average_at_start': os.getloadavg(),
                        'threads': 'one core: BLAS/OpenMP threads 1, numpy element-wise'},
            'poses': 'working range: focus 1015-1215 mm, tilt 0-20 deg, any azimuth; one seeded '
-                    'random machine within the MODEL.md tolerances',
+                    'random machine within the docs/model.md tolerances',
            'timing': 'per call: best and median over repeats of >= %.1f s' % min_total,
-           'fk': [], 'ik': [], 'jacobians': []}
+           'fk': [], 'ik': [], 'jacobians': [], 'fk_small_n_paths': []}
 
     print(f'load average at start: {os.getloadavg()}')
     print(f'{"":4} {"N":>9} {"best us/call":>13} {"median us/call":>15} {"poses/s (med)":>14}')
@@ -185,6 +208,8 @@ def main():
         entry = _rate_entry(times, n)
         out['jacobians'].append(entry)
         print(f'focus_jacobians N={n}: median {entry["median_s_per_call"] * 1e3:.2f} ms/call')
+
+    _small_n_paths(params, legs_all, min_total, out)
 
     fk_big = out['fk'][-1]
     fk_one = out['fk'][0]

@@ -1,6 +1,6 @@
 """Jacobians of the focus with respect to the leg inputs and the 21 error parameters.
 
-Implicit differentiation of the closure equations (MODEL.md): with the leg
+Implicit differentiation of the closure equations (``docs/model.md``): with the leg
 angles psi solving ``g(psi, s, p) = 0``, ``dpsi/dx = -(dg/dpsi)^-1 dg/dx`` for
 every input x (three legs, 21 parameters), and the vertices move by
 ``da_i/dx = (da_i/dx)|psi + t_i dpsi_i/dx`` with ``t_i = da_i/dpsi_i``. The
@@ -21,8 +21,10 @@ Examples
 import numpy as np
 
 from rps_calib.model.geometry import Geometry
-from rps_calib.model.kinematics import KinematicsError, _as_rows, _forward, machine, status_name
+from rps_calib.model.forward_kinematics import forward_rows
+from rps_calib.model.machine import as_rows, machine
 from rps_calib.model.parameters import PARAM_INDEX, PARAM_NAMES
+from rps_calib.model.status import KinematicsError, status_name
 
 _NP = len(PARAM_NAMES)
 _NEXT = [1, 2, 0]
@@ -66,13 +68,14 @@ def focus_jacobians(params, legs, geometry=Geometry()):
         Some rows have no assembly on the machine's branch (no Jacobian there).
     """
     m = machine(params, geometry)
-    s = _as_rows(legs, 'legs', 3)
-    return _focus_jacobians(m, s)
+    s = as_rows(legs, 'legs', 3)
+    return focus_jacobians_rows(m, s)
 
 
-def _focus_jacobians(m, s, want_params=True):
-    """:func:`focus_jacobians` on validated inputs (``m`` from ``machine``)."""
-    fk = _forward(m, s)
+def focus_jacobians_rows(m, s, want_params=True):
+    """:func:`focus_jacobians` on validated inputs (``m`` from ``machine``); with
+    ``want_params=False`` the third result is None."""
+    fk = forward_rows(m, s)
     if not fk.ok.all():
         rows = np.flatnonzero(~fk.ok)
         r = rows[0]
