@@ -15,6 +15,8 @@ from rps_calib.calibration.evaluation import score_model
 from rps_calib.calibration.identification import IdentificationOptions, identify
 from rps_calib.calibration.measurements import MeasurementSet, PoseDesign
 from rps_calib.calibration.noise import NoiseModel
+from rps_calib.calibration.simulation import simulate_campaign
+from rps_calib.calibration.study import StudyConfig, run_study
 from rps_calib.model.parameters import ParameterSet
 
 
@@ -88,7 +90,6 @@ def design(count, method, planes, seed, output):
               help='Also write the true parameter set (YAML) here.')
 def simulate(truth, machine_seed, poses_path, noise, seed, output, save_truth):
     """Simulate the paper's measurement campaign on a machine with known parameters."""
-    from rps_calib.calibration.simulation import simulate_campaign
     if (truth is None) == (machine_seed is None):
         raise click.UsageError('give exactly one of --truth and --random-machine')
     if truth is not None:
@@ -190,7 +191,6 @@ def evaluate(truth, model, planes):
 def study(output, quick, seed):
     """Reproduce the paper's numerical study and put the designed poses beside it."""
     from rps_calib.io.report import write_study_report
-    from rps_calib.calibration.study import StudyConfig, run_study
     config = StudyConfig.quick(seed) if quick else StudyConfig(seed=seed)
     result = run_study(config, progress=_progress)
     path = write_study_report(result, output)

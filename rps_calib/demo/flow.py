@@ -36,6 +36,8 @@ import numpy as np
 from rps_calib.calibration.design import make_design, random_design
 from rps_calib.calibration.evaluation import score_model
 from rps_calib.calibration.identification import IdentificationOptions, identify
+from rps_calib.handoff import ensure_key
+from rps_calib.io.bag.campaign import read_measurements
 from rps_calib.io.machine_file import load_machine_file
 from rps_calib.model.parameters import ParameterSet
 from rps_calib.suite.process_group import ProcessGroup, system_specs
@@ -84,7 +86,6 @@ def _say(line):
 def run_live(options):
     """Run the demo through the node suite; return the :class:`DemoSummary`."""
     from rps_calib.demo import client as ros
-    from rps_calib.handoff import ensure_key
     from rps_calib.nodes.conversions import record_from_msg
 
     out = Path(options.out_dir)
@@ -184,8 +185,6 @@ def run_replay(bag_dir, out_dir, truth_path=None, target_mm=0.5, holdout_every=4
     holdout_every : int
         Every k-th pose record is held out of the fit and used for verification.
     """
-    from rps_calib.io.bag.campaign import read_measurements
-
     bag_dir = Path(bag_dir)
     truth_path = Path(truth_path) if truth_path else _find_truth(bag_dir)
     truth = ParameterSet.from_yaml(truth_path)

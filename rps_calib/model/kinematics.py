@@ -31,8 +31,8 @@ array([  85.0204,   54.4414, 1069.4395])
 array([741.4017, 811.8765, 811.8765])
 """
 from rps_calib.model.forward_kinematics import FK_MAX_ITER, FK_TOL, FKResult, forward
-from rps_calib.model.inverse_kinematics import (AXIS_NORM_TOL, IKResult, axis_from_tilt_azimuth,
-                                             home_legs, inverse, tilt_azimuth_from_axis)
+from rps_calib.model.inverse_kinematics import (
+    AXIS_NORM_TOL, IKResult, axis_from_tilt_azimuth, home_legs, inverse, tilt_azimuth_from_axis)
 from rps_calib.model.machine import machine
 from rps_calib.model.status import STATUS_NAMES, KinematicsError, Status, status_name
 
