@@ -3,7 +3,7 @@
     python bags/make_sample_bag.py [--out DIR]        (after ``source env.sh``)
 
 The campaign is simulated with the calibration core (``rps_calib.calibration.simulation``)
-on a random machine drawn from MODEL.md's tolerances with seed ``MACHINE_SEED``:
+on a random machine drawn from docs/model.md's tolerances with seed ``MACHINE_SEED``:
 its true parameters are written beside the bag as ``sample_campaign.truth.yaml``
 (mm, degrees) and its pose design as ``sample_campaign.poses.csv``.  The
 records follow the paper's procedure (home on the measuring plane, then

@@ -73,7 +73,7 @@ def _rate_entry(times, n):
 
 
 class GenericModel:
-    """MODEL.md written plainly for a generic solver: residuals in psi (FK) or (psi, s) (IK)."""
+    """docs/model.md written plainly for a generic solver: residuals in psi (FK), (psi, s) (IK)."""
 
     def __init__(self, params, geometry=Geometry()):
         v = params.values

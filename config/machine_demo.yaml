@@ -1,5 +1,5 @@
 # rps_calib demo machine: a simulated 3-RPS + X-Y table machine. Its true error
-# parameters were drawn uniformly within the MODEL.md tolerance bands
+# parameters were drawn uniformly within the docs/model.md tolerance bands
 # (rps_calib.io.machine_file.random_machine(29)); the nominal model misses the focus by up to
 # about 7 mm on it. Format: see rps_calib/io/machine_file.py (mm, deg, s).
 parameters:

@@ -1,5 +1,5 @@
-# The paper's "practical" machine (its Table 1; MODEL.md). Several values lie
-# outside the MODEL.md tolerance bands. Format: rps_calib/io/machine_file.py (mm, deg, s).
+# The paper's "practical" machine (its Table 1; docs/model.md). Several values lie
+# outside the docs/model.md tolerance bands. Format: rps_calib/io/machine_file.py (mm, deg, s).
 parameters:
   d1x: 4.75
   d1y: 1.15

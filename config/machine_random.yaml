@@ -1,4 +1,4 @@
-# A random machine: true error parameters drawn uniformly within ±scale x the MODEL.md
+# A random machine: true error parameters drawn uniformly within ±scale x the docs/model.md
 # tolerance bands from the seed (the seed also drives the operator's alignment errors).
 # Keys not given take their defaults (rps_calib/io/machine_file.py). mm, deg, s.
 random:

@@ -31,7 +31,7 @@ def params_file(tmp_path):
 
 def test_fk_single_pose_json(run):
     res = run('fk', 800, 850, 900)
-    # the MODEL.md example tilts 24.5 deg: computed, flagged, exit status 1
+    # the docs/model.md example tilts 24.5 deg: computed, flagged, exit status 1
     assert res.exit_code == 1
     out = json.loads(res.stdout)
     np.testing.assert_allclose(out['focus_mm'], [85.0204, 54.4414, 1069.4395], atol=1e-4)

@@ -1,4 +1,4 @@
-"""Accuracy scoring over MODEL.md's grid, and the covariance-predicted accuracy."""
+"""Accuracy scoring over docs/model.md's grid, and the covariance-predicted accuracy."""
 import numpy as np
 import pytest
 

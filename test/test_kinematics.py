@@ -1,4 +1,4 @@
-"""Tests of forward and hybrid inverse kinematics against MODEL.md."""
+"""Tests of forward and hybrid inverse kinematics against docs/model.md."""
 import math
 
 import numpy as np
@@ -15,14 +15,14 @@ DEG = math.pi / 180.0
 
 
 def _workspace_targets(rng, n, tilt_max_deg=20.0):
-    """Random targets inside MODEL.md's working range: focus 1015-1215 mm, tilt 0-20 deg."""
+    """Random targets inside docs/model.md's working range: focus 1015-1215 mm, tilt 0-20 deg."""
     z = rng.uniform(1015.0, 1215.0, n)
     tilt = np.sqrt(rng.uniform(0.0, 1.0, n)) * tilt_max_deg * DEG
     azimuth = rng.uniform(0.0, 2.0 * np.pi, n)
     return z, axis_from_tilt_azimuth(tilt, azimuth)
 
 
-# --- MODEL.md worked examples (nominal machine) -------------------------------------------
+# --- docs/model.md worked examples (nominal machine) -------------------------------------------
 def test_fk_worked_example():
     res = forward(NOMINAL, [800.0, 850.0, 900.0])
     assert res.ok.tolist() == [True] and res.messages == ['']

@@ -31,7 +31,7 @@ from rps_calib.handoff.parameter_store import ParameterRecord
 from rps_calib.model.parameters import ParameterSet
 
 TIME_SCALE = 50.0
-#: The true machine: nominal model misses by up to about 7 mm (MODEL.md tolerances).
+#: The true machine: nominal model misses by up to about 7 mm (docs/model.md tolerances).
 MACHINE = random_machine(29)
 #: Where move_focus aims: table coordinates (mm, from the home mark) and axis.
 TARGET = (12.0, -8.0, 1120.0)
@@ -89,7 +89,7 @@ def _move_focus(system, target=TARGET, axis=AXIS):
 
 
 def _true_error(system, home_legs, target=TARGET):
-    """Error (mm, 3-vector) of the true focus from the target: MODEL.md's e."""
+    """Error (mm, 3-vector) of the true focus from the target: docs/model.md's e."""
     p = system.wait_fresh(system.truth).point
     mark = forward(MACHINE.parameters, home_legs).focus[0, :2]   # table at 0 when homed
     return np.array([p.x * 1e3 - mark[0] - target[0], p.y * 1e3 - mark[1] - target[1],

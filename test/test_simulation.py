@@ -1,4 +1,4 @@
-"""Simulated calibration campaigns follow MODEL.md's measurement procedure."""
+"""Simulated calibration campaigns follow docs/model.md's measurement procedure."""
 import numpy as np
 import pytest
 

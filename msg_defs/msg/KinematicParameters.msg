@@ -1,4 +1,4 @@
-# One set of the 21 kinematic error parameters of the machine (see MODEL.md).
+# One set of the 21 kinematic error parameters of the machine (see docs/model.md).
 # SI units (REP 103): lengths in metres, the revolute-axis angles a1-a3 in radians.
 
 std_msgs/Header header
@@ -6,7 +6,7 @@ string id                        # unique id of this parameter set
 string source                    # provenance: "nominal", a file path, a calibration run id, ...
 builtin_interfaces/Time created  # when the set was made
 
-string[] names                   # the 21 names, MODEL.md order (d1x ... zf)
+string[] names                   # the 21 names, docs/model.md order (d1x ... zf)
 float64[] values                 # [m | rad] one per name: m for lengths, rad for a1-a3
 float64[] std_devs               # [m | rad] standard deviation per name, same units; empty = unknown
 

@@ -1,4 +1,4 @@
-# One calibration measurement record (MODEL.md, "Calibration measurement"): the leg inputs
+# One calibration measurement record (docs/model.md, "The calibration procedure"): the leg inputs
 # with the probe touching the measuring plane and the table offset that puts the mark under
 # the ball. SI units (REP 103).
 

@@ -9,7 +9,7 @@
     limits: greedy selection, then Fedorov exchange until no swap helps.
 ``ioptimal``
     Selection that minimises the *predicted focus error* instead: the mean
-    over MODEL.md's scoring grid (both planes) of trace(G M⁻¹ Gᵀ), where G
+    over docs/model.md's scoring grid (both planes) of trace(G M⁻¹ Gᵀ), where G
     is the linearised score of :func:`rps_calib.calibration.evaluation.error_sensitivity`
     (an I-optimal design for the accuracy the product is judged by).
 

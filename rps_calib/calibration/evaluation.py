@@ -1,6 +1,6 @@
 """Accuracy of a kinematic model: scored against a known truth, or predicted.
 
-The score is MODEL.md's ("Accuracy: how it is scored"). For a model p̂ of a
+The score is the one of ``docs/model.md`` ("The accuracy score"). For a model p̂ of a
 machine whose true parameters are p and a target (focus height z*, tilt θ,
 azimuth φ), the controller commands s = IK(p̂; z*, k*); the focus error is
 the length of

@@ -1,7 +1,7 @@
 """Measurement sets and pose designs: record arrays and their CSV files.
 
 A *measurement set* holds the rows of the paper's calibration procedure
-(``../shared/MODEL.md``, "Calibration measurement"). Each row is one record::
+(``docs/model.md``, "The calibration procedure"). Each row is one record::
 
     plane_z,kind,s1,s2,s3,x,y
 

@@ -1,8 +1,8 @@
 """The paper's numerical study, reproduced, with the project's designed poses beside it.
 
-Parts (MODEL.md, "The paper's headline results"):
+Parts (``docs/model.md``, "The paper's numbers"):
 
-(a) Random machines (MODEL.md tolerances), nominal model: the focus error
+(a) Random machines (docs/model.md tolerances), nominal model: the focus error
     the calibration has to remove (paper: up to about 12 mm at the top).
 (b) The paper's practical machine (Table 1), 20 records at 0.5 / 0.2 / 0 mm
     noise, scored on both planes (paper Figs 10-11: about 10x better, max
@@ -19,7 +19,7 @@ one-plane designs. Noise is
 ``gauss:SIGMA`` per table axis (the paper's "no more than" is read as the
 standard deviation; see the report). Each repeat draws new poses (random
 designs), new noise and, in (c) and (d), a new random machine.
-Every number is a grid maximum of the focus error (MODEL.md's score); a
+Every number is a grid maximum of the focus error (docs/model.md's score); a
 "mean ± std" is over repeats.
 """
 import dataclasses
@@ -45,7 +45,7 @@ PRACTICAL_MACHINE = {
     'dr12': 2.22, 'dr23': 3.07, 'dr31': 3.95, 'dl1': 0.87, 'dl2': 0.82, 'dl3': 0.85,
     'a1': 0.03, 'a2': 0.08, 'a3': 0.08, 'xf': 5.0, 'yf': 5.0}
 
-#: The paper's numbers (mm) as MODEL.md quotes them.
+#: The paper's numbers (mm) as ``docs/model.md`` quotes them.
 PAPER = {
     'nominal_max': 12.0,
     'calibrated_20_max': 0.65,
@@ -253,7 +253,7 @@ def run_study(config=StudyConfig(), progress=None, geometry=Geometry()):
 def _absolute_max(truth, model, geometry):
     """Grid max of |F(p; s) - F(p̂; s)| per plane, mm: the error *without* home differencing.
 
-    Not MODEL.md's score (which references x, y to the home touch point); shown
+    Not docs/model.md's score (which references x, y to the home touch point); shown
     in part (a) for comparison with the paper's ~12 mm.
     """
     tilt, azimuth = grid_angles()

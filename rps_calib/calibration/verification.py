@@ -3,7 +3,7 @@
 On a real machine the truth is unknown; what an operator can measure is a
 fresh verification campaign (new poses, same procedure) and the residuals of
 the active model on it. For each ``pose`` record k with home row h(k) on its
-plane (MODEL.md's record model):
+plane (docs/model.md's record model):
 
     r_xy = [F(p̂; s_k) - F(p̂; s_h(k))]_xy - (x_k, y_k),    r_z = F_z(p̂; s_k) - plane_z,
 

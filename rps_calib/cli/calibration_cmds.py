@@ -78,7 +78,8 @@ def design(count, method, planes, seed, output):
 @click.option('--truth', type=click.Path(dir_okay=False, exists=True), default=None,
               help='True parameter set (YAML, mm/deg).')
 @click.option('--random-machine', 'machine_seed', type=int, default=None,
-              help='Or: a random machine (uniform in the MODEL.md tolerances) from this seed.')
+              help='Or: a random machine (uniform in the docs/model.md tolerance bands) of '
+                   'this seed.')
 @click.option('--poses', 'poses_path', type=click.Path(dir_okay=False, exists=True),
               required=True, help='Pose-design CSV.')
 @click.option('--noise', default='none', show_default=True,
@@ -171,7 +172,7 @@ def calibrate(measurements, output, robust, report_dir, parameters, max_iteratio
 @click.option('--planes', default=None, help='Comma-separated target heights, mm '
                                              '(default 1015,1215).')
 def evaluate(truth, model, planes):
-    """Score a model against a known truth over MODEL.md's grid (max, mean, p95 in mm)."""
+    """Score a model against a known truth over docs/model.md's grid (max, mean, p95 in mm)."""
     true_params = _load_params(truth, '--truth')
     model_params = ParameterSet.nominal() if model is None else _load_params(model, '--model')
     try:

@@ -8,7 +8,7 @@
 2. measures the nominal model: a verification campaign of fresh random
    poses through ``/rps/collect_measurements`` scored by held-out residuals
    (what a real machine can measure) and, the machine being simulated, the
-   true focus error over MODEL.md's grid;
+   true focus error over docs/model.md's grid;
 3. runs a designed (D-optimal, two planes) calibration campaign while the
    recorder writes a bag;
 4. calibrates through ``/rps/calibrate`` with ``apply``: the controller

@@ -2,7 +2,7 @@
 
 Collects what the demo measured — held-out residuals of the verification
 campaigns, the calibration's prediction, and (the machine being simulated)
-the true focus error over MODEL.md's grid — into a table, a markdown report
+the true focus error over docs/model.md's grid — into a table, a markdown report
 and PNG plots. Millimetres and degrees throughout.
 """
 from dataclasses import dataclass, field

@@ -12,7 +12,7 @@ calibration summary. A :class:`ParameterStore` keeps, in one state directory:
   every refused attempt (time, event, id, source, reason).
 
 :func:`validate_record` holds the acceptance rules for a new set (bounds relative to
-MODEL.md's tolerance bands, calibration residual and predicted accuracy limits).
+docs/model.md's tolerance bands, calibration residual and predicted accuracy limits).
 
 Units: values in the parameter vector units (mm; rad for a1-a3); the residual and the
 predicted error in mm; times in ns since the epoch.
@@ -130,7 +130,7 @@ class ValidationLimits:
     Attributes
     ----------
     tolerance_multiple : float
-        |value| of every parameter must not exceed this multiple of its MODEL.md
+        |value| of every parameter must not exceed this multiple of its docs/model.md
         tolerance band half-width (:data:`~rps_calib.model.parameters.TOLERANCES`).
     max_rms_residual : float
         Largest calibration RMS residual, mm.

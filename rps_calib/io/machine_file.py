@@ -3,11 +3,11 @@
 A machine file is a YAML mapping (mm, degrees, seconds)::
 
     # every key is optional; missing keys take the defaults shown
-    parameters:              # true error parameters (MODEL.md names, mm / deg; missing = 0)
+    parameters:              # true error parameters (docs/model.md names, mm / deg; missing = 0)
       d1x: 1.2
       a1: 0.03
     random:                  # instead of `parameters`: draw them uniformly in
-      seed: 7                #   ±scale x MODEL.md tolerances from this seed
+      seed: 7                #   ±scale x docs/model.md tolerances from this seed
       scale: 1.0
     geometry: {base_radius: 200.0, platform_radius: 140.0, focus_offset: 244.0,
                measuring_plane: 1015.0, highest_plane: 1215.0}
@@ -196,7 +196,7 @@ class Machine:
 
 
 def random_machine(seed, scale=1.0, **overrides):
-    """A machine with parameters uniform in ±``scale`` x MODEL.md tolerances from ``seed``.
+    """A machine with parameters uniform in ±``scale`` x docs/model.md tolerances from ``seed``.
 
     ``overrides`` set other :class:`Machine` fields; ``noise_seed`` defaults to ``seed``.
     """

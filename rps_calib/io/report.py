@@ -176,7 +176,7 @@ def write_study_report(study, directory):
     me, me_std = PAPER['fifty_measuring']
     lines = [
         '# Numerical study: the paper beside this project', '',
-        f'Grid maxima of the focus error (MODEL.md score), mm; mean ± std over '
+        f'Grid maxima of the focus error (docs/model.md score), mm; mean ± std over '
         f'{cfg["repeats"]} repeats (worst repeat in brackets). Noise: gauss, per table axis. '
         f'Identification: z_weight {study["options"]["z_weight"]:g}, std_limit '
         f'{study["options"]["std_limit"]}. Study time {study["elapsed_s"]:.0f} s.', '',
@@ -185,7 +185,7 @@ def write_study_report(study, directory):
         f'| (a) nominal model, max over {a["machines"]} random machines, highest plane | '
         f'~{PAPER["nominal_max"]:g} | {a["max_highest"]:.2f} '
         f'(measuring {a["max_measuring"]:.2f}) |',
-        f'| (a) same, absolute error without home differencing (not MODEL.md\'s score) | '
+        f'| (a) same, absolute error without home differencing (not docs/model.md\'s score) | '
         f'~{PAPER["nominal_max"]:g} | {a["absolute_max_highest"]:.2f} |',
     ]
     for label in DESIGNS:

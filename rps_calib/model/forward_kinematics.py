@@ -4,7 +4,7 @@ Leg inputs s (N, 3) -> vertices a_i, platform frame (c, I, J, K) and focus F,
 in the base frame of ``docs/model.md``, mm. Newton on the three leg angles
 psi_i with the analytic 3x3 Jacobian of the closure equations.
 
-Conventions (``docs/model.md`` is silent on them):
+Conventions of the code (``docs/model.md`` states the model they solve):
 
 * Leg angle psi_i is measured in the leg plane from the outward horizontal
   direction u_i towards +z: a_i = A_i + L_i (cos psi_i u_i + sin psi_i z);

@@ -27,7 +27,7 @@ BASE_ANGLES = (0.0, 2.0 * math.pi / 3.0, 4.0 * math.pi / 3.0)
 #: real machine commanded to 20 deg tilts by up to a few tenths of a degree more.
 TILT_MARGIN_DEG = 1.0
 
-#: Working tilt of the focus axis from z, deg (MODEL.md).
+#: Working tilt of the focus axis from z, deg (docs/model.md).
 WORKING_TILT_DEG = 20.0
 
 

@@ -7,7 +7,7 @@ cos g, sin g), g the platform's rotation about K, leaving one equation
 ``P cos g + Q sin g = T``. :func:`home_legs`: equal leg inputs that put the
 focus at a given height.
 
-Conventions (``docs/model.md`` is silent on them):
+Conventions of the code (``docs/model.md`` states the model they solve):
 
 * The platform's rotation about K is the root closest to the nominal one (I
   nearest the projection of x onto the platform plane); the other root is the

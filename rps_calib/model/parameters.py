@@ -1,4 +1,4 @@
-"""The 21 kinematic error parameters of a 3-RPS machine (MODEL.md).
+"""The 21 kinematic error parameters of a 3-RPS machine (docs/model.md).
 
 A :class:`ParameterSet` holds one machine's deviations from the nominal
 :class:`~rps_calib.model.geometry.Geometry`. Internally, and in every vector handed
@@ -48,7 +48,7 @@ PARAM_UNITS = {name: ('deg' if name in ANGLE_PARAMS else 'mm') for name in PARAM
 
 _ANGLE_MASK = np.array([name in ANGLE_PARAMS for name in PARAM_NAMES])
 
-#: Half-widths of MODEL.md's tolerance bands, vector units (mm, rad), in vector order.
+#: Half-widths of docs/model.md's tolerance bands, vector units (mm, rad), in vector order.
 TOLERANCES = np.array(
     [2.0, 2.0, 0.5] * 3 + [1.0] * 3 + [1.0] * 3 + [math.radians(0.05)] * 3 + [5.0] * 3)
 TOLERANCES.setflags(write=False)
@@ -161,7 +161,7 @@ class ParameterSet:
         ----------
         rng : numpy.random.Generator
         scale : float
-            Multiplier of the MODEL.md tolerance bands.
+            Multiplier of the docs/model.md tolerance bands.
         """
         return cls(rng.uniform(-1.0, 1.0, len(PARAM_NAMES)) * TOLERANCES * float(scale))
 

@@ -29,7 +29,7 @@ Services:
 * ``/rps/controller/apply_parameters`` (ApplyParameters): the hand-off. Accepted only if
   the HMAC-SHA256 signature verifies with the shared key (``key_file``, mode 0600), its
   nonce is unused and its stamp within ``max_age``; every value is finite and within
-  ``tolerance_multiple`` x the MODEL.md tolerance band; the RMS residual and predicted
+  ``tolerance_multiple`` x the docs/model.md tolerance band; the RMS residual and predicted
   worst error are under their limits; the id is new. A refused set changes nothing; every
   attempt is written to the audit log.
 * ``/rps/controller/rollback`` (RollbackParameters): reactivate a set of the history.
@@ -75,7 +75,7 @@ PARAMS = MODEL_PARAMS + (
     Param('max_age', 300.0, '[s] largest age of a hand-off signature stamp', 0.0, 86400.0,
           low_open=True),
     Param('tolerance_multiple', 5.0, '[1] every value must lie within this multiple of its '
-          'MODEL.md tolerance band', 0.0, 1000.0, low_open=True),
+          'docs/model.md tolerance band', 0.0, 1000.0, low_open=True),
     Param('max_rms_residual', 1.0, '[mm] largest calibration RMS residual accepted',
           0.0, 1000.0, low_open=True),
     Param('max_predicted_error', 1.0, '[mm] largest predicted worst focus error accepted',

@@ -12,7 +12,7 @@
   (:func:`solve_forward`, :func:`solve_inverse`): rows are checked one by one, a bad
   row gets ``STATUS_INVALID_INPUT`` and a message, the others are still solved.
 
-Frames: base frame, z up (MODEL.md). Length conversions are ``m * 1000`` and
+Frames: base frame, z up (docs/model.md). Length conversions are ``m * 1000`` and
 ``mm / 1000``; angles stay in radians.
 """
 import json
@@ -96,7 +96,7 @@ def record_from_msg(msg):
     Raises
     ------
     ValueError
-        Naming the field: names not exactly the 21 MODEL.md names (any order is
+        Naming the field: names not exactly the 21 docs/model.md names (any order is
         accepted), unequal array lengths, a non-finite value, ``summary_json`` that is not
         a JSON object.
     """
