@@ -12,7 +12,8 @@ measures from this process, in this run:
 * ``/rps/calibrate`` on that campaign's live records: wall time and iterations.
 
 Prints a summary and writes ``bench/results/nodes.json``. ``ROS_DOMAIN_ID`` is taken
-from the environment (default 231, outside the tests' and the demo's ranges).
+from the environment, else leased for the run (:mod:`rps_calib.suite.domain_lease`, the
+lease of the tests and the demo).
 
 Usage: ``python bench/bench_nodes.py [--quick]`` (``--quick``: fewer calls, 10 poses).
 """
@@ -41,6 +42,7 @@ from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, inverse 
 from rps_calib.io.machine_file import random_machine  # noqa: E402
 from rps_calib.nodes.common import LockedActionClient  # noqa: E402
 from rps_calib.model.parameters import ParameterSet  # noqa: E402
+from rps_calib.suite.domain_lease import domain_for  # noqa: E402
 from rps_calib.suite.process_group import node_spec, ProcessGroup  # noqa: E402
 from rps_calib_msgs.action import Calibrate, CollectMeasurements  # noqa: E402
 from rps_calib_msgs.srv import ForwardKinematics  # noqa: E402
@@ -49,7 +51,6 @@ RESULTS = Path(__file__).resolve().parent / 'results' / 'nodes.json'
 #: The integration tests' driver time scale (test/test_calibration_system.py).
 TIME_SCALE = 50.0
 MACHINE_SEED = 31
-DEFAULT_DOMAIN = 231
 TIMEOUT = 60.0
 
 
@@ -165,7 +166,12 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--quick', action='store_true', help='fewer calls, 10 poses')
     args = parser.parse_args(argv)
-    os.environ.setdefault('ROS_DOMAIN_ID', str(DEFAULT_DOMAIN))
+    with domain_for() as (domain_id, _):
+        os.environ['ROS_DOMAIN_ID'] = str(domain_id)
+        return _run(args)
+
+
+def _run(args):
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     calls_1, calls_1000, poses = (50, 20, 10) if args.quick else (500, 200, 50)
     rng = np.random.default_rng(7)

@@ -33,6 +33,8 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rps_calib_msgs.action import MoveActuators
 from rps_calib_msgs.srv import ForwardKinematics
 
+from rps_calib.suite.domain_lease import DomainLease
+
 SERVICE = '/rps_test/forward_kinematics'
 ACTION = '/rps_test/move'
 #: Feedback messages per move.
@@ -192,11 +194,6 @@ def run_client(timeout):
         rclpy.try_shutdown()
 
 
-def default_domain_id():
-    """``ROS_DOMAIN_ID`` for this process's exchanges: from the pid, in 1-100."""
-    return os.getpid() % 100 + 1
-
-
 def _stop(process, grace=5.0):
     """End ``process`` and its process group: SIGINT, then SIGKILL after ``grace`` s."""
     if process.poll() is None:
@@ -212,10 +209,14 @@ def _stop(process, grace=5.0):
 def exchange(domain_id=None, timeout=20.0):
     """Run the server and the client as two processes; return the client's dict.
 
-    The dict gains ``server_pid``, ``server_returncode`` and ``domain_id``. Raises
-    RuntimeError with both processes' output when the client fails.
+    Without ``domain_id`` the exchange runs on a domain leased for its duration
+    (:class:`rps_calib.suite.domain_lease.DomainLease`). The dict gains ``server_pid``,
+    ``server_returncode`` and ``domain_id``. Raises RuntimeError with both processes'
+    output when the client fails.
     """
-    domain_id = default_domain_id() if domain_id is None else domain_id
+    if domain_id is None:
+        with DomainLease() as lease:
+            return exchange(lease.domain_id, timeout)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     me = os.path.abspath(__file__)

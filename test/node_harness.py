@@ -17,12 +17,12 @@ Usage (one harness per test module)::
 
 What it guarantees:
 
-* **A private domain.** Every harness leases a ``ROS_DOMAIN_ID`` in
-  [:data:`DOMAIN_MIN`, :data:`DOMAIN_MAX`] (outside ``test/dds_peer.py``'s 1-100 and the
-  demo's 5-94) from this process's pid and the module's ``offset``, holding an exclusive
-  ``flock`` on ``/tmp/rps_calib_test_domains/<id>.lock`` while it runs, so two harnesses
-  on this machine (other modules, other pytest runs) never share a domain. Discovery
-  stays on loopback (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
+* **A private domain.** Every harness leases a ``ROS_DOMAIN_ID`` from
+  :class:`rps_calib.suite.domain_lease.DomainLease` (an exclusive ``flock``, the same lease
+  as the demo's, the benchmarks' and the other node tests'), starting the search from this
+  process's pid and the module's ``offset``, so two stacks on this machine (other modules,
+  other pytest runs, a demo) never share a domain. Discovery stays on loopback
+  (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
 * **Real processes.** :meth:`Harness.start` runs ``install/rps_calib/lib/rps_calib/<name>``
   with ``--ros-args -p key:=value ...`` in its own session, output to
   ``<tmp>/logs/<name>.log`` (shown by :meth:`Harness.logs` on failure).
@@ -35,7 +35,6 @@ The test process's own rclpy node lives in a separate ``rclpy.Context`` on the s
 domain, spun by a multi-threaded executor on a background thread.
 """
 import atexit
-import fcntl
 import os
 from pathlib import Path
 import signal
@@ -50,15 +49,12 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, qos_profile_
                        ReliabilityPolicy)
 
 from rps_calib.nodes.common import LockedActionClient
+from rps_calib.suite.domain_lease import DomainLease
 from rps_calib.suite.process_group import format_parameter
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Where colcon installs the node executables.
 BIN_DIR = ROOT / 'install' / 'rps_calib' / 'lib' / 'rps_calib'
-#: Domain ids the harness leases (inclusive); Fast DDS's port mapping allows up to 232.
-DOMAIN_MIN = 102
-DOMAIN_MAX = 230
-LOCK_DIR = Path('/tmp/rps_calib_test_domains')
 #: Default timeout of every wait, s.
 TIMEOUT = 30.0
 #: Pause after a service is discovered before it is called, s (see :meth:`Harness.client`).
@@ -101,31 +97,6 @@ def executable(name):
     if not path.exists():
         raise HarnessError(f'{path} does not exist: run `make build`')
     return path
-
-
-class DomainLease:
-    """An exclusive ``ROS_DOMAIN_ID`` on this machine (see the module docstring)."""
-
-    def __init__(self, offset=0):
-        LOCK_DIR.mkdir(mode=0o777, exist_ok=True)
-        span = DOMAIN_MAX - DOMAIN_MIN + 1
-        start = (os.getpid() * 7 + int(offset) * 13) % span
-        for k in range(span):
-            domain = DOMAIN_MIN + (start + k) % span
-            fd = os.open(LOCK_DIR / f'{domain}.lock', os.O_RDWR | os.O_CREAT, 0o666)
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                os.close(fd)
-                continue
-            self.domain_id, self._fd = domain, fd
-            return
-        raise HarnessError(f'no free ROS_DOMAIN_ID in {DOMAIN_MIN}-{DOMAIN_MAX}')
-
-    def release(self):
-        if self._fd is not None:
-            os.close(self._fd)
-            self._fd = None
 
 
 class NodeProcess:

@@ -1,13 +1,15 @@
 """Two real processes exchange a custom service call and an action goal over DDS.
 
-The server and the client are ``test/dds_peer.py``; they share a ``ROS_DOMAIN_ID`` chosen
-from this process's pid and discover each other on loopback only.
+The server and the client are ``test/dds_peer.py``; they share a leased ``ROS_DOMAIN_ID``
+(rps_calib.suite.domain_lease) and discover each other on loopback only.
 """
 import os
 
 import dds_peer
 import pytest
 from rps_calib_msgs.action import MoveActuators
+
+from rps_calib.suite.domain_lease import DOMAIN_MAX, DOMAIN_MIN
 
 TIMEOUT = 20.0  # s, for every wait of the client; the processes are bounded by 3x that
 
@@ -19,8 +21,7 @@ def exchanged():
 
 def test_two_distinct_processes_on_a_private_domain(exchanged):
     assert exchanged['client_pid'] != exchanged['server_pid'] != os.getpid()
-    assert 0 <= exchanged['domain_id'] <= 101
-    assert exchanged['domain_id'] == dds_peer.default_domain_id()
+    assert DOMAIN_MIN <= exchanged['domain_id'] <= DOMAIN_MAX
 
 
 def test_no_server_left_behind(exchanged):

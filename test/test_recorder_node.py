@@ -1,7 +1,7 @@
 """The ``recorder`` node as a real process over DDS: services, campaigns, SIGKILL mid-run.
 
 Each test starts ``python -m rps_calib.nodes.recorder`` on this module's own
-``ROS_DOMAIN_ID`` (from the pid, offset 37), loopback discovery only, talks to it
+``ROS_DOMAIN_ID`` (a locked lease), loopback discovery only, talks to it
 from an rclpy node in this process (own context) and always kills it at the end.
 """
 import os
@@ -27,8 +27,11 @@ from std_srvs.srv import Trigger
 from peer_process import node_process as _node_process, Peer
 
 from rps_calib.io.bag import BagError, BagReader, read_measurements, recover_bag
+from rps_calib.suite.domain_lease import DomainLease
 
-DOMAIN_ID = (os.getpid() + 37) % 100 + 1
+#: This module's domain, leased for the life of the test process (released at its exit).
+LEASE = DomainLease(offset=37)
+DOMAIN_ID = LEASE.domain_id
 TIMEOUT = 20.0  # s, every wait
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 

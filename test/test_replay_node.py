@@ -1,7 +1,7 @@
 """The ``replay`` node as a real process over DDS: bytes, timing, latched QoS, live calibration.
 
 Processes (``python -m rps_calib.nodes.<node>``) run on this module's own
-``ROS_DOMAIN_ID`` (from the pid, offset 53), loopback discovery only; every wait
+``ROS_DOMAIN_ID`` (a locked lease), loopback discovery only; every wait
 has a timeout and every process is killed at the end of its test.
 """
 import json
@@ -29,8 +29,11 @@ from rps_calib.io.bag import BagReader, BagWriter, DEFAULT, LATCHED, read_measur
 from rps_calib.io.bag.codec import encode
 from rps_calib.calibration.identification import identify, IdentificationOptions
 from rps_calib.nodes.replay import replay_profile, schedule, to_rclpy_qos
+from rps_calib.suite.domain_lease import DomainLease
 
-DOMAIN_ID = (os.getpid() + 53) % 100 + 1
+#: This module's domain, leased for the life of the test process (released at its exit).
+LEASE = DomainLease(offset=53)
+DOMAIN_ID = LEASE.domain_id
 TIMEOUT = 30.0  # s, every wait
 SAMPLE = Path(__file__).resolve().parents[1] / 'bags' / 'sample_campaign'
 START = 1_767_225_600_000_000_000

@@ -38,6 +38,7 @@ from rps_calib.calibration.evaluation import score_model
 from rps_calib.calibration.identification import IdentificationOptions, identify
 from rps_calib.io.machine_file import load_machine_file
 from rps_calib.model.parameters import ParameterSet
+from rps_calib.suite.domain_lease import domain_for
 from rps_calib.suite.process_group import ProcessGroup, system_specs
 from rps_calib.calibration.verification import holdout_residuals
 from rps_calib.demo.summary import DemoSummary, Stage, write_report
@@ -82,7 +83,21 @@ def _say(line):
 
 
 def run_live(options):
-    """Run the demo through the node suite; return the :class:`DemoSummary`."""
+    """Run the demo through the node suite; return the :class:`DemoSummary`.
+
+    The suite runs on the user's ``ROS_DOMAIN_ID`` if set, else on one leased for the run
+    (:mod:`rps_calib.suite.domain_lease`), so two demos never share a domain.
+    """
+    with domain_for() as (domain_id, leased):
+        os.environ['ROS_DOMAIN_ID'] = str(domain_id)
+        try:
+            return _run_live(options, leased)
+        finally:
+            if leased:
+                del os.environ['ROS_DOMAIN_ID']
+
+
+def _run_live(options, leased):
     from rps_calib.demo import client as ros
     from rps_calib.handoff import ensure_key
     from rps_calib.nodes.conversions import record_from_msg
@@ -91,8 +106,6 @@ def run_live(options):
     out.mkdir(parents=True, exist_ok=True)
     key_file = ensure_key(out / 'state' / 'handoff.key')
     env = dict(os.environ)
-    env.setdefault('ROS_DOMAIN_ID', str(os.getpid() % 90 + 5))
-    os.environ['ROS_DOMAIN_ID'] = env['ROS_DOMAIN_ID']
     rng = np.random.default_rng(options.seed)
     verify_before = random_design(options.verification_poses, PLANES, rng)
     verify_after = random_design(options.verification_poses, PLANES, rng)
@@ -101,7 +114,8 @@ def run_live(options):
     specs = system_specs(key_file, out / 'state', out / 'bags', options.machine,
                          options.time_scale, env)
     group = ProcessGroup(specs, log_dir=out / 'logs', env=env)
-    _say(f'demo: ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, node logs in {out / "logs"}')
+    _say(f'demo: ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]} ({"leased" if leased else "yours"}), '
+         f'node logs in {out / "logs"}')
     with group:
         group.start()
         ros.init()
