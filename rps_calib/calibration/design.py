@@ -22,10 +22,12 @@ on the table, e.g. 1215 mm = measuring plane + 200 mm) is simply another
 entry of ``planes``; it gets its own home row when measured.
 """
 import math
+import numbers
 
 import numpy as np
 
 from rps_calib.calibration.evaluation import error_sensitivity
+from rps_calib.model.bounds import check_count, check_magnitude, fmt, LENGTH_MAX
 from rps_calib.model.geometry import Geometry, MachineLimits, WORKING_TILT_DEG
 from rps_calib.model.jacobians import focus_jacobians
 from rps_calib.model.kinematics import axis_from_tilt_azimuth, home_legs, inverse
@@ -249,12 +251,15 @@ def make_design(n, method='random', planes=(1015.0,), rng=None, z_weight=10.0,
 
 
 def _check_count(n):
-    if isinstance(n, bool) or int(n) != n or n < 1:
-        raise ValueError(f'poses: {n!r}, must be an integer >= 1')
+    if isinstance(n, bool) or not isinstance(n, numbers.Real) or not math.isfinite(n) \
+            or int(n) != n or n < 1:
+        raise ValueError(f'poses: {fmt(n)}, must be an integer >= 1')
+    check_count('poses', int(n))
     return int(n)
 
 
 def _check_planes(planes):
+    check_magnitude('planes', planes, LENGTH_MAX, 'mm')
     planes = tuple(float(z) for z in planes)
     if not planes:
         raise ValueError('planes: empty; give at least one plane height (mm)')

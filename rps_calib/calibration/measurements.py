@@ -30,6 +30,8 @@ import os
 
 import numpy as np
 
+from rps_calib.model.bounds import ANGLE_MAX, check_magnitude, LENGTH_MAX
+
 HOME = 'home'
 POSE = 'pose'
 KINDS = (HOME, POSE)
@@ -106,6 +108,8 @@ class MeasurementSet:
     home_index: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
+        for name in ('plane_z', 'legs', 'table_xy'):
+            check_magnitude(name, getattr(self, name), LENGTH_MAX, 'mm')
         plane_z = _as_float_array(self.plane_z, 'plane_z', ())
         n = plane_z.shape[0]
         legs = _as_float_array(self.legs, 'legs', (3,))
@@ -285,6 +289,9 @@ class PoseDesign:
     comments: tuple = ()
 
     def __post_init__(self):
+        check_magnitude('plane_z', self.plane_z, LENGTH_MAX, 'mm')
+        check_magnitude('tilt', self.tilt, ANGLE_MAX, 'rad')
+        check_magnitude('azimuth', self.azimuth, ANGLE_MAX, 'rad')
         arrays = {name: _as_float_array(getattr(self, name), name, ())
                   for name in ('plane_z', 'tilt', 'azimuth')}
         n = arrays['plane_z'].shape[0]

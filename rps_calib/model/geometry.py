@@ -20,6 +20,8 @@ Examples
 import dataclasses
 import math
 
+from rps_calib.model.bounds import check_magnitude, LENGTH_MAX
+
 #: Angles (rad) of the three revolute joints A1, A2, A3 around z on the base circle.
 BASE_ANGLES = (0.0, 2.0 * math.pi / 3.0, 4.0 * math.pi / 3.0)
 
@@ -34,6 +36,8 @@ WORKING_TILT_DEG = 20.0
 def _check_finite(owner, name, value, positive=True):
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(f'{owner}.{name} must be a number, got {value!r}')
+    unit = 'deg' if name.endswith('_deg') else 'rad' if name == 'tilt_max' else 'mm'
+    check_magnitude(f'{owner}.{name}', value, LENGTH_MAX, unit)
     if not math.isfinite(value):
         raise ValueError(f'{owner}.{name} must be finite, got {value!r}')
     if positive and value <= 0.0:

@@ -48,6 +48,7 @@ import math
 
 import numpy as np
 
+from rps_calib.model.bounds import check_fk_inputs, check_ik_inputs
 from rps_calib.model.geometry import BASE_ANGLES, Geometry, MachineLimits
 from rps_calib.model.parameters import PARAM_INDEX, PARAM_NAMES, ParameterSet
 
@@ -530,8 +531,11 @@ def forward(params, legs, geometry=Geometry(), limits=None, *, tol=FK_TOL,
     Raises
     ------
     ValueError
-        ``legs`` of the wrong shape or not finite; ``params`` invalid.
+        ``legs`` of the wrong shape or not finite; ``params`` invalid;
+        :class:`~rps_calib.model.bounds.BoundsError` (a ValueError) for a value beyond
+        its physical bound.
     """
+    check_fk_inputs(params, legs)
     m = machine(params, geometry)
     s = _as_rows(legs, 'legs', 3)
     return _forward(m, s, limits, tol, max_iter)
@@ -731,8 +735,11 @@ def inverse(params, height, axis, target_xy=None, geometry=Geometry(),
     Raises
     ------
     ValueError
-        Inputs of the wrong shape, not finite, or an axis that is not a unit vector.
+        Inputs of the wrong shape, not finite, beyond their physical bound
+        (:class:`~rps_calib.model.bounds.BoundsError`), or an axis that is not a unit
+        vector.
     """
+    check_ik_inputs(params, height, axis, target_xy)
     m = machine(params, geometry)
     z = _as_column(height, 'height')
     k = _as_rows(axis, 'axis', 3)
@@ -886,6 +893,7 @@ def home_legs(params, height, geometry=Geometry(), *, tol=FK_TOL, max_iter=FK_MA
     """
     from rps_calib.model.jacobians import _focus_jacobians
 
+    check_ik_inputs(params, height)
     m = machine(params, geometry)
     z = float(_as_column(height, 'height')[0]) if np.ndim(height) == 0 else None
     if z is None:

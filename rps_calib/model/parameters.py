@@ -28,6 +28,8 @@ import numbers
 import numpy as np
 import yaml
 
+from rps_calib.model.bounds import BoundsError, check_parameter_vector, fmt
+
 #: The 21 parameter names in vector order.
 PARAM_NAMES = (
     'd1x', 'd1y', 'd1z', 'd2x', 'd2y', 'd2z', 'd3x', 'd3y', 'd3z',
@@ -58,7 +60,10 @@ def _number(key, value):
     """Return ``value`` as a finite float or raise ValueError naming ``key``."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ValueError(f'parameter {key!r}: expected a number, got {value!r}')
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:
+        raise BoundsError(f'parameter {key!r}: {fmt(value)} is too large for a float') from None
     if not math.isfinite(value):
         raise ValueError(f'parameter {key!r}: expected a finite number, got {value!r}')
     return value
@@ -71,7 +76,8 @@ class ParameterSet:
     ----------
     values : array_like, shape (21,)
         Values in vector units (mm; rad for ``a1 a2 a3``), in :data:`PARAM_NAMES` order.
-        Prefer the class methods; this constructor validates shape and finiteness.
+        Prefer the class methods; this constructor validates shape, finiteness and the
+        physical bounds (:mod:`rps_calib.model.bounds`, BoundsError).
 
     Attributes
     ----------
@@ -91,6 +97,7 @@ class ParameterSet:
             i = int(np.flatnonzero(bad)[0])
             raise ValueError(
                 f'parameter {PARAM_NAMES[i]!r}: expected a finite number, got {arr[i]!r}')
+        check_parameter_vector(arr)
         arr.setflags(write=False)
         object.__setattr__(self, '_values', arr)
 

@@ -48,6 +48,7 @@ from rclpy.node import Node
 from std_msgs.msg import Bool
 
 from rps_calib import handoff
+from rps_calib.model import bounds
 from rps_calib.model.kinematics import AXIS_NORM_TOL, forward, home_legs, inverse, KinematicsError
 from rps_calib.calibration.measurements import HOME, POSE
 from rps_calib.nodes.common import (declare_all, help_text, LATCHED, LockedActionClient,
@@ -533,6 +534,11 @@ class ControllerNode(Node):
         if not (np.isfinite(t).all() and np.isfinite(k).all()):
             return self._end(goal_handle, result, R.INVALID_GOAL,
                              f'target {t.tolist()} mm / axis {k.tolist()} not finite')
+        try:
+            bounds.check_magnitude('target', t, bounds.LENGTH_MAX, 'mm')
+            bounds.check_magnitude('axis', k, bounds.AXIS_COMPONENT_MAX, '')
+        except bounds.BoundsError as exc:
+            return self._end(goal_handle, result, R.INVALID_GOAL, str(exc))
         if abs(np.linalg.norm(k) - 1.0) > AXIS_NORM_TOL:
             return self._end(goal_handle, result, R.INVALID_GOAL,
                              f'axis {k.tolist()} has norm {np.linalg.norm(k):.9g}, expected '
@@ -624,6 +630,13 @@ def _check_campaign(goal, limits):
     if len(goal.tilt) != n or len(goal.azimuth) != n:
         return (f'plane_z has {n} values, tilt {len(goal.tilt)}, azimuth '
                 f'{len(goal.azimuth)}: one each per pose')
+    try:
+        bounds.check_count('plane_z', n)
+        bounds.check_magnitude('plane_z', np.asarray(goal.plane_z) * MM_PER_M,
+                               bounds.LENGTH_MAX, 'mm')
+        bounds.check_magnitude('azimuth', goal.azimuth, bounds.ANGLE_MAX, 'rad')
+    except bounds.BoundsError as exc:
+        return str(exc)
     for name, values in (('plane_z', goal.plane_z), ('tilt', goal.tilt),
                          ('azimuth', goal.azimuth)):
         bad = [i for i, v in enumerate(values) if not math.isfinite(v)]
