@@ -31,7 +31,7 @@ import numpy as np
 
 from rps_calib.model.geometry import Geometry
 from rps_calib.model.limits import fk_status
-from rps_calib.model.machine import BLOCK_ROWS, as_rows, machine
+from rps_calib.model.machine import BLOCK_ROWS, as_rows, check_fk_inputs, machine
 from rps_calib.model.status import INVALID, fk_message
 
 #: Default convergence tolerance of FK: largest leg-tip step of the last Newton
@@ -275,8 +275,11 @@ def forward(params, legs, geometry=Geometry(), limits=None, *, tol=FK_TOL,
     Raises
     ------
     ValueError
-        ``legs`` of the wrong shape or not finite; ``params`` invalid.
+        ``legs`` of the wrong shape or not finite; ``params`` invalid;
+        :class:`~rps_calib.model.bounds.BoundsError` (a ValueError) for a value beyond
+        its physical bound.
     """
+    check_fk_inputs(params, legs)
     m = machine(params, geometry)
     s = as_rows(legs, 'legs', 3)
     return forward_rows(m, s, limits, tol, max_iter)

@@ -29,7 +29,8 @@ from rps_calib.model.forward_kinematics import FK_MAX_ITER, FK_TOL
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.jacobians import focus_jacobians_rows
 from rps_calib.model.limits import ik_status
-from rps_calib.model.machine import BLOCK_ROWS, as_column, as_rows, machine
+from rps_calib.model.machine import (BLOCK_ROWS, as_column, as_rows, check_ik_inputs,
+                                     machine)
 from rps_calib.model.status import INVALID, KinematicsError, Status, ik_message
 
 #: Tolerance on the norm of an IK axis: |norm - 1| must not exceed it.
@@ -116,8 +117,11 @@ def inverse(params, height, axis, target_xy=None, geometry=Geometry(),
     Raises
     ------
     ValueError
-        Inputs of the wrong shape, not finite, or an axis that is not a unit vector.
+        Inputs of the wrong shape, not finite, beyond their physical bound
+        (:class:`~rps_calib.model.bounds.BoundsError`), or an axis that is not a unit
+        vector.
     """
+    check_ik_inputs(params, height, axis, target_xy)
     m = machine(params, geometry)
     z = as_column(height, 'height')
     k = as_rows(axis, 'axis', 3)
@@ -239,6 +243,7 @@ def home_legs(params, height, geometry=Geometry(), *, tol=FK_TOL, max_iter=FK_MA
     KinematicsError
         If no equal-leg assembly reaches ``height``.
     """
+    check_ik_inputs(params, height)
     m = machine(params, geometry)
     z = float(as_column(height, 'height')[0]) if np.ndim(height) == 0 else None
     if z is None:
