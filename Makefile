@@ -3,7 +3,8 @@
 #
 #   make setup            .venv + pinned dependencies + colcon build
 #   make build            colcon build only (after one `make setup`)
-#   make test             setup, then pytest (flake8 lint included: test/test_lint.py)
+#   make test             setup, then pytest (flake8 lint included: test/test_lint.py);
+#                         any failure fails, "no tests collected" included
 #   make lint             flake8 only
 #   make demo ARGS=...    setup, then `rps-calib demo $(ARGS)`
 #   make bench            setup, then every bench/bench_*.py
@@ -25,32 +26,19 @@ setup:
 build:
 	@$(ROOT)/scripts/setup.sh --build
 
-# pytest exits 5 when it collected no tests; its exit status is also written to
-# $(PYTEST_RC_FILE) when that is set (.ci/run reads it, since make's own status is 2).
+# Any pytest exit status but 0 fails, 5 ("no tests collected") included.
 test: setup
-	@$(ENV); cd $(ROOT); rc=0; python -m pytest $(PYTEST_ARGS) || rc=$$?; \
-	if [ -n "$(PYTEST_RC_FILE)" ]; then echo $$rc > "$(PYTEST_RC_FILE)"; fi; \
-	if [ $$rc -eq 5 ]; then echo 'make test: pytest collected no tests (exit 5)' >&2; fi; \
-	exit $$rc
+	@$(ENV); cd $(ROOT) && python -m pytest $(PYTEST_ARGS)
 
 lint: setup
 	@$(ENV); cd $(ROOT) && flake8 $(LINT_PATHS)
 
-# `rps-calib demo` is the lead's; until it exists, the demo is the two-process DDS
-# exchange (a service call and an action goal with feedback between two processes).
 demo: setup
-	@$(ENV); cd $(ROOT); rc=0; \
-	python -c 'import sys; from rps_calib.cli import main; sys.exit(0 if "demo" in main.commands else 3)' || rc=$$?; \
-	if [ $$rc -eq 0 ]; then rps-calib demo $(ARGS); \
-	elif [ $$rc -eq 3 ]; then \
-	  echo 'make demo: `rps-calib demo` does not exist yet; running the two-process DDS exchange'; \
-	  python test/dds_peer.py exchange; \
-	else exit $$rc; fi
+	@$(ENV); cd $(ROOT) && rps-calib demo $(ARGS)
 
 bench: setup
-	@$(ENV); cd $(ROOT); shopt -s nullglob; rc=0; files=(bench/bench_*.py); \
-	if [ $${#files[@]} -eq 0 ]; then echo 'make bench: no bench/bench_*.py yet'; fi; \
-	for f in "$${files[@]}"; do echo "== $$f"; python "$$f" || { echo "FAILED: $$f" >&2; rc=1; }; done; \
+	@$(ENV); cd $(ROOT); rc=0; \
+	for f in bench/bench_*.py; do echo "== $$f"; python "$$f" || { echo "FAILED: $$f" >&2; rc=1; }; done; \
 	exit $$rc
 
 clean:

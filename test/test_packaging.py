@@ -5,7 +5,7 @@ with the package prefix from the ament index; the tests here do the same.
 """
 import ast
 import configparser
-import importlib.util
+import importlib
 import os
 import pathlib
 import subprocess
@@ -64,9 +64,6 @@ def test_ros2_run_finds_the_executable(name):
 
 @pytest.mark.parametrize('name', sorted(NODES))
 def test_node_answers_help(name):
-    module = NODES[name].split(':')[0]
-    if importlib.util.find_spec(module) is None:
-        pytest.skip(f'{module} not written yet')
     run = subprocess.run([str(ros2_run_path(PACKAGE, name)), '--help'],
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 0, run.stdout + run.stderr
@@ -127,3 +124,15 @@ def test_packages_carry_no_pypi_route():
         text = (ROOT / name).read_text()
         assert '.venv/' not in text, name
         assert str(ROOT) not in text, name
+
+
+def test_every_cli_command_module_is_registered():
+    """Each ``rps_calib/cli/*_cmds.py`` is imported by the CLI and all its commands exist."""
+    import rps_calib.cli as cli
+
+    cli_dir = ROOT / 'rps_calib' / 'cli'
+    found = sorted(f'rps_calib.cli.{path.stem}' for path in cli_dir.glob('*_cmds.py'))
+    assert sorted(cli._COMMAND_MODULES) == found
+    for name in found:
+        for command in importlib.import_module(name).COMMANDS:
+            assert cli.main.commands.get(command.name) is command, (name, command.name)

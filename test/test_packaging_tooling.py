@@ -74,7 +74,7 @@ def test_ci_run_fails_when_a_test_fails(tmp_path):
     assert '1 failed' in run.stdout
 
 
-def test_ci_run_passes_no_tests_with_a_note(tmp_path):
+def test_ci_run_fails_when_no_tests_are_collected(tmp_path):
     run = _ci_run(str(tmp_path))  # an empty directory: pytest exits 5
-    assert run.returncode == 0, run.stdout + run.stderr
-    assert 'pytest collected no tests (exit 5)' in run.stdout
+    assert run.returncode != 0, run.stdout + run.stderr
+    assert 'no tests ran' in run.stdout

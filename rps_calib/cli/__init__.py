@@ -1,8 +1,9 @@
 """The ``rps-calib`` command line (click).
 
 Each topic lives in its own module and registers its commands on :data:`main`
-in :func:`_register`; the modules are imported lazily so that ``--help`` stays
-fast.
+in :func:`_register`. A command module that fails to import fails the command
+line (no command disappears silently); what is slow to import (ROS,
+matplotlib) is imported inside the commands that need it.
 """
 import importlib
 
@@ -29,13 +30,7 @@ def main():
 
 def _register():
     for name in _COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name != name:
-                raise
-            continue
-        for command in module.COMMANDS:
+        for command in importlib.import_module(name).COMMANDS:
             main.add_command(command)
 
 
