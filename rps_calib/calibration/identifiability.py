@@ -27,12 +27,13 @@ import math
 
 import numpy as np
 
-from rps_calib.calibration.identification_types import CalibrationDataError, to_file_units
+from rps_calib.calibration.identification_types import CalibrationDataError
 from rps_calib.calibration.measurements import MeasurementSet
 from rps_calib.calibration.residual_problem import ResidualProblem
 from rps_calib.model.geometry import BASE_ANGLES
 from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, home_legs, inverse
-from rps_calib.model.parameters import PARAM_INDEX, PARAM_NAMES, ParameterSet, TOLERANCES
+from rps_calib.model.parameters import (PARAM_INDEX, PARAM_NAMES, ParameterSet, TOLERANCES,
+                                        to_file_units)
 
 #: Legs within this distance (mm) on the same plane count as the same pose.
 DUPLICATE_TOLERANCE = 1e-6

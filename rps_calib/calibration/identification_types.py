@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from rps_calib.model.parameters import ANGLE_PARAMS, PARAM_INDEX, PARAM_NAMES, ParameterSet
+from rps_calib.model.parameters import PARAM_INDEX, PARAM_NAMES, ParameterSet, to_file_units
 
 
 class CalibrationDataError(ValueError):
@@ -236,11 +236,3 @@ class IdentificationResult:
             'correlations': list(self.correlations), 'rejected': list(self.rejected),
             'predicted_accuracy': self.predicted, 'elapsed_s': self.elapsed,
         }
-
-
-def to_file_units(vector):
-    """``{name: value}`` of a (21,) vector in vector units (mm, rad) in mm and degrees."""
-    out = {}
-    for name, value in zip(PARAM_NAMES, np.asarray(vector, dtype=float)):
-        out[name] = math.degrees(value) if name in ANGLE_PARAMS else float(value)
-    return out

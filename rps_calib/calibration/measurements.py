@@ -25,6 +25,7 @@ In memory everything is in millimetres and radians; files use millimetres
 and degrees.
 """
 from dataclasses import dataclass, field
+import csv
 import math
 import os
 
@@ -375,30 +376,51 @@ def _parse_float(cell, name, path, lineno):
         raise ValueError(f'{path}:{lineno}: {name} = {cell.strip()!r} is not a number') from None
 
 
+def read_csv_rows(lines):
+    """Split CSV text into comments and rows; the one CSV reader of the package.
+
+    Blank lines are skipped, lines starting with ``#`` are comments, cells are
+    stripped. Line numbers count every line of the input from 1, so an error
+    points at the line to look at.
+
+    Parameters
+    ----------
+    lines : iterable of str
+        The text, line by line (an open file, a stream).
+
+    Returns
+    -------
+    comments : list of str
+        Comment lines without the ``#``.
+    rows : list of (int, list of str)
+        Line number and cells of every other line, the header first.
+    """
+    comments, rows = [], []
+    for lineno, line in enumerate(lines, start=1):
+        text = line.strip()
+        if not text:
+            continue
+        if text.startswith('#'):
+            comments.append(text[1:].strip())
+            continue
+        rows.append((lineno, [cell.strip() for cell in next(csv.reader([text]))]))
+    return comments, rows
+
+
 def _read_csv(path, header):
-    """Return (comments, [(lineno, cells)]) of a CSV file with the given header."""
-    comments, rows, seen_header = [], [], False
+    """Return (comments, [(lineno, cells)]) of a CSV file with exactly the given header."""
     with open(path, encoding='utf-8') as stream:
-        for lineno, line in enumerate(stream, start=1):
-            text = line.strip()
-            if not text:
-                continue
-            if text.startswith('#'):
-                comments.append(text[1:].strip())
-                continue
-            cells = [cell.strip() for cell in text.split(',')]
-            if not seen_header:
-                if tuple(cells) != header:
-                    raise ValueError(f'{path}:{lineno}: header {text!r}, expected '
-                                     f'{",".join(header)!r}')
-                seen_header = True
-                continue
-            if len(cells) != len(header):
-                raise ValueError(f'{path}:{lineno}: {len(cells)} fields, expected '
-                                 f'{len(header)} ({",".join(header)})')
-            rows.append((lineno, cells))
-    if not seen_header:
+        comments, rows = read_csv_rows(stream)
+    if not rows:
         raise ValueError(f'{path}: no header line {",".join(header)!r}')
+    (lineno, found), rows = rows[0], rows[1:]
+    if tuple(found) != header:
+        raise ValueError(f'{path}:{lineno}: header {",".join(found)!r}, expected '
+                         f'{",".join(header)!r}')
+    for lineno, cells in rows:
+        if len(cells) != len(header):
+            raise ValueError(f'{path}:{lineno}: {len(cells)} fields, expected '
+                             f'{len(header)} ({",".join(header)})')
     return comments, rows
 
 

@@ -17,6 +17,7 @@ import sys
 import click
 import numpy as np
 
+from rps_calib.calibration.measurements import read_csv_rows
 from rps_calib.model.geometry import MachineLimits
 from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, inverse, status_name
 from rps_calib.model.parameters import ParameterSet
@@ -40,11 +41,10 @@ def _read_table(stream, name, required, optional=(), alternatives=()):
     (in addition to ``required``). Unknown columns are ignored. Raises BadParameter naming
     the line and column of a bad value.
     """
-    reader = csv.reader(line for line in stream if line.strip() and not line.startswith('#'))
-    try:
-        header = [h.strip() for h in next(reader)]
-    except StopIteration:
-        raise click.BadParameter('the CSV file is empty', param_hint=name) from None
+    _, rows = read_csv_rows(stream)
+    if not rows:
+        raise click.BadParameter('the CSV file is empty', param_hint=name)
+    header = rows[0][1]
     groups = [g for g in alternatives if all(c in header for c in g)]
     if alternatives and not groups:
         raise click.BadParameter(
@@ -58,7 +58,7 @@ def _read_table(stream, name, required, optional=(), alternatives=()):
     wanted += list(groups[0]) if groups else []
     index = {c: header.index(c) for c in wanted}
     columns = {c: [] for c in wanted}
-    for line, row in enumerate(reader, start=2):
+    for line, row in rows[1:]:
         for c, i in index.items():
             try:
                 value = float(row[i])

@@ -11,14 +11,8 @@ import sys
 import click
 
 from rps_calib import handoff
+from rps_calib.handoff.state import state_dir
 from rps_calib.suite.process_group import ProcessGroup, system_specs
-
-
-def default_state_dir():
-    """``$XDG_STATE_HOME/rps_calib`` (default ``~/.local/state/rps_calib``)."""
-    state = os.environ.get('XDG_STATE_HOME') or os.path.join(
-        os.path.expanduser('~'), '.local', 'state')
-    return Path(state) / 'rps_calib'
 
 
 def _say(text, err=False):
@@ -31,7 +25,7 @@ def _say(text, err=False):
 @click.option('--time-scale', type=click.FloatRange(min=0.0, min_open=True),
               help='Speed-up of simulated actuator time in the driver (default: its own, 1).')
 @click.option('--state-dir', type=click.Path(file_okay=False, path_type=Path),
-              default=default_state_dir, show_default='$XDG_STATE_HOME/rps_calib',
+              default=state_dir, show_default='$XDG_STATE_HOME/rps_calib',
               help="Persistent state: the controller's parameter sets (controller/), the "
                    'hand-off key (handoff.key), bags (bags/), logs (logs/).')
 @click.option('--key-file', type=click.Path(dir_okay=False, path_type=Path),

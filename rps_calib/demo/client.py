@@ -21,12 +21,11 @@ from std_srvs.srv import Trigger
 
 from rps_calib.io.bag.campaign import measurement_set_from_messages
 from rps_calib.nodes.common import LATCHED, LockedActionClient
+from rps_calib.model.units import M_PER_MM, MM_PER_M
 from rps_calib.nodes.conversions import record_from_msg
 from rps_calib_msgs.action import Calibrate, CollectMeasurements
 from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import StartRecording
-
-_M_PER_MM = 1e-3
 
 
 class DemoError(RuntimeError):
@@ -139,7 +138,7 @@ class DemoClient(Node):
         """
         goal = CollectMeasurements.Goal()
         goal.campaign_id = campaign_id
-        goal.plane_z = [float(z) * _M_PER_MM for z in design.plane_z]
+        goal.plane_z = [float(z) * M_PER_MM for z in design.plane_z]
         goal.tilt = [float(t) for t in design.tilt]
         goal.azimuth = [float(a) for a in design.azimuth]
 
@@ -180,7 +179,7 @@ class DemoClient(Node):
         def feedback(msg):
             fb = msg.feedback
             self._progress(f'  LM iteration {fb.iteration}: cost {fb.cost * 1e6:.6g} mm^2, '
-                           f'RMS residual {fb.rms_residual * 1e3:.4f} mm')
+                           f'RMS residual {fb.rms_residual * MM_PER_M:.4f} mm')
 
         result = self._run_goal(self._calibrate, goal, feedback, timeout, 'calibration')
         if result.error_code != Calibrate.Result.SUCCESS:

@@ -28,6 +28,7 @@ import time
 import numpy as np
 
 from rps_calib.handoff import NonceLedger
+from rps_calib.handoff.state import state_dir
 from rps_calib.model.parameters import ANGLE_PARAMS, PARAM_NAMES, TOLERANCES, ParameterSet
 
 STATE_FILE = 'parameters.json'
@@ -42,9 +43,7 @@ ID_PATTERN = re.compile(r'^[A-Za-z0-9._:-]{1,128}$')
 
 def default_state_dir():
     """``$XDG_STATE_HOME/rps_calib/controller`` (default ``~/.local/state/...``)."""
-    state = os.environ.get('XDG_STATE_HOME') or os.path.join(
-        os.path.expanduser('~'), '.local', 'state')
-    return os.path.join(state, 'rps_calib', 'controller')
+    return os.path.join(state_dir(), 'controller')
 
 
 class StoreError(RuntimeError):

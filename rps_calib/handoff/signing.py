@@ -37,6 +37,8 @@ import secrets
 import stat
 import time
 
+from rps_calib.handoff.state import state_dir
+
 #: Bytes of a key made by :func:`ensure_key`; also the least a key file may hold.
 KEY_BYTES = 32
 MIN_KEY_BYTES = 32
@@ -253,9 +255,7 @@ def default_key_path():
     """
     if os.environ.get(KEY_ENV):
         return os.environ[KEY_ENV]
-    state = os.environ.get('XDG_STATE_HOME') or os.path.join(
-        os.path.expanduser('~'), '.local', 'state')
-    return os.path.join(state, 'rps_calib', 'handoff.key')
+    return os.path.join(state_dir(), 'handoff.key')
 
 
 def _check_key_bytes(key):

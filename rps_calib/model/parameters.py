@@ -175,9 +175,7 @@ class ParameterSet:
     # --- export --------------------------------------------------------------------------
     def to_dict(self):
         """Return ``{name: value}`` in mm and degrees, in vector order (plain floats)."""
-        out = self._values.copy()
-        out[_ANGLE_MASK] = np.degrees(out[_ANGLE_MASK])
-        return {name: float(v) for name, v in zip(PARAM_NAMES, out)}
+        return to_file_units(self._values)
 
     def to_yaml(self, path):
         """Write the parameter set as a YAML mapping (mm, deg) that :meth:`from_yaml` reads."""
@@ -215,3 +213,9 @@ class ParameterSet:
 
     def __reduce__(self):
         return (ParameterSet, (self._values.copy(),))
+
+
+def to_file_units(vector):
+    """``{name: value}`` of a (21,) vector in vector units (mm, rad) in mm and degrees."""
+    return {name: math.degrees(value) if name in ANGLE_PARAMS else value
+            for name, value in zip(PARAM_NAMES, np.asarray(vector, dtype=float).tolist())}

@@ -12,8 +12,8 @@
   (:func:`solve_forward`, :func:`solve_inverse`): rows are checked one by one, a bad
   row gets ``STATUS_INVALID_INPUT`` and a message, the others are still solved.
 
-Frames: base frame, z up (docs/model.md). Length conversions are ``m * 1000`` and
-``mm / 1000``; angles stay in radians.
+Frames: base frame, z up (docs/model.md). Unit conversions: :mod:`rps_calib.model.units`
+(``m * 1000``, ``mm / 1000``; angles stay in radians).
 """
 import json
 import math
@@ -27,15 +27,10 @@ from rps_calib.io.bag.campaign import measurement_set_from_messages
 from rps_calib.model.kinematics import AXIS_NORM_TOL, forward, inverse, Status
 from rps_calib.calibration.measurements import HOME
 from rps_calib.handoff.parameter_store import ParameterRecord
-from rps_calib.model.parameters import ANGLE_PARAMS, PARAM_NAMES, ParameterSet
+from rps_calib.model.parameters import PARAM_NAMES, ParameterSet
+from rps_calib.model.units import M_PER_MM, MM_PER_M, vector_from_si, vector_to_si
 from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import ForwardKinematics, InverseKinematics
-
-MM_PER_M = 1000.0
-M_PER_MM = 1e-3
-
-#: Scale from vector units (mm, rad) to message units (m, rad), per parameter.
-_TO_SI = np.array([1.0 if n in ANGLE_PARAMS else M_PER_MM for n in PARAM_NAMES])
 
 
 # ------------------------------------------------------------------------------------------
@@ -55,16 +50,6 @@ def ns_to_time(ns):
 # ------------------------------------------------------------------------------------------
 # Kinematic parameters
 # ------------------------------------------------------------------------------------------
-def vector_to_si(vector):
-    """(21,) vector units (mm, rad) -> list of 21 floats in message units (m, rad)."""
-    return [float(v) for v in np.asarray(vector, dtype=float) * _TO_SI]
-
-
-def vector_from_si(values):
-    """21 message-unit values (m, rad) -> (21,) array in vector units (mm, rad)."""
-    return np.asarray(values, dtype=float) / _TO_SI
-
-
 def record_to_msg(record, stamp_ns=None):
     """:class:`ParameterRecord` -> unsigned ``KinematicParameters`` (SI units).
 

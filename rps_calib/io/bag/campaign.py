@@ -14,6 +14,7 @@ import numpy as np
 from rps_calib.io.bag.errors import BagError
 from rps_calib.io.bag.reader import BagReader
 from rps_calib.calibration.measurements import HOME, POSE, MeasurementSet
+from rps_calib.model.units import MM_PER_M
 
 MEASUREMENT_TOPIC = '/rps/measurements'
 MEASUREMENT_TYPE = 'rps_calib_msgs/msg/Measurement'
@@ -23,7 +24,6 @@ PARAMETERS_TYPE = 'rps_calib_msgs/msg/KinematicParameters'
 KIND_HOME = 0
 KIND_POSE = 1
 _KIND_NAMES = {KIND_HOME: HOME, KIND_POSE: POSE}
-_MM_PER_M = 1000.0
 #: Decimals kept when converting to mm (1e-9 mm, far below any measurement resolution).
 MM_DECIMALS = 9
 
@@ -65,7 +65,7 @@ def measurement_set_from_messages(messages, comments=()):
 
 def _to_mm(metres):
     """Metres to millimetres, rounded to 1e-9 mm so that 1.015 m reads 1015.0 mm."""
-    return np.round(np.asarray(metres, dtype=float) * _MM_PER_M, MM_DECIMALS)
+    return np.round(np.asarray(metres, dtype=float) * MM_PER_M, MM_DECIMALS)
 
 
 def measurement_messages(measurement_set, campaign_id, tilt=None, azimuth=None):
@@ -85,10 +85,10 @@ def measurement_messages(measurement_set, campaign_id, tilt=None, azimuth=None):
         'campaign_id': campaign_id,
         'index': i,
         'kind': KIND_HOME if measurement_set.kind[i] == HOME else KIND_POSE,
-        'plane_z': float(measurement_set.plane_z[i]) / _MM_PER_M,
-        'legs': [float(v) / _MM_PER_M for v in measurement_set.legs[i]],
-        'table_x': float(measurement_set.table_xy[i, 0]) / _MM_PER_M,
-        'table_y': float(measurement_set.table_xy[i, 1]) / _MM_PER_M,
+        'plane_z': float(measurement_set.plane_z[i]) / MM_PER_M,
+        'legs': [float(v) / MM_PER_M for v in measurement_set.legs[i]],
+        'table_x': float(measurement_set.table_xy[i, 0]) / MM_PER_M,
+        'table_y': float(measurement_set.table_xy[i, 1]) / MM_PER_M,
         'commanded_tilt': float(tilt[i]),
         'commanded_azimuth': float(azimuth[i]),
     } for i in range(n)]
