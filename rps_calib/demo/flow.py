@@ -40,6 +40,7 @@ from rps_calib.handoff import ensure_key
 from rps_calib.io.bag.campaign import read_measurements
 from rps_calib.io.machine_file import load_machine_file
 from rps_calib.model.parameters import ParameterSet
+from rps_calib.model.units import MM_PER_M
 from rps_calib.suite.domain_lease import domain_for
 from rps_calib.suite.process_group import ProcessGroup, system_specs
 from rps_calib.calibration.verification import holdout_residuals
@@ -164,7 +165,7 @@ def _run_live(options, leased):
         raise RuntimeError(f'demo: nodes died during the run (exit codes {dead}); '
                            f'see the logs in {out / "logs"}')
     truth = load_machine_file(options.machine).parameters
-    predicted = [{'plane_z': z, 'expected_max': e * 1e3} for z, e in zip(
+    predicted = [{'plane_z': z, 'expected_max': e * MM_PER_M} for z, e in zip(
         PLANES, (result.predicted_max_error_measuring, result.predicted_max_error_highest))]
     std = record_from_msg(result.parameters).std_devs
     summary = DemoSummary(
@@ -175,11 +176,9 @@ def _run_live(options, leased):
         target_mm=options.target_mm, parameters=calibrated.to_dict(),
         std={} if std is None else ParameterSet.from_vector(std).to_dict(),
         truth=truth.to_dict(),
-        calibration={'records': len(records_cal), 'iterations': result.iterations,
-                     'rms residual xy (mm)': result.rms_residual * 1e3,
-                     'condition number': result.condition_number,
-                     'unidentifiable': list(result.unidentifiable),
-                     'rejected records': list(result.rejected_records)},
+        calibration=_calibration_figures(
+            len(records_cal), result.iterations, result.rms_residual * MM_PER_M,
+            result.condition_number, result.unidentifiable, result.rejected_records),
         bag=str(bag), wall_time=wall)
     return summary
 
@@ -220,15 +219,17 @@ def run_replay(bag_dir, out_dir, truth_path=None, target_mm=0.5, holdout_every=4
     if not result.success:
         raise RuntimeError(f'calibration of {bag_dir} failed: {result.message}')
     nominal = ParameterSet.nominal()
-    report = result.to_dict()
     return DemoSummary(
         before=Stage('nominal', 'nominal', holdout_residuals(nominal, verify),
                      score_model(truth, nominal)),
         after=Stage('calibrated', f'replay:{bag_dir.name}',
                     holdout_residuals(result.parameters, verify),
-                    score_model(truth, result.parameters), report.get('predicted')),
+                    score_model(truth, result.parameters), result.predicted),
         target_mm=target_mm, parameters=result.parameters.to_dict(), std=result.std_dict(),
-        truth=truth.to_dict(), calibration=_calibration_figures(report),
+        truth=truth.to_dict(), calibration=_calibration_figures(
+            result.n_records, result.iterations, result.rms_xy, result.condition_number,
+            [d['expression'] for d in result.unidentifiable],
+            [d['label'] for d in result.rejected]),
         bag=str(bag_dir), wall_time={'calibration': time.monotonic() - start})
 
 
@@ -240,17 +241,12 @@ def _find_truth(bag_dir):
     raise FileNotFoundError(f'{bag_dir}: no truth.yaml in or beside the bag; give --truth')
 
 
-def _calibration_figures(report):
-    """The fit's headline figures from :meth:`IdentificationResult.to_dict` (mm)."""
-    ident = report['identifiability']
-    return {
-        'records': report['records'],
-        'iterations': report['iterations'],
-        'rms residual xy (mm)': report['residuals']['rms_xy_mm'],
-        'condition number': ident['condition_number'],
-        'unidentifiable': [d['expression'] for d in ident['unidentifiable']],
-        'rejected records': [r['label'] for r in report['rejected']],
-    }
+def _calibration_figures(records, iterations, rms_xy, condition_number, unidentifiable,
+                         rejected):
+    """The fit's headline figures for the report, from the live or the offline fit (mm)."""
+    return {'records': records, 'iterations': iterations, 'rms residual xy (mm)': rms_xy,
+            'condition number': condition_number, 'unidentifiable': list(unidentifiable),
+            'rejected records': list(rejected)}
 
 
 def finish(summary, out_dir):

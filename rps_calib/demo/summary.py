@@ -9,13 +9,10 @@ from dataclasses import dataclass, field
 import json
 from pathlib import Path
 
-import matplotlib
 import numpy as np
 
-from rps_calib.model.parameters import PARAM_NAMES
-
-matplotlib.use('Agg')
-import matplotlib.pyplot as plt  # noqa: E402  (after selecting the headless backend)
+from rps_calib.io.plots import figure, plot_parameters, plot_residual_bars, plot_rings, save
+from rps_calib.model.parameters import ParameterSet
 
 
 @dataclass
@@ -162,7 +159,7 @@ def write_report(summary, out_dir):
     lines += ['', '## Plots', '',
               '![True focus error over the grid, before and after](error_map.png)', '',
               '![Held-out residuals per verification record](residuals.png)', '',
-              '![Identified parameters with 1-sigma error bars, and the truth](parameters.png)',
+              '![Identified parameters with 2-std error bars, and the truth](parameters.png)',
               '']
     path = out / 'report.md'
     path.write_text('\n'.join(lines))
@@ -171,60 +168,34 @@ def write_report(summary, out_dir):
 
 def _plot_error_maps(summary, path):
     planes = len(summary.before.scores)
-    fig, axes = plt.subplots(planes, 2, figsize=(11, 3.6 * planes), squeeze=False,
-                             sharex=True)
+    fig, axes = figure(planes, 2, figsize=(11, 3.6 * planes), squeeze=False, sharex=True)
     for row, (before, after) in enumerate(zip(summary.before.scores, summary.after.scores)):
         for col, (stage, score) in enumerate(((summary.before, before),
                                               (summary.after, after))):
             ax = axes[row, col]
-            errors = score.errors
-            tilts = np.unique(np.round(np.degrees(score.tilt), 6))
-            for tilt in tilts:
-                sel = np.isclose(np.degrees(score.tilt), tilt)
-                ax.plot(np.degrees(score.azimuth[sel]), errors[sel], label=f'tilt {tilt:g}°')
+            plot_rings(ax, score.tilt, score.azimuth, score.errors)
             if stage is summary.after:
                 ax.axhline(summary.target_mm, color='k', ls='--', lw=0.8, label='target')
             ax.set_title(f'{stage.label}: plane {score.plane_z:g} mm, '
-                         f'max {np.nanmax(errors):.3f} mm')
+                         f'max {np.nanmax(score.errors):.3f} mm')
             ax.set_ylabel('|e| (mm)')
-            ax.grid(alpha=0.3)
-    for ax in axes[-1]:
-        ax.set_xlabel('azimuth (deg)')
     axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save(fig, path, dpi=90)
 
 
 def _plot_residuals(summary, path):
-    fig, ax = plt.subplots(figsize=(9, 3.5))
-    for stage, offset in ((summary.before, -0.2), (summary.after, 0.2)):
+    series = []
+    for stage in (summary.before, summary.after):
         norm = stage.holdout.xy_norm
-        ax.bar(np.arange(norm.size) + offset, norm, width=0.4,
-               label=f'{stage.label} (RMS {stage.holdout.stats()["xy_rms"]:.3f} mm)')
-    ax.set_yscale('log')
-    ax.set_xlabel('verification record')
-    ax.set_ylabel('held-out |r_xy| (mm)')
-    ax.legend()
-    ax.grid(alpha=0.3, which='both')
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+        series.append((f'{stage.label} (RMS {stage.holdout.stats()["xy_rms"]:.3f} mm)',
+                       np.arange(norm.size), norm, None))
+    plot_residual_bars(path, series, 'verification record', 'held-out |r_xy| (mm)',
+                       'Held-out residuals per verification record', log=True)
 
 
 def _plot_parameters(summary, path):
-    names = list(PARAM_NAMES)
-    x = np.arange(len(names))
-    value = np.array([summary.parameters.get(n, 0.0) for n in names])
-    std = np.array([summary.std.get(n, 0.0) for n in names])
-    truth = np.array([summary.truth.get(n, 0.0) for n in names])
-    fig, ax = plt.subplots(figsize=(11, 3.8))
-    ax.errorbar(x, value, yerr=std, fmt='o', capsize=3, label='identified ± 1σ')
-    ax.plot(x, truth, 'x', color='C3', label='true (simulation)')
-    ax.set_xticks(x, names, rotation=60)
-    ax.set_ylabel('value (mm; a1-a3 in deg)')
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    std = ParameterSet.from_dict(summary.std).vector if summary.std else None
+    plot_parameters(path, ParameterSet.from_dict(summary.parameters).vector, std,
+                    truth=ParameterSet.from_dict(summary.truth).vector,
+                    title='Identified parameters and the truth')

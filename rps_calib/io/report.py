@@ -5,24 +5,18 @@ record, parameter values with error bars, predicted error map);
 :func:`write_study_report` puts the study's numbers beside the paper's.
 """
 import json
-import math
 import os
 
-import matplotlib
+import numpy as np
 
-matplotlib.use('Agg')
-import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
-import numpy as np  # noqa: E402
-
-from rps_calib.calibration.evaluation import predicted_error_map  # noqa: E402
-from rps_calib.model.parameters import ANGLE_PARAMS, PARAM_NAMES, TOLERANCES  # noqa: E402
-from rps_calib.calibration.study import DESIGNS, PAPER  # noqa: E402
+from rps_calib.calibration.evaluation import predicted_error_map
+from rps_calib.calibration.study import DESIGNS, PAPER
+from rps_calib.io.plots import figure, plot_parameters, plot_residual_bars, plot_rings, save
+from rps_calib.model.parameters import ANGLE_PARAMS
 
 
 def _save(fig, directory, name):
-    path = os.path.join(directory, name)
-    fig.savefig(path, dpi=110, bbox_inches='tight')
-    plt.close(fig)
+    save(fig, os.path.join(directory, name))
     return name
 
 
@@ -97,52 +91,34 @@ def write_calibration_report(result, records, directory, title='Calibration repo
 
 
 def _plot_residuals(result, records, directory):
-    fig, ax = plt.subplots(figsize=(8, 3.2))
     index = np.arange(len(records))
-    pose = records.is_pose
     norm = np.linalg.norm(result.residuals[:, :2], axis=1)
     rejected = np.zeros(len(records), bool)
     rejected[[r['index'] for r in result.rejected]] = True
-    ax.bar(index[pose & ~rejected], norm[pose & ~rejected], color='tab:blue',
-           label='|xy residual| (pose)')
+    kept = records.is_pose & ~rejected
+    series = [('|xy residual| (pose)', index[kept], norm[kept], 'tab:blue')]
     if rejected.any():
-        ax.bar(index[rejected], norm[rejected], color='tab:red', label='rejected')
-    ax.plot(index, np.abs(result.residuals[:, 2]), 'k.', ms=3, label='|z residual|')
-    ax.set_xlabel('record index')
-    ax.set_ylabel('mm')
-    ax.set_title('Residuals per record (model minus measurement)')
-    ax.legend(fontsize=8)
-    return _save(fig, directory, 'residuals.png')
+        series.append(('rejected', index[rejected], norm[rejected], 'tab:red'))
+    plot_residual_bars(os.path.join(directory, 'residuals.png'), series, 'record index', 'mm',
+                       'Residuals per record (model minus measurement)',
+                       points=('|z residual|', index, np.abs(result.residuals[:, 2])))
+    return 'residuals.png'
 
 
 def _plot_parameters(result, directory):
-    fig, ax = plt.subplots(figsize=(9, 3.4))
-    values = result.parameters.vector / TOLERANCES
-    errors = result.std / TOLERANCES
-    x = np.arange(len(PARAM_NAMES))
-    fitted = np.isin(PARAM_NAMES, result.fitted)
-    ax.errorbar(x[fitted], values[fitted], yerr=2 * errors[fitted], fmt='o', capsize=3,
-                label='identified ± 2 std')
-    ax.plot(x[~fitted], values[~fitted], 'x', color='grey', label='not fitted')
-    ax.axhspan(-1, 1, color='0.92', zorder=0, label='tolerance band')
-    ax.set_xticks(x, PARAM_NAMES, rotation=60, fontsize=8)
-    ax.set_ylabel('value / tolerance')
-    ax.set_title('Identified parameters (in units of their tolerance band)')
-    ax.legend(fontsize=8)
-    return _save(fig, directory, 'parameters.png')
+    plot_parameters(os.path.join(directory, 'parameters.png'), result.parameters.vector,
+                    result.std, fitted=result.fitted)
+    return 'parameters.png'
 
 
 def _plot_error_map(result, directory):
     maps = predicted_error_map(result.parameters, result.predictive_covariance)
-    fig, axes = plt.subplots(1, len(maps), figsize=(10, 3.4), sharey=True)
-    for ax, (plane, tilt, azimuth, rms) in zip(np.atleast_1d(axes), maps):
-        for value in np.unique(tilt):
-            ring = tilt == value
-            ax.plot(np.degrees(azimuth[ring]), rms[ring], label=f'{math.degrees(value):g}°')
+    fig, axes = figure(1, len(maps), figsize=(10, 3.4), sharey=True, squeeze=False)
+    for ax, (plane, tilt, azimuth, rms) in zip(axes[0], maps):
+        plot_rings(ax, tilt, azimuth, rms, label='{:g}°')
         ax.set_title(f'plane {plane:g} mm')
-        ax.set_xlabel('azimuth (deg)')
-    np.atleast_1d(axes)[0].set_ylabel('predicted RMS focus error (mm)')
-    np.atleast_1d(axes)[-1].legend(title='tilt', fontsize=8)
+    axes[0, 0].set_ylabel('predicted RMS focus error (mm)')
+    axes[0, -1].legend(title='tilt', fontsize=8)
     fig.suptitle('Predicted focus error over the scoring grid', y=1.03)
     return _save(fig, directory, 'predicted_error.png')
 
@@ -266,7 +242,7 @@ def write_study_report(study, directory):
 
 def _plot_nominal(study, directory):
     a = study['a']
-    fig, ax = plt.subplots(figsize=(6, 3.2))
+    fig, ax = figure(figsize=(6, 3.2))
     bins = np.linspace(0, max(max(a['highest']), max(a['measuring'])) * 1.05, 25)
     ax.hist(a['measuring'], bins=bins, alpha=0.6, label='measuring plane 1015 mm')
     ax.hist(a['highest'], bins=bins, alpha=0.6, label='highest plane 1215 mm')
@@ -281,7 +257,7 @@ def _plot_nominal(study, directory):
 def _plot_rings(study, directory):
     curves = study['b']['curves']
     azimuth = curves['azimuth_deg']
-    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
+    fig, axes = figure(2, 2, figsize=(10, 6), sharex=True)
     for row, label in enumerate(DESIGNS):
         for col, plane in enumerate(('measuring', 'highest')):
             ax = axes[row, col]
@@ -302,7 +278,7 @@ def _plot_rings(study, directory):
 
 def _plot_counts(study, directory):
     c = study['c']
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
+    fig, axes = figure(1, 2, figsize=(10, 3.6), sharey=True)
     for ax, plane in zip(axes, ('measuring', 'highest')):
         for label in DESIGNS:
             ns, mean, low, high = [], [], [], []
@@ -331,7 +307,7 @@ def _plot_counts(study, directory):
 def _plot_fifty(study, directory):
     cells = study['d']['cells']
     labels = ['paper'] + list(cells)
-    fig, ax = plt.subplots(figsize=(10, 3.8))
+    fig, ax = figure(figsize=(10, 3.8))
     x = np.arange(len(labels))
     for offset, plane, paper in ((-0.2, 'measuring', PAPER['fifty_measuring']),
                                  (0.2, 'highest', PAPER['fifty_highest'])):

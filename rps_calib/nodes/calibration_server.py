@@ -222,34 +222,41 @@ def predicted_max_errors(identification):
 def si_report(identification, set_id, source):
     """The fit as a JSON-able dict in SI units (m, m², rad), for ``report_json``.
 
-    Directions (``unidentifiable``, ``weakest``) keep the library's expressions and
-    coefficients, which are dimensionless ratios of file units (mm, deg).
+    :meth:`~rps_calib.calibration.identification_types.IdentificationResult.to_dict` (mm,
+    deg) is the result's one serialization; this is it with the lengths in metres and
+    the parameters in message units. Directions (``unidentifiable``, ``weakest``) keep
+    the library's expressions and coefficients, which are dimensionless ratios of file
+    units (mm, deg).
     """
     r = identification
+    d = r.to_dict()
+    ident = d['identifiability']
 
     def directions(items):
-        return [{k: v for k, v in d.items() if k != 'vector'} for d in items]
+        return [{k: v for k, v in item.items() if k != 'vector'} for item in items]
 
     return {
         'units': 'SI (m, m^2, rad); direction coefficients in file units (mm, deg)',
-        'id': set_id, 'source': source, 'status': r.status, 'message': r.message,
-        'records': r.n_records, 'fitted': list(r.fitted), 'iterations': r.iterations,
-        'evaluations': r.evaluations, 'cost': r.cost * M_PER_MM ** 2, 'sigma': _m(r.sigma),
+        'id': set_id, 'source': source,
+        **{k: d[k] for k in ('status', 'message', 'records', 'fitted', 'iterations',
+                             'evaluations')},
+        'cost': d['cost'] * M_PER_MM ** 2, 'sigma': _m(d['sigma_mm']),
         'parameters': dict(zip(PARAM_NAMES, vector_to_si(r.parameters.values))),
         'std_devs': dict(zip(PARAM_NAMES, vector_to_si(r.std))),
-        'residuals': {'rms_xy': _m(r.rms_xy), 'max_xy': _m(r.max_xy), 'rms_z': _m(r.rms_z)},
+        'residuals': {k.removesuffix('_mm'): _m(v) for k, v in d['residuals'].items()},
         'identifiability': {
-            'rank': r.rank, 'structural_rank': r.structural_rank,
-            'condition_number': r.condition_number,
-            'singular_values': [float(s) for s in r.singular_values],
-            'unidentifiable': directions(r.unidentifiable), 'weakest': directions(r.weakest)},
-        'correlations': list(r.correlations),
-        'rejected': [{'label': d['label'], 'residual': [_m(v) for v in d['residual_mm']],
-                      'score': d['score']} for d in r.rejected],
+            'rank': ident['rank'], 'structural_rank': r.structural_rank,
+            'condition_number': ident['condition_number'],
+            'singular_values': ident['singular_values'],
+            'unidentifiable': directions(ident['unidentifiable']),
+            'weakest': directions(ident['weakest'])},
+        'correlations': d['correlations'],
+        'rejected': [{'label': item['label'], 'residual': [_m(v) for v in item['residual_mm']],
+                      'score': item['score']} for item in d['rejected']],
         'predicted_accuracy': [
             {k: (_m(v) if k in ('plane_z', 'rms_max', 'rms_mean', 'expected_max', 'max_p95')
-                 else v) for k, v in plane.items()} for plane in (r.predicted or [])],
-        'elapsed_s': r.elapsed,
+                 else v) for k, v in plane.items()} for plane in (d['predicted_accuracy'] or [])],
+        'elapsed_s': d['elapsed_s'],
     }
 
 
