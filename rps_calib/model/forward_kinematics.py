@@ -48,8 +48,17 @@ _SCALAR_ROWS = 16
 _CONTINUATION_STEPS = 16
 
 
+class PoseRows:
+    """What FK and IK results share: rows of poses with a platform ``frame`` (N, 3, 3)."""
+
+    @property
+    def axis(self):
+        """(N, 3) focus axis K."""
+        return self.frame[:, 2]
+
+
 @dataclasses.dataclass(eq=False)
-class FKResult:
+class FKResult(PoseRows):
     """Forward kinematics of N rows; all arrays in the base frame, mm.
 
     Attributes
@@ -74,11 +83,6 @@ class FKResult:
     status: np.ndarray
     ok: np.ndarray
     messages: list
-
-    @property
-    def axis(self):
-        """(N, 3) focus axis K."""
-        return self.frame[:, 2]
 
     @property
     def tilt(self):

@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from rps_calib.model.forward_kinematics import FK_MAX_ITER, FK_TOL
+from rps_calib.model.forward_kinematics import FK_MAX_ITER, FK_TOL, PoseRows
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.jacobians import focus_jacobians_rows
 from rps_calib.model.limits import ik_status
@@ -38,7 +38,7 @@ AXIS_NORM_TOL = 1e-6
 
 
 @dataclasses.dataclass(eq=False)
-class IKResult:
+class IKResult(PoseRows):
     """Hybrid inverse kinematics of N targets; base frame, mm.
 
     Attributes
@@ -65,11 +65,6 @@ class IKResult:
     status: np.ndarray
     ok: np.ndarray
     messages: list
-
-    @property
-    def axis(self):
-        """(N, 3) focus axis K."""
-        return self.frame[:, 2]
 
 
 def axis_from_tilt_azimuth(tilt, azimuth):

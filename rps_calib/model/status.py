@@ -97,6 +97,18 @@ def _tilt_message(kz, limits):
             f'tilt_max {math.degrees(limits.tilt_max):.4f} deg')
 
 
+def _pose_parts(status, legs, hv, kz, limits, h_min):
+    """The reasons FK and IK rows share: branch, stroke, tilt."""
+    parts = []
+    if status & Status.OFF_BRANCH:
+        parts.append(_branch_message(hv[:3], hv[3:], kz, h_min))
+    if status & Status.OUT_OF_STROKE:
+        parts.extend(_stroke_message(legs, limits))
+    if status & Status.TILT_LIMIT:
+        parts.append(_tilt_message(kz, limits))
+    return parts
+
+
 def fk_message(s, hv, step, status, max_iter, limits, kz, h_min):
     """Reasons of one FK row's ``status`` (legs ``s`` mm, ``hv`` the six leg components)."""
     parts = []
@@ -104,13 +116,7 @@ def fk_message(s, hv, step, status, max_iter, limits, kz, h_min):
         parts.append(f'no assembly found on the machine branch: Newton on the leg angles did '
                      f'not converge within {max_iter} iterations, neither from the level pose '
                      f'nor along a path from equal legs (last step {step:.3g} mm)')
-    if status & Status.OFF_BRANCH:
-        parts.append(_branch_message(hv[:3], hv[3:], kz, h_min))
-    if status & Status.OUT_OF_STROKE:
-        parts.extend(_stroke_message(s, limits))
-    if status & Status.TILT_LIMIT:
-        parts.append(_tilt_message(kz, limits))
-    return '; '.join(parts)
+    return '; '.join(parts + _pose_parts(status, s, hv, kz, limits, h_min))
 
 
 def ik_message(legs, offset, hv, kz, status, limits, h_min):
@@ -118,12 +124,7 @@ def ik_message(legs, offset, hv, kz, status, limits, h_min):
     parts = []
     if status & Status.NO_SOLUTION:
         parts.append('no platform pose of this machine has this focus axis')
-    if status & Status.OFF_BRANCH:
-        parts.append(_branch_message(hv[:3], hv[3:], kz, h_min))
-    if status & Status.OUT_OF_STROKE:
-        parts.extend(_stroke_message(legs, limits))
-    if status & Status.TILT_LIMIT:
-        parts.append(_tilt_message(kz, limits))
+    parts += _pose_parts(status, legs, hv, kz, limits, h_min)
     if status & Status.TABLE_TRAVEL:
         for q, name in enumerate('xy'):
             if abs(offset[q]) > limits.table_travel:
