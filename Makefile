@@ -5,6 +5,7 @@
 #   make build            colcon build only (after one `make setup`)
 #   make test             setup, then pytest (flake8 lint included: test/test_lint.py);
 #                         any failure fails, "no tests collected" included
+#   make test-random      the same in a shuffled order (pytest-randomly)
 #   make lint             flake8 only
 #   make demo ARGS=...    setup, then `rps-calib demo $(ARGS)`
 #   make bench            setup, then every bench/bench_*.py
@@ -18,7 +19,7 @@ ARGS ?=
 PYTEST_ARGS ?=
 LINT_PATHS := rps_calib test bench
 
-.PHONY: setup build test lint demo bench clean
+.PHONY: setup build test test-random lint demo bench clean
 
 setup:
 	@$(ROOT)/scripts/setup.sh
@@ -26,8 +27,12 @@ setup:
 build:
 	@$(ROOT)/scripts/setup.sh --build
 
-# Any pytest exit status but 0 fails, 5 ("no tests collected") included.
+# Any pytest exit status but 0 fails, 5 ("no tests collected") included. The order is fixed
+# (-p no:randomly); `make test-random` shuffles it (pytest-randomly, seed printed).
 test: setup
+	@$(ENV); cd $(ROOT) && python -m pytest -p no:randomly $(PYTEST_ARGS)
+
+test-random: setup
 	@$(ENV); cd $(ROOT) && python -m pytest $(PYTEST_ARGS)
 
 lint: setup

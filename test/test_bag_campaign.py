@@ -18,7 +18,6 @@ from rps_calib.calibration.measurements import MeasurementSet
 from rps_calib.model.parameters import ParameterSet
 
 ROOT = Path(__file__).resolve().parents[1]
-SAMPLE = ROOT / 'bags' / 'sample_campaign'
 START = 1_767_225_600_000_000_000
 
 
@@ -94,22 +93,22 @@ def test_records_that_are_not_a_measurement_set_are_refused_by_label(tmp_path):
         read_measurements(tmp_path / 'nan')
 
 
-def test_sample_bag_is_small_complete_and_readable_by_rosbags():
-    assert is_bag_dir(SAMPLE)
-    size = sum(p.stat().st_size for p in SAMPLE.iterdir())
+def test_sample_bag_is_small_complete_and_readable_by_rosbags(sample_bag):
+    assert is_bag_dir(sample_bag)
+    size = sum(p.stat().st_size for p in sample_bag.iterdir())
     assert size < 200_000
-    with BagReader(SAMPLE) as reader:
+    with BagReader(sample_bag) as reader:
         counts = {name: t.message_count for name, t in reader.topics.items()}
         latched = reader.topics['/rps/kinematic_parameters'].offered_qos_profiles[0]
     assert counts['/rps/measurements'] == 21 and counts['/rps/kinematic_parameters'] == 1
     assert counts['/joint_states'] > 100 and counts['/rps/probe/contact'] == 42
     assert (latched.durability, latched.reliability, latched.depth) == \
         ('transient_local', 'reliable', 1)
-    with AnyReader([SAMPLE]) as reader:
+    with AnyReader([sample_bag]) as reader:
         assert sum(1 for _ in reader.messages()) == sum(counts.values())
 
 
-def test_sample_bag_regenerates_from_its_script(tmp_path):
+def test_sample_bag_regenerates_from_its_script(tmp_path, sample_bag):
     import importlib.util
     spec = importlib.util.spec_from_file_location('make_sample_bag',
                                                   ROOT / 'bags' / 'make_sample_bag.py')
@@ -118,41 +117,41 @@ def test_sample_bag_regenerates_from_its_script(tmp_path):
     bag_dir = module.make_sample(tmp_path)
     assert (tmp_path / 'sample_campaign.truth.yaml').read_text() == \
         (ROOT / 'bags' / 'sample_campaign.truth.yaml').read_text()
-    with BagReader(bag_dir) as new, BagReader(SAMPLE) as old:
+    with BagReader(bag_dir) as new, BagReader(sample_bag) as old:
         assert [(m.topic, m.log_time, m.data) for m in new.messages()] == \
             [(m.topic, m.log_time, m.data) for m in old.messages()], \
             'bags/sample_campaign is stale: run python bags/make_sample_bag.py'
 
 
-def test_calibration_from_the_sample_bag_is_deterministic_and_beats_nominal():
+def test_calibration_from_the_sample_bag_is_deterministic_and_beats_nominal(sample_bag):
     from rps_calib.calibration.evaluation import score_model
-    first = identify(read_measurements(SAMPLE))
-    second = identify(read_measurements(SAMPLE))
+    first = identify(read_measurements(sample_bag))
+    second = identify(read_measurements(sample_bag))
     assert first.success
     assert np.array_equal(first.parameters.vector, second.parameters.vector)
-    truth = ParameterSet.from_yaml(SAMPLE.parent / 'sample_campaign.truth.yaml')
+    truth = ParameterSet.from_yaml(sample_bag.parent / 'sample_campaign.truth.yaml')
     before = score_model(truth, ParameterSet.nominal())[0].stats()['max']
     after = score_model(truth, first.parameters)[0].stats()['max']
     assert after < before / 5
 
 
-def test_cli_info_export_and_recover(tmp_path):
+def test_cli_info_export_and_recover(tmp_path, sample_bag):
     runner = CliRunner()
-    result = runner.invoke(cli, ['bag', 'info', str(SAMPLE)])
+    result = runner.invoke(cli, ['bag', 'info', str(sample_bag)])
     assert result.exit_code == 0, result.output
     assert '/rps/measurements' in result.output and 'sample-0001: 21 records' in result.output
-    result = runner.invoke(cli, ['bag', 'info', str(SAMPLE), '--json'])
+    result = runner.invoke(cli, ['bag', 'info', str(sample_bag), '--json'])
     info = json.loads(result.output)
     assert info['message_count'] == sum(t['count'] for t in info['topics'])
     assert info['campaigns'] == {'sample-0001': {'records': 21, 'homes': 1, 'poses': 20}}
-    result = runner.invoke(cli, ['bag', 'export', str(SAMPLE), '--csv', '-o',
+    result = runner.invoke(cli, ['bag', 'export', str(sample_bag), '--csv', '-o',
                                  str(tmp_path / 'm.csv')])
     assert result.exit_code == 0, result.output
     assert len(MeasurementSet.from_csv(tmp_path / 'm.csv')) == 21
-    result = runner.invoke(cli, ['bag', 'export', str(SAMPLE), '--csv'])
+    result = runner.invoke(cli, ['bag', 'export', str(sample_bag), '--csv'])
     assert result.output.count('\n1015.0,pose,') == 20
     copy = tmp_path / 'copy'
-    shutil.copytree(SAMPLE, copy)
+    shutil.copytree(sample_bag, copy)
     (copy / 'metadata.yaml').unlink()
     result = runner.invoke(cli, ['bag', 'info', str(copy)])
     assert result.exit_code == 1 and 'rps-calib bag recover' in result.output
@@ -163,16 +162,17 @@ def test_cli_info_export_and_recover(tmp_path):
     assert result.exit_code == 1 and 'not a bag directory' in result.output
 
 
-def test_cli_calibrate_accepts_a_bag_and_gives_the_same_parameters_every_time(tmp_path):
+def test_cli_calibrate_accepts_a_bag_and_gives_the_same_parameters_every_time(
+        tmp_path, sample_bag):
     runner = CliRunner()
     outputs = []
     for run in ('first', 'second'):
         out = tmp_path / f'{run}.yaml'
-        result = runner.invoke(cli, ['calibrate', str(SAMPLE), '--out', str(out)])
+        result = runner.invoke(cli, ['calibrate', str(sample_bag), '--out', str(out)])
         assert result.exit_code == 0, result.output
         outputs.append(out.read_text())
     assert outputs[0] == outputs[1]
-    offline = identify(read_measurements(SAMPLE))
+    offline = identify(read_measurements(sample_bag))
     assert np.array_equal(ParameterSet.from_yaml(tmp_path / 'first.yaml').vector,
                           ParameterSet.from_dict(offline.parameters.to_dict()).vector)
 

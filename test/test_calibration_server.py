@@ -7,7 +7,6 @@ test_calibration_system.py.
 """
 import json
 import math
-from pathlib import Path
 import subprocess
 import time
 
@@ -35,9 +34,6 @@ from rps_calib.calibration.simulation import simulate_campaign
 from rps_calib_msgs.action import Calibrate
 from rps_calib_msgs.msg import Measurement
 
-ROOT = Path(__file__).resolve().parents[1]
-SAMPLE = ROOT / 'bags' / 'sample_campaign'
-SAMPLE_TRUTH = ROOT / 'bags' / 'sample_campaign.truth.yaml'
 R = Calibrate.Result
 TIMEOUT = 30.0
 
@@ -123,7 +119,7 @@ def test_live_records_become_the_same_measurement_set_as_the_bag(tmp_path):
     assert live.labels[:2] == ('c7:0', 'c7:1')
 
 
-def test_missing_records_are_no_data_and_bad_paths_invalid(tmp_path):
+def test_missing_records_are_no_data_and_bad_paths_invalid(tmp_path, sample_bag):
     store = cs.CampaignStore()
     with pytest.raises(cs.GoalError, match='no live record received') as err:
         cs.records_from_goal(_goal(), store)
@@ -141,7 +137,7 @@ def test_missing_records_are_no_data_and_bad_paths_invalid(tmp_path):
         cs.records_from_goal(_goal(bag_path=str(tmp_path)), store)
     assert err.value.code == R.INVALID_GOAL
     with pytest.raises(cs.GoalError, match="of campaign 'nope'") as err:
-        cs.records_from_goal(_goal(bag_path=str(SAMPLE), campaign_id='nope'), store)
+        cs.records_from_goal(_goal(bag_path=str(sample_bag), campaign_id='nope'), store)
     assert err.value.code == R.NO_DATA
 
 
@@ -206,22 +202,22 @@ def calibration(tmp_path_factory):
         yield harness
 
 
-def test_bag_goal_streams_feedback_and_beats_nominal(calibration):
+def test_bag_goal_streams_feedback_and_beats_nominal(calibration, sample_bag, sample_truth):
     handle, wrapped, feedback = calibration.run_goal(
-        calibration.client_, _goal(bag_path=str(SAMPLE)))
+        calibration.client_, _goal(bag_path=str(sample_bag)))
     result = wrapped.result
     assert result.error_code == R.SUCCESS, result.error_string
     assert [f.iteration for f in feedback] == list(range(1, result.iterations + 1))
     assert all(f.rms_residual >= 0 and f.cost >= 0 for f in feedback)
     assert feedback[-1].rms_residual == pytest.approx(result.rms_residual, rel=1e-9)
     assert feedback[-1].cost < feedback[0].cost / 10
-    expected = identify(read_measurements(SAMPLE), IdentificationOptions())
+    expected = identify(read_measurements(sample_bag), IdentificationOptions())
     assert result.rms_residual == pytest.approx(expected.rms_xy * 1e-3, rel=1e-9)
     assert list(result.parameters.names) == list(PARAM_NAMES)
     model = ParameterSet(vector_from_si(result.parameters.values))
     assert np.allclose(np.asarray(model.vector), np.asarray(expected.parameters.vector),
                        atol=1e-9)
-    truth = ParameterSet.from_yaml(SAMPLE_TRUTH)
+    truth = sample_truth
     nominal = score_model(truth, ParameterSet.nominal())[0].stats()['max']
     assert score_model(truth, model)[0].stats()['max'] < nominal / 5
 
@@ -256,9 +252,9 @@ def test_live_campaign_records_are_calibrated(calibration):
     assert values['d1x'] == 0.0 and values['xf'] != 0.0
 
 
-def test_invalid_goal_is_aborted_with_the_reason(calibration):
+def test_invalid_goal_is_aborted_with_the_reason(calibration, sample_bag):
     _, wrapped, feedback = calibration.run_goal(
-        calibration.client_, _goal(bag_path=str(SAMPLE), parameter_subset=['nope']))
+        calibration.client_, _goal(bag_path=str(sample_bag), parameter_subset=['nope']))
     assert wrapped.result.error_code == R.INVALID_GOAL
     assert "unknown names ['nope']" in wrapped.result.error_string
     assert feedback == []
@@ -267,10 +263,10 @@ def test_invalid_goal_is_aborted_with_the_reason(calibration):
     assert "campaign 'ghost'" in wrapped.result.error_string
 
 
-def test_second_concurrent_goal_is_rejected_and_cancel_is_honoured(calibration):
+def test_second_concurrent_goal_is_rejected_and_cancel_is_honoured(calibration, sample_bag):
     first, feedback = calibration.goal_under_way(calibration.client_,
-                                                 _goal(bag_path=str(SAMPLE)), 'first feedback')
-    second = calibration.send_goal(calibration.client_, _goal(bag_path=str(SAMPLE)))
+                                                 _goal(bag_path=str(sample_bag)), 'first feedback')
+    second = calibration.send_goal(calibration.client_, _goal(bag_path=str(sample_bag)))
     assert not second.accepted
     calibration.wait_for(lambda: 'another calibration is running' in
                          calibration.processes['calibration'].output(), 'rejection logged')
@@ -282,14 +278,14 @@ def test_second_concurrent_goal_is_rejected_and_cancel_is_honoured(calibration):
     assert stopped_at < 8
     # The server is free again.
     _, wrapped, _ = calibration.run_goal(calibration.client_,
-                                         _goal(bag_path=str(SAMPLE), max_iterations=1))
+                                         _goal(bag_path=str(sample_bag), max_iterations=1))
     assert wrapped.result.error_code == R.FAILED
 
 
-def test_apply_without_a_controller_is_refused_with_the_reason(calibration):
+def test_apply_without_a_controller_is_refused_with_the_reason(calibration, sample_bag):
     started = time.monotonic()
     _, wrapped, _ = calibration.run_goal(calibration.client_,
-                                         _goal(bag_path=str(SAMPLE), apply=True))
+                                         _goal(bag_path=str(sample_bag), apply=True))
     result = wrapped.result
     assert result.error_code == R.APPLY_REFUSED
     assert result.error_string == ('not applied: /rps/controller/apply_parameters not '
@@ -343,7 +339,7 @@ def test_bad_parameters_stop_the_node_at_start(calibration, tmp_path, params, te
 
 
 # Last in the module: it stops the module's calibration node.
-def test_ctrl_c_mid_goal_stops_the_node_cleanly(calibration):
-    calibration.goal_under_way(calibration.client_, _goal(bag_path=str(SAMPLE)),
+def test_ctrl_c_mid_goal_stops_the_node_cleanly(calibration, sample_bag):
+    calibration.goal_under_way(calibration.client_, _goal(bag_path=str(sample_bag)),
                                'the fit under way')
     assert 'shutting down; the goal ended' in calibration.stop_cleanly('calibration')

@@ -11,6 +11,8 @@ mid-goal leaves the controller serving the set it had.
 """
 import json
 import math
+import time
+from types import SimpleNamespace
 
 from action_msgs.msg import GoalStatus
 from geometry_msgs.msg import Point, PointStamped, Vector3
@@ -59,13 +61,21 @@ def system(tmp_path_factory):
         h.start('driver', machine_file=str(tmp / 'machine.yaml'), time_scale=TIME_SCALE)
         h.start('kinematics')
         h.start('controller', state_dir=str(tmp / 'state'), key_file=str(key_file))
-        h.start('calibration', key_file=str(key_file), iteration_pause=ITERATION_PAUSE)
+        h.key_file = key_file
+        _start_calibration(h)
         h.fk = h.client(ForwardKinematics, '/rps/forward_kinematics')
         h.history = h.client(GetParameterHistory, '/rps/controller/history')
         h.collect_action = h.action_client(CollectMeasurements, '/rps/collect_measurements')
         h.focus_action = h.action_client(MoveFocus, '/rps/move_focus')
-        h.calibrate = h.action_client(Calibrate, '/rps/calibrate')
         yield h
+
+
+def _start_calibration(h):
+    """Start (or restart) the calibration node; return once its action server is up."""
+    process = h.start('calibration', key_file=str(h.key_file), iteration_pause=ITERATION_PAUSE)
+    h.wait_for(lambda: 'ready: ' in process.output(), 'the calibration node ready')
+    h.calibrate = h.action_client(Calibrate, '/rps/calibrate')
+    time.sleep(0.3)   # the server's reader matches the client's goal writer (discovery)
 
 
 def _history(system):
@@ -78,7 +88,7 @@ def _fk_id(system):
         .parameter_set_id
 
 
-def _move_focus_error(system):
+def _move_focus_error(system, home_legs):
     """Move the focus to TARGET; return (result, |true focus - target| in mm)."""
     goal = MoveFocus.Goal(target=Point(x=TARGET[0] * 1e-3, y=TARGET[1] * 1e-3,
                                        z=TARGET[2] * 1e-3),
@@ -89,7 +99,7 @@ def _move_focus_error(system):
     system.wait_for(lambda: len(system.truth) >= count + 3, 'fresh true focus')
     p = system.truth[-1].point
     # The table origin is the mark made at home (table at 0): the true focus there.
-    mark = forward(MACHINE.parameters, system.home_legs).focus[0, :2]
+    mark = forward(MACHINE.parameters, home_legs).focus[0, :2]
     error = [p.x * 1e3 - mark[0] - TARGET[0], p.y * 1e3 - mark[1] - TARGET[1],
              p.z * 1e3 - TARGET[2]]
     return wrapped.result, float(np.linalg.norm(error))
@@ -102,7 +112,11 @@ def _goal(**fields):
     return goal
 
 
-def test_campaign_records_reach_the_calibration_server(system):
+# The scenario's steps as module fixtures: a test asks for the state it needs and pytest
+# builds it (once, in this order) whatever tests ran before.
+@pytest.fixture(scope='module')
+def campaign(system):
+    """The D-optimal calibration campaign ``cal-1``; its records and home legs (mm)."""
     design = make_design(POSES, 'doptimal', PLANES)
     goal = CollectMeasurements.Goal(
         campaign_id='cal-1', plane_z=[float(z) * 1e-3 for z in design.plane_z],
@@ -110,50 +124,68 @@ def test_campaign_records_reach_the_calibration_server(system):
     _, wrapped, _ = system.run_goal(system.collect_action, goal, timeout=300.0)
     result = wrapped.result
     assert result.error_code == CollectMeasurements.Result.SUCCESSFUL, result.error_string
-    assert result.records == POSES + len(PLANES)
     system.wait_for(lambda: len([m for m in system.measurements if m.campaign_id == 'cal-1'])
                     >= result.records, 'the campaign records on /rps/measurements')
-    system.home_legs = np.array(
-        [m.legs for m in system.measurements if m.campaign_id == 'cal-1' and m.index == 0][0]
-    ) * 1e3
-    system.records = result.records
+    home = [m.legs for m in system.measurements if m.campaign_id == 'cal-1' and m.index == 0]
+    return SimpleNamespace(result=result, home_legs=np.array(home[0]) * 1e3)
 
 
-def test_nominal_model_misses_by_millimetres(system):
-    assert _history(system) == (['nominal'], 'nominal')
-    result, error = _move_focus_error(system)
-    assert result.error_code == MoveFocus.Result.SUCCESSFUL, result.error_string
-    assert result.parameter_set_id == 'nominal'
-    assert error > 1.0
-    system.nominal_error = error
+@pytest.fixture(scope='module')
+def nominal_move(system, campaign):
+    """The history before calibrating, and MoveFocus with the nominal model."""
+    history = _history(system)
+    result, error = _move_focus_error(system, campaign.home_legs)
+    return SimpleNamespace(history=history, result=result, error=error)
 
 
-def test_calibrate_and_apply_lands_the_true_focus(system):
+@pytest.fixture(scope='module')
+def calibrated(system, campaign, nominal_move):
+    """Calibrate ``cal-1`` with apply; the goal's outcome and MoveFocus with the new set."""
     _, wrapped, feedback = system.run_goal(system.calibrate,
                                            _goal(campaign_id='cal-1', apply=True))
     result = wrapped.result
     assert result.error_code == R.SUCCESS, result.error_string
-    assert wrapped.status == GoalStatus.STATUS_SUCCEEDED
-    assert [f.iteration for f in feedback] == list(range(1, result.iterations + 1))
     new_id = result.parameters.id
-    assert json.loads(result.report_json)['records'] == system.records
-    # The controller holds it, latches it, and the kinematics service answers with it.
-    assert _history(system) == (['nominal', new_id], new_id)
+    history = _history(system)
     latched = system.wait_message(system.parameters, lambda m: m.id == new_id, 'latched set')
-    assert latched.values == pytest.approx(list(result.parameters.values), rel=0, abs=1e-15)
     system.wait_for(lambda: _fk_id(system) == new_id, 'kinematics uses the new set')
+    move, error = _move_focus_error(system, campaign.home_legs)
+    return SimpleNamespace(wrapped=wrapped, feedback=feedback, id=new_id, history=history,
+                           latched=latched, move=move, error=error)
+
+
+def test_campaign_records_reach_the_calibration_server(campaign):
+    assert campaign.result.records == POSES + len(PLANES)
+
+
+def test_nominal_model_misses_by_millimetres(nominal_move):
+    assert nominal_move.history == (['nominal'], 'nominal')
+    result = nominal_move.result
+    assert result.error_code == MoveFocus.Result.SUCCESSFUL, result.error_string
+    assert result.parameter_set_id == 'nominal'
+    assert nominal_move.error > 1.0
+
+
+def test_calibrate_and_apply_lands_the_true_focus(campaign, nominal_move, calibrated):
+    wrapped, result = calibrated.wrapped, calibrated.wrapped.result
+    assert wrapped.status == GoalStatus.STATUS_SUCCEEDED
+    assert [f.iteration for f in calibrated.feedback] == list(range(1, result.iterations + 1))
+    assert json.loads(result.report_json)['records'] == campaign.result.records
+    # The controller holds it, latches it, and the kinematics service answers with it.
+    assert calibrated.history == (['nominal', calibrated.id], calibrated.id)
+    assert calibrated.latched.values == pytest.approx(list(result.parameters.values), rel=0,
+                                                      abs=1e-15)
     # The identified model is the machine (scored against the driver's truth) ...
     model = ParameterSet(vector_from_si(result.parameters.values))
     assert max(s.stats()['max'] for s in score_model(MACHINE.parameters, model)) < 0.3
     # ... and the controller now lands the true focus on the target.
-    move, error = _move_focus_error(system)
+    move = calibrated.move
     assert move.error_code == MoveFocus.Result.SUCCESSFUL, move.error_string
-    assert move.parameter_set_id == new_id
-    assert error < 0.2 < 1.0 < system.nominal_error
-    system.calibrated_id = new_id
+    assert move.parameter_set_id == calibrated.id
+    assert calibrated.error < 0.2 < 1.0 < nominal_move.error
 
 
-def test_second_goal_is_rejected_and_cancel_changes_nothing(system):
+def test_second_goal_is_rejected_and_cancel_changes_nothing(system, calibrated):
     before = _history(system)
     feedback = []
     first = system.send_goal(system.calibrate, _goal(campaign_id='cal-1', apply=True),
@@ -168,11 +200,12 @@ def test_second_goal_is_rejected_and_cancel_changes_nothing(system):
     assert wrapped.result.error_code == R.CANCELED
     # The goal has ended: nothing was, or can still be, applied.
     assert _history(system) == before
-    assert _fk_id(system) == system.calibrated_id
+    assert _fk_id(system) == calibrated.id
     assert 'another calibration is running' in system.processes['calibration'].output()
 
 
-def test_killed_calibration_node_leaves_the_controller_serving_the_old_set(system):
+def test_killed_calibration_node_leaves_the_controller_serving_the_old_set(
+        system, campaign, calibrated):
     before = _history(system)
     feedback = []
     handle = system.send_goal(system.calibrate, _goal(campaign_id='cal-1', apply=True),
@@ -181,8 +214,10 @@ def test_killed_calibration_node_leaves_the_controller_serving_the_old_set(syste
     system.wait_for(lambda: feedback, 'first feedback')
     system.processes['calibration'].kill()
     assert _history(system) == before
-    assert _fk_id(system) == system.calibrated_id
-    move, error = _move_focus_error(system)
+    assert _fk_id(system) == calibrated.id
+    move, error = _move_focus_error(system, campaign.home_legs)
     assert move.error_code == MoveFocus.Result.SUCCESSFUL, move.error_string
-    assert move.parameter_set_id == system.calibrated_id and error < 0.2
+    assert move.parameter_set_id == calibrated.id and error < 0.2
     assert system.processes['controller'].alive()
+    # The next test finds the calibration node serving again.
+    _start_calibration(system)

@@ -19,7 +19,6 @@ import pytest
 from rps_calib.io.bag.campaign import read_measurements
 
 ROOT = Path(__file__).resolve().parents[1]
-SAMPLE_BAG = ROOT / 'bags' / 'sample_campaign'
 #: Whole-run limit of one demo, s (a small live run takes about 30 s here).
 DEMO_TIMEOUT = 300.0
 
@@ -83,8 +82,8 @@ def test_live_demo_writes_report_and_bag(live):
     assert 'LM iteration' in err                # progress while it runs
 
 
-def test_replay_demo_on_the_sample_bag(tmp_path):
-    code, out, err = _run_demo(['--replay', str(SAMPLE_BAG), '--out', str(tmp_path)], tmp_path)
+def test_replay_demo_on_the_sample_bag(tmp_path, sample_bag):
+    code, out, err = _run_demo(['--replay', str(sample_bag), '--out', str(tmp_path)], tmp_path)
     assert code == 0, f'{out}\n{err}'
     summary = json.loads((tmp_path / 'summary.json').read_text())
     table = {row['quantity']: row for row in summary['table']}
@@ -93,8 +92,8 @@ def test_replay_demo_on_the_sample_bag(tmp_path):
     assert (tmp_path / 'report.md').is_file()
 
 
-def test_replay_demo_fails_when_the_target_is_missed(tmp_path):
-    code, out, err = _run_demo(['--replay', str(SAMPLE_BAG), '--out', str(tmp_path),
+def test_replay_demo_fails_when_the_target_is_missed(tmp_path, sample_bag):
+    code, out, err = _run_demo(['--replay', str(sample_bag), '--out', str(tmp_path),
                                 '--target', '0.001'], tmp_path)
     assert code == 1, f'{out}\n{err}'
     assert 'demo FAILED' in out

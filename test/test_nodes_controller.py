@@ -12,6 +12,7 @@ import json
 import math
 import os
 import time
+from types import SimpleNamespace
 
 from geometry_msgs.msg import Point, PointStamped, Vector3
 import node_harness
@@ -107,14 +108,24 @@ def _record(set_id, params, **kw):
     return ParameterRecord(params, set_id, 'test', time.time_ns(), **kw)
 
 
-def test_nominal_set_is_latched_for_late_subscribers(system):
+def _home_legs(system):
+    """Leg inputs (mm) of the latest home on the measuring plane: the table's origin mark."""
+    homes = [m for m in system.measurements if m.kind == 0 and abs(m.plane_z - 1.015) < 1e-9]
+    return np.array(homes[-1].legs) * 1e3
+
+
+# The scenario's steps as module fixtures: a test asks for the state it needs and pytest
+# builds it (once, in this order) whatever tests ran before.
+@pytest.fixture(scope='module')
+def initial(system):
+    """The latched set and the history before anything is handed off."""
     msg = system.wait_message(system.parameters, what='latched parameter set')
-    assert msg.id == 'nominal'
-    assert list(msg.values) == [0.0] * 21
-    assert _history(system) == (['nominal'], 'nominal')
+    return SimpleNamespace(msg=msg, history=_history(system))
 
 
-def test_campaign_publishes_one_record_per_pose_as_taken(system):
+@pytest.fixture(scope='module')
+def campaign(system, initial):
+    """A campaign of 12 poses on three planes, one of them not mounted."""
     rng = np.random.default_rng(5)
     planes = [1.015] * 7 + [1.215] * 4 + [1.1]    # no plane is mounted at 1100 mm
     tilt = list(np.radians(rng.uniform(5.0, 20.0, len(planes))))
@@ -122,7 +133,41 @@ def test_campaign_publishes_one_record_per_pose_as_taken(system):
     goal = CollectMeasurements.Goal(campaign_id='ctl-1', plane_z=planes, tilt=tilt,
                                     azimuth=azimuth)
     handle, wrapped, feedback = system.run_goal(system.collect_action, goal, timeout=300.0)
-    result = wrapped.result
+    return SimpleNamespace(result=wrapped.result, feedback=feedback)
+
+
+@pytest.fixture(scope='module')
+def nominal_move(system, campaign):
+    """MoveFocus with the nominal model, and its true error (mm)."""
+    result, feedback = _move_focus(system)
+    error = np.linalg.norm(_true_error(system, _home_legs(system)))
+    return SimpleNamespace(result=result, feedback=feedback, error=error)
+
+
+@pytest.fixture(scope='module')
+def truth_applied(system, nominal_move):
+    """The true parameters, signed, handed off as ``truth-1``; then MoveFocus with them."""
+    record = _record('truth-1', MACHINE.parameters, rms_residual=0.1,
+                     predicted_max_error=0.2, record_count=13)
+    msg, answer = _hand_off(system, record)
+    assert answer.accepted, answer.error_string
+    system.wait_message(system.parameters, lambda m: m.id == 'truth-1', 'latched truth-1')
+    system.wait_for(lambda: system.call(system.fk, ForwardKinematics.Request(
+        legs=[0.8, 0.8, 0.8])).parameter_set_id == 'truth-1', 'kinematics uses truth-1')
+    result, _ = _move_focus(system)
+    error = np.linalg.norm(_true_error(system, _home_legs(system)))
+    return SimpleNamespace(msg=msg, answer=answer, result=result, error=error)
+
+
+def test_nominal_set_is_latched_for_late_subscribers(initial):
+    assert initial.msg.id == 'nominal'
+    assert list(initial.msg.values) == [0.0] * 21
+    assert initial.history == (['nominal'], 'nominal')
+
+
+def test_campaign_publishes_one_record_per_pose_as_taken(system, campaign):
+    feedback = campaign.feedback
+    result = campaign.result
     assert result.error_code == C.PARTIAL, result.error_string
     assert result.records == 2 + 11, list(result.failure_reasons)  # two homes, eleven poses
     assert list(result.failed_poses) == [11]
@@ -145,33 +190,22 @@ def test_campaign_publishes_one_record_per_pose_as_taken(system):
     error = records.table_xy - (focus[:, :2] - home_focus[:, :2])
     assert np.abs(error).max() < 5 * MACHINE.operator_noise.std
     assert np.abs(error[records.is_pose]).min() > 0.0
-    system.home_legs = records.legs[0]
 
 
-def test_move_focus_with_the_nominal_model_misses_by_millimetres(system):
-    result, feedback = _move_focus(system)
+def test_move_focus_with_the_nominal_model_misses_by_millimetres(nominal_move):
+    result, feedback = nominal_move.result, nominal_move.feedback
     assert result.error_code == F.SUCCESSFUL, result.error_string
     assert result.parameter_set_id == 'nominal'
     assert feedback and feedback[-1].progress == pytest.approx(1.0)
-    system.nominal_error = np.linalg.norm(_true_error(system, system.home_legs))
-    assert system.nominal_error > 1.0
+    assert nominal_move.error > 1.0
 
 
-def test_signed_true_parameters_are_applied_and_land_the_focus(system):
-    record = _record('truth-1', MACHINE.parameters, rms_residual=0.1,
-                     predicted_max_error=0.2, record_count=13)
-    msg, answer = _hand_off(system, record)
-    assert answer.accepted, answer.error_string
-    assert answer.active_id == 'truth-1'
-    system.wait_message(system.parameters, lambda m: m.id == 'truth-1', 'latched truth-1')
-    system.wait_for(lambda: system.call(system.fk, ForwardKinematics.Request(
-        legs=[0.8, 0.8, 0.8])).parameter_set_id == 'truth-1', 'kinematics uses truth-1')
-    result, _ = _move_focus(system)
+def test_signed_true_parameters_are_applied_and_land_the_focus(truth_applied, nominal_move):
+    assert truth_applied.answer.active_id == 'truth-1'
+    result = truth_applied.result
     assert result.error_code == F.SUCCESSFUL, result.error_string
     assert result.parameter_set_id == 'truth-1'
-    error = np.linalg.norm(_true_error(system, system.home_legs))
-    assert error < 0.2 < system.nominal_error
-    system.truth_msg = msg
+    assert truth_applied.error < 0.2 < nominal_move.error
 
 
 def _assert_unchanged(system, ids_before):
@@ -179,7 +213,7 @@ def _assert_unchanged(system, ids_before):
     assert system.parameters[-1].id == 'truth-1'
 
 
-def test_forged_unsigned_replayed_stale_nan_and_absurd_sets_are_refused(system):
+def test_forged_unsigned_replayed_stale_nan_and_absurd_sets_are_refused(system, truth_applied):
     ids = _history(system)[0]
     state = json.loads((system.state_dir / 'parameters.json').read_text())
     wrong_key = bytes(32)
@@ -194,7 +228,7 @@ def test_forged_unsigned_replayed_stale_nan_and_absurd_sets_are_refused(system):
     cases.append(('bad_signature', system.call(system.apply,
                                                ApplyParameters.Request(parameters=tampered))))
     cases.append(('replayed', system.call(system.apply,
-                                          ApplyParameters.Request(parameters=system.truth_msg))))
+                                          ApplyParameters.Request(parameters=truth_applied.msg))))
     old = time.time_ns() - int(3600e9)
     cases.append(('stale', _hand_off(system, _record('s-1', ParameterSet.nominal()),
                                      stamp_ns=old)[1]))
@@ -244,7 +278,8 @@ def test_cancel_mid_campaign_keeps_the_records_made(system):
         result.records
 
 
-def test_ctrl_c_mid_campaign_then_restart_restores_the_active_set_and_rollback_works(system):
+def test_ctrl_c_mid_campaign_then_restart_restores_the_active_set_and_rollback_works(
+        system, truth_applied):
     ids = _history(system)[0]
     goal = CollectMeasurements.Goal(campaign_id='ctl-stop', plane_z=[1.015] * 3,
                                     tilt=[math.radians(10.0)] * 3,
@@ -255,10 +290,10 @@ def test_ctrl_c_mid_campaign_then_restart_restores_the_active_set_and_rollback_w
     _start_controller(system)
     msg = system.wait_message(system.parameters, what='latched set after restart')
     assert msg.id == 'truth-1'
-    np.testing.assert_allclose(np.array(msg.values), np.array(system.truth_msg.values),
+    np.testing.assert_allclose(np.array(msg.values), np.array(truth_applied.msg.values),
                                rtol=0, atol=1e-15)
     assert _history(system) == (ids, 'truth-1')
-    replay = system.call(system.apply, ApplyParameters.Request(parameters=system.truth_msg))
+    replay = system.call(system.apply, ApplyParameters.Request(parameters=truth_applied.msg))
     assert not replay.accepted and 'refused (replayed)' in replay.error_string
 
     answer = system.call(system.rollback, RollbackParameters.Request(id='no-such-set'))

@@ -6,7 +6,6 @@ has a timeout and every process is killed at the end of its test.
 """
 import json
 import os
-from pathlib import Path
 import signal
 import subprocess
 import sys
@@ -35,7 +34,6 @@ from rps_calib.suite.domain_lease import DomainLease
 LEASE = DomainLease(offset=53)
 DOMAIN_ID = LEASE.domain_id
 TIMEOUT = 30.0  # s, every wait
-SAMPLE = Path(__file__).resolve().parents[1] / 'bags' / 'sample_campaign'
 START = 1_767_225_600_000_000_000
 
 
@@ -143,21 +141,21 @@ def test_latched_topic_keeps_its_qos_from_recording_to_replay(peer, tmp_path):
     assert late[0].id == 'latched-7' and list(late[0].values) == [2e-3]
 
 
-def test_replay_into_live_calibration_equals_offline_calibration(peer, tmp_path):
+def test_replay_into_live_calibration_equals_offline_calibration(peer, tmp_path, sample_bag):
     client = ActionClient(peer.node, Calibrate, '/rps/calibrate')
     results = {}
     try:
         with node_process('calibration_server', tmp_path,
                           key_file=str(tmp_path / 'absent.key')) as calibration:
             peer.wait_ready(calibration.node_name)
-            with node_process('replay', tmp_path, bag=str(SAMPLE), rate=50.0,
+            with node_process('replay', tmp_path, bag=str(sample_bag), rate=50.0,
                               topics='[/rps/measurements]', wait_subscribers=1,
                               linger=1.0) as replay:
                 peer.spin_until(lambda: replay.poll() is not None, what='replay exit')
                 assert replay.returncode == 0
             assert client.wait_for_server(timeout_sec=TIMEOUT)
             for source, goal in (('live', Calibrate.Goal(campaign_id='sample-0001')),
-                                 ('bag', Calibrate.Goal(bag_path=str(SAMPLE)))):
+                                 ('bag', Calibrate.Goal(bag_path=str(sample_bag)))):
                 sent = client.send_goal_async(goal)
                 peer.spin_until(sent.done, what=f'{source} goal accepted')
                 assert sent.result().accepted
@@ -174,7 +172,7 @@ def test_replay_into_live_calibration_equals_offline_calibration(peer, tmp_path)
         'replayed live records must calibrate bit for bit like the bag'
     assert live.iterations == offline.iterations
     assert live.rms_residual == offline.rms_residual
-    local = identify(read_measurements(SAMPLE), IdentificationOptions(max_iterations=100))
+    local = identify(read_measurements(sample_bag), IdentificationOptions(max_iterations=100))
     si = np.asarray(local.parameters.vector) * np.where(
         np.isin(np.asarray(live.parameters.names), ['a1', 'a2', 'a3']), 1.0, 1e-3)
     np.testing.assert_allclose(np.asarray(live.parameters.values), si, rtol=0, atol=1e-12)
@@ -187,11 +185,11 @@ def _cli(*args, timeout=TIMEOUT):
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
 
 
-def test_cli_replay_publishes_the_chosen_topics_and_names_bad_input(peer):
+def test_cli_replay_publishes_the_chosen_topics_and_names_bad_input(peer, sample_bag):
     got = []
     subscription = peer.node.create_subscription(
         Bool, '/rps/probe/contact', lambda message: got.append(message.data), 100)
-    process = _cli('replay', str(SAMPLE), '--rate', '100', '--topics', '/rps/probe/contact',
+    process = _cli('replay', str(sample_bag), '--rate', '100', '--topics', '/rps/probe/contact',
                    '--wait-subscribers', '1', '--linger', '0.5')
     try:
         peer.spin_until(lambda: process.poll() is not None, what='rps-calib replay exit')
@@ -206,6 +204,6 @@ def test_cli_replay_publishes_the_chosen_topics_and_names_bad_input(peer):
     summary = json.loads(out)
     assert summary['per_topic'] == {'/rps/probe/contact': 42}
     assert got == [True, False] * 21
-    bad = _cli('replay', str(SAMPLE), '--topics', '/nope')
+    bad = _cli('replay', str(sample_bag), '--topics', '/nope')
     out, err = bad.communicate(timeout=TIMEOUT)
     assert bad.returncode == 1 and "no topic(s) ['/nope']" in err
