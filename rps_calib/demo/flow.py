@@ -8,7 +8,7 @@
 2. measures the nominal model: a verification campaign of fresh random
    poses through ``/rps/collect_measurements`` scored by held-out residuals
    (what a real machine can measure) and, the machine being simulated, the
-   true focus error over MODEL.md's grid;
+   true focus error over docs/model.md's grid;
 3. runs a designed (D-optimal, two planes) calibration campaign while the
    recorder writes a bag;
 4. calibrates through ``/rps/calibrate`` with ``apply``: the controller
@@ -36,6 +36,8 @@ import numpy as np
 from rps_calib.calibration.design import make_design, random_design
 from rps_calib.calibration.evaluation import score_model
 from rps_calib.calibration.identification import IdentificationOptions, identify
+from rps_calib.handoff import ensure_key
+from rps_calib.io.bag.campaign import read_measurements
 from rps_calib.io.machine_file import load_machine_file
 from rps_calib.model.parameters import ParameterSet
 from rps_calib.suite.domain_lease import domain_for
@@ -99,7 +101,6 @@ def run_live(options):
 
 def _run_live(options, leased):
     from rps_calib.demo import client as ros
-    from rps_calib.handoff import ensure_key
     from rps_calib.nodes.conversions import record_from_msg
 
     out = Path(options.out_dir)
@@ -198,8 +199,6 @@ def run_replay(bag_dir, out_dir, truth_path=None, target_mm=0.5, holdout_every=4
     holdout_every : int
         Every k-th pose record is held out of the fit and used for verification.
     """
-    from rps_calib.io.bag.campaign import read_measurements
-
     bag_dir = Path(bag_dir)
     truth_path = Path(truth_path) if truth_path else _find_truth(bag_dir)
     truth = ParameterSet.from_yaml(truth_path)
