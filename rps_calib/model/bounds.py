@@ -54,7 +54,7 @@ def fmt(value):
         return text if len(text) <= 24 else f'{text[:12]}...({len(text)} characters)'
 
 
-def _as_array(field, values, bound=''):
+def as_array(field, values, bound=''):
     """``values`` as a float array, or None when it is not numeric (left to the caller).
 
     A number too large for a float (a Python int of hundreds of digits) is a
@@ -93,7 +93,7 @@ def check_magnitude(field, values, bound, unit, count_limit=COUNT_MAX):
     count_limit : int
         Most values along the first axis (rows).
     """
-    arr = _as_array(field, values, f'±{fmt(bound)} {unit}'.strip())
+    arr = as_array(field, values, f'±{fmt(bound)} {unit}'.strip())
     if arr is None:
         return
     if arr.ndim:
@@ -108,19 +108,21 @@ def check_magnitude(field, values, bound, unit, count_limit=COUNT_MAX):
                           f'the bound ±{fmt(bound)}{unit}')
 
 
-def check_parameter_vector(values, names, angle_names, field='parameter'):
-    """Bounds of an error-parameter vector in vector units (mm, rad for ``angle_names``).
+def check_fk_inputs(legs):
+    """Bounds of :func:`~rps_calib.model.kinematics.forward`'s leg inputs (mm).
 
-    Only applies when ``values`` has one entry per name of ``names`` (the shape is
-    checked by the callers); the message names the parameter.
+    The ``params`` argument is checked by :func:`rps_calib.model.parameters.check_params`.
     """
-    arr = _as_array(field, values)
-    if arr is None or arr.shape != (len(names),):
-        return
-    for name, value in zip(names, arr.tolist()):
-        angle = name in angle_names
-        bound = PARAM_ANGLE_MAX if angle else PARAM_LENGTH_MAX
-        if math.isfinite(value) and abs(value) > bound:
-            unit = 'rad' if angle else 'mm'
-            raise BoundsError(f'{field} {name!r} = {fmt(value)} {unit} is outside the bound '
-                              f'±{fmt(bound)} {unit}')
+    check_magnitude('legs', legs, LENGTH_MAX, 'mm')
+
+
+def check_ik_inputs(height, axis=None, target_xy=None):
+    """Bounds of :func:`~rps_calib.model.kinematics.inverse` / ``home_legs`` inputs (mm).
+
+    The ``params`` argument is checked by :func:`rps_calib.model.parameters.check_params`.
+    """
+    check_magnitude('height', height, LENGTH_MAX, 'mm')
+    if axis is not None:
+        check_magnitude('axis', axis, AXIS_COMPONENT_MAX, '')
+    if target_xy is not None:
+        check_magnitude('target_xy', target_xy, LENGTH_MAX, 'mm')

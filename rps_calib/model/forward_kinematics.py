@@ -29,9 +29,11 @@ import math
 
 import numpy as np
 
+from rps_calib.model.bounds import check_fk_inputs
 from rps_calib.model.geometry import Geometry
+from rps_calib.model.parameters import check_params
 from rps_calib.model.limits import fk_status
-from rps_calib.model.machine import BLOCK_ROWS, as_rows, check_fk_inputs, machine
+from rps_calib.model.machine import BLOCK_ROWS, as_rows, machine
 from rps_calib.model.status import INVALID, fk_message
 
 #: Default convergence tolerance of FK: largest leg-tip step of the last Newton
@@ -283,7 +285,8 @@ def forward(params, legs, geometry=Geometry(), limits=None, *, tol=FK_TOL,
         :class:`~rps_calib.model.bounds.BoundsError` (a ValueError) for a value beyond
         its physical bound.
     """
-    check_fk_inputs(params, legs)
+    check_params(params)
+    check_fk_inputs(legs)
     m = machine(params, geometry)
     s = as_rows(legs, 'legs', 3)
     return forward_rows(m, s, limits, tol, max_iter)

@@ -25,12 +25,13 @@ import math
 
 import numpy as np
 
+from rps_calib.model.bounds import check_ik_inputs
 from rps_calib.model.forward_kinematics import FK_MAX_ITER, FK_TOL, PoseRows
 from rps_calib.model.geometry import Geometry, MachineLimits
+from rps_calib.model.parameters import check_params
 from rps_calib.model.jacobians import focus_jacobians_rows
 from rps_calib.model.limits import ik_status
-from rps_calib.model.machine import (BLOCK_ROWS, as_column, as_rows, check_ik_inputs,
-                                     machine)
+from rps_calib.model.machine import BLOCK_ROWS, as_column, as_rows, machine
 from rps_calib.model.status import INVALID, KinematicsError, Status, ik_message
 
 #: Tolerance on the norm of an IK axis: |norm - 1| must not exceed it.
@@ -116,7 +117,8 @@ def inverse(params, height, axis, target_xy=None, geometry=Geometry(),
         (:class:`~rps_calib.model.bounds.BoundsError`), or an axis that is not a unit
         vector.
     """
-    check_ik_inputs(params, height, axis, target_xy)
+    check_params(params)
+    check_ik_inputs(height, axis, target_xy)
     m = machine(params, geometry)
     z = as_column(height, 'height')
     k = as_rows(axis, 'axis', 3)
@@ -238,7 +240,8 @@ def home_legs(params, height, geometry=Geometry(), *, tol=FK_TOL, max_iter=FK_MA
     KinematicsError
         If no equal-leg assembly reaches ``height``.
     """
-    check_ik_inputs(params, height)
+    check_params(params)
+    check_ik_inputs(height)
     m = machine(params, geometry)
     z = float(as_column(height, 'height')[0]) if np.ndim(height) == 0 else None
     if z is None:

@@ -12,10 +12,8 @@ import math
 
 import numpy as np
 
-from rps_calib.model.bounds import (AXIS_COMPONENT_MAX, check_magnitude, check_parameter_vector,
-                                    LENGTH_MAX)
 from rps_calib.model.geometry import BASE_ANGLES, Geometry
-from rps_calib.model.parameters import ANGLE_PARAMS, PARAM_INDEX, PARAM_NAMES, ParameterSet
+from rps_calib.model.parameters import PARAM_INDEX, PARAM_NAMES, ParameterSet
 
 #: Rows per block in the vectorised FK and IK (keeps the working set in cache).
 BLOCK_ROWS = 8192
@@ -145,25 +143,3 @@ def as_column(value, name):
         r = int(np.flatnonzero(~finite)[0])
         raise ValueError(f'{name}[{r}] is {arr[r]}: values must be finite')
     return arr
-
-
-def check_params(params):
-    """Bounds of the ``params`` argument of the kinematics (ParameterSet, vector or None)."""
-    if params is not None and not isinstance(params, ParameterSet):
-        check_parameter_vector(params, PARAM_NAMES, ANGLE_PARAMS, 'params:')
-
-
-def check_fk_inputs(params, legs):
-    """Bounds of :func:`~rps_calib.model.kinematics.forward`'s inputs (mm)."""
-    check_params(params)
-    check_magnitude('legs', legs, LENGTH_MAX, 'mm')
-
-
-def check_ik_inputs(params, height, axis=None, target_xy=None):
-    """Bounds of :func:`~rps_calib.model.kinematics.inverse` / ``home_legs`` inputs (mm)."""
-    check_params(params)
-    check_magnitude('height', height, LENGTH_MAX, 'mm')
-    if axis is not None:
-        check_magnitude('axis', axis, AXIS_COMPONENT_MAX, '')
-    if target_xy is not None:
-        check_magnitude('target_xy', target_xy, LENGTH_MAX, 'mm')

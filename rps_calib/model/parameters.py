@@ -28,7 +28,8 @@ import numbers
 import numpy as np
 import yaml
 
-from rps_calib.model.bounds import BoundsError, check_parameter_vector, fmt
+from rps_calib.model import bounds
+from rps_calib.model.bounds import BoundsError, fmt
 
 #: The 21 parameter names in vector order.
 PARAM_NAMES = (
@@ -97,7 +98,7 @@ class ParameterSet:
             i = int(np.flatnonzero(bad)[0])
             raise ValueError(
                 f'parameter {PARAM_NAMES[i]!r}: expected a finite number, got {arr[i]!r}')
-        check_parameter_vector(arr, PARAM_NAMES, ANGLE_PARAMS)
+        check_parameter_vector(arr)
         arr.setflags(write=False)
         object.__setattr__(self, '_values', arr)
 
@@ -213,6 +214,30 @@ class ParameterSet:
 
     def __reduce__(self):
         return (ParameterSet, (self._values.copy(),))
+
+
+def check_parameter_vector(values, field='parameter'):
+    """Bounds of a (21,) error-parameter vector in vector units (mm, rad a1-a3).
+
+    Only applies when ``values`` has the 21 entries (the shape is checked by the
+    callers); the message names the parameter.
+    """
+    arr = bounds.as_array(field, values)
+    if arr is None or arr.shape != (len(PARAM_NAMES),):
+        return
+    for name, value in zip(PARAM_NAMES, arr.tolist()):
+        angle = name in ANGLE_PARAMS
+        bound = bounds.PARAM_ANGLE_MAX if angle else bounds.PARAM_LENGTH_MAX
+        if math.isfinite(value) and abs(value) > bound:
+            unit = 'rad' if angle else 'mm'
+            raise BoundsError(f'{field} {name!r} = {fmt(value)} {unit} is outside the bound '
+                              f'±{fmt(bound)} {unit}')
+
+
+def check_params(params):
+    """Bounds of the ``params`` argument of the kinematics (ParameterSet, vector or None)."""
+    if params is not None and not isinstance(params, ParameterSet):
+        check_parameter_vector(params, 'params:')
 
 
 def to_file_units(vector):
