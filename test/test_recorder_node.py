@@ -24,7 +24,7 @@ from rps_calib_msgs.srv import StartRecording
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from peer_process import node_process as _node_process, Peer
+from node_harness import node_process as _node_process, Peer
 
 from rps_calib.io.bag import BagError, BagReader, read_measurements, recover_bag
 from rps_calib.suite.domain_lease import DomainLease
@@ -44,7 +44,7 @@ def peer():
 
 
 def node_process(module, tmp_path, **params):
-    """:func:`peer_process.node_process` on this module's domain."""
+    """:func:`node_harness.node_process` on this module's domain."""
     return _node_process(module, tmp_path, DOMAIN_ID, **params)
 
 
@@ -93,6 +93,9 @@ def test_services_start_and_stop_a_bag_of_every_message(peer, tmp_path):
     stop = node.create_client(Trigger, '/rps/recorder/stop')
     try:
         with recorder(tmp_path) as process:
+            # Up and matched with our clients (made before the probe): a call before that
+            # can meet a server a killed recorder left in discovery and go unanswered.
+            peer.wait_ready(process.node_name, parameter='output_dir')
             answer = peer.call(stop, Trigger.Request())
             assert not answer.success and 'not recording' in answer.message
             bad = peer.call(start, StartRecording.Request(bag_name='a/b'))

@@ -22,7 +22,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
-from peer_process import node_process as _node_process, Peer
+from node_harness import node_process as _node_process, Peer
 
 from rps_calib.io.bag import BagReader, BagWriter, DEFAULT, LATCHED, read_measurements
 from rps_calib.io.bag.codec import encode
@@ -45,7 +45,7 @@ def peer():
 
 
 def node_process(module, log_dir, **params):
-    """:func:`peer_process.node_process` on this module's domain."""
+    """:func:`node_harness.node_process` on this module's domain."""
     return _node_process(module, log_dir, DOMAIN_ID, **params)
 
 
