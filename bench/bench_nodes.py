@@ -181,7 +181,7 @@ def _run(args):
         key = handoff.ensure_key(tmp / 'handoff.key')
         specs = [node_spec('driver', machine_file=str(tmp / 'machine.yaml'),
                            time_scale=TIME_SCALE),
-                 node_spec('kinematics'),
+                 node_spec('kinematics', key_file=str(key)),
                  node_spec('controller', state_dir=str(tmp / 'state'), key_file=str(key)),
                  node_spec('calibration', key_file=str(key))]
         with ProcessGroup(specs, tmp / 'logs', stop_timeout=5.0) as group:

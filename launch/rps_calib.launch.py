@@ -55,7 +55,7 @@ def generate_launch_description():
         OpaqueFunction(function=_ensure_key),
         node('driver', machine_file=_param('machine_file'),
              time_scale=_param('time_scale', float)),
-        node('kinematics'),
+        node('kinematics', key_file=_param('key_file')),
         node('controller', state_dir=_param('state_dir'), key_file=_param('key_file')),
         node('calibration', key_file=_param('key_file')),
         node('recorder', output_dir=_param('bag_dir')),

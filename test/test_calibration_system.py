@@ -57,7 +57,7 @@ def system(tmp_path_factory):
                                  LATCHED)
         h.truth = h.collect(PointStamped, '/rps/driver/true_focus')
         h.start('driver', machine_file=str(tmp / 'machine.yaml'), time_scale=TIME_SCALE)
-        h.start('kinematics')
+        h.start('kinematics', key_file=str(key_file))
         h.start('controller', state_dir=str(tmp / 'state'), key_file=str(key_file))
         h.start('calibration', key_file=str(key_file), iteration_pause=ITERATION_PAUSE)
         h.fk = h.client(ForwardKinematics, '/rps/forward_kinematics')

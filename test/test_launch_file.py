@@ -46,6 +46,7 @@ def test_launch_file_starts_the_suite_of_rps_calib_up(monkeypatch):
     params = dict(calls)
     assert params['driver'] == ['machine_file', 'time_scale']
     assert params['controller'] == ['state_dir', 'key_file']
+    assert params['kinematics'] == ['key_file']
     assert params['calibration'] == ['key_file']
     assert params['recorder'] == ['output_dir']
 

@@ -26,7 +26,8 @@ from rps_calib.nodes.common import LATCHED
 from rps_calib import handoff
 from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward
 from rps_calib.io.machine_file import random_machine
-from rps_calib.nodes.conversions import measurements_from_msgs, record_to_msg, sign_msg
+from rps_calib.nodes.conversions import (measurements_from_msgs, record_to_msg, sign_msg,
+                                         sign_rollback)
 from rps_calib.handoff.parameter_store import ParameterRecord
 from rps_calib.model.parameters import ParameterSet
 
@@ -54,7 +55,7 @@ def system(tmp_path_factory):
                                  LATCHED)
         h.truth = h.collect(PointStamped, '/rps/driver/true_focus')
         h.start('driver', machine_file=str(tmp / 'machine.yaml'), time_scale=TIME_SCALE)
-        h.start('kinematics')
+        h.start('kinematics', key_file=str(key_file))
         _start_controller(h)
         h.fk = h.client(ForwardKinematics, '/rps/forward_kinematics')
         yield h
@@ -261,16 +262,23 @@ def test_ctrl_c_mid_campaign_then_restart_restores_the_active_set_and_rollback_w
     replay = system.call(system.apply, ApplyParameters.Request(parameters=system.truth_msg))
     assert not replay.accepted and 'refused (replayed)' in replay.error_string
 
-    answer = system.call(system.rollback, RollbackParameters.Request(id='no-such-set'))
+    def rollback(set_id):
+        return system.call(system.rollback, sign_rollback(RollbackParameters.Request(id=set_id),
+                                                          system.key))
+
+    answer = system.call(system.rollback, RollbackParameters.Request(id='nominal'))
+    assert not answer.success and 'refused (unsigned)' in answer.error_string
+    assert answer.active_id == 'truth-1'
+    answer = rollback('no-such-set')
     assert not answer.success and "unknown id 'no-such-set'" in answer.error_string
     assert answer.active_id == 'truth-1'
-    answer = system.call(system.rollback, RollbackParameters.Request(id='nominal'))
+    answer = rollback('nominal')
     assert answer.success and answer.active_id == 'nominal'
     system.wait_message(system.parameters, lambda m: m.id == 'nominal', 'latched nominal')
     assert _history(system) == (ids, 'nominal')
     system.wait_for(lambda: system.call(system.fk, ForwardKinematics.Request(
         legs=[0.8, 0.8, 0.8])).parameter_set_id == 'nominal', 'kinematics back on nominal')
-    answer = system.call(system.rollback, RollbackParameters.Request(id='truth-1'))
+    answer = rollback('truth-1')
     assert answer.success and answer.active_id == 'truth-1'
 
 

@@ -27,7 +27,8 @@ IK = InverseKinematics.Response
 @pytest.fixture(scope='module')
 def system(tmp_path_factory):
     with node_harness.Harness(tmp_path_factory.mktemp('kinematics'), offset=1) as h:
-        h.start('kinematics')
+        # No key file: unverified mode, this test process plays the controller.
+        h.start('kinematics', key_file=str(h.tmp_dir / 'no-such-key'))
         h.fk = h.client(ForwardKinematics, '/rps/forward_kinematics')
         h.ik = h.client(InverseKinematics, '/rps/inverse_kinematics')
         h.publisher = h.node.create_publisher(KinematicParameters, '/rps/kinematic_parameters',

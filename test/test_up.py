@@ -137,3 +137,27 @@ def test_up_exits_non_zero_when_a_node_dies(harness, tmp_path):
             f'{nodes["kinematics"][1]}; stopping the others') in up.text()
     for name, (other, _) in nodes.items():
         assert _gone(other), f'{name} (pid {other}) still runs'
+
+
+def test_up_names_a_node_that_stops_answering_and_says_when_it_answers_again(harness,
+                                                                             tmp_path):
+    up = _Up(harness, tmp_path, '--time-scale', '50', '--probe-interval', '0.5',
+             '--probe-timeout', '1')
+    try:
+        nodes = up.nodes()
+        harness.wait_for(lambda: 'all nodes answer: ready' in up.text(), 'up: ready')
+        pid = nodes['kinematics'][0]
+        os.kill(pid, signal.SIGSTOP)         # still runs, answers nothing
+        try:
+            harness.wait_for(lambda: f'node kinematics (pid {pid}) does not answer'
+                             in up.text(), 'up names the silent node')
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        harness.wait_for(lambda: f'node kinematics (pid {pid}) answers again' in up.text(),
+                         'up says it answers again')
+        assert up.process.poll() is None
+        assert 'node driver' not in up.text()
+        os.kill(up.process.pid, signal.SIGINT)
+        assert up.wait() == 0, up.text()
+    finally:
+        up.close()

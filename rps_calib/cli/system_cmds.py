@@ -1,12 +1,14 @@
 """``rps-calib up``: run the node suite, each node its own process, until Ctrl-C.
 
-No ROS import: the nodes are separate processes (:mod:`rps_calib.suite.process_group`).
+The nodes are separate processes (:mod:`rps_calib.suite.process_group`); ``up`` itself
+talks ROS only to probe them (:mod:`rps_calib.nodes.readiness`, imported when it runs).
 """
 from datetime import datetime, timezone
 import os
 from pathlib import Path
 import signal
 import sys
+import time
 
 import click
 
@@ -42,13 +44,21 @@ def _say(text, err=False):
 @click.option('--stop-timeout', type=click.FloatRange(min=0.0, min_open=True), default=10.0,
               show_default=True, help='Seconds to wait after SIGINT (then SIGTERM, then '
                                       'SIGKILL) when stopping the nodes.')
-def up(machine, time_scale, state_dir, key_file, log_dir, stop_timeout):
+@click.option('--probe-interval', type=click.FloatRange(min=0.1), default=5.0,
+              show_default=True, help='Seconds between readiness probes of every node (its '
+                                      'parameter service).')
+@click.option('--probe-timeout', type=click.FloatRange(min=0.1), default=5.0,
+              show_default=True, help='Seconds a node has to answer a probe.')
+def up(machine, time_scale, state_dir, key_file, log_dir, stop_timeout, probe_interval,
+       probe_timeout):
     """Start every node (driver, kinematics, controller, calibration, recorder).
 
     Each node runs as its own process with DDS discovery on this machine only
     (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless set) and the caller's
-    ROS_DOMAIN_ID. Ctrl-C (or SIGTERM) stops them all. Exits 0 after a clean
-    stop, 1 if a node dies (the others are then stopped) or does not stop cleanly.
+    ROS_DOMAIN_ID. Every PROBE_INTERVAL s each node is asked for a parameter; up says
+    when all answer (ready), and names a node that stops answering (still running but
+    stuck) and when it answers again. Ctrl-C (or SIGTERM) stops them all. Exits 0 after
+    a clean stop, 1 if a node dies (the others are then stopped) or does not stop cleanly.
     """
     state_dir = Path(state_dir).expanduser()
     if key_file is None:
@@ -73,14 +83,16 @@ def up(machine, time_scale, state_dir, key_file, log_dir, stop_timeout):
 
     previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        sys.exit(_run(group, stop))
+        sys.exit(_run(group, stop, probe_interval, probe_timeout))
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
 
 
-def _run(group, stop):
-    """Start ``group``, wait for a stop request or a death; return the exit status."""
+def _run(group, stop, probe_interval, probe_timeout):
+    """Start ``group``, probe it until a stop request or a death; return the exit status."""
+    from rps_calib.nodes.readiness import ReadinessProbe
+
     env = group.env
     _say(f'ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0 (unset)")}, '
          f'ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}')
@@ -89,9 +101,11 @@ def _run(group, stop):
     for node in group.nodes:
         _say(f'  {node.name:<12} pid {node.pid:<8} log {node.log_path}')
     _say('running; Ctrl-C stops every node')
-    dead = []
-    while not dead and not stop:
-        dead = group.wait_any(timeout=3600.0, interval=0.1, stop_requested=lambda: bool(stop))
+    probe = ReadinessProbe([node.name for node in group.nodes])
+    try:
+        dead = _watch(group, stop, probe, probe_interval, probe_timeout)
+    finally:
+        probe.close()
     for node in dead:
         _say(f'node {node.name} (pid {node.pid}) exited with status {node.returncode}; '
              f'see {node.log_path}; stopping the others', err=True)
@@ -107,6 +121,41 @@ def _run(group, stop):
         _say(f'  {name:<12} stopped by {how}, exit status {status}', err=not ok)
     _say('all nodes stopped' if clean else 'stopped, with errors (see above)', err=not clean)
     return 0 if clean else 1
+
+
+#: How long after the start every node should answer a probe, s.
+READY_TIMEOUT = 60.0
+
+
+def _watch(group, stop, probe, interval, timeout):
+    """Probe every node each ``interval`` s until a stop request or a death; say who is
+    ready, who stops answering and who answers again. Returns the dead nodes."""
+    silent, ready = set(), False
+    deadline = time.monotonic() + READY_TIMEOUT
+    while not stop:
+        dead = group.wait_any(timeout=interval, interval=0.1, stop_requested=lambda: bool(stop))
+        if dead or stop:
+            return dead
+        answered = probe.probe(timeout)
+        if not ready:
+            ready = answered == set(probe.names)
+            if ready:
+                _say('all nodes answer: ready')
+            elif time.monotonic() > deadline:
+                ready, silent = True, set(probe.names) - answered
+                _say(f'not answering {READY_TIMEOUT:g} s after the start: '
+                     f'{", ".join(sorted(silent))}', err=True)
+            continue
+        for node in group.nodes:
+            if node.name not in answered and node.name not in silent:
+                silent.add(node.name)
+                _say(f'node {node.name} (pid {node.pid}) does not answer: no reply to '
+                     f'/{node.name}/get_parameters within {timeout:g} s, though it runs; see '
+                     f'{node.log_path}', err=True)
+            elif node.name in answered and node.name in silent:
+                silent.discard(node.name)
+                _say(f'node {node.name} (pid {node.pid}) answers again')
+    return []
 
 
 COMMANDS = [up]

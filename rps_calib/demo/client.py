@@ -19,9 +19,11 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
+from rps_calib import handoff
 from rps_calib.io.bag.campaign import measurement_set_from_messages
+from rps_calib.model.bounds import clip_text
 from rps_calib.nodes.common import LATCHED, LockedActionClient
-from rps_calib.nodes.conversions import record_from_msg
+from rps_calib.nodes.conversions import record_from_msg, verify_active_set
 from rps_calib_msgs.action import Calibrate, CollectMeasurements
 from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import StartRecording
@@ -40,11 +42,16 @@ class DemoClient(Node):
     ----------
     progress : callable(str), optional
         Receives one line per event worth showing (pose measured, LM iteration).
+    key : bytes, optional
+        The hand-off key: only parameter sets the controller signed with it are taken as
+        the active set (:class:`rps_calib.handoff.ActiveSetGate`); others are reported
+        through ``progress`` and ignored. None: every set published is taken.
     """
 
-    def __init__(self, progress=None):
+    def __init__(self, progress=None, key=None):
         super().__init__('rps_demo')
         self._progress = progress or (lambda line: None)
+        self._gate = None if key is None else handoff.ActiveSetGate(key)
         self._lock = threading.Lock()
         self._records = {}
         self._active = None
@@ -67,6 +74,13 @@ class DemoClient(Node):
 
     def _parameters_callback(self, msg):
         with self._lock:
+            if self._gate is not None:
+                verdict, fields = verify_active_set(self._gate, msg)
+                if not verdict.ok:
+                    self._progress(f'demo: ignored parameter set {clip_text(msg.id, 60)!r} '
+                                   f'on /rps/kinematic_parameters: {verdict.message}')
+                    return
+                self._gate.adopted(fields)
             self._active = msg
 
     def close(self):

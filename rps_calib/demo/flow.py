@@ -99,7 +99,7 @@ def run_live(options):
 
 def _run_live(options, leased):
     from rps_calib.demo import client as ros
-    from rps_calib.handoff import ensure_key
+    from rps_calib.handoff import ensure_key, load_key
     from rps_calib.nodes.conversions import record_from_msg
 
     out = Path(options.out_dir)
@@ -119,7 +119,7 @@ def _run_live(options, leased):
     with group:
         group.start()
         ros.init()
-        client = ros.DemoClient(progress=_say)
+        client = ros.DemoClient(progress=_say, key=load_key(key_file))
         try:
             start = time.monotonic()
             client.wait_ready(timeout=60.0)

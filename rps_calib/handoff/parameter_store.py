@@ -9,7 +9,8 @@ calibration summary. A :class:`ParameterStore` keeps, in one state directory:
   directory, fsynced, renamed over the old file, and the directory fsynced, so that a
   crash leaves either the old or the new state, never a torn file.
 * ``audit.jsonl`` -- an append-only log, one JSON object per line, of every change and
-  every refused attempt (time, event, id, source, reason).
+  every refused attempt (time, event, id, source, reason), texts clipped to a few hundred
+  characters, rotated at :data:`AUDIT_MAX_BYTES` (:meth:`ParameterStore.audit`).
 
 :func:`validate_record` holds the acceptance rules for a new set (bounds relative to
 MODEL.md's tolerance bands, calibration residual and predicted accuracy limits).
@@ -28,10 +29,15 @@ import time
 import numpy as np
 
 from rps_calib.handoff import NonceLedger
+from rps_calib.model.bounds import clip_text
 from rps_calib.model.parameters import ANGLE_PARAMS, PARAM_NAMES, TOLERANCES, ParameterSet
 
 STATE_FILE = 'parameters.json'
 AUDIT_FILE = 'audit.jsonl'
+#: Size at which the audit log is rotated, bytes.
+AUDIT_MAX_BYTES = 4 * 1024 * 1024
+#: Rotated audit logs kept (``audit.jsonl.1`` ... ``.{AUDIT_KEEP}``).
+AUDIT_KEEP = 4
 STATE_VERSION = 1
 
 #: Id of the nominal set a new store starts with.
@@ -177,11 +183,11 @@ def validate_record(record, limits=ValidationLimits(), known_ids=()):
     """
     reasons = []
     if not ID_PATTERN.match(record.id or ''):
-        reasons.append(f'id {record.id!r} is not 1-128 characters of letters, digits, '
-                       "'.', '_', ':', '-'")
+        reasons.append(f'id {clip_text(record.id, 40)!r} is not 1-128 characters of letters, '
+                       "digits, '.', '_', ':', '-'")
     elif record.id in known_ids:
-        reasons.append(f'id {record.id!r} is already in the history (use rollback to '
-                       'reactivate it)')
+        reasons.append(f'id {clip_text(record.id, 40)!r} is already in the history (use '
+                       'rollback to reactivate it)')
     bound = TOLERANCES * limits.tolerance_multiple
     for i in np.flatnonzero(np.abs(record.params.values) > bound):
         name = PARAM_NAMES[i]
@@ -231,6 +237,11 @@ def atomic_write_text(path, text):
         os.fsync(stream.fileno())
     os.replace(tmp, path)
     _fsync_dir(directory)
+
+
+def _quoted(value):
+    """An audit field: text clipped and made printable, other values unchanged."""
+    return clip_text(value) if isinstance(value, str) else value
 
 
 class ParameterStore:
@@ -333,13 +344,22 @@ class ParameterStore:
         self._save()
 
     def audit(self, event, **fields):
-        """Append one JSON line ``{time, time_ns, event, **fields}`` to the audit log."""
+        """Append one JSON line ``{time, time_ns, event, **fields}`` to the audit log.
+
+        Every text field is quoted through :func:`~rps_calib.model.bounds.clip_text` (at
+        most :data:`~rps_calib.model.bounds.QUOTE_MAX` characters, control characters
+        replaced), so an entry stays one short line whatever a request carried. When the
+        log has reached :data:`AUDIT_MAX_BYTES` it is rotated first: ``audit.jsonl`` becomes
+        ``audit.jsonl.1`` (the older ones shift up to ``.{AUDIT_KEEP}``, the oldest is
+        dropped), so the log takes at most ``(AUDIT_KEEP + 1) x AUDIT_MAX_BYTES`` on disk.
+        """
         now = self._clock()
         stamp = datetime.datetime.fromtimestamp(now / 1e9, tz=datetime.timezone.utc)
         entry = {'time': stamp.isoformat(timespec='milliseconds'), 'time_ns': now,
-                 'event': event, **fields}
+                 'event': event, **{k: _quoted(v) for k, v in fields.items()}}
         line = json.dumps(entry, sort_keys=False, default=str) + '\n'
         try:
+            self._rotate_audit()
             fd = os.open(self.audit_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o600)
             try:
                 os.write(fd, line.encode('utf-8'))
@@ -348,6 +368,20 @@ class ParameterStore:
                 os.close(fd)
         except OSError as exc:
             raise StoreError(f'audit log {self.audit_path}: {exc.strerror}') from None
+
+    def _rotate_audit(self):
+        try:
+            size = os.stat(self.audit_path).st_size
+        except FileNotFoundError:
+            return
+        if size < AUDIT_MAX_BYTES:
+            return
+        for k in range(AUDIT_KEEP - 1, 0, -1):
+            older = f'{self.audit_path}.{k}'
+            if os.path.exists(older):
+                os.replace(older, f'{self.audit_path}.{k + 1}')
+        os.replace(self.audit_path, f'{self.audit_path}.1')
+        _fsync_dir(self.state_dir)
 
     def read_audit(self):
         """Return the audit log entries (list of dicts), oldest first."""

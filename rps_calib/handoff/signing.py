@@ -49,7 +49,18 @@ DEFAULT_MAX_SKEW = 5.0
 #: Environment variable naming the key file (overrides :func:`default_key_path`).
 KEY_ENV = 'RPS_CALIB_HANDOFF_KEY'
 
-_CONTEXT = 'rps_calib.handoff.v1'
+#: What a signature is for (:attr:`SignedFields.purpose`): a set handed to the controller
+#: (ApplyParameters) or the controller's publication of its active set
+#: (``/rps/kinematic_parameters``). Each is signed under its own context string, so a
+#: signature made for one can never pass as the other (a captured hand-off republished as
+#: the active set fails).
+HANDOFF = 'handoff'
+ACTIVE_SET = 'active_set'
+#: A request to reactivate a set of the controller's history (only ``id``, ``stamp_ns``
+#: and ``nonce`` are set; see :func:`rollback_fields`).
+ROLLBACK = 'rollback'
+_CONTEXTS = {HANDOFF: 'rps_calib.handoff.v1', ACTIVE_SET: 'rps_calib.active_set.v1',
+             ROLLBACK: 'rps_calib.rollback.v1'}
 
 
 class KeyFileError(ValueError):
@@ -80,6 +91,8 @@ class SignedFields:
         Further summary figures, a JSON object as text.
     nonce : str
         Single-use value; see :func:`new_nonce`.
+    purpose : str
+        :data:`HANDOFF` (default) or :data:`ACTIVE_SET`; bound into the signature.
     """
 
     id: str
@@ -94,6 +107,7 @@ class SignedFields:
     record_count: int = 0
     summary_json: str = ''
     nonce: str = ''
+    purpose: str = HANDOFF
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,14 +133,16 @@ def canonical_bytes(fields):
     """Serialise ``fields`` (:class:`SignedFields`) to the bytes that are signed.
 
     A JSON array in a fixed field order, with every float as ``float.hex`` (exact, and
-    NaN/inf spelled out), prefixed by a context string so that the bytes cannot be
-    mistaken for another protocol's.
+    NaN/inf spelled out), prefixed by the context string of ``fields.purpose`` so that the
+    bytes cannot be mistaken for another protocol's or another purpose's.
     """
     def floats(seq):
         return [float(v).hex() for v in seq]
 
+    if fields.purpose not in _CONTEXTS:
+        raise ValueError(f'purpose: {fields.purpose!r}, expected one of {sorted(_CONTEXTS)}')
     body = [
-        _CONTEXT,
+        _CONTEXTS[fields.purpose],
         str(fields.id), str(fields.source), int(fields.created_ns), int(fields.stamp_ns),
         [str(n) for n in fields.names], floats(fields.values), floats(fields.std_devs),
         float(fields.rms_residual).hex(), float(fields.predicted_max_error).hex(),
@@ -241,6 +257,49 @@ class NonceLedger:
     def to_dict(self):
         """Return ``{nonce: stamp_ns}`` (a copy)."""
         return dict(self._entries)
+
+
+def rollback_fields(set_id, stamp_ns, nonce):
+    """The :class:`SignedFields` of a rollback request to the set ``set_id``."""
+    return SignedFields(id=str(set_id), source='', created_ns=0, stamp_ns=int(stamp_ns),
+                        names=(), values=(), nonce=str(nonce), purpose=ROLLBACK)
+
+
+class ActiveSetGate:
+    """What a consumer of ``/rps/kinematic_parameters`` adopts: the controller's sets only.
+
+    A set is adopted when it carries a valid :data:`ACTIVE_SET` signature under the shared
+    key (only the controller signs for that purpose; the calibration server's hand-off
+    signatures are under :data:`HANDOFF` and do not pass) and its signing stamp is later
+    than that of the set adopted before (an older publication of the controller replayed
+    by someone else does not roll the consumer back). There is no age limit: the set is
+    latched and a late subscriber gets a publication made long ago.
+
+    Parameters
+    ----------
+    key : bytes
+        The shared key (:func:`load_key`).
+    """
+
+    def __init__(self, key):
+        _check_key_bytes(key)
+        self._key = key
+        self.last_stamp_ns = None
+
+    def check(self, fields, signature):
+        """Return the :class:`Verification` of a publication (``fields.purpose`` is forced)."""
+        fields = dataclasses.replace(fields, purpose=ACTIVE_SET)
+        verdict = verify(fields, signature, self._key)
+        if not verdict.ok:
+            return verdict
+        if self.last_stamp_ns is not None and fields.stamp_ns <= self.last_stamp_ns:
+            return Verification(False, 'replayed', 'signing stamp is not later than that of '
+                                'the set adopted before: an old publication replayed')
+        return verdict
+
+    def adopted(self, fields):
+        """Record that the set of ``fields`` (checked ok) was adopted."""
+        self.last_stamp_ns = int(fields.stamp_ns)
 
 
 # ------------------------------------------------------------------------------------------

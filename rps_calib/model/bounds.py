@@ -150,3 +150,29 @@ def check_ik_inputs(params, height, axis=None, target_xy=None):
         check_magnitude('axis', axis, AXIS_COMPONENT_MAX, '')
     if target_xy is not None:
         check_magnitude('target_xy', target_xy, LENGTH_MAX, 'mm')
+
+
+#: Longest parameter-set id, characters.
+ID_MAX = 128
+#: Longest provenance / source / path text, characters.
+TEXT_MAX = 1024
+#: Longest text quoted in a log line or an audit entry, characters.
+QUOTE_MAX = 200
+
+
+def check_text(field, text, limit):
+    """Raise :class:`BoundsError` if ``text`` is longer than ``limit`` characters."""
+    if len(text) > limit:
+        raise BoundsError(f'{field}: {len(text)} characters, more than the limit of {limit}')
+
+
+def clip_text(text, limit=QUOTE_MAX):
+    """``text`` safe to quote in a log line or an audit entry.
+
+    Control characters (newlines, escapes) become ``?`` so one entry stays one line and
+    cannot fake another; beyond ``limit`` characters the rest is replaced by a note of the
+    full length, so an entry's size is bounded whatever was sent.
+    """
+    text = str(text)
+    head = ''.join(c if c.isprintable() else '?' for c in text[:limit])
+    return head if len(text) <= limit else f'{head}...({len(text)} characters)'

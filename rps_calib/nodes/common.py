@@ -11,8 +11,10 @@ import dataclasses
 import faulthandler
 import functools
 import math
+import signal
 import sys
 import threading
+import time
 
 import rclpy
 from rclpy.action import ActionClient
@@ -22,6 +24,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
 
+from rps_calib.model.bounds import clip_text
 from rps_calib.model.geometry import Geometry, MachineLimits
 
 #: The latched state profile (the active parameter set): a late subscriber gets it.
@@ -62,6 +65,81 @@ def quiet_on_shutdown(result_type):
                 return result_type()
         return run
     return decorate
+
+
+class LogLimiter:
+    """At most ``burst`` log lines per ``period`` seconds; the rest counted, not written.
+
+    For lines anyone on the domain can cause (refused hand-offs, ignored parameter sets,
+    failed requests): a flood of them fills neither the node log nor the ROS log. The first
+    line written after some were held back says how many.
+
+    Parameters
+    ----------
+    burst : int
+        Lines allowed per period.
+    period : float
+        Length of a period, s.
+    """
+
+    def __init__(self, burst=5, period=10.0):
+        self.burst, self.period = int(burst), float(period)
+        self._lock = threading.Lock()
+        self._start = -math.inf
+        self._written = 0
+        self.suppressed = 0
+
+    def allow(self):
+        """``(write, held)``: whether to write a line now and how many were held back."""
+        now = time.monotonic()
+        with self._lock:
+            if now - self._start >= self.period:
+                self._start, self._written = now, 0
+            if self._written >= self.burst:
+                self.suppressed += 1
+                return False, 0
+            self._written += 1
+            held, self.suppressed = self.suppressed, 0
+            return True, held
+
+    def log(self, method, text):
+        """Write ``text`` with the logger ``method`` (e.g. ``logger.warning``) if allowed."""
+        write, held = self.allow()
+        if write:
+            method(text + (f' ({held} similar lines held back)' if held else ''))
+
+
+def answer_always(fail):
+    """Decorate a service callback (a node method) so that no request goes unanswered.
+
+    Any exception the callback raises (a bug, an input no check foresaw) becomes
+    ``fail(response, reason)``, an error response with the reason, and one error log line
+    (:class:`LogLimiter`: a flood of failing requests writes a few lines); the node keeps
+    serving. Without
+    this rclpy drops the request and the client waits forever ("exception was never
+    retrieved" in the log).
+
+    Parameters
+    ----------
+    fail : callable
+        ``fail(node, response, reason) -> response``: marks a fresh response failed with
+        ``reason``.
+    """
+    def decorate(callback):
+        @functools.wraps(callback)
+        def run(node, request, response):
+            try:
+                return callback(node, request, response)
+            except Exception as exc:  # noqa: BLE001 -- answered, not raised to the executor
+                reason = (f'internal error, request not served: {type(exc).__name__}: '
+                          f'{clip_text(exc, 160)}')
+                _FAILURES.log(node.get_logger().error, f'{callback.__name__}: {reason}')
+                return fail(node, type(response)(), reason)
+        return run
+    return decorate
+
+
+_FAILURES = LogLimiter()
 
 
 class LockedActionClient(ActionClient):
@@ -235,6 +313,24 @@ def help_text(name, summary, params, extra=''):
     return '\n'.join(lines)
 
 
+def quiet_further_interrupts():
+    """From now on (a node stopping), a Ctrl-C is noted on stderr once, not raised.
+
+    A second Ctrl-C while the node shuts down (callbacks ending, the node being destroyed,
+    a bag being closed) would otherwise raise ``KeyboardInterrupt`` in the middle of it: a
+    traceback, a half-done shutdown and exit status -2. Call from the main thread.
+    """
+    noted = []
+
+    def note(signum, frame):
+        if not noted:
+            noted.append(signum)
+            print('shutting down already; waiting for it to finish (Ctrl-C ignored)',
+                  file=sys.stderr, flush=True)
+
+    signal.signal(signal.SIGINT, note)
+
+
 def run_node(factory, name, help_message, args=None, threads=4, errors=(ValueError,)):
     """The Jazzy ``main()``: ``--help`` without DDS, then spin ``factory()`` until Ctrl-C.
 
@@ -243,7 +339,8 @@ def run_node(factory, name, help_message, args=None, threads=4, errors=(ValueErr
     instead of raising ``ExternalShutdownException`` now and then. That is a shutdown
     too, not a failure: it is recognised by the context no longer being ok. Callbacks that
     are still running (a motion, a campaign) see the context shut down and end; the node is
-    destroyed only after they have (:func:`_join_callbacks`).
+    destroyed only after they have (:func:`_join_callbacks`). Further Ctrl-Cs while it
+    stops are ignored (:func:`quiet_further_interrupts`): it exits 0 without a traceback.
 
     Parameters
     ----------
@@ -287,6 +384,7 @@ def run_node(factory, name, help_message, args=None, threads=4, errors=(ValueErr
         print(f'{name}: error: {exc}', file=sys.stderr)
         return 1
     finally:
+        quiet_further_interrupts()
         executor.shutdown()
         # Destroying the node under a callback that still runs can crash (rclpy #893);
         # a callback that outlives the grace keeps the node until the process exits.

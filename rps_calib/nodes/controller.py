@@ -2,7 +2,9 @@
 
 It holds the active kinematic parameter set (persisted by
 :class:`~rps_calib.handoff.parameter_store.ParameterStore` in ``state_dir``; restored on restart)
-and publishes it on ``/rps/kinematic_parameters`` (RELIABLE, TRANSIENT_LOCAL, depth 1).
+and publishes it on ``/rps/kinematic_parameters`` (RELIABLE, TRANSIENT_LOCAL, depth 1),
+signed with the hand-off key for the purpose ``active_set`` (consumers with the key adopt
+only such sets; unsigned when ``require_signature`` is false).
 It moves the machine through the ``driver`` node (action ``/rps/driver/move``, service
 ``/rps/driver/align_table``, topic ``/rps/probe/contact``) and uses the library's IK with
 the active set.
@@ -32,7 +34,9 @@ Services:
   ``tolerance_multiple`` x the MODEL.md tolerance band; the RMS residual and predicted
   worst error are under their limits; the id is new. A refused set changes nothing; every
   attempt is written to the audit log.
-* ``/rps/controller/rollback`` (RollbackParameters): reactivate a set of the history.
+* ``/rps/controller/rollback`` (RollbackParameters): reactivate a set of the history;
+  with signatures required, only a request signed with the key (purpose ``rollback``,
+  unused nonce, stamp within ``max_age``), like a hand-off.
 * ``/rps/controller/history`` (GetParameterHistory): the sets held, oldest first.
 """
 import dataclasses
@@ -49,13 +53,16 @@ from std_msgs.msg import Bool
 
 from rps_calib import handoff
 from rps_calib.model import bounds
+from rps_calib.model.bounds import clip_text
 from rps_calib.model.kinematics import AXIS_NORM_TOL, forward, home_legs, inverse, KinematicsError
 from rps_calib.calibration.measurements import HOME, POSE
 from rps_calib.nodes.common import (declare_all, help_text, LATCHED, LockedActionClient,
+                                    LogLimiter,
                                     MODEL_PARAMS, model_from_params, Param,
                                     quiet_on_shutdown, RELIABLE, run_node, StartupError)
 from rps_calib.nodes.conversions import (M_PER_MM, measurement_to_msg, MM_PER_M, ns_to_time,
-                                         record_from_msg, record_to_msg, verify_msg)
+                                         record_from_msg, record_to_msg, sign_msg,
+                                         time_to_ns, verify_msg, verify_rollback)
 from rps_calib.handoff.parameter_store import (default_state_dir, ParameterStore, StoreError,
                                                validate_record, ValidationLimits)
 from rps_calib_msgs.action import CollectMeasurements, MoveActuators, MoveFocus
@@ -159,6 +166,7 @@ class ControllerNode(Node):
         except StoreError as exc:
             raise StartupError(str(exc)) from None
         self._store_lock = threading.Lock()
+        self._refusals = LogLimiter()
         self._busy = threading.Lock()
         self._homes = {}
         self._contact = threading.Condition()
@@ -202,12 +210,20 @@ class ControllerNode(Node):
 
     # -- parameter sets ------------------------------------------------------------------
     def _publish_active(self):
-        self._parameters_pub.publish(record_to_msg(self.store.active, time.time_ns()))
+        """Publish the active set, signed for the purpose ``active_set`` when there is a key
+        (consumers adopt only such sets: :class:`~rps_calib.handoff.ActiveSetGate`)."""
+        msg = record_to_msg(self.store.active, time.time_ns())
+        if self.key is not None:
+            sign_msg(msg, self.key, purpose=handoff.ACTIVE_SET)
+        self._parameters_pub.publish(msg)
 
     def _refuse(self, msg, code, reason):
+        reason = clip_text(reason)
         self.store.audit('refuse', id=msg.id, source=msg.source, code=code, reason=reason,
                          active_id=self.store.active.id)
-        self.get_logger().warning(f'refused parameter set {msg.id!r}: {reason}')
+        # Refusals can come fast from anyone on the domain: a few lines per period.
+        self._refusals.log(self.get_logger().warning,
+                           f'refused parameter set {clip_text(msg.id, 60)!r}: {reason}')
         return f'refused ({code}): {reason}'
 
     def _try_apply(self, msg):
@@ -250,25 +266,44 @@ class ControllerNode(Node):
         return response
 
     def rollback_callback(self, request, response):
-        """RollbackParameters: reactivate a history entry."""
+        """RollbackParameters: reactivate a history entry (signed like a hand-off)."""
         with self._store_lock:
+            response.success = False
             try:
-                self.store.rollback(request.id)
+                reason = self._check_rollback(request)
+                if reason:
+                    response.error_string = reason
+                else:
+                    self.store.rollback(request.id)
+                    response.success = True
+                    self._publish_active()
+                    self.get_logger().info(f'rolled back to parameter set {request.id}')
             except KeyError:
-                response.success = False
-                response.error_string = (f'unknown id {request.id!r}; the history holds '
-                                         f'{list(self.store.ids)}')
-                self.store.audit('rollback_refused', id=request.id,
+                response.error_string = (f'unknown id {clip_text(request.id, 60)!r}; the '
+                                         f'history holds {list(self.store.ids)[-20:]}')
+                self.store.audit('rollback_refused', id=request.id, code='unknown_id',
                                  active_id=self.store.active.id)
             except StoreError as exc:
-                response.success = False
                 response.error_string = str(exc)
-            else:
-                response.success = True
-                self._publish_active()
-                self.get_logger().info(f'rolled back to parameter set {request.id}')
             response.active_id = self.store.active.id
         return response
+
+    def _check_rollback(self, request):
+        """'' if the rollback request is authentic (or signatures are off), else why not."""
+        if self.key is None:
+            return ''
+        verdict = verify_rollback(request, self.key, seen_nonces=self.store.nonces,
+                                  max_age=self.config['max_age'])
+        if not verdict.ok:
+            reason = clip_text(verdict.message)
+            self.store.audit('rollback_refused', id=request.id, code=verdict.code,
+                             reason=reason, active_id=self.store.active.id)
+            self._refusals.log(self.get_logger().warning,
+                               f'refused rollback to {clip_text(request.id, 60)!r}: {reason}')
+            return f'refused ({verdict.code}): {reason}'
+        window = self.config['max_age'] + handoff.DEFAULT_MAX_SKEW
+        self.store.consume_nonce(request.nonce, time_to_ns(request.stamp), int(window * 1e9))
+        return ''
 
     def history_callback(self, request, response):
         """GetParameterHistory: every set held, oldest first."""

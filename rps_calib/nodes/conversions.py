@@ -2,7 +2,9 @@
 
 * ``KinematicParameters`` <-> :class:`~rps_calib.handoff.parameter_store.ParameterRecord`
   (:func:`record_to_msg`, :func:`record_from_msg`), with the hand-off signature
-  (:func:`signed_fields`, :func:`sign_msg`, :func:`verify_msg`).
+  (:func:`signed_fields`, :func:`sign_msg`, :func:`verify_msg`), the active-set check
+  (:func:`verify_active_set`) and the rollback signature (:func:`sign_rollback`,
+  :func:`verify_rollback`).
 * ``Measurement`` <-> rows of ``MeasurementSet``
   (:func:`measurement_to_msg`, :func:`measurements_from_msgs`; the latter is
   :func:`rps_calib.io.bag.campaign.measurement_set_from_messages`, so live and bagged
@@ -24,6 +26,7 @@ import numpy as np
 
 from rps_calib import handoff
 from rps_calib.io.bag.campaign import measurement_set_from_messages
+from rps_calib.model import bounds
 from rps_calib.model.kinematics import AXIS_NORM_TOL, forward, inverse, Status
 from rps_calib.calibration.measurements import HOME
 from rps_calib.handoff.parameter_store import ParameterRecord
@@ -33,6 +36,9 @@ from rps_calib_msgs.srv import ForwardKinematics, InverseKinematics
 
 MM_PER_M = 1000.0
 M_PER_MM = 1e-3
+
+#: Longest ``summary_json`` of a parameter set, characters.
+SUMMARY_MAX = 65536
 
 #: Scale from vector units (mm, rad) to message units (m, rad), per parameter.
 _TO_SI = np.array([1.0 if n in ANGLE_PARAMS else M_PER_MM for n in PARAM_NAMES])
@@ -96,10 +102,15 @@ def record_from_msg(msg):
     Raises
     ------
     ValueError
-        Naming the field: names not exactly the 21 MODEL.md names (any order is
-        accepted), unequal array lengths, a non-finite value, ``summary_json`` that is not
-        a JSON object.
+        Naming the field: an id, source or summary longer than its limit
+        (:data:`~rps_calib.model.bounds.ID_MAX`, ``TEXT_MAX``, :data:`SUMMARY_MAX`), names
+        not exactly the 21 MODEL.md names (any order is accepted), unequal array lengths, a
+        non-finite value or one beyond its physical bound, ``summary_json`` that is not a
+        JSON object.
     """
+    bounds.check_text('id', msg.id, bounds.ID_MAX)
+    bounds.check_text('source', msg.source, bounds.TEXT_MAX)
+    bounds.check_text('summary_json', msg.summary_json, SUMMARY_MAX)
     names = list(msg.names)
     if sorted(names) != sorted(PARAM_NAMES) or len(names) != len(PARAM_NAMES):
         missing = sorted(set(PARAM_NAMES) - set(names))
@@ -138,10 +149,12 @@ def record_from_msg(msg):
         record_count=int(msg.record_count), summary=summary)
 
 
-def signed_fields(msg):
+def signed_fields(msg, purpose=handoff.HANDOFF):
     """The :class:`~rps_calib.handoff.SignedFields` of a ``KinematicParameters`` message.
 
-    The signing stamp is ``msg.header.stamp``; every float exactly as transmitted.
+    The signing stamp is ``msg.header.stamp``; every float exactly as transmitted;
+    ``purpose`` is :data:`~rps_calib.handoff.HANDOFF` (a set handed to the controller) or
+    :data:`~rps_calib.handoff.ACTIVE_SET` (the controller's publication).
     """
     return handoff.SignedFields(
         id=msg.id, source=msg.source, created_ns=time_to_ns(msg.created),
@@ -149,11 +162,12 @@ def signed_fields(msg):
         values=tuple(float(v) for v in msg.values),
         std_devs=tuple(float(v) for v in msg.std_devs),
         rms_residual=msg.rms_residual, predicted_max_error=msg.predicted_max_error,
-        record_count=msg.record_count, summary_json=msg.summary_json, nonce=msg.nonce)
+        record_count=msg.record_count, summary_json=msg.summary_json, nonce=msg.nonce,
+        purpose=purpose)
 
 
-def sign_msg(msg, key, now_ns=None):
-    """Sign ``msg`` in place for the hand-off: fresh nonce, stamp = now, HMAC signature.
+def sign_msg(msg, key, now_ns=None, purpose=handoff.HANDOFF):
+    """Sign ``msg`` in place: fresh nonce, stamp = now, HMAC signature for ``purpose``.
 
     Parameters
     ----------
@@ -162,6 +176,9 @@ def sign_msg(msg, key, now_ns=None):
         The shared key (:func:`rps_calib.handoff.load_key`).
     now_ns : int, optional
         Signing time, ns since the epoch (default: the wall clock).
+    purpose : str
+        :data:`~rps_calib.handoff.HANDOFF` (default) or
+        :data:`~rps_calib.handoff.ACTIVE_SET`.
 
     Returns
     -------
@@ -170,13 +187,36 @@ def sign_msg(msg, key, now_ns=None):
     """
     msg.header.stamp = ns_to_time(handoff.now_ns() if now_ns is None else now_ns)
     msg.nonce = handoff.new_nonce()
-    msg.signature = handoff.sign(signed_fields(msg), key)
+    msg.signature = handoff.sign(signed_fields(msg, purpose), key)
     return msg
 
 
 def verify_msg(msg, key, **kwargs):
-    """:func:`rps_calib.handoff.verify` on a message; keyword arguments passed on."""
+    """:func:`rps_calib.handoff.verify` of a hand-off message; keyword arguments passed on."""
     return handoff.verify(signed_fields(msg), msg.signature, key, **kwargs)
+
+
+def sign_rollback(request, key, now_ns=None):
+    """Sign a ``RollbackParameters`` request in place (fresh nonce, stamp = now); return it."""
+    stamp = handoff.now_ns() if now_ns is None else int(now_ns)
+    request.stamp = ns_to_time(stamp)
+    request.nonce = handoff.new_nonce()
+    request.signature = handoff.sign(handoff.rollback_fields(request.id, stamp, request.nonce),
+                                     key)
+    return request
+
+
+def verify_rollback(request, key, **kwargs):
+    """:func:`rps_calib.handoff.verify` of a ``RollbackParameters`` request."""
+    fields = handoff.rollback_fields(request.id, time_to_ns(request.stamp), request.nonce)
+    return handoff.verify(fields, request.signature, key, **kwargs)
+
+
+def verify_active_set(gate, msg):
+    """The :class:`~rps_calib.handoff.Verification` of a published active set by ``gate``
+    (:class:`~rps_calib.handoff.ActiveSetGate`); returns ``(verdict, fields)``."""
+    fields = signed_fields(msg, handoff.ACTIVE_SET)
+    return gate.check(fields, msg.signature), fields
 
 
 # ------------------------------------------------------------------------------------------
@@ -239,7 +279,11 @@ def _points(rows, cls):
 
 
 def fk_status(code):
-    """Library :class:`~rps_calib.model.Status` flags -> ``ForwardKinematics`` STATUS_*."""
+    """Library :class:`~rps_calib.model.Status` flags -> ``ForwardKinematics`` STATUS_*.
+
+    The first that applies of: not converged, no solution (or off the branch), outside
+    the stroke, beyond the tilt limit.
+    """
     code = int(code)
     r = ForwardKinematics.Response
     if code == 0:
@@ -248,7 +292,11 @@ def fk_status(code):
         return r.STATUS_NOT_CONVERGED
     if code & (Status.NO_SOLUTION | Status.OFF_BRANCH):
         return r.STATUS_NO_SOLUTION
-    return r.STATUS_OUT_OF_RANGE
+    if code & Status.OUT_OF_STROKE:
+        return r.STATUS_OUT_OF_RANGE
+    if code & Status.TILT_LIMIT:
+        return r.STATUS_TILT_LIMIT
+    return r.STATUS_NO_SOLUTION
 
 
 def ik_status(code):
@@ -279,34 +327,63 @@ def _summary(response, n, what):
     return response
 
 
-def solve_forward(response, params, set_id, legs_m, geometry, limits):
+#: Default most rows of one FK / IK request (the ``max_rows`` parameter of the node).
+MAX_ROWS = 100_000
+#: Largest magnitude of a length in a request, m (:data:`rps_calib.model.bounds.LENGTH_MAX`).
+LENGTH_MAX_M = bounds.LENGTH_MAX * M_PER_MM
+
+
+def _too_many(response, n, max_rows):
+    """Refuse a request of ``n`` rows as a whole if over ``max_rows``; True if refused."""
+    if n <= max_rows:
+        return False
+    response.success = False
+    response.message = (f'{n} rows, more than the limit of {max_rows} rows per request '
+                        '(parameter max_rows): refused as a whole; split the request')
+    return True
+
+
+def _row_values(row):
+    return '[' + ', '.join(bounds.fmt(v) for v in row) + ']'
+
+
+def solve_forward(response, params, set_id, legs_m, geometry, limits, max_rows=MAX_ROWS):
     """Fill a ``ForwardKinematics`` response for flat leg inputs ``legs_m`` (m, 3N).
 
-    A request whose length is not a positive multiple of 3 is rejected as a whole
-    (``success = false``, no rows). Non-finite rows get ``STATUS_INVALID_INPUT``; the
-    other rows are solved with ``params`` (ParameterSet) in one batched call, with the
-    machine ``limits`` (stroke, tilt) flagged per row. ``success`` is true only when every
-    row is OK. Returns ``response``.
+    A request whose length is not a positive multiple of 3, or of more than ``max_rows``
+    rows, is refused as a whole (``success = false``, no rows). Rows that are not finite
+    or beyond the physical bound (|s| > 10 m, :mod:`rps_calib.model.bounds`) get
+    ``STATUS_INVALID_INPUT``; the other rows are solved with ``params`` (ParameterSet) in
+    one batched call, with the machine ``limits`` (stroke, tilt) flagged per row.
+    ``success`` is true only when every row is OK. Returns ``response``.
     """
     response.parameter_set_id = set_id
-    values = np.asarray(legs_m, dtype=float)
-    if values.size == 0 or values.size % 3:
+    count = len(legs_m)
+    if count == 0 or count % 3:
         response.success = False
-        response.message = (f'legs: {values.size} values, expected a positive multiple of 3 '
+        response.message = (f'legs: {count} values, expected a positive multiple of 3 '
                             '(s1, s2, s3 per row, m)')
         return response
-    rows = values.reshape(-1, 3) * MM_PER_M
-    n = rows.shape[0]
-    valid = np.isfinite(rows).all(axis=1)
+    if _too_many(response, count // 3, max_rows):
+        return response
+    values = np.asarray(legs_m, dtype=float).reshape(-1, 3)
+    n = values.shape[0]
+    finite = np.isfinite(values).all(axis=1)
+    with np.errstate(invalid='ignore'):
+        inside = finite & (np.abs(values) <= LENGTH_MAX_M).all(axis=1)
+    rows = np.where(inside[:, None], values, 0.0) * MM_PER_M
     focus = np.full((n, 3), math.nan)
     axis = np.full((n, 3), math.nan)
     vertices = np.full((n, 3, 3), math.nan)
     status = np.full(n, ForwardKinematics.Response.STATUS_INVALID_INPUT, dtype=int)
-    messages = [f'leg inputs {rows[i].tolist()} mm are not finite'
-                if not valid[i] else '' for i in range(n)]
-    if valid.any():
-        fk = forward(params, rows[valid], geometry=geometry, limits=limits)
-        idx = np.flatnonzero(valid)
+    messages = [''] * n
+    for i in np.flatnonzero(~inside):
+        messages[i] = (f'leg inputs {_row_values(values[i])} m are not finite' if not finite[i]
+                       else f'leg inputs {_row_values(values[i])} m: outside the bound '
+                            f'±{LENGTH_MAX_M:g} m')
+    if inside.any():
+        fk = forward(params, rows[inside], geometry=geometry, limits=limits)
+        idx = np.flatnonzero(inside)
         focus[idx] = fk.focus * M_PER_MM
         axis[idx] = fk.axis
         vertices[idx] = fk.vertices * M_PER_MM
@@ -321,14 +398,16 @@ def solve_forward(response, params, set_id, legs_m, geometry, limits):
     return _summary(response, n, 'rows')
 
 
-def solve_inverse(response, params, set_id, heights_m, axes, targets, geometry, limits):
+def solve_inverse(response, params, set_id, heights_m, axes, targets, geometry, limits,
+                  max_rows=MAX_ROWS):
     """Fill an ``InverseKinematics`` response (heights m, unit axes, targets m or empty).
 
     ``targets`` x, y are the library's ``target_xy`` (base frame, m; z ignored): the
-    returned table offset is ``F_xy - target_xy``. Mismatched array lengths reject the
-    request as a whole. Rows with non-finite values or a non-unit axis
-    (|norm - 1| > AXIS_NORM_TOL) get ``STATUS_INVALID_INPUT``; the others are solved in
-    one batched call with the machine ``limits``. Returns ``response``.
+    returned table offset is ``F_xy - target_xy``. Mismatched array lengths, or more than
+    ``max_rows`` rows, refuse the request as a whole. Rows with non-finite values, lengths
+    beyond the physical bound (10 m) or a non-unit axis (|norm - 1| > AXIS_NORM_TOL) get
+    ``STATUS_INVALID_INPUT``; the others are solved in one batched call with the machine
+    ``limits``. Returns ``response``.
     """
     response.parameter_set_id = set_id
     n = len(heights_m)
@@ -338,29 +417,36 @@ def solve_inverse(response, params, set_id, heights_m, axes, targets, geometry, 
                             f'{len(targets)} rows; expected N >= 1 each (target may be '
                             'empty = origin)')
         return response
-    z = np.asarray(heights_m, dtype=float) * MM_PER_M
+    if _too_many(response, n, max_rows):
+        return response
+    z = np.asarray(heights_m, dtype=float)
     k = np.array([[a.x, a.y, a.z] for a in axes], dtype=float)
     xy = (np.zeros((n, 2)) if len(targets) == 0
-          else np.array([[t.x, t.y] for t in targets], dtype=float) * MM_PER_M)
+          else np.array([[t.x, t.y] for t in targets], dtype=float))
     messages = [''] * n
     finite = np.isfinite(z) & np.isfinite(k).all(axis=1) & np.isfinite(xy).all(axis=1)
-    with np.errstate(invalid='ignore'):
+    with np.errstate(invalid='ignore', over='ignore'):
+        inside = (np.abs(z) <= LENGTH_MAX_M) & (np.abs(xy) <= LENGTH_MAX_M).all(axis=1)
         norm = np.sqrt((k * k).sum(axis=1))
         unit = np.abs(norm - 1.0) <= AXIS_NORM_TOL
     for i in range(n):
         if not finite[i]:
-            messages[i] = (f'not finite (height {z[i]} mm, axis {k[i].tolist()}, '
-                           f'target {xy[i].tolist()} mm)')
+            messages[i] = (f'not finite (height {bounds.fmt(z[i])} m, axis '
+                           f'{_row_values(k[i])}, target {_row_values(xy[i])} m)')
+        elif not inside[i]:
+            messages[i] = (f'height {bounds.fmt(z[i])} m or target {_row_values(xy[i])} m '
+                           f'outside the bound ±{LENGTH_MAX_M:g} m')
         elif not unit[i]:
-            messages[i] = (f'axis {k[i].tolist()} has norm {norm[i]:.9g}, expected a '
-                           f'unit vector (|norm - 1| <= {AXIS_NORM_TOL:g})')
-    valid = finite & unit
+            messages[i] = (f'axis {_row_values(k[i])} has norm {bounds.fmt(norm[i])}, expected '
+                           f'a unit vector (|norm - 1| <= {AXIS_NORM_TOL:g})')
+    valid = finite & inside & unit
     legs = np.full((n, 3), math.nan)
     focus = np.full((n, 3), math.nan)
     offset = np.full((n, 2), math.nan)
     status = np.full(n, InverseKinematics.Response.STATUS_INVALID_INPUT, dtype=int)
     if valid.any():
-        ik = inverse(params, z[valid], k[valid], xy[valid], geometry=geometry, limits=limits)
+        ik = inverse(params, z[valid] * MM_PER_M, k[valid], xy[valid] * MM_PER_M,
+                     geometry=geometry, limits=limits)
         idx = np.flatnonzero(valid)
         legs[idx] = ik.legs * M_PER_MM
         focus[idx] = ik.focus * M_PER_MM

@@ -56,6 +56,7 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from std_srvs.srv import Trigger
 
 from rps_calib.io.bag import BagError, BagWriter
+from rps_calib.nodes.common import quiet_further_interrupts
 from rps_calib.nodes.replay import from_rclpy_qos, message_class
 from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import StartRecording
@@ -388,6 +389,7 @@ def main(args=None):
         print(f'recorder: error: {exc}', file=sys.stderr)
         return 1
     finally:
+        quiet_further_interrupts()      # a second Ctrl-C must not cut the bag's closing short
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

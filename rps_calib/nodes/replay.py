@@ -35,6 +35,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rps_calib.io.bag import BagError, BagReader, QosProfile
 from rps_calib.io.bag.definitions import split_type_name
 from rps_calib.io.bag.qos import DEFAULT
+from rps_calib.nodes.common import quiet_further_interrupts
 
 _POLICIES = {
     'history': HistoryPolicy,
@@ -288,6 +289,7 @@ def main(args=None):
         print(f'replay: error: {exc}', file=sys.stderr)
         return 1
     finally:
+        quiet_further_interrupts()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -185,7 +185,8 @@ def system_specs(key_file, state_dir, bag_dir, machine_file=None, time_scale=Non
     Parameters
     ----------
     key_file : path
-        Hand-off key shared by the controller and the calibration server (mode 0600).
+        Hand-off key shared by the controller, the calibration server and the kinematics
+        node (which adopts only sets the controller signed with it), mode 0600.
     state_dir : path
         The controller's persistent state (active set, history, audit log).
     bag_dir : path
@@ -200,7 +201,7 @@ def system_specs(key_file, state_dir, bag_dir, machine_file=None, time_scale=Non
     params = {
         'driver': {'machine_file': None if machine_file is None else str(machine_file),
                    'time_scale': None if time_scale is None else float(time_scale)},
-        'kinematics': {},
+        'kinematics': {'key_file': str(key_file)},
         'controller': {'state_dir': str(state_dir), 'key_file': str(key_file)},
         'calibration': {'key_file': str(key_file)},
         'recorder': {'output_dir': str(bag_dir)},
