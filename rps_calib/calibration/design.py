@@ -260,7 +260,10 @@ def _check_count(n):
 
 def _check_planes(planes):
     check_magnitude('planes', planes, LENGTH_MAX, 'mm')
-    planes = tuple(float(z) for z in planes)
+    try:
+        planes = tuple(float(z) for z in planes)
+    except (TypeError, ValueError):
+        raise ValueError(f'planes: {fmt(planes)} is not a sequence of heights (mm)') from None
     if not planes:
         raise ValueError('planes: empty; give at least one plane height (mm)')
     if any(not math.isfinite(z) or z <= 0 for z in planes) or len(set(planes)) != len(planes):

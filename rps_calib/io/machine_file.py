@@ -40,6 +40,7 @@ import numbers
 import numpy as np
 import yaml
 
+from rps_calib.model.bounds import check_magnitude, clip_text, LENGTH_MAX
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.calibration.noise import NoiseModel
 from rps_calib.model.parameters import ParameterSet
@@ -61,7 +62,8 @@ DEFAULT_INITIAL_LEGS = (750.0, 750.0, 750.0)
 
 def _number(where, value, positive=False):
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f'{where}: expected a number, got {value!r}')
+        raise ValueError(f'{where}: expected a number, got {clip_text(repr(value), 60)}')
+    check_magnitude(where, value, LENGTH_MAX, '')
     value = float(value)
     if not math.isfinite(value):
         raise ValueError(f'{where}: expected a finite number, got {value!r}')

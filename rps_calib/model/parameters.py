@@ -28,7 +28,7 @@ import numbers
 import numpy as np
 import yaml
 
-from rps_calib.model.bounds import BoundsError, check_parameter_vector, fmt
+from rps_calib.model.bounds import BoundsError, check_parameter_vector, clip_text, fmt
 
 #: The 21 parameter names in vector order.
 PARAM_NAMES = (
@@ -88,7 +88,13 @@ class ParameterSet:
     __slots__ = ('_values',)
 
     def __init__(self, values):
-        arr = np.array(values, dtype=float)
+        try:
+            arr = np.array(values, dtype=float)
+        except OverflowError:
+            raise BoundsError('parameter vector: a value is too large for a float') from None
+        except (TypeError, ValueError):
+            raise ValueError(f'parameter vector: expected {len(PARAM_NAMES)} numbers, got '
+                             f'{clip_text(repr(values), 60)}') from None
         if arr.shape != (len(PARAM_NAMES),):
             raise ValueError(
                 f'parameter vector: expected shape ({len(PARAM_NAMES)},), got {arr.shape}')
