@@ -314,21 +314,16 @@ def help_text(name, summary, params, extra=''):
 
 
 def quiet_further_interrupts():
-    """From now on (a node stopping), a Ctrl-C is noted on stderr once, not raised.
+    """From now on (a node stopping), SIGINT is ignored: a further Ctrl-C cannot cut in.
 
     A second Ctrl-C while the node shuts down (callbacks ending, the node being destroyed,
-    a bag being closed) would otherwise raise ``KeyboardInterrupt`` in the middle of it: a
-    traceback, a half-done shutdown and exit status -2. Call from the main thread.
+    a bag being closed, the interpreter finalising) would otherwise raise
+    ``KeyboardInterrupt`` in the middle of it, or kill the process with the default
+    action: a traceback, a half-done shutdown and exit status -2. ``SIG_IGN`` (not a
+    Python handler) also survives the interpreter's finalisation. Call from the main
+    thread, again after ``rclpy.try_shutdown`` (which restores the handlers it replaced).
     """
-    noted = []
-
-    def note(signum, frame):
-        if not noted:
-            noted.append(signum)
-            print('shutting down already; waiting for it to finish (Ctrl-C ignored)',
-                  file=sys.stderr, flush=True)
-
-    signal.signal(signal.SIGINT, note)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def run_node(factory, name, help_message, args=None, threads=4, errors=(ValueError,)):
@@ -391,6 +386,7 @@ def run_node(factory, name, help_message, args=None, threads=4, errors=(ValueErr
         if _join_callbacks(executor, CALLBACK_GRACE) and node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        quiet_further_interrupts()
     return 0
 
 

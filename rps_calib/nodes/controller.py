@@ -56,8 +56,8 @@ from rps_calib.model import bounds
 from rps_calib.model.bounds import clip_text
 from rps_calib.model.kinematics import AXIS_NORM_TOL, forward, home_legs, inverse, KinematicsError
 from rps_calib.calibration.measurements import HOME, POSE
-from rps_calib.nodes.common import (declare_all, help_text, LATCHED, LockedActionClient,
-                                    LogLimiter,
+from rps_calib.nodes.common import (answer_always, declare_all, help_text, LATCHED,
+                                    LockedActionClient, LogLimiter,
                                     MODEL_PARAMS, model_from_params, Param,
                                     quiet_on_shutdown, RELIABLE, run_node, StartupError)
 from rps_calib.nodes.conversions import (M_PER_MM, measurement_to_msg, MM_PER_M, ns_to_time,
@@ -140,6 +140,18 @@ def _wait(future, timeout, what, context, poll=None):
         if poll is not None:
             poll()
     return future.result()
+
+
+def _refused(node, response, reason):
+    response.accepted, response.error_string = False, reason
+    response.active_id = node.store.active.id
+    return response
+
+
+def _rollback_failed(node, response, reason):
+    response.success, response.error_string = False, reason
+    response.active_id = node.store.active.id
+    return response
 
 
 class ControllerNode(Node):
@@ -252,6 +264,7 @@ class ControllerNode(Node):
         self.get_logger().info(f'applied parameter set {record.id} ({record.source})')
         return ''
 
+    @answer_always(_refused)
     def apply_callback(self, request, response):
         """ApplyParameters: the validated hand-off (see the module docstring)."""
         with self._store_lock:
@@ -265,6 +278,7 @@ class ControllerNode(Node):
             response.active_id = self.store.active.id
         return response
 
+    @answer_always(_rollback_failed)
     def rollback_callback(self, request, response):
         """RollbackParameters: reactivate a history entry (signed like a hand-off)."""
         with self._store_lock:

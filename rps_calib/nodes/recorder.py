@@ -393,6 +393,7 @@ def main(args=None):
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        quiet_further_interrupts()
     return 0
 
 
