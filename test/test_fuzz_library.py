@@ -30,8 +30,8 @@ EXTREME = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
                     st.sampled_from([1e200, -1e200, 1e308, 5e-324, 1e16, -0.0]),
                     st.integers(-10 ** 400, 10 ** 400))
 NUMBER = st.one_of(PLAUSIBLE, PLAUSIBLE, st.floats(700.0, 1100.0), EXTREME)
-JUNK = st.one_of(st.none(), st.text(max_size=8), st.booleans(), st.lists(st.integers(),
-                                                                          max_size=3))
+JUNK = st.one_of(st.none(), st.text(max_size=8), st.booleans(),
+                 st.lists(st.integers(), max_size=3))
 VALUE = st.one_of(NUMBER, NUMBER, NUMBER, JUNK)
 
 
