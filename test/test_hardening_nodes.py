@@ -10,6 +10,7 @@ import signal
 import time
 
 from geometry_msgs.msg import Vector3
+from hypothesis import given, HealthCheck, settings, strategies as st
 import node_harness
 import numpy as np
 import pytest
@@ -29,6 +30,8 @@ IK = InverseKinematics.Response
 MAX_ROWS = 500
 #: Generous bound of a wait for one answer, s (a bound, not a timing assertion).
 ANSWER_WAIT = 20.0
+#: Fuzzed request pairs sent over DDS.
+DDS_EXAMPLES = 25
 
 
 @pytest.fixture(scope='module')
@@ -182,3 +185,22 @@ def test_repeated_ctrl_c_exits_cleanly(tmp_path, name):
         log = process.output()
         assert code == 0, log
         assert 'Traceback' not in log and 'KeyboardInterrupt' not in log, log
+
+
+DOUBLE = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(0.7, 1.1),
+                   st.sampled_from([1e200, -1e308, 5e-324]))
+
+
+@settings(max_examples=DDS_EXAMPLES, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(legs=st.lists(DOUBLE, max_size=3 * 8), heights=st.lists(DOUBLE, max_size=8),
+       axis=st.tuples(DOUBLE, DOUBLE, DOUBLE))
+def test_fuzzed_requests_over_dds_are_all_answered(system, legs, heights, axis):
+    fk = system.call(system.fk, ForwardKinematics.Request(legs=legs), timeout=ANSWER_WAIT)
+    assert fk.message and (len(fk.status) * 3 == len(legs) or not fk.success)
+    request = InverseKinematics.Request(focus_height=heights, axis=[
+        Vector3(x=axis[0], y=axis[1], z=axis[2])] * len(heights))
+    ik = system.call(system.ik, request, timeout=ANSWER_WAIT)
+    assert ik.message and (len(ik.status) == len(heights) or not ik.success)
+    assert system.call(system.fk, ForwardKinematics.Request(legs=[0.8, 0.8, 0.8]),
+                       timeout=ANSWER_WAIT).success

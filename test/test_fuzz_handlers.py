@@ -1,0 +1,209 @@
+"""Fuzzing the nodes' handlers through their message conversion, without DDS.
+
+FK / IK (:func:`solve_forward`, :func:`solve_inverse`), the controller's apply callback
+(on a stand-in node holding a real :class:`ParameterStore`), its MoveFocus goal checks and
+its CollectMeasurements goal check get every double a message can carry (NaN, inf, 1e308,
+subnormals), texts of any characters and random lengths. Each must answer (a response, a
+reason), never raise; a refused set or goal changes nothing.
+"""
+import math
+import threading
+
+from geometry_msgs.msg import Point, Vector3
+from hypothesis import given, HealthCheck, settings, strategies as st
+import numpy as np
+from rps_calib_msgs.action import CollectMeasurements, MoveFocus
+from rps_calib_msgs.msg import KinematicParameters
+from rps_calib_msgs.srv import ApplyParameters, ForwardKinematics, InverseKinematics
+
+from rps_calib.handoff.parameter_store import (ParameterStore, validate_record,
+                                               ValidationLimits)
+from rps_calib.model.geometry import Geometry, MachineLimits
+from rps_calib.model.parameters import PARAM_NAMES, ParameterSet, TOLERANCES
+from rps_calib.nodes.common import LogLimiter
+from rps_calib.nodes.controller import _check_campaign, ControllerNode
+from rps_calib.nodes.conversions import record_from_msg, sign_msg, solve_forward, solve_inverse
+
+EXAMPLES = 150
+FUZZ = settings(max_examples=EXAMPLES, deadline=None, database=None,
+                suppress_health_check=[HealthCheck.too_slow,
+                                       HealthCheck.function_scoped_fixture])
+KEY = bytes(range(32))
+LIMITS = MachineLimits()
+
+DOUBLE = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-2.0, 2.0),
+                   st.floats(0.7, 1.1), st.sampled_from([1e200, -1e308, 5e-324, 1e-3]))
+FK_STATUS = {v for k, v in vars(ForwardKinematics.Response).items() if k.startswith('STATUS_')}
+IK_STATUS = {v for k, v in vars(InverseKinematics.Response).items() if k.startswith('STATUS_')}
+
+
+@FUZZ
+@given(legs=st.lists(DOUBLE, max_size=30), max_rows=st.integers(1, 12))
+def test_forward_kinematics_handler(legs, max_rows):
+    response = solve_forward(ForwardKinematics.Response(), ParameterSet.nominal(), 'set',
+                             legs, Geometry(), LIMITS, max_rows)
+    assert response.message and len(response.message) < 600
+    if response.status:
+        assert len(response.status) * 3 == len(legs) <= 3 * max_rows
+        assert set(response.status) <= FK_STATUS
+        assert all(len(m) < 600 for m in response.row_messages)
+    else:
+        assert not response.success
+
+
+def _vectors(n):
+    return st.lists(st.builds(Vector3, x=DOUBLE, y=DOUBLE, z=DOUBLE), min_size=n, max_size=n)
+
+
+@FUZZ
+@given(data=st.data(), n=st.integers(0, 8), max_rows=st.integers(1, 10))
+def test_inverse_kinematics_handler(data, n, max_rows):
+    heights = data.draw(st.lists(DOUBLE, min_size=n, max_size=n))
+    axes = data.draw(st.one_of(_vectors(n), _vectors(max(n - 1, 0)),
+                               st.lists(st.just(Vector3(x=0.0, y=0.0, z=1.0)), min_size=n,
+                                        max_size=n)))
+    targets = data.draw(st.one_of(st.just([]), st.lists(
+        st.builds(Point, x=DOUBLE, y=DOUBLE, z=DOUBLE), min_size=n, max_size=n)))
+    response = solve_inverse(InverseKinematics.Response(), None, 'set', heights, axes,
+                             targets, Geometry(), LIMITS, max_rows)
+    assert response.message and len(response.message) < 600
+    if response.status:
+        assert len(response.status) == n <= max_rows
+        assert set(response.status) <= IK_STATUS
+        assert len(response.legs) == 3 * n
+
+
+class _Logger:
+    def __getattr__(self, level):
+        return lambda text, **kw: None
+
+
+class _Context:
+    def ok(self):
+        return True
+
+
+class _Controller:
+    """What ControllerNode's apply path uses: store, key, limits, a logger."""
+
+    def __init__(self, state_dir):
+        self.store = ParameterStore(state_dir)
+        self.key = KEY
+        self.config = {'max_age': 300.0}
+        self.validation = ValidationLimits()
+        self._store_lock = threading.Lock()
+        self._refusals = LogLimiter()
+        self._busy = threading.Lock()
+        self.context = _Context()
+        self.limits = LIMITS
+        self.published = 0
+        self.moved = []
+
+    def get_logger(self):
+        return _Logger()
+
+    def _publish_active(self):
+        self.published += 1
+
+    def _move_focus(self, goal_handle, result, target, axis):
+        self.moved.append((target, axis))
+        return result
+
+    _try_apply = ControllerNode._try_apply
+    _refuse = ControllerNode._refuse
+    _end = ControllerNode._end
+
+
+TEXT = st.one_of(st.text(max_size=40), st.text(alphabet='ab-_.:', min_size=1, max_size=12),
+                 st.just('x' * 5000))
+
+
+def _parameters_message(draw):
+    names = draw(st.one_of(st.just(list(PARAM_NAMES)), st.permutations(PARAM_NAMES),
+                           st.lists(st.sampled_from(PARAM_NAMES + ('zz',)), max_size=22)))
+    values = draw(st.one_of(
+        st.lists(DOUBLE, min_size=len(names), max_size=len(names)),
+        st.lists(st.floats(-1.0, 1.0), min_size=len(names), max_size=len(names)).map(
+            lambda v: [x * t * 1e-3 for x, t in zip(v, TOLERANCES)]),
+        st.lists(DOUBLE, max_size=22)))
+    msg = KinematicParameters(id=draw(TEXT), source=draw(TEXT), names=names, values=values,
+                              summary_json=draw(st.one_of(st.just(''), st.just('{}'), TEXT)))
+    msg.std_devs = draw(st.one_of(st.just([]), st.lists(DOUBLE, max_size=22)))
+    msg.rms_residual = draw(DOUBLE)
+    msg.predicted_max_error = draw(DOUBLE)
+    msg.record_count = draw(st.integers(0, 2 ** 32 - 1))
+    if draw(st.booleans()):
+        sign_msg(msg, KEY)                  # past the signature check: the content is tested
+    else:
+        msg.signature = draw(st.one_of(st.just(''), st.text(max_size=70),
+                                       st.text(alphabet='0123456789abcdef', min_size=64,
+                                               max_size=64)))
+    return msg
+
+
+@settings(max_examples=EXAMPLES, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_apply_handler(tmp_path_factory, data):
+    node = _Controller(tmp_path_factory.mktemp('state'))
+    msg = _parameters_message(data.draw)
+    active, history = node.store.active.id, node.store.ids
+    response = ControllerNode.apply_callback(node, ApplyParameters.Request(parameters=msg),
+                                             ApplyParameters.Response())
+    assert response.active_id == node.store.active.id
+    if response.accepted:
+        record = record_from_msg(msg)
+        assert validate_record(record, ValidationLimits(), history).ok
+        assert node.store.active.id == msg.id and node.published == 1
+    else:
+        assert response.error_string.startswith('refused') and len(response.error_string) < 600
+        assert (node.store.active.id, node.store.ids) == (active, history)
+        assert node.published == 0
+
+
+class _GoalHandle:
+    def __init__(self, request):
+        self.request = request
+        self.state = None
+
+    def abort(self):
+        self.state = 'aborted'
+
+    def succeed(self):
+        self.state = 'succeeded'
+
+    def canceled(self):
+        self.state = 'canceled'
+
+
+@FUZZ
+@given(target=st.builds(Point, x=DOUBLE, y=DOUBLE, z=DOUBLE),
+       axis=st.one_of(st.builds(Vector3, x=DOUBLE, y=DOUBLE, z=DOUBLE),
+                      st.just(Vector3(x=0.0, y=0.0, z=1.0))))
+def test_move_focus_goal_checks(tmp_path_factory, target, axis):
+    node = _Controller(tmp_path_factory.mktemp('state'))
+    handle = _GoalHandle(MoveFocus.Goal(target=target, axis=axis))
+    result = ControllerNode.move_focus_callback(node, handle)
+    if node.moved:
+        t, k = node.moved[0]
+        assert np.isfinite(t).all() and abs(np.linalg.norm(k) - 1.0) < 1e-5
+        assert (np.abs(t) <= 1e4).all()
+    else:
+        assert result.error_code == MoveFocus.Result.INVALID_GOAL and result.error_string
+        assert handle.state == 'aborted'
+
+
+@FUZZ
+@given(data=st.data(), n=st.integers(0, 6))
+def test_collect_goal_check(data, n):
+    goal = CollectMeasurements.Goal(
+        campaign_id=data.draw(TEXT), plane_z=data.draw(st.lists(DOUBLE, min_size=n,
+                                                                max_size=n)),
+        tilt=data.draw(st.lists(DOUBLE, min_size=n, max_size=n + data.draw(st.integers(0, 1)))),
+        azimuth=data.draw(st.lists(DOUBLE, min_size=n, max_size=n)))
+    problem = _check_campaign(goal, LIMITS)
+    assert isinstance(problem, str) and len(problem) < 600
+    if not problem:
+        values = np.array([goal.plane_z, goal.tilt, goal.azimuth])
+        assert np.isfinite(values).all() and (np.abs(values[2]) <= 2 * math.pi).all()
+        assert (values[0] > 0).all() and (values[0] <= 10.0).all()
