@@ -194,7 +194,7 @@ def fk(legs, params_path, input_file, fmt, output):
 @click.option('--azimuth', type=float, default=None,
               help='Azimuth of the focus axis around z from x, deg.')
 @click.option('--target', type=(float, float), default=None, metavar='X Y',
-              help='Target x y, mm (default 0 0: the table origin).')
+              help='Target x y, mm, base frame (default 0 0: the table origin).')
 @_params_option
 @_input_option
 @_format_option

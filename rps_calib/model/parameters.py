@@ -59,7 +59,8 @@ TOLERANCES.setflags(write=False)
 def _number(key, value):
     """Return ``value`` as a finite float or raise ValueError naming ``key``."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f'parameter {key!r}: expected a number, got {value!r}')
+        raise ValueError(f'parameter {clip_text(repr(key), 40)}: expected a number, got '
+                         f'{clip_text(repr(value), 60)}')
     try:
         value = float(value)
     except OverflowError:
@@ -145,8 +146,8 @@ class ParameterSet:
         vec = np.zeros(len(PARAM_NAMES))
         for key, value in data.items():
             if key not in PARAM_INDEX:
-                raise ValueError(
-                    f'parameter set: unknown key {key!r} (known: {", ".join(PARAM_NAMES)})')
+                raise ValueError(f'parameter set: unknown key {clip_text(repr(key), 40)} '
+                                 f'(known: {", ".join(PARAM_NAMES)})')
             vec[PARAM_INDEX[key]] = _number(key, value)
         vec[_ANGLE_MASK] = np.radians(vec[_ANGLE_MASK])
         return cls(vec)
