@@ -175,3 +175,11 @@ def test_unreadable_parameter_message_keeps_the_active_set(system):
         assert reason in node.output()
     response = system.call(system.fk, ForwardKinematics.Request(legs=[0.8, 0.8, 0.8]))
     assert response.parameter_set_id == 'test-good'
+
+
+def test_without_a_key_the_node_says_it_is_unverified(system):
+    response = system.call(system.fk, ForwardKinematics.Request(legs=[0.8, 0.8, 0.8]))
+    assert response.success and '[UNVERIFIED' in response.message
+    ik = system.call(system.ik, _ik_request([1015.0], [[0.0, 0.0, 1.0]]))
+    assert '[UNVERIFIED' in ik.message
+    assert 'UNVERIFIED mode: no hand-off key' in system.processes['kinematics'].output()

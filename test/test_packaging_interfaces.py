@@ -41,7 +41,8 @@ EXPECTED = {
         'alignment_error_x': D, 'alignment_error_y': D},
     (srv.ApplyParameters, 'Request'): {'parameters': PARAMS},
     (srv.ApplyParameters, 'Response'): {'accepted': B, 'error_string': S, 'active_id': S},
-    (srv.RollbackParameters, 'Request'): {'id': S},
+    (srv.RollbackParameters, 'Request'): {'id': S, 'stamp': 'builtin_interfaces/Time',
+                                          'nonce': S, 'signature': S},
     (srv.RollbackParameters, 'Response'): {'success': B, 'error_string': S, 'active_id': S},
     (srv.GetParameterHistory, 'Request'): {},
     (srv.GetParameterHistory, 'Response'): {

@@ -20,6 +20,7 @@ Examples
 """
 import numpy as np
 
+from rps_calib.model.bounds import check_fk_inputs
 from rps_calib.model.geometry import Geometry
 from rps_calib.model.kinematics import KinematicsError, _as_rows, _forward, machine, status_name
 from rps_calib.model.parameters import PARAM_INDEX, PARAM_NAMES
@@ -61,10 +62,11 @@ def focus_jacobians(params, legs, geometry=Geometry()):
     Raises
     ------
     ValueError
-        Invalid inputs.
+        Invalid inputs (BoundsError: beyond their physical bounds).
     KinematicsError
         Some rows have no assembly on the machine's branch (no Jacobian there).
     """
+    check_fk_inputs(params, legs)
     m = machine(params, geometry)
     s = _as_rows(legs, 'legs', 3)
     return _focus_jacobians(m, s)

@@ -142,6 +142,12 @@ def answer_always(fail):
 _FAILURES = LogLimiter()
 
 
+def failed_response(node, response, reason):
+    """The ``fail`` of :func:`answer_always` for responses with ``success`` and ``message``."""
+    response.success, response.message = False, reason
+    return response
+
+
 class LockedActionClient(ActionClient):
     """An ``ActionClient`` safe to use from several threads of a multi-threaded executor.
 

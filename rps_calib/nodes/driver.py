@@ -45,8 +45,9 @@ from std_msgs.msg import Bool
 
 from rps_calib.model.kinematics import forward
 from rps_calib.io.machine_file import load_machine_file, random_machine
-from rps_calib.nodes.common import (declare_all, help_text, Param, quiet_on_shutdown,
-                                    RELIABLE, run_node, StartupError)
+from rps_calib.nodes.common import (answer_always, declare_all, failed_response, help_text,
+                                    Param, quiet_on_shutdown, RELIABLE, run_node,
+                                    StartupError)
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib_msgs.action import MoveActuators
 from rps_calib_msgs.srv import AlignTable
@@ -269,6 +270,7 @@ class DriverNode(Node):
         return result
 
     # -- operator ------------------------------------------------------------------------
+    @answer_always(failed_response)
     def align_callback(self, request, response):
         """The simulated operator: mark the home touch point, or align the table to it."""
         m = self.machine

@@ -56,7 +56,7 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from std_srvs.srv import Trigger
 
 from rps_calib.io.bag import BagError, BagWriter
-from rps_calib.nodes.common import quiet_further_interrupts
+from rps_calib.nodes.common import answer_always, failed_response, quiet_further_interrupts
 from rps_calib.nodes.replay import from_rclpy_qos, message_class
 from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import StartRecording
@@ -300,6 +300,7 @@ class Recorder(Node):
 
     # -- services and campaigns ---------------------------------------------------------------
 
+    @answer_always(failed_response)
     def start_callback(self, request, response):
         try:
             response.path = str(self.start(request.bag_name, list(request.topics)))
@@ -310,6 +311,7 @@ class Recorder(Node):
             response.message = str(exc)
         return response
 
+    @answer_always(failed_response)
     def stop_callback(self, request, response):
         try:
             path, counts = self.stop()
