@@ -20,7 +20,7 @@ from rps_calib_msgs.srv import (ApplyParameters, ForwardKinematics, InverseKinem
 
 from rps_calib import handoff
 from rps_calib.handoff.parameter_store import ParameterRecord
-from rps_calib.model.parameters import ParameterSet, TOLERANCES
+from rps_calib.model.parameters import PARAM_NAMES, ParameterSet, TOLERANCES
 from rps_calib.nodes.common import LATCHED
 from rps_calib.nodes.conversions import record_to_msg, sign_msg, sign_rollback
 
@@ -204,3 +204,18 @@ def test_fuzzed_requests_over_dds_are_all_answered(system, legs, heights, axis):
     assert ik.message and (len(ik.status) == len(heights) or not ik.success)
     assert system.call(system.fk, ForwardKinematics.Request(legs=[0.8, 0.8, 0.8]),
                        timeout=ANSWER_WAIT).success
+
+
+@settings(max_examples=15, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(set_id=st.text(max_size=300), source=st.text(max_size=50),
+       values=st.lists(DOUBLE, max_size=22), signature=st.text(max_size=70))
+def test_fuzzed_hand_offs_over_dds_are_refused_and_change_nothing(system, set_id, source,
+                                                                  values, signature):
+    active = system.call(system.apply, ApplyParameters.Request()).active_id
+    msg = KinematicParameters(id=set_id, source=source, names=list(PARAM_NAMES)[:len(values)],
+                              values=values, signature=signature)
+    answer = system.call(system.apply, ApplyParameters.Request(parameters=msg),
+                         timeout=ANSWER_WAIT)
+    assert not answer.accepted and answer.error_string.startswith('refused')
+    assert answer.active_id == active
