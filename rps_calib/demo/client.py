@@ -22,6 +22,7 @@ from std_srvs.srv import Trigger
 from rps_calib.io.bag.campaign import measurement_set_from_messages
 from rps_calib.nodes.common import LATCHED, LockedActionClient
 from rps_calib.nodes.conversions import record_from_msg
+from rps_calib.suite import names
 from rps_calib_msgs.action import Calibrate, CollectMeasurements
 from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import StartRecording
@@ -48,13 +49,14 @@ class DemoClient(Node):
         self._lock = threading.Lock()
         self._records = {}
         self._active = None
-        self._collect = LockedActionClient(self, CollectMeasurements, '/rps/collect_measurements')
-        self._calibrate = LockedActionClient(self, Calibrate, '/rps/calibrate')
-        self._start = self.create_client(StartRecording, '/rps/recorder/start')
-        self._stop = self.create_client(Trigger, '/rps/recorder/stop')
-        self.create_subscription(Measurement, '/rps/measurements', self._measurement_callback,
+        self._collect = LockedActionClient(self, CollectMeasurements,
+                                           names.COLLECT_MEASUREMENTS)
+        self._calibrate = LockedActionClient(self, Calibrate, names.CALIBRATE)
+        self._start = self.create_client(StartRecording, names.RECORDER_START)
+        self._stop = self.create_client(Trigger, names.RECORDER_STOP)
+        self.create_subscription(Measurement, names.MEASUREMENTS, self._measurement_callback,
                                  QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
-        self.create_subscription(KinematicParameters, '/rps/kinematic_parameters',
+        self.create_subscription(KinematicParameters, names.KINEMATIC_PARAMETERS,
                                  self._parameters_callback, LATCHED)
         self._executor = MultiThreadedExecutor(num_threads=2)
         self._executor.add_node(self)
@@ -78,13 +80,13 @@ class DemoClient(Node):
     def wait_ready(self, timeout=60.0):
         """Wait until every server of the suite answers and a parameter set is published."""
         deadline = time.monotonic() + timeout
-        for name, client in (('/rps/collect_measurements', self._collect),
-                             ('/rps/calibrate', self._calibrate)):
+        for name, client in ((names.COLLECT_MEASUREMENTS, self._collect),
+                             (names.CALIBRATE, self._calibrate)):
             if not client.wait_for_server(timeout_sec=max(deadline - time.monotonic(), 0.1)):
                 raise DemoError(f'waiting for the suite: action server {name} did not appear '
                                 f'within {timeout:.0f} s')
-        for name, client in (('/rps/recorder/start', self._start),
-                             ('/rps/recorder/stop', self._stop)):
+        for name, client in ((names.RECORDER_START, self._start),
+                             (names.RECORDER_STOP, self._stop)):
             if not client.wait_for_service(timeout_sec=max(deadline - time.monotonic(), 0.1)):
                 raise DemoError(f'waiting for the suite: service {name} did not appear '
                                 f'within {timeout:.0f} s')

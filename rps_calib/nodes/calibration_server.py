@@ -2,6 +2,9 @@
 
 Run as ``ros2 run rps_calib calibration [--ros-args -p key_file:=PATH ...]``.
 
+Every name below is relative to the node's namespace (shown for the default ``/``;
+``--ros-args -r __ns:=/hifu2`` gives ``/hifu2/rps/...``; see :mod:`rps_calib.suite.names`).
+
 It keeps every record published on ``/rps/measurements`` (RELIABLE, per campaign id, a
 re-sent index replacing the earlier record) and identifies the machine's parameters
 (:func:`rps_calib.calibration.identification.identify`) from either a bag directory (``bag_path``,
@@ -47,13 +50,14 @@ from rps_calib.nodes.conversions import (M_PER_MM, measurements_from_msgs, recor
                                          sign_msg, vector_to_si)
 from rps_calib.handoff.parameter_store import ParameterRecord
 from rps_calib.model.parameters import PARAM_INDEX, PARAM_NAMES
+from rps_calib.suite import names
 from rps_calib_msgs.action import Calibrate
 from rps_calib_msgs.msg import Measurement
 from rps_calib_msgs.srv import ApplyParameters
 
-ACTION = '/rps/calibrate'
-MEASUREMENTS_TOPIC = '/rps/measurements'
-APPLY_SERVICE = '/rps/controller/apply_parameters'
+ACTION = names.CALIBRATE
+MEASUREMENTS_TOPIC = names.MEASUREMENTS
+APPLY_SERVICE = names.APPLY_PARAMETERS
 #: Largest iteration cap a goal may ask for.
 MAX_ITERATIONS = 10000
 
@@ -61,7 +65,8 @@ MAX_ITERATIONS = 10000
 #: geometry and limits (as the controller's) and the fit's settings.
 PARAMS = MODEL_PARAMS + (
     Param('key_file', '', "hand-off key file (mode 0600) shared with the controller; '' = "
-          '$RPS_CALIB_HANDOFF_KEY or ~/.local/state/rps_calib/handoff.key. Loaded at start '
+          '$RPS_CALIB_HANDOFF_KEY or ~/.local/state/rps_calib/handoff.key (namespace NS: '
+          '.../rps_calib/namespaces/NS/handoff.key). Loaded at start '
           'if present (an unsafe file stops the node), else at the first apply'),
     Param('default_max_iterations', 100, 'iteration cap of a goal with max_iterations = 0',
           1, MAX_ITERATIONS),
@@ -303,7 +308,7 @@ class CalibrationServer(Node):
     def __init__(self):
         super().__init__('calibration')
         values = declare_all(self, PARAMS)
-        self.key_path = values['key_file'] or handoff.default_key_path()
+        self.key_path = values['key_file'] or str(names.default_key_file(self.get_namespace()))
         self.default_max_iterations = values['default_max_iterations']
         self.z_weight = values['z_weight']
         self.geometry, self.limits = model_from_params(values)
@@ -333,7 +338,8 @@ class CalibrationServer(Node):
             self, Calibrate, ACTION, execute_callback=self.execute_callback,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=self.group)
-        self.get_logger().info(f'ready: {ACTION}, records from {MEASUREMENTS_TOPIC}, '
+        self.get_logger().info(f'ready: {self.resolve_service_name(ACTION)}, records from '
+                               f'{self.resolve_topic_name(MEASUREMENTS_TOPIC)}, '
                                f'hand-off key {self.key_path}')
 
     # -- callbacks ----------------------------------------------------------------------------
@@ -451,7 +457,7 @@ class CalibrationServer(Node):
         except handoff.KeyFileError as exc:
             return False, f'not applied, cannot sign: {exc}'
         if not self.apply_client.wait_for_service(timeout_sec=self.apply_timeout):
-            return False, (f'not applied: {APPLY_SERVICE} not available within '
+            return False, (f'not applied: {self.apply_client.service_name} not available within '
                            f'{self.apply_timeout:g} s')
         request = ApplyParameters.Request()
         request.parameters = sign_msg(record_to_msg(record), self.key)
@@ -460,7 +466,7 @@ class CalibrationServer(Node):
         future.add_done_callback(lambda _: done.set())
         if not done.wait(self.apply_timeout):
             self.apply_client.remove_pending_request(future)
-            return False, (f'not applied: {APPLY_SERVICE} gave no answer within '
+            return False, (f'not applied: {self.apply_client.service_name} gave no answer within '
                            f'{self.apply_timeout:g} s')
         response = future.result()
         if response.accepted and response.active_id == record.id:

@@ -7,6 +7,9 @@ It moves the machine through the ``driver`` node (action ``/rps/driver/move``, s
 ``/rps/driver/align_table``, topic ``/rps/probe/contact``) and uses the library's IK with
 the active set.
 
+Every name below is relative to the node's namespace (shown for the default ``/``;
+``--ros-args -r __ns:=/hifu2`` gives ``/hifu2/rps/...``; see :mod:`rps_calib.suite.names`).
+
 Actions (one motion goal at a time; a goal while another runs ends ``FAILED``, "busy"):
 
 * ``/rps/move_focus`` (MoveFocus): target in table coordinates [m] (x, y from the table
@@ -55,8 +58,9 @@ from rps_calib.nodes.common import (declare_all, help_text, LATCHED, LockedActio
                                     quiet_on_shutdown, RELIABLE, run_node, StartupError)
 from rps_calib.nodes.conversions import (M_PER_MM, measurement_to_msg, MM_PER_M, ns_to_time,
                                          record_from_msg, record_to_msg, verify_msg)
-from rps_calib.handoff.parameter_store import (default_state_dir, ParameterStore, StoreError,
-                                               validate_record, ValidationLimits)
+from rps_calib.handoff.parameter_store import (ParameterStore, StoreError, validate_record,
+                                               ValidationLimits)
+from rps_calib.suite import names
 from rps_calib_msgs.action import CollectMeasurements, MoveActuators, MoveFocus
 from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import (AlignTable, ApplyParameters, GetParameterHistory,
@@ -68,9 +72,11 @@ DRIVER_DISCOVERY_TIMEOUT = 5.0
 
 PARAMS = MODEL_PARAMS + (
     Param('state_dir', '', 'directory of the persistent state (active set, history, audit '
-          f'log); empty = {default_state_dir()}'),
+          f'log); empty = {names.default_state_dir()} (namespace /; NS: '
+          '.../rps_calib/namespaces/NS/controller)'),
     Param('key_file', '', 'hand-off key file (hex, mode 0600; created if missing); empty = '
-          '$RPS_CALIB_HANDOFF_KEY or ~/.local/state/rps_calib/handoff.key'),
+          '$RPS_CALIB_HANDOFF_KEY or ~/.local/state/rps_calib/handoff.key (namespace NS: '
+          '.../rps_calib/namespaces/NS/handoff.key)'),
     Param('require_signature', True, 'refuse hand-offs without a valid signature'),
     Param('max_age', 300.0, '[s] largest age of a hand-off signature stamp', 0.0, 86400.0,
           low_open=True),
@@ -149,12 +155,14 @@ class ControllerNode(Node):
         self.key = None
         if v['require_signature']:
             try:
-                path = handoff.ensure_key(v['key_file'] or handoff.default_key_path())
+                path = handoff.ensure_key(v['key_file']
+                                          or names.default_key_file(self.get_namespace()))
                 self.key = handoff.load_key(path)
             except (handoff.KeyFileError, OSError) as exc:
                 raise StartupError(str(exc)) from None
         try:
-            self.store = ParameterStore(v['state_dir'] or default_state_dir())
+            self.store = ParameterStore(v['state_dir']
+                                        or names.default_state_dir(self.get_namespace()))
         except StoreError as exc:
             raise StartupError(str(exc)) from None
         self._store_lock = threading.Lock()
@@ -165,32 +173,32 @@ class ControllerNode(Node):
         self._contact_value = None
 
         self._parameters_pub = self.create_publisher(KinematicParameters,
-                                                     '/rps/kinematic_parameters', LATCHED)
-        self._measurements_pub = self.create_publisher(Measurement, '/rps/measurements',
+                                                     names.KINEMATIC_PARAMETERS, LATCHED)
+        self._measurements_pub = self.create_publisher(Measurement, names.MEASUREMENTS,
                                                        RELIABLE)
         clients = ReentrantCallbackGroup()
         # Its own mutually exclusive group: contact messages are handled one by one, in order.
-        self.create_subscription(Bool, '/rps/probe/contact', self.contact_callback, RELIABLE,
+        self.create_subscription(Bool, names.PROBE_CONTACT, self.contact_callback, RELIABLE,
                                  callback_group=MutuallyExclusiveCallbackGroup())
-        self._move_client = LockedActionClient(self, MoveActuators, '/rps/driver/move',
+        self._move_client = LockedActionClient(self, MoveActuators, names.DRIVER_MOVE,
                                                callback_group=clients)
-        self._align_client = self.create_client(AlignTable, '/rps/driver/align_table',
+        self._align_client = self.create_client(AlignTable, names.ALIGN_TABLE,
                                                 callback_group=clients)
         actions = ReentrantCallbackGroup()
         self._focus_server = ActionServer(
-            self, MoveFocus, '/rps/move_focus', self.move_focus_callback,
+            self, MoveFocus, names.MOVE_FOCUS, self.move_focus_callback,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=actions)
         self._collect_server = ActionServer(
-            self, CollectMeasurements, '/rps/collect_measurements', self.collect_callback,
+            self, CollectMeasurements, names.COLLECT_MEASUREMENTS, self.collect_callback,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=actions)
         services = MutuallyExclusiveCallbackGroup()
-        self.create_service(ApplyParameters, '/rps/controller/apply_parameters',
+        self.create_service(ApplyParameters, names.APPLY_PARAMETERS,
                             self.apply_callback, callback_group=services)
-        self.create_service(RollbackParameters, '/rps/controller/rollback',
+        self.create_service(RollbackParameters, names.ROLLBACK,
                             self.rollback_callback, callback_group=services)
-        self.create_service(GetParameterHistory, '/rps/controller/history',
+        self.create_service(GetParameterHistory, names.HISTORY,
                             self.history_callback, callback_group=services)
         active = self.store.active
         how = 'restored' if self.store.restored else 'initialised with'

@@ -4,6 +4,9 @@ It *is* the true machine: it loads a machine file (:mod:`rps_calib.io.machine_fi
 draws a random machine from a seed, and computes everything it reports from the true
 parameters. A real machine replaces only this node.
 
+Every name below is relative to the node's namespace (shown for the default ``/``;
+``--ros-args -r __ns:=/hifu2`` gives ``/hifu2/rps/...``; see :mod:`rps_calib.suite.names`).
+
 Interfaces (SI units, REP 103):
 
 * ``/joint_states`` (sensor_msgs/JointState, sensor-data QoS, ``publish_rate``): names
@@ -48,6 +51,7 @@ from rps_calib.io.machine_file import load_machine_file, random_machine
 from rps_calib.nodes.common import (declare_all, help_text, Param, quiet_on_shutdown,
                                     RELIABLE, run_node, StartupError)
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
+from rps_calib.suite import names
 from rps_calib_msgs.action import MoveActuators
 from rps_calib_msgs.srv import AlignTable
 
@@ -105,20 +109,20 @@ class DriverNode(Node):
         self._table_speed = m.table_speed * config['time_scale']
         self._dt = 1.0 / config['sim_rate']
 
-        self._joint_pub = self.create_publisher(JointState, '/joint_states',
+        self._joint_pub = self.create_publisher(JointState, names.JOINT_STATES,
                                                 qos_profile_sensor_data)
-        self._contact_pub = self.create_publisher(Bool, '/rps/probe/contact', RELIABLE)
-        self._truth_pub = self.create_publisher(PointStamped, '/rps/driver/true_focus',
+        self._contact_pub = self.create_publisher(Bool, names.PROBE_CONTACT, RELIABLE)
+        self._truth_pub = self.create_publisher(PointStamped, names.TRUE_FOCUS,
                                                 RELIABLE)
         self._timer = self.create_timer(1.0 / config['publish_rate'], self.publish_callback,
                                         callback_group=MutuallyExclusiveCallbackGroup())
         group = ReentrantCallbackGroup()
         self._move_server = ActionServer(
-            self, MoveActuators, '/rps/driver/move', self.execute_callback,
+            self, MoveActuators, names.DRIVER_MOVE, self.execute_callback,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=group, result_timeout=RESULT_TIMEOUT)
         self._align_service = self.create_service(
-            AlignTable, '/rps/driver/align_table', self.align_callback, callback_group=group)
+            AlignTable, names.ALIGN_TABLE, self.align_callback, callback_group=group)
         self.get_logger().info(
             f'machine {m.source}: planes {[p[0] for p in m.planes]} mm, noise '
             f'{m.operator_noise}, leg speed {self._leg_speed:g} mm/s, table speed '

@@ -5,6 +5,9 @@ on ``/rps/kinematic_parameters`` (the nominal set, id ``nominal``, until one arr
 Every response names the set's id. A message that cannot be read (wrong names, NaN)
 is logged and ignored: the previous set stays active.
 
+Every name below is relative to the node's namespace (shown for the default ``/``;
+``--ros-args -r __ns:=/hifu2`` gives ``/hifu2/rps/...``; see :mod:`rps_calib.suite.names`).
+
 Services (SI units, base frame; rows batched, see the .srv files):
 
 * ``/rps/forward_kinematics`` (rps_calib_msgs/ForwardKinematics): leg inputs [m], 3 per
@@ -27,6 +30,7 @@ from rps_calib.nodes.common import (declare_all, help_text, LATCHED, MODEL_PARAM
                                     model_from_params, Param, run_node)
 from rps_calib.nodes.conversions import record_from_msg, solve_forward, solve_inverse
 from rps_calib.handoff.parameter_store import ParameterRecord
+from rps_calib.suite import names
 from rps_calib_msgs.msg import KinematicParameters
 from rps_calib_msgs.srv import ForwardKinematics, InverseKinematics
 
@@ -49,11 +53,11 @@ class KinematicsServer(Node):
         self._lock = threading.Lock()
         self._active = ParameterRecord.nominal()
         group = ReentrantCallbackGroup()
-        self.create_subscription(KinematicParameters, '/rps/kinematic_parameters',
+        self.create_subscription(KinematicParameters, names.KINEMATIC_PARAMETERS,
                                  self.parameters_callback, LATCHED)
-        self.create_service(ForwardKinematics, '/rps/forward_kinematics',
+        self.create_service(ForwardKinematics, names.FORWARD_KINEMATICS,
                             self.forward_callback, callback_group=group)
-        self.create_service(InverseKinematics, '/rps/inverse_kinematics',
+        self.create_service(InverseKinematics, names.INVERSE_KINEMATICS,
                             self.inverse_callback, callback_group=group)
         self.get_logger().info('serving FK/IK with the nominal set until '
                                '/rps/kinematic_parameters arrives')

@@ -2,6 +2,11 @@
 
 Run as ``ros2 run rps_calib recorder [--ros-args -p output_dir:=DIR ...]``.
 
+Every name below, and every relative topic name given, is relative to the node's
+namespace (shown for the default ``/``; ``--ros-args -r __ns:=/hifu2`` gives
+``/hifu2/rps/...``; see :mod:`rps_calib.suite.names`). Bags hold the absolute names,
+as rosbag2's do, and the namespace in their custom data.
+
 Topics are subscribed as soon as a publisher appears (polled every
 ``discovery_period``), with the QoS rosbag2 would request (reliable only if
 every publisher offers it, transient_local only if every publisher offers
@@ -57,13 +62,15 @@ from std_srvs.srv import Trigger
 
 from rps_calib.io.bag import BagError, BagWriter
 from rps_calib.nodes.replay import from_rclpy_qos, message_class
+from rps_calib.suite import names
 from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import StartRecording
 
-DEFAULT_TOPICS = ('/rps/measurements', '/joint_states', '/rps/probe/contact',
-                  '/rps/kinematic_parameters')
-DEFAULT_FLUSH_TOPICS = ('/rps/measurements', '/rps/kinematic_parameters')
-CAMPAIGN_STATUS_TOPIC = '/rps/collect_measurements/_action/status'
+#: Relative names, resolved against the node's namespace (absolute names stay as they are).
+DEFAULT_TOPICS = (names.MEASUREMENTS, names.JOINT_STATES, names.PROBE_CONTACT,
+                  names.KINEMATIC_PARAMETERS)
+DEFAULT_FLUSH_TOPICS = (names.MEASUREMENTS, names.KINEMATIC_PARAMETERS)
+CAMPAIGN_STATUS_TOPIC = names.COLLECT_MEASUREMENTS_STATUS
 _ACTIVE = (GoalStatus.STATUS_ACCEPTED, GoalStatus.STATUS_EXECUTING,
            GoalStatus.STATUS_CANCELING)
 #: Keys of custom_data that accumulate ids seen in the messages.
@@ -132,8 +139,9 @@ class Recorder(Node):
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=600.0)],
             read_only=True))
         self.output_dir = Path(self.get_parameter('output_dir').value)
-        self.default_topics = [t for t in self.get_parameter('topics').value if t]
-        self.flush_topics = set(self.get_parameter('flush_topics').value)
+        self.default_topics = [self._resolve(t) for t in self.get_parameter('topics').value if t]
+        self.flush_topics = {self._resolve(t) for t in self.get_parameter('flush_topics').value
+                             if t}
         self.topics = {}
         self.writer = None
         self.bag_topics = ()
@@ -141,8 +149,9 @@ class Recorder(Node):
         self.ids = {}
         self.campaign_goal = None
         self.start_service = self.create_service(
-            StartRecording, '/rps/recorder/start', self.start_callback)
-        self.stop_service = self.create_service(Trigger, '/rps/recorder/stop', self.stop_callback)
+            StartRecording, names.RECORDER_START, self.start_callback)
+        self.stop_service = self.create_service(Trigger, names.RECORDER_STOP,
+                                                self.stop_callback)
         self.discovery_timer = self.create_timer(
             self.get_parameter('discovery_period').value, self.discovery_callback)
         self.flush_timer = self.create_timer(
@@ -187,13 +196,10 @@ class Recorder(Node):
         bag_name = bag_name or f'rps_{_now_text()}'
         if os.sep in bag_name or bag_name in ('.', '..'):
             raise BagError(f'bag name {bag_name!r} must be a plain name, not a path')
-        topics = [t for t in topics if t] or self.default_topics
-        bad = [t for t in topics if not t.startswith('/')]
-        if bad:
-            raise BagError(f'topics {bad} are not absolute topic names')
+        topics = [self._resolve(t) for t in topics if t] or self.default_topics
         writer = BagWriter(self.output_dir / bag_name, custom_data={
             'recorder': 'rps_calib recorder', 'started': datetime.now(timezone.utc).isoformat(),
-            'topics': ','.join(topics)})
+            'namespace': self.get_namespace(), 'topics': ','.join(topics)})
         self.writer = writer
         self.bag_topics = tuple(topics)
         self.ids = {}
@@ -207,6 +213,13 @@ class Recorder(Node):
         self.discovery_callback()
         self.get_logger().info(f'recording {topics} to {writer.bag_dir}')
         return writer.bag_dir
+
+    def _resolve(self, topic):
+        """The absolute name of ``topic`` (relative names: in the node's namespace)."""
+        try:
+            return self.resolve_topic_name(topic)
+        except Exception as exc:  # noqa: BLE001 -- rclpy raises several types here
+            raise BagError(f'topic {topic!r} is not a valid topic name: {exc}') from None
 
     def stop(self):
         """Close the open bag; return ``(path, message counts per topic)``."""
