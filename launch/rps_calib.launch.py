@@ -1,16 +1,16 @@
 """Launch the rps_calib node suite with ``ros2 launch`` (on installs that have it).
 
     ros2 launch rps_calib rps_calib.launch.py [machine_file:=M.yaml] [time_scale:=K]
-        [state_dir:=DIR] [key_file:=PATH] [bag_dir:=DIR]
+        [namespace:=NS] [state_dir:=DIR] [key_file:=PATH] [bag_dir:=DIR]
 
 The same five nodes as ``rps-calib up`` (driver, kinematics, controller, calibration,
 recorder), each its own process. The controller and the calibration server share the
-hand-off key ``key_file`` (created with mode 0600 if missing). Set
+hand-off key ``key_file`` (created with mode 0600 if missing). ``namespace`` puts the
+whole suite (one machine) under ``/NS/...``; the state directory, key and bags then
+default to ``$XDG_STATE_HOME/rps_calib/namespaces/NS/`` (:mod:`rps_calib.suite.names`). Set
 ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (``source env.sh``) to keep DDS on this
 machine; ``ros2 launch`` passes the environment through.
 """
-import os
-
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
@@ -18,24 +18,26 @@ from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
 from rps_calib import handoff
+from rps_calib.suite import names
 
 PACKAGE = 'rps_calib'
-#: Default state directory ($XDG_STATE_HOME/rps_calib).
-STATE_DIR = os.path.join(os.environ.get('XDG_STATE_HOME') or os.path.join(
-    os.path.expanduser('~'), '.local', 'state'), 'rps_calib')
 
 ARGUMENTS = (
     ('machine_file', '', "driver's simulated machine file (YAML); '' = the driver's default"),
     ('time_scale', '1.0', "driver's speed-up of simulated actuator time (> 0)"),
-    ('state_dir', os.path.join(STATE_DIR, 'controller'),
-     "controller's persistent parameter sets, history and audit log"),
-    ('key_file', handoff.default_key_path(), 'hand-off key (mode 0600), created if missing'),
-    ('bag_dir', os.path.join(STATE_DIR, 'bags'), 'where the recorder writes bags'),
+    ('namespace', '', "ROS namespace of every node (one per machine); '' = /"),
+    ('state_dir', '', "controller's persistent parameter sets, history and audit log; '' = "
+     'STATE/controller, STATE = $XDG_STATE_HOME/rps_calib[/namespaces/NS]'),
+    ('key_file', '', "hand-off key (mode 0600), created if missing; '' = "
+     '$RPS_CALIB_HANDOFF_KEY or STATE/handoff.key'),
+    ('bag_dir', '', "where the recorder writes bags; '' = STATE/bags"),
 )
 
 
 def _ensure_key(context):
-    handoff.ensure_key(LaunchConfiguration('key_file').perform(context))
+    namespace = LaunchConfiguration('namespace').perform(context)
+    key_file = LaunchConfiguration('key_file').perform(context)
+    handoff.ensure_key(key_file or names.default_key_file(namespace))
     return []
 
 
@@ -47,7 +49,8 @@ def generate_launch_description():
     """The launch arguments, the key check and the five node processes."""
     def node(executable, **params):
         return Node(package=PACKAGE, executable=executable, name=executable, output='screen',
-                    emulate_tty=True, parameters=[params] if params else [])
+                    namespace=LaunchConfiguration('namespace'), emulate_tty=True,
+                    parameters=[params] if params else [])
 
     return LaunchDescription([
         *(DeclareLaunchArgument(name, default_value=default, description=text)

@@ -74,4 +74,5 @@ def test_launch_file_builds_a_launch_description():
     nodes = [e for e in description.entities if isinstance(e, Node)]
     assert len(nodes) == len(SYSTEM_NODES)
     names = {a.name for a in description.get_launch_arguments()}
-    assert {'machine_file', 'time_scale', 'state_dir', 'key_file', 'bag_dir'} <= names
+    assert {'machine_file', 'time_scale', 'namespace', 'state_dir', 'key_file',
+            'bag_dir'} <= names

@@ -31,12 +31,21 @@ DEFAULT_MACHINE = Path('config') / 'machine_demo.yaml'
               type=click.FloatRange(min=0.0, min_open=True),
               help='Pass mark: calibrated max true focus error on every plane, mm.')
 @click.option('--seed', default=1, show_default=True, help='Seed of the verification poses.')
-def demo(machine, replay, truth, out_dir, poses, verify_poses, time_scale, target_mm, seed):
+@click.option('--namespace', default='/', show_default=True,
+              help='ROS namespace of the suite the demo starts and talks to.')
+def demo(machine, replay, truth, out_dir, poses, verify_poses, time_scale, target_mm, seed,
+         namespace):
     """Calibrate a simulated machine through the node suite; print before/after.
 
     Exits 1 if the calibrated accuracy misses the target.
     """
     from rps_calib.demo import flow
+    from rps_calib.suite.names import normalize_namespace
+
+    try:
+        namespace = normalize_namespace(namespace, field='--namespace')
+    except ValueError as exc:
+        raise click.UsageError(str(exc)) from None
 
     out_dir = out_dir or Path('out') / datetime.now().strftime('demo-%Y%m%d-%H%M%S')
     if replay is not None:
@@ -45,7 +54,7 @@ def demo(machine, replay, truth, out_dir, poses, verify_poses, time_scale, targe
         options = flow.DemoOptions(machine=(machine or DEFAULT_MACHINE).resolve(),
                                    out_dir=out_dir.resolve(), calibration_poses=poses,
                                    verification_poses=verify_poses, time_scale=time_scale,
-                                   target_mm=target_mm, seed=seed)
+                                   target_mm=target_mm, seed=seed, namespace=namespace)
         summary = flow.run_live(options)
     sys.exit(flow.finish(summary, out_dir))
 

@@ -11,14 +11,8 @@ import sys
 import click
 
 from rps_calib import handoff
+from rps_calib.suite import names
 from rps_calib.suite.process_group import ProcessGroup, system_specs
-
-
-def default_state_dir():
-    """``$XDG_STATE_HOME/rps_calib`` (default ``~/.local/state/rps_calib``)."""
-    state = os.environ.get('XDG_STATE_HOME') or os.path.join(
-        os.path.expanduser('~'), '.local', 'state')
-    return Path(state) / 'rps_calib'
 
 
 def _say(text, err=False):
@@ -30,8 +24,12 @@ def _say(text, err=False):
               help="The driver's simulated machine file (YAML; default: the driver's own).")
 @click.option('--time-scale', type=click.FloatRange(min=0.0, min_open=True),
               help='Speed-up of simulated actuator time in the driver (default: its own, 1).')
+@click.option('--namespace', default='/', show_default=True,
+              help='ROS namespace of the whole suite (one per machine): NS puts every '
+                   'interface under /NS/... (e.g. /NS/rps/measurements).')
 @click.option('--state-dir', type=click.Path(file_okay=False, path_type=Path),
-              default=default_state_dir, show_default='$XDG_STATE_HOME/rps_calib',
+              show_default='$XDG_STATE_HOME/rps_calib, for --namespace NS .../rps_calib/'
+                           'namespaces/NS',
               help="Persistent state: the controller's parameter sets (controller/), the "
                    'hand-off key (handoff.key), bags (bags/), logs (logs/).')
 @click.option('--key-file', type=click.Path(dir_okay=False, path_type=Path),
@@ -42,15 +40,20 @@ def _say(text, err=False):
 @click.option('--stop-timeout', type=click.FloatRange(min=0.0, min_open=True), default=10.0,
               show_default=True, help='Seconds to wait after SIGINT (then SIGTERM, then '
                                       'SIGKILL) when stopping the nodes.')
-def up(machine, time_scale, state_dir, key_file, log_dir, stop_timeout):
+def up(machine, time_scale, namespace, state_dir, key_file, log_dir, stop_timeout):
     """Start every node (driver, kinematics, controller, calibration, recorder).
 
     Each node runs as its own process with DDS discovery on this machine only
     (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless set) and the caller's
-    ROS_DOMAIN_ID. Ctrl-C (or SIGTERM) stops them all. Exits 0 after a clean
+    ROS_DOMAIN_ID, in the ROS namespace --namespace (one per machine; its state then
+    defaults to its own directory). Ctrl-C (or SIGTERM) stops them all. Exits 0 after a clean
     stop, 1 if a node dies (the others are then stopped) or does not stop cleanly.
     """
-    state_dir = Path(state_dir).expanduser()
+    try:
+        namespace = names.normalize_namespace(namespace, field='--namespace')
+    except ValueError as exc:
+        raise click.UsageError(str(exc)) from None
+    state_dir = Path(state_dir or names.state_root(namespace)).expanduser()
     if key_file is None:
         key_file = (Path(os.environ[handoff.KEY_ENV]) if os.environ.get(handoff.KEY_ENV)
                     else state_dir / 'handoff.key')
@@ -61,10 +64,11 @@ def up(machine, time_scale, state_dir, key_file, log_dir, stop_timeout):
         handoff.ensure_key(key_file)
         specs = system_specs(key_file=key_file, state_dir=state_dir / 'controller',
                              bag_dir=state_dir / 'bags', machine_file=machine,
-                             time_scale=time_scale)
+                             time_scale=time_scale, namespace=namespace)
     except (handoff.KeyFileError, FileNotFoundError) as exc:
         raise click.ClickException(str(exc)) from None
     (state_dir / 'bags').mkdir(parents=True, exist_ok=True)
+    _say(f'state in {state_dir}, hand-off key {key_file}')
     group = ProcessGroup(specs, log_dir, stop_timeout=stop_timeout)
     stop = []
 
@@ -73,17 +77,18 @@ def up(machine, time_scale, state_dir, key_file, log_dir, stop_timeout):
 
     previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        sys.exit(_run(group, stop))
+        sys.exit(_run(group, stop, namespace))
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
 
 
-def _run(group, stop):
+def _run(group, stop, namespace):
     """Start ``group``, wait for a stop request or a death; return the exit status."""
     env = group.env
     _say(f'ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0 (unset)")}, '
-         f'ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}')
+         f'ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}, '
+         f'namespace {namespace}')
     group.start()
     _say(f'logs in {group.log_dir}')
     for node in group.nodes:

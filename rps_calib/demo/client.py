@@ -41,10 +41,12 @@ class DemoClient(Node):
     ----------
     progress : callable(str), optional
         Receives one line per event worth showing (pose measured, LM iteration).
+    namespace : str
+        The suite's ROS namespace (the client's names resolve in it).
     """
 
-    def __init__(self, progress=None):
-        super().__init__('rps_demo')
+    def __init__(self, progress=None, namespace='/'):
+        super().__init__('rps_demo', namespace=namespace)
         self._progress = progress or (lambda line: None)
         self._lock = threading.Lock()
         self._records = {}

@@ -66,6 +66,8 @@ class DemoOptions:
         Pass mark: calibrated max true focus error on every plane, mm.
     seed : int
         Seed of the verification poses.
+    namespace : str
+        ROS namespace of the suite (absolute; ``/`` = the default names).
     """
 
     machine: Path
@@ -75,6 +77,7 @@ class DemoOptions:
     time_scale: float = 20.0
     target_mm: float = 0.5
     seed: int = 1
+    namespace: str = '/'
 
 
 def _say(line):
@@ -99,13 +102,13 @@ def run_live(options):
     design = make_design(options.calibration_poses, 'doptimal', PLANES)
     wall = {}
     specs = system_specs(key_file, out / 'state', out / 'bags', options.machine,
-                         options.time_scale, env)
+                         options.time_scale, env, options.namespace)
     group = ProcessGroup(specs, log_dir=out / 'logs', env=env)
     _say(f'demo: ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, node logs in {out / "logs"}')
     with group:
         group.start()
         ros.init()
-        client = ros.DemoClient(progress=_say)
+        client = ros.DemoClient(progress=_say, namespace=options.namespace)
         try:
             start = time.monotonic()
             client.wait_ready(timeout=60.0)

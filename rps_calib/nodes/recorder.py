@@ -31,7 +31,8 @@ Crash safety: the bag file is flushed and fsynced after every message on a
 most the record being written; ``rps-calib bag recover DIR`` rebuilds the bag.
 
 Parameters:
-  output_dir        string   directory that receives the bags (default: current directory)
+  output_dir        string   directory that receives the bags (default: current directory;
+                             '' = the machine's STATE/bags, see rps_calib.suite.names)
   topics            string[] topics recorded by default
   flush_topics      string[] topics flushed to disk after every message
   flush_period      double   [s] flush period for the other topics
@@ -138,7 +139,8 @@ class Recorder(Node):
                         'bag starts at the goal acceptance even if its status comes late',
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=600.0)],
             read_only=True))
-        self.output_dir = Path(self.get_parameter('output_dir').value)
+        self.output_dir = Path(self.get_parameter('output_dir').value
+                               or names.state_root(self.get_namespace()) / 'bags')
         self.default_topics = [self._resolve(t) for t in self.get_parameter('topics').value if t]
         self.flush_topics = {self._resolve(t) for t in self.get_parameter('flush_topics').value
                              if t}

@@ -166,12 +166,16 @@ def format_parameter(value):
     return repr(value)
 
 
-def node_spec(name, env=None, **params):
+def node_spec(name, env=None, namespace=None, **params):
     """A :class:`NodeSpec` running executable ``name`` with ROS parameters ``params``.
 
-    Parameters whose value is None are left out (the node's default applies).
+    Parameters whose value is None are left out (the node's default applies). A
+    ``namespace`` (e.g. ``'/hifu2'``) is given as ``-r __ns:=...``: the node's relative
+    interface names resolve in it (:mod:`rps_calib.suite.names`).
     """
     argv = [find_executable(name, env), '--ros-args']
+    if namespace not in (None, '', '/'):
+        argv += ['-r', f'__ns:={namespace}']
     for key, value in params.items():
         if value is not None:
             argv += ['-p', f'{key}:={format_parameter(value)}']
@@ -179,7 +183,7 @@ def node_spec(name, env=None, **params):
 
 
 def system_specs(key_file, state_dir, bag_dir, machine_file=None, time_scale=None,
-                 env=None):
+                 env=None, namespace=None):
     """The node suite of :data:`SYSTEM_NODES` with the parameters that tie it together.
 
     Parameters
@@ -196,6 +200,8 @@ def system_specs(key_file, state_dir, bag_dir, machine_file=None, time_scale=Non
         The driver's speed-up of simulated time.
     env : mapping, optional
         Where executables are looked up (``AMENT_PREFIX_PATH``).
+    namespace : str, optional
+        ROS namespace of every node (absolute, e.g. ``'/hifu2'``; default ``/``).
     """
     params = {
         'driver': {'machine_file': None if machine_file is None else str(machine_file),
@@ -205,7 +211,7 @@ def system_specs(key_file, state_dir, bag_dir, machine_file=None, time_scale=Non
         'calibration': {'key_file': str(key_file)},
         'recorder': {'output_dir': str(bag_dir)},
     }
-    return [node_spec(name, env, **params[name]) for name in SYSTEM_NODES]
+    return [node_spec(name, env, namespace, **params[name]) for name in SYSTEM_NODES]
 
 
 class ProcessGroup:
