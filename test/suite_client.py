@@ -17,7 +17,8 @@ caller changes the link there). Progress lines on stdout: ``FEEDBACK <campaign> 
 index>``, ``STEP <name>``. Every wait has a timeout.
 
 The JSON: per campaign its result (error code, reason, records reported), the records
-received on ``/rps/measurements`` (index, kind, plane, legs, table; m) and its wall time;
+received on ``/rps/measurements`` (index, kind, plane, legs, table; m; a record received
+twice is counted in ``duplicates``) and its wall time;
 the calibration result; the move's result and the driver's true focus after it (m).
 """
 import argparse
@@ -64,6 +65,7 @@ class Client:
         self.stop = node.create_client(Trigger, names.RECORDER_STOP)
         self.lock = threading.Lock()
         self.records = {}
+        self.duplicates = {}
         self.truth = []
         node.create_subscription(Measurement, names.MEASUREMENTS, self._record,
                                  QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
@@ -82,7 +84,10 @@ class Client:
 
     def _record(self, msg):
         with self.lock:
-            self.records.setdefault(msg.campaign_id, {})[msg.index] = [
+            got = self.records.setdefault(msg.campaign_id, {})
+            if msg.index in got:
+                self.duplicates[msg.campaign_id] = self.duplicates.get(msg.campaign_id, 0) + 1
+            got[msg.index] = [
                 int(msg.index), int(msg.kind), msg.plane_z, *msg.legs, msg.table_x, msg.table_y]
 
     def _truth(self, msg):
@@ -145,6 +150,7 @@ def _campaign(client, campaign_id, design, timeout):
     with client.lock:
         got = client.records.get(campaign_id, {})
         out['records'] = [got[i] for i in sorted(got)]
+        out['duplicates'] = client.duplicates.get(campaign_id, 0)
     return out
 
 
