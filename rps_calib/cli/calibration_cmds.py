@@ -15,6 +15,8 @@ from rps_calib.calibration.evaluation import score_model
 from rps_calib.calibration.identification import IdentificationOptions, identify
 from rps_calib.calibration.measurements import MeasurementSet, PoseDesign
 from rps_calib.calibration.noise import NoiseModel
+from rps_calib.calibration.simulation import simulate_campaign
+from rps_calib.calibration.study import StudyConfig, run_study
 from rps_calib.model.parameters import ParameterSet
 
 
@@ -76,7 +78,8 @@ def design(count, method, planes, seed, output):
 @click.option('--truth', type=click.Path(dir_okay=False, exists=True), default=None,
               help='True parameter set (YAML, mm/deg).')
 @click.option('--random-machine', 'machine_seed', type=int, default=None,
-              help='Or: a random machine (uniform in the MODEL.md tolerances) from this seed.')
+              help='Or: a random machine (uniform in the docs/model.md tolerance bands) of '
+                   'this seed.')
 @click.option('--poses', 'poses_path', type=click.Path(dir_okay=False, exists=True),
               required=True, help='Pose-design CSV.')
 @click.option('--noise', default='none', show_default=True,
@@ -88,7 +91,6 @@ def design(count, method, planes, seed, output):
               help='Also write the true parameter set (YAML) here.')
 def simulate(truth, machine_seed, poses_path, noise, seed, output, save_truth):
     """Simulate the paper's measurement campaign on a machine with known parameters."""
-    from rps_calib.calibration.simulation import simulate_campaign
     if (truth is None) == (machine_seed is None):
         raise click.UsageError('give exactly one of --truth and --random-machine')
     if truth is not None:
@@ -170,7 +172,7 @@ def calibrate(measurements, output, robust, report_dir, parameters, max_iteratio
 @click.option('--planes', default=None, help='Comma-separated target heights, mm '
                                              '(default 1015,1215).')
 def evaluate(truth, model, planes):
-    """Score a model against a known truth over MODEL.md's grid (max, mean, p95 in mm)."""
+    """Score a model against a known truth over docs/model.md's grid (max, mean, p95 in mm)."""
     true_params = _load_params(truth, '--truth')
     model_params = ParameterSet.nominal() if model is None else _load_params(model, '--model')
     try:
@@ -190,7 +192,6 @@ def evaluate(truth, model, planes):
 def study(output, quick, seed):
     """Reproduce the paper's numerical study and put the designed poses beside it."""
     from rps_calib.io.report import write_study_report
-    from rps_calib.calibration.study import StudyConfig, run_study
     config = StudyConfig.quick(seed) if quick else StudyConfig(seed=seed)
     result = run_study(config, progress=_progress)
     path = write_study_report(result, output)
