@@ -35,7 +35,7 @@ MACHINES = {'/hifu1': random_machine(31), '/hifu2': random_machine(29)}
 POSES = 24
 PLANES = (1015.0, 1215.0)
 TIME_SCALE = 100.0
-#: Largest true focus error of a calibrated model over MODEL.md's grid, mm (the other
+#: Largest true focus error of a calibrated model over docs/model.md's grid, mm (the other
 #: DDS tests' bound for 30 poses is 0.3 mm; the demo's pass mark is 0.5 mm).
 ACCURACY = 0.3
 TIMEOUT = 120.0

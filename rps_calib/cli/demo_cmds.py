@@ -5,6 +5,8 @@ import sys
 
 import click
 
+from rps_calib.suite.names import normalize_namespace
+
 #: The demo's simulated machine, relative to the checkout (``make demo`` runs there).
 DEFAULT_MACHINE = Path('config') / 'machine_demo.yaml'
 
@@ -40,7 +42,6 @@ def demo(machine, replay, truth, out_dir, poses, verify_poses, time_scale, targe
     Exits 1 if the calibrated accuracy misses the target.
     """
     from rps_calib.demo import flow
-    from rps_calib.suite.names import normalize_namespace
 
     try:
         namespace = normalize_namespace(namespace, field='--namespace')
