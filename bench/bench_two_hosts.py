@@ -9,6 +9,8 @@ calibrate with apply; move_focus):
   in ``workstation`` (test/two_hosts.py), DDS only over their link;
 * ``two_hosts_netem``: the same with 20 ms one-way delay and 2 % loss on each direction of
   the link from the start (test/link_relay.py: this kernel has no ``sch_netem``);
+* ``two_hosts_netem_fast_heartbeat``: the same faults, every process with
+  ``config/fastdds_lossy_link.xml`` (100 ms heartbeats instead of Fast DDS's 3 s);
 * ``two_hosts_cut``: the link cut for 5 s once a third of the poses are done;
 * ``two_hosts_driver_gone``: once a third of the poses are done the link is cut for good
   and the driver killed (the machine's host is gone): how long until the campaign ends,
@@ -51,8 +53,10 @@ CLIENT = ROOT / 'test' / 'suite_client.py'
 BIN = ROOT / 'install' / 'rps_calib' / 'lib' / 'rps_calib'
 TIME_SCALE = 50.0
 WORKSTATION = ('kinematics', 'controller', 'calibration', 'recorder')
-CASES = ('same_host', 'two_hosts', 'two_hosts_netem', 'two_hosts_cut',
-         'two_hosts_driver_gone')
+CASES = ('same_host', 'two_hosts', 'two_hosts_netem', 'two_hosts_netem_fast_heartbeat',
+         'two_hosts_cut', 'two_hosts_driver_gone')
+#: Fast DDS profile of the ``..._fast_heartbeat`` case (100 ms heartbeats).
+LOSSY_LINK_PROFILE = ROOT / 'config' / 'fastdds_lossy_link.xml'
 DELAY_MS, LOSS_PCT = 20.0, 2.0
 CUT_S = 5.0
 
@@ -128,12 +132,15 @@ def _same_host(tmp, machine_file, poses, domain):
 def _two_hosts(tmp, machine_file, poses, domain, case):
     params = _params(tmp, machine_file)
     extra = {}
+    base = dict(os.environ)
+    if case.endswith('fast_heartbeat'):
+        base['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(LOSSY_LINK_PROFILE)
     with two_hosts.TwoHosts(domain, tmp / 'logs') as hosts:
-        if case == 'two_hosts_netem':
+        if case.startswith('two_hosts_netem'):
             hosts.impair(DELAY_MS, LOSS_PCT)
-        hosts.start('machine', 'driver', _argv('driver', **params['driver']))
+        hosts.start('machine', 'driver', _argv('driver', **params['driver']), env=base)
         for name in WORKSTATION:
-            hosts.start('workstation', name, _argv(name, **params[name]))
+            hosts.start('workstation', name, _argv(name, **params[name]), env=base)
         fired = threading.Event()
         trigger = max(1, poses // 3)
 
@@ -151,7 +158,8 @@ def _two_hosts(tmp, machine_file, poses, domain, case):
             else:
                 hosts.processes['driver'].kill()
 
-        report, lines = _client(hosts.command('workstation', []), hosts.env('workstation'),
+        report, lines = _client(hosts.command('workstation', []),
+                                hosts.env('workstation', base),
                                 tmp / 'client.json', poses,
                                 on_feedback if case in ('two_hosts_cut',
                                                         'two_hosts_driver_gone') else None)

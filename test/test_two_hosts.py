@@ -27,8 +27,10 @@ from rps_calib.suite.process_group import format_parameter
 CLIENT = node_harness.ROOT / 'test' / 'suite_client.py'
 MACHINE = random_machine(31)
 TIME_SCALE = 50.0
-POSES = 20
-SECOND = 6
+POSES = 12
+#: Poses of campaign ``b`` (under delay and loss: each lost DDS sample waits for the next
+#: heartbeat, about 3 s here, so a lossy pose takes several times as long).
+SECOND = 2
 #: Link faults of campaign ``b`` on two hosts: one-way delay, ms, and loss, %.
 DELAY_MS, LOSS_PCT = 20.0, 2.0
 TIMEOUT = 300.0

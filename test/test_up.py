@@ -88,7 +88,8 @@ def _gone(pid, timeout=TIMEOUT):
 def test_help_lists_the_options():
     result = CliRunner().invoke(cli, ['up', '--help'])
     assert result.exit_code == 0
-    for option in ('--machine', '--time-scale', '--state-dir', '--log-dir', '--key-file'):
+    for option in ('--machine', '--time-scale', '--namespace', '--nodes', '--state-dir',
+                   '--log-dir', '--key-file'):
         assert option in result.output
 
 

@@ -12,7 +12,7 @@ import click
 
 from rps_calib import handoff
 from rps_calib.suite import names
-from rps_calib.suite.process_group import ProcessGroup, system_specs
+from rps_calib.suite.process_group import ProcessGroup, SYSTEM_NODES, system_specs
 
 
 def _say(text, err=False):
@@ -27,6 +27,9 @@ def _say(text, err=False):
 @click.option('--namespace', default='/', show_default=True,
               help='ROS namespace of the whole suite (one per machine): NS puts every '
                    'interface under /NS/... (e.g. /NS/rps/measurements).')
+@click.option('--nodes', default=','.join(SYSTEM_NODES), show_default=True,
+              help='The nodes to start, comma-separated (a suite split across hosts: e.g. '
+                   'driver on the machine, the others on the workstation).')
 @click.option('--state-dir', type=click.Path(file_okay=False, path_type=Path),
               show_default='$XDG_STATE_HOME/rps_calib, for --namespace NS .../rps_calib/'
                            'namespaces/NS',
@@ -40,8 +43,8 @@ def _say(text, err=False):
 @click.option('--stop-timeout', type=click.FloatRange(min=0.0, min_open=True), default=10.0,
               show_default=True, help='Seconds to wait after SIGINT (then SIGTERM, then '
                                       'SIGKILL) when stopping the nodes.')
-def up(machine, time_scale, namespace, state_dir, key_file, log_dir, stop_timeout):
-    """Start every node (driver, kinematics, controller, calibration, recorder).
+def up(machine, time_scale, namespace, nodes, state_dir, key_file, log_dir, stop_timeout):
+    """Start every node (driver, kinematics, controller, calibration, recorder), or --nodes.
 
     Each node runs as its own process with DDS discovery on this machine only
     (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless set) and the caller's
@@ -53,6 +56,11 @@ def up(machine, time_scale, namespace, state_dir, key_file, log_dir, stop_timeou
         namespace = names.normalize_namespace(namespace, field='--namespace')
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
+    chosen = [n.strip() for n in nodes.split(',') if n.strip()]
+    unknown = [n for n in chosen if n not in SYSTEM_NODES]
+    if unknown or not chosen:
+        raise click.UsageError(f'--nodes: {unknown or "none"}; choose from '
+                               f'{",".join(SYSTEM_NODES)}')
     state_dir = Path(state_dir or names.state_root(namespace)).expanduser()
     if key_file is None:
         key_file = (Path(os.environ[handoff.KEY_ENV]) if os.environ.get(handoff.KEY_ENV)
@@ -65,6 +73,7 @@ def up(machine, time_scale, namespace, state_dir, key_file, log_dir, stop_timeou
         specs = system_specs(key_file=key_file, state_dir=state_dir / 'controller',
                              bag_dir=state_dir / 'bags', machine_file=machine,
                              time_scale=time_scale, namespace=namespace)
+        specs = [spec for spec in specs if spec.name in chosen]
     except (handoff.KeyFileError, FileNotFoundError) as exc:
         raise click.ClickException(str(exc)) from None
     (state_dir / 'bags').mkdir(parents=True, exist_ok=True)

@@ -122,11 +122,15 @@ class Home:
     offset: float
 
 
-def _wait(future, timeout, what, context, poll=None):
+def _wait(future, timeout, what, context, poll=None, present=None):
     """Block (in a callback thread) until an rclpy future is done; return its result.
 
     ``poll()``, if given, is called every 20 ms while waiting. Raises :class:`_DriverGone`
-    after ``timeout`` s, or at once when ``context`` is shut down (the node is stopping).
+    after ``timeout`` s, at once when ``context`` is shut down (the node is stopping), or
+    when ``present()`` (the server is in the ROS graph) turns false: DDS drops a
+    participant it has not heard from for its lease duration (Fast DDS: 20 s), so a driver
+    whose host is gone ends the wait then, not after ``timeout``; a shorter cut of the link
+    leaves the server in the graph and the wait goes on.
     """
     done = threading.Event()
     future.add_done_callback(lambda _: done.set())
@@ -136,6 +140,9 @@ def _wait(future, timeout, what, context, poll=None):
             raise _DriverGone(f'{what}: the controller is shutting down')
         if time.monotonic() > deadline:
             raise _DriverGone(f'{what}: no answer within {timeout:g} s')
+        if present is not None and not present():
+            raise _DriverGone(f'{what}: the driver left the ROS graph (no DDS contact with '
+                              'its host)')
         if poll is not None:
             poll()
     return future.result()
@@ -320,8 +327,9 @@ class ControllerNode(Node):
         goal.legs = [] if legs is None else [float(s) * M_PER_MM for s in legs]
         goal.table = [] if table is None else [float(t) * M_PER_MM for t in table]
         timeout = self.config['move_timeout']
+        present = self._move_client.server_is_ready
         handle = _wait(self._move_client.send_goal_async(goal, feedback_callback=feedback),
-                       timeout, 'driver move goal', self.context)
+                       timeout, 'driver move goal', self.context, present=present)
         if not handle.accepted:
             raise _Failure('the driver rejected the move goal')
         canceled = []
@@ -332,7 +340,7 @@ class ControllerNode(Node):
                 canceled.append(True)
 
         result = _wait(handle.get_result_async(), timeout, 'driver move', self.context,
-                       poll=forward_cancel).result
+                       poll=forward_cancel, present=present).result
         if result.error_code == MoveActuators.Result.CANCELED and canceled:
             raise _Canceled()
         if result.error_code != MoveActuators.Result.SUCCESSFUL:
@@ -345,7 +353,7 @@ class ControllerNode(Node):
                               f'(waited {DRIVER_DISCOVERY_TIMEOUT:g} s)')
         request = AlignTable.Request(plane_z=plane * M_PER_MM, mark=mark)
         answer = _wait(self._align_client.call_async(request), self.config['move_timeout'],
-                       'align_table', self.context)
+                       'align_table', self.context, present=self._align_client.service_is_ready)
         if not answer.success:
             raise _Failure(f'table alignment failed: {answer.message}')
         return np.array([answer.table_x, answer.table_y]) * MM_PER_M
