@@ -36,9 +36,9 @@ DELAY_MS, LOSS_PCT = 20.0, 2.0
 TIMEOUT = 300.0
 WORKSTATION = ('kinematics', 'controller', 'calibration', 'recorder')
 
-pytestmark = pytest.mark.skipif(bool(two_hosts.unavailable()),
-                                reason=f'two hosts in network namespaces: '
-                                       f'{two_hosts.unavailable() or "available"}')
+needs_namespaces = pytest.mark.skipif(bool(two_hosts.unavailable()),
+                                      reason=f'two hosts in network namespaces: '
+                                             f'{two_hosts.unavailable() or "available"}')
 
 
 def _argv(name, **params):
@@ -117,6 +117,7 @@ def runs(tmp_path_factory):
     return out
 
 
+@needs_namespaces
 def test_two_hosts_give_the_records_of_one_host(runs):
     one, two = runs['one'], runs['two']
     for name, count in (('a', POSES), ('b', SECOND)):
@@ -140,7 +141,25 @@ def test_two_hosts_give_the_records_of_one_host(runs):
     assert forwarded > 1000 and dropped > 0     # the traffic went over the faulty link
 
 
+@needs_namespaces
 def test_no_dds_packet_on_the_hosts_interfaces_and_nothing_left(runs):
     capture = runs['capture']
     assert capture.rtps == 0, capture.rtps_samples
     assert runs['left'] == []
+
+
+def test_the_capture_recognises_rtps_over_udp():
+    """The capture's parser on hand-made frames: RTPS over UDP/IPv4, IPv6, VLAN; not TCP."""
+    def ipv4(protocol, payload):
+        header = bytes([0x45, 0, 0, 20 + len(payload), 0, 0, 0, 0, 64, protocol, 0, 0]) \
+            + bytes([10, 0, 0, 1, 10, 0, 0, 2])
+        return header + payload
+    udp = bytes(8) + b'RTPS\x02\x03'
+    ethernet = bytes(12)
+    assert two_hosts._udp_payload(ethernet + b'\x08\x00' + ipv4(17, udp)).startswith(b'RTPS')
+    assert two_hosts._udp_payload(ethernet + b'\x81\x00\x00\x07\x08\x00'
+                                  + ipv4(17, udp)).startswith(b'RTPS')
+    ipv6 = bytes([0x60, 0, 0, 0, 0, len(udp), 17, 64]) + bytes(32)
+    assert two_hosts._udp_payload(ethernet + b'\x86\xdd' + ipv6 + udp).startswith(b'RTPS')
+    assert not two_hosts._udp_payload(ethernet + b'\x08\x00' + ipv4(6, udp))
+    assert not two_hosts._udp_payload(ethernet + b'\x08\x06' + bytes(28))
