@@ -242,9 +242,9 @@ def main(argv=None):
            'cases': results}
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(out, indent=2) + '\n')
-    print(f'{"case":<24}{"wall s":>8}{"code":>6}{"records":>9}{"twice":>7}{"equal":>7}  reason')
+    print(f'{"case":<32}{"wall s":>8}{"code":>6}{"records":>9}{"twice":>7}{"equal":>7}  reason')
     for case, s in results.items():
-        print(f'{case:<24}{s["wall_s"]:>8.1f}{str(s["error_code"]):>6}'
+        print(f'{case:<32}{s["wall_s"]:>8.1f}{str(s["error_code"]):>6}'
               f'{s["records_received"]:>9}{s["duplicates"]:>7}'
               f'{str(s.get("records_equal_same_host", "-")):>7}  {s["error_string"][:60]}')
     print(f'wrote {RESULTS}')

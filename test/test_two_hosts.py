@@ -7,11 +7,13 @@ One host: every node and the client on this host's loopback (a leased domain). T
 runs on both (test/suite_client.py: campaign ``a`` -> calibrate with apply -> move_focus
 -> campaign ``b``) on the same machine file, so its records, the identified set and the
 true focus after the move must be equal, bit for bit; on two hosts campaign ``b`` runs
-with 20 ms delay and 2 % loss on each direction of the link. Meanwhile a raw capture on the
+with 20 ms delay and 2 % loss on each direction of the link (and the lossy-link Fast DDS
+profile, config/fastdds_lossy_link.xml). Meanwhile a raw capture on the
 host's non-loopback interfaces must see no RTPS packet, and the namespaces are gone
 after the test.
 """
 import json
+import os
 import subprocess
 import sys
 
@@ -28,9 +30,12 @@ CLIENT = node_harness.ROOT / 'test' / 'suite_client.py'
 MACHINE = random_machine(31)
 TIME_SCALE = 50.0
 POSES = 12
-#: Poses of campaign ``b`` (under delay and loss: each lost DDS sample waits for the next
-#: heartbeat, about 3 s here, so a lossy pose takes several times as long).
-SECOND = 2
+#: Poses of campaign ``b`` (under delay and loss).
+SECOND = 4
+#: The two hosts run with the lossy-link profile (100 ms heartbeats): with Fast DDS's
+#: default 3 s a lost sample stalls its round trip that long and campaign ``b`` takes
+#: several times as long (bench/bench_two_hosts.py measures both); the records are the same.
+PROFILE = node_harness.ROOT / 'config' / 'fastdds_lossy_link.xml'
 #: Link faults of campaign ``b`` on two hosts: one-way delay, ms, and loss, %.
 DELAY_MS, LOSS_PCT = 20.0, 2.0
 TIMEOUT = 300.0
@@ -100,10 +105,12 @@ def runs(tmp_path_factory):
         capture = two_hosts.RtpsCapture().start()
         try:
             with two_hosts.TwoHosts(domain, tmp / 'two' / 'logs') as hosts:
-                hosts.start('machine', 'driver', _argv('driver', **params['driver']))
+                base = dict(os.environ, FASTRTPS_DEFAULT_PROFILES_FILE=str(PROFILE))
+                hosts.start('machine', 'driver', _argv('driver', **params['driver']), env=base)
                 for name in WORKSTATION:
-                    hosts.start('workstation', name, _argv(name, **params[name]))
-                out['two'] = _client(hosts.command('workstation', []), hosts.env('workstation'),
+                    hosts.start('workstation', name, _argv(name, **params[name]), env=base)
+                out['two'] = _client(hosts.command('workstation', []),
+                                     hosts.env('workstation', base),
                                      tmp / 'two.json',
                                      lambda line: hosts.impair(DELAY_MS, LOSS_PCT))
                 out['two']['bags'] = tmp / 'two' / 'bags'
