@@ -27,7 +27,8 @@ IK = InverseKinematics.Response
 @pytest.fixture(scope='module')
 def system(tmp_path_factory):
     with node_harness.Harness(tmp_path_factory.mktemp('kinematics'), offset=1) as h:
-        h.start('kinematics')
+        # No key file: unverified mode, this test process plays the controller.
+        h.start('kinematics', key_file=str(h.tmp_dir / 'no-such-key'))
         h.fk = h.client(ForwardKinematics, '/rps/forward_kinematics')
         h.ik = h.client(InverseKinematics, '/rps/inverse_kinematics')
         h.publisher = h.node.create_publisher(KinematicParameters, '/rps/kinematic_parameters',
@@ -174,3 +175,11 @@ def test_unreadable_parameter_message_keeps_the_active_set(system):
         assert reason in node.output()
     response = system.call(system.fk, ForwardKinematics.Request(legs=[0.8, 0.8, 0.8]))
     assert response.parameter_set_id == 'test-good'
+
+
+def test_without_a_key_the_node_says_it_is_unverified(system):
+    response = system.call(system.fk, ForwardKinematics.Request(legs=[0.8, 0.8, 0.8]))
+    assert response.success and '[UNVERIFIED' in response.message
+    ik = system.call(system.ik, _ik_request([1015.0], [[0.0, 0.0, 1.0]]))
+    assert '[UNVERIFIED' in ik.message
+    assert 'UNVERIFIED mode: no hand-off key' in system.processes['kinematics'].output()

@@ -36,7 +36,7 @@ import numpy as np
 from rps_calib.calibration.design import make_design, random_design
 from rps_calib.calibration.evaluation import score_model
 from rps_calib.calibration.identification import IdentificationOptions, identify
-from rps_calib.handoff import ensure_key
+from rps_calib.handoff import ensure_key, load_key
 from rps_calib.io.bag.campaign import read_measurements
 from rps_calib.io.machine_file import load_machine_file
 from rps_calib.model.parameters import ParameterSet
@@ -123,7 +123,8 @@ def _run_live(options, leased):
     with group:
         group.start()
         ros.init()
-        client = ros.DemoClient(progress=_say, namespace=options.namespace)
+        client = ros.DemoClient(progress=_say, key=load_key(key_file),
+                                namespace=options.namespace)
         try:
             start = time.monotonic()
             client.wait_ready(timeout=60.0)
