@@ -20,19 +20,22 @@ class ReadinessProbe:
     Parameters
     ----------
     names : sequence of str
-        Node names (``/<name>/get_parameters`` is asked).
+        Node names (``<name>/get_parameters`` in ``namespace`` is asked).
+    namespace : str
+        The nodes' ROS namespace (default ``/``).
     """
 
-    def __init__(self, names):
+    def __init__(self, names, namespace='/'):
         self.names = tuple(names)
+        self.namespace = namespace
         self.context = rclpy.Context()
         # No signal handlers: the caller's own Ctrl-C handling stays in charge.
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node(f'rps_calib_up_probe_{os.getpid()}',
-                                      context=self.context)
+                                      namespace=namespace, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self.clients = {name: self.node.create_client(GetParameters, f'/{name}/get_parameters')
+        self.clients = {name: self.node.create_client(GetParameters, f'{name}/get_parameters')
                         for name in self.names}
 
     def probe(self, timeout):
