@@ -11,7 +11,13 @@ For each measuring plane of a pose design (in order of first appearance):
    x_m = F_x(p; s) - F_x(p; s_home) + n_x, y_m likewise, with n drawn from
    the noise model (per table axis, mm).
 
-Leg inputs are recorded exactly (encoders). Poses the true machine cannot
+Leg inputs are recorded exactly (encoders). With
+:class:`~rps_calib.calibration.imperfections.Imperfections` the recorded leg inputs and
+table offsets are the *commanded* ones and the machine moves to the actual ones: every
+touch-off approaches the plane from below (leg directions +1) and triggers at the
+probe's drawn depth; the table's direction is that of its motion from the previous
+record. Without imperfections (the default) nothing changes and no extra random number
+is drawn. Poses the true machine cannot
 reach inside the machine limits, or whose table offset exceeds the travel,
 are skipped and listed in the result.
 """
@@ -20,7 +26,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from rps_calib.model.geometry import Geometry, MachineLimits
-from rps_calib.model.kinematics import forward, home_legs, inverse
+from rps_calib.model.jacobians import focus_jacobians
+from rps_calib.model.kinematics import KinematicsError, forward, home_legs, inverse
+from rps_calib.calibration.imperfections import ActuatorState, Imperfections
 from rps_calib.calibration.measurements import HOME, POSE, MeasurementSet
 from rps_calib.calibration.noise import NoiseModel
 
@@ -45,7 +53,7 @@ class SimulatedCampaign:
 
 
 def simulate_campaign(truth, design, noise=NoiseModel(), rng=None, geometry=Geometry(),
-                      limits=MachineLimits(), comments=()):
+                      limits=MachineLimits(), comments=(), imperfections=Imperfections()):
     """Run the paper's measurement procedure on a machine with known parameters.
 
     Parameters
@@ -62,17 +70,28 @@ def simulate_campaign(truth, design, noise=NoiseModel(), rng=None, geometry=Geom
         Nominal geometry and machine limits (poses outside are skipped).
     comments : sequence of str
         Metadata lines for the measurement set.
+    imperfections : Imperfections
+        Actuator and probe imperfections (module docstring); default none: the
+        records are exactly those of the 21-parameter model.
 
     Returns
     -------
     SimulatedCampaign
     """
     rng = np.random.default_rng() if rng is None else rng
+    state = ActuatorState(imperfections, rng, np.zeros(3), np.zeros(2))
+    legs_exact = not (imperfections.leg_repeatability != (0.0,) * 3
+                      or imperfections.leg_backlash != (0.0,) * 3
+                      or imperfections.leg_scale_ppm != (0.0,) * 3)
     plane_z, kind, legs, table_xy, focus, skipped = [], [], [], [], [], []
     for plane in design.planes:
-        s_home = home_legs(truth, plane, geometry=geometry)
-        home = forward(truth, s_home, geometry=geometry)
-        home_focus = np.asarray(home.focus).reshape(3)
+        # Home: table to its zero, legs touched off from below (leg directions +1).
+        state.set_directions(np.r_[1.0, 1.0, 1.0, np.sign(-state.commanded[3:])])
+        state.commanded[3:] = 0.0
+        s_home, home_focus = _touch_off_home(truth, plane + state.trigger, state, legs_exact,
+                                             geometry)
+        table_home = state.actual(s_home, np.zeros(2))[1]
+        mark = home_focus[:2] - table_home
         plane_z.append(plane)
         kind.append(HOME)
         legs.append(s_home)
@@ -89,13 +108,51 @@ def simulate_campaign(truth, design, noise=NoiseModel(), rng=None, geometry=Geom
             elif not reach[j]:
                 skipped.append((int(i), f'table offset {offset[j].tolist()} mm exceeds '
                                 f'+-{limits.table_travel} mm'))
-        good = ik.ok & reach
-        measured = offset[good] + noise.sample(rng, (int(good.sum()), 2))
-        plane_z.extend([plane] * len(measured))
-        kind.extend([POSE] * len(measured))
-        legs.extend(ik.legs[good])
-        table_xy.extend(measured)
-        focus.extend(ik.focus[good])
+        good = np.flatnonzero(ik.ok & reach)
+        errors = noise.sample(rng, (good.size, 2))
+        table_prev = table_home
+        for j, error in zip(good, errors):
+            pose_focus, actual_legs = ik.focus[j], ik.legs[j]
+            table = pose_focus[:2] - mark + error
+            state.set_directions(np.r_[1.0, 1.0, 1.0, np.sign(table - table_prev)])
+            if state.trigger != 0.0:
+                touched = inverse(truth, plane + state.trigger, design.axes[index[j]],
+                                  geometry=geometry, limits=limits)
+                if not touched.ok[0]:
+                    skipped.append((int(index[j]), touched.messages[0]))
+                    continue
+                pose_focus, actual_legs = touched.focus[0], touched.legs[0]
+                table = pose_focus[:2] - mark + error
+            table_prev = table
+            command_legs, command_table = state.commanded_for(actual_legs, table)
+            state.commanded = np.r_[command_legs, command_table]
+            plane_z.append(plane)
+            kind.append(POSE)
+            legs.append(command_legs)
+            table_xy.append(command_table)
+            focus.append(pose_focus)
     records = MeasurementSet.from_arrays(plane_z, kind, np.reshape(legs, (-1, 3)),
                                          np.reshape(table_xy, (-1, 2)), comments=comments)
     return SimulatedCampaign(records, tuple(sorted(skipped)), np.reshape(focus, (-1, 3)))
+
+
+def _touch_off_home(truth, height, state, legs_exact, geometry, tol=1e-9, max_iter=20):
+    """Equal commanded leg inputs c (3,) whose actual legs put the true focus at ``height``.
+
+    Returns ``(c, focus)`` in mm. Without leg imperfections this is
+    :func:`home_legs`; otherwise Newton on c with dF_z/dc from the leg Jacobian.
+    """
+    c = home_legs(truth, height, geometry=geometry)
+    if legs_exact:
+        return c, np.asarray(forward(truth, c, geometry=geometry).focus).reshape(3)
+    scale = 1.0 + state.imperfections.leg_scale
+    for _ in range(max_iter):
+        actual = state.actual(c, np.zeros(2))[0]
+        focus, d_legs, _ = focus_jacobians(truth, actual[None, :], geometry=geometry)
+        miss = focus[0, 2] - height
+        if abs(miss) <= tol:
+            break
+        c = c - miss / float(d_legs[0, 2] @ scale)
+    else:
+        raise KinematicsError(f'home touch-off on {height:g} mm did not converge')
+    return c, np.asarray(focus[0])

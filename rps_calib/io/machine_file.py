@@ -20,10 +20,17 @@ A machine file is a YAML mapping (mm, degrees, seconds)::
     noise_seed: 0                           # seed of the operator's errors
     probe: {contact_tolerance: 0.005, travel: 10.0}   # mm
     initial: {legs: [750.0, 750.0, 750.0], table: [0.0, 0.0]}   # mm
+    imperfections:           # outside the 21-parameter model (rps_calib.calibration.imperfections)
+      repeatability: {legs: 0.0, table: 0.0}   # σ per axis, mm (one number or 3 / 2)
+      backlash: {legs: 0.0, table: 0.0}        # reversal error per axis, mm
+      leg_scale_ppm: 0.0                       # leg scale error, ppm (one number or 3)
+      probe: {repeatability: 0.0, pretravel: 0.0}   # trigger σ and pre-travel, mm
 
 The probe reports contact when the true focus is within ``contact_tolerance`` below a
 plane or pressed into it by at most ``travel`` (the ball-end probe's spring travel):
-``true - contact_tolerance <= F_z <= true + travel``.
+``true - contact_tolerance <= F_z <= true + travel``; with a probe pre-travel or trigger
+repeatability the lower end is ``true + trigger - contact_tolerance`` (the trigger depth
+drawn for the approach). All imperfections default to 0: the exact machine.
 
 Examples
 --------
@@ -41,11 +48,12 @@ import numpy as np
 import yaml
 
 from rps_calib.model.geometry import Geometry, MachineLimits
+from rps_calib.calibration.imperfections import Imperfections
 from rps_calib.calibration.noise import NoiseModel
 from rps_calib.model.parameters import ParameterSet
 
 _TOP_KEYS = ('parameters', 'random', 'geometry', 'limits', 'speeds', 'planes',
-             'operator_noise', 'noise_seed', 'probe', 'initial')
+             'operator_noise', 'noise_seed', 'probe', 'initial', 'imperfections')
 
 #: Default actuator speeds, mm/s: legs and table axes.
 DEFAULT_LEG_SPEED = 10.0
@@ -105,6 +113,8 @@ class Machine:
         Leg inputs at start-up, mm.
     initial_table : tuple of 2 float
         Table position at start-up, mm.
+    imperfections : Imperfections
+        Actuator and probe imperfections outside the model (default none).
     source : str
         Where the machine came from (file path or ``random:SEED``).
     """
@@ -121,6 +131,7 @@ class Machine:
     probe_travel: float = DEFAULT_PROBE_TRAVEL
     initial_legs: tuple = DEFAULT_INITIAL_LEGS
     initial_table: tuple = (0.0, 0.0)
+    imperfections: Imperfections = Imperfections()
     source: str = ''
 
     def __post_init__(self):
@@ -164,14 +175,21 @@ class Machine:
         raise KeyError(f'no measuring plane with nominal height {nominal} mm is mounted '
                        f'(planes: {[p[0] for p in self.planes]})')
 
-    def contact(self, focus_z):
-        """True when a focus at height ``focus_z`` (mm) touches a plane (see module doc)."""
-        return any(true - self.contact_tolerance <= focus_z <= true + self.probe_travel
-                   for _, true in self.planes)
+    def contact(self, focus_z, trigger=0.0):
+        """True when a focus at height ``focus_z`` (mm) touches a plane (see module doc).
+
+        ``trigger``: the probe's trigger depth of this approach, mm
+        (:attr:`rps_calib.calibration.imperfections.ActuatorState.trigger`).
+        """
+        return any(true + trigger - self.contact_tolerance <= focus_z
+                   <= true + self.probe_travel for _, true in self.planes)
 
     def to_dict(self):
-        """The machine as a machine-file mapping (mm, deg); :func:`machine_from_dict` reads it."""
-        return {
+        """The machine as a machine-file mapping (mm, deg); :func:`machine_from_dict` reads it.
+
+        ``imperfections`` is written only when there are any.
+        """
+        out = {
             'parameters': self.parameters.to_dict(),
             'geometry': self.geometry.to_dict(),
             'limits': self.limits.to_dict(),
@@ -183,6 +201,9 @@ class Machine:
                       'travel': self.probe_travel},
             'initial': {'legs': list(self.initial_legs), 'table': list(self.initial_table)},
         }
+        if not self.imperfections.is_zero:
+            out['imperfections'] = self.imperfections.to_dict()
+        return out
 
     def to_yaml(self, path, header=''):
         """Write the machine file (optional ``#`` comment ``header`` first)."""
@@ -269,6 +290,8 @@ def machine_from_dict(data, source=''):
                 raise ValueError(f'initial.{key}: expected a list of {count} numbers (mm)')
             fields[f'initial_{key}'] = tuple(
                 _number(f'initial.{key}[{i}]', v) for i, v in enumerate(value))
+    if 'imperfections' in data:
+        fields['imperfections'] = Imperfections.from_dict(data['imperfections'])
     return Machine(**fields)
 
 

@@ -1,0 +1,88 @@
+"""Imperfections outside the 21-parameter model: machine file, physics, simulation."""
+import hashlib
+
+import numpy as np
+import pytest
+
+from rps_calib.calibration.design import random_design
+from rps_calib.calibration.imperfections import ActuatorState, Imperfections
+from rps_calib.calibration.noise import NoiseModel
+from rps_calib.calibration.simulation import simulate_campaign
+from rps_calib.io.machine_file import load_machine_file, machine_from_dict
+from rps_calib.model.kinematics import forward
+from rps_calib.model.parameters import ParameterSet
+
+#: sha256 of legs, table and true focus of the campaign below, computed with the
+#: simulation as it was before imperfections existed (commit 0dedd29).
+BEFORE = 'a7c6c73ec1473720d7e990317e55762059b0f6dd13449f694d50df907ed8925f'
+
+
+def _campaign(**kwargs):
+    truth = ParameterSet.random(np.random.default_rng(11))
+    design = random_design(40, planes=(1015.0, 1215.0), rng=np.random.default_rng(2))
+    return truth, simulate_campaign(truth, design, NoiseModel.parse('gauss:0.2'),
+                                    rng=np.random.default_rng(3), **kwargs)
+
+
+def test_default_simulation_is_bit_identical_to_the_exact_model():
+    for kwargs in ({}, {'imperfections': Imperfections()}):
+        _, campaign = _campaign(**kwargs)
+        m = campaign.measurements
+        digest = hashlib.sha256(np.ascontiguousarray(m.legs).tobytes()
+                                + np.ascontiguousarray(m.table_xy).tobytes()
+                                + np.ascontiguousarray(campaign.true_focus).tobytes())
+        assert digest.hexdigest() == BEFORE
+
+
+def test_existing_machine_files_read_and_write_as_before(tmp_path):
+    machine = load_machine_file('config/machine_demo.yaml')
+    assert machine.imperfections.is_zero
+    assert 'imperfections' not in machine.to_dict()
+    realistic = load_machine_file('config/machine_realistic.yaml')
+    assert realistic.imperfections.table_backlash == (0.02, 0.02)
+    assert realistic.imperfections.leg_scale_ppm == (100.0, -60.0, 40.0)
+    realistic.to_yaml(tmp_path / 'm.yaml')
+    assert load_machine_file(tmp_path / 'm.yaml').imperfections == realistic.imperfections
+
+
+@pytest.mark.parametrize('data, message', [
+    ({'backlash': {'legs': [0.1, 0.2]}}, 'imperfections.backlash.legs: expected one number'),
+    ({'repeatability': {'table': -0.1}}, 'imperfections.repeatability.table[0]: -0.1 must'),
+    ({'probe': {'jitter': 1}}, "imperfections.probe: unknown key 'jitter'"),
+    ({'leg_scale_ppm': 'big'}, 'imperfections.leg_scale_ppm[0]: expected a finite'),
+    ({'thermal': 1}, "imperfections: unknown key 'thermal'"),
+])
+def test_bad_imperfections_name_the_key(data, message):
+    with pytest.raises(ValueError, match=message.replace('[', r'\[').replace(']', r'\]')):
+        machine_from_dict({'imperfections': data})
+
+
+def test_backlash_depends_on_the_approach_direction():
+    imp = Imperfections(leg_backlash=(0.1, 0.0, 0.0), table_backlash=(0.0, 0.04),
+                        leg_scale_ppm=(1000.0, 0.0, 0.0))
+    state = ActuatorState(imp, np.random.default_rng(0), [800.0] * 3, [0.0, 0.0])
+    state.move(legs=[810.0, 810.0, 810.0], table=[5.0, 5.0])      # moving up
+    up_legs, up_table = state.actual([810.0] * 3, [5.0, 5.0])
+    state.move(legs=[820.0] * 3, table=[9.0, 9.0])
+    state.move(legs=[810.0] * 3, table=[5.0, 5.0])                  # back down
+    down_legs, down_table = state.actual([810.0] * 3, [5.0, 5.0])
+    np.testing.assert_allclose(down_legs - up_legs, [0.1, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(down_table - up_table, [0.0, 0.04], atol=1e-12)
+    np.testing.assert_allclose(up_legs[0], 810.0 * 1.001 - 0.05)
+    legs, table = state.commanded_for(down_legs, down_table)
+    np.testing.assert_allclose(legs, 810.0)
+    np.testing.assert_allclose(table, 5.0)
+
+
+def test_imperfect_records_move_the_true_focus_and_keep_home_legs_equal():
+    imp = Imperfections(leg_scale_ppm=(2000.0, 0.0, 0.0), probe_pretravel=0.01,
+                        probe_repeatability=0.005, table_backlash=(0.1, 0.1))
+    truth, campaign = _campaign(imperfections=imp)
+    m = campaign.measurements
+    assert np.ptp(m.legs[m.is_home], axis=1).max() == 0.0
+    # The true focus is pressed into the plane by the trigger depth, not on it.
+    depth = campaign.true_focus[:, 2] - m.plane_z
+    assert abs(depth.mean() - 0.01) < 0.003 and 0.002 < depth.std() < 0.009
+    # The recorded (commanded) legs are not the actual ones: the exact model misses.
+    fk = forward(truth, m.legs)
+    assert np.abs(fk.focus[:, 2] - m.plane_z).max() > 0.1
