@@ -112,6 +112,12 @@ class Imperfections:
         return self == Imperfections()
 
     @property
+    def legs_exact(self):
+        """True when the legs move exactly as commanded (no leg imperfection)."""
+        return not any(any(getattr(self, name)) for name in (
+            'leg_repeatability', 'leg_backlash', 'leg_scale_ppm'))
+
+    @property
     def repeatability(self):
         """σ per axis (:data:`AXES`), mm, shape (5,)."""
         return np.array(self.leg_repeatability + self.table_repeatability)

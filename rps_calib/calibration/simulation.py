@@ -80,16 +80,12 @@ def simulate_campaign(truth, design, noise=NoiseModel(), rng=None, geometry=Geom
     """
     rng = np.random.default_rng() if rng is None else rng
     state = ActuatorState(imperfections, rng, np.zeros(3), np.zeros(2))
-    legs_exact = not (imperfections.leg_repeatability != (0.0,) * 3
-                      or imperfections.leg_backlash != (0.0,) * 3
-                      or imperfections.leg_scale_ppm != (0.0,) * 3)
     plane_z, kind, legs, table_xy, focus, skipped = [], [], [], [], [], []
     for plane in design.planes:
         # Home: table to its zero, legs touched off from below (leg directions +1).
         state.set_directions(np.r_[1.0, 1.0, 1.0, np.sign(-state.commanded[3:])])
         state.commanded[3:] = 0.0
-        s_home, home_focus = _touch_off_home(truth, plane + state.trigger, state, legs_exact,
-                                             geometry)
+        s_home, home_focus = touch_off_home(truth, plane + state.trigger, state, geometry)
         table_home = state.actual(s_home, np.zeros(2))[1]
         mark = home_focus[:2] - table_home
         plane_z.append(plane)
@@ -136,14 +132,16 @@ def simulate_campaign(truth, design, noise=NoiseModel(), rng=None, geometry=Geom
     return SimulatedCampaign(records, tuple(sorted(skipped)), np.reshape(focus, (-1, 3)))
 
 
-def _touch_off_home(truth, height, state, legs_exact, geometry, tol=1e-9, max_iter=20):
+def touch_off_home(truth, height, state, geometry=Geometry(), tol=1e-9, max_iter=20):
     """Equal commanded leg inputs c (3,) whose actual legs put the true focus at ``height``.
+
+    ``state``: the :class:`ActuatorState` (directions and draws of this approach).
 
     Returns ``(c, focus)`` in mm. Without leg imperfections this is
     :func:`home_legs`; otherwise Newton on c with dF_z/dc from the leg Jacobian.
     """
     c = home_legs(truth, height, geometry=geometry)
-    if legs_exact:
+    if state.imperfections.legs_exact:
         return c, np.asarray(forward(truth, c, geometry=geometry).focus).reshape(3)
     scale = 1.0 + state.imperfections.leg_scale
     for _ in range(max_iter):

@@ -133,10 +133,18 @@ def simulate(truth, machine_seed, poses_path, noise, seed, output, save_truth):
               show_default=True, help='Weight of the F_z = plane_z residuals against x, y.')
 @click.option('--noise-std', type=float, default=None,
               help='Known table alignment noise per axis, mm (default: estimated).')
+@click.option('--qualification', type=click.Path(dir_okay=False, exists=True), default=None,
+              help='Qualification (JSON of rps-calib qualify): its noise sets the z weight '
+                   '(overrides --z-weight) and the result records it.')
 def calibrate(measurements, output, robust, report_dir, parameters, max_iterations, z_weight,
-              noise_std):
+              noise_std, qualification):
     """Identify the machine's parameters from a measurement-set CSV or a bag directory."""
+    qualified = None
     try:
+        if qualification:
+            from rps_calib.calibration.qualification import Qualification
+            qualified = Qualification.from_json(qualification)
+            z_weight = qualified.z_weight
         records = (read_measurements(measurements) if is_bag_dir(measurements)
                    else MeasurementSet.from_csv(measurements))
         options = IdentificationOptions(
@@ -151,6 +159,9 @@ def calibrate(measurements, output, robust, report_dir, parameters, max_iteratio
         result = identify(records, options, callback=callback)
         result.parameters.to_yaml(output)
         data = result.to_dict()
+        data['qualification'] = None if qualified is None else dict(
+            qualified.to_dict(), file=qualification)
+        data['z_weight'] = z_weight
         if report_dir:
             from rps_calib.io.report import write_calibration_report
             data['report'] = write_calibration_report(result, records, report_dir)

@@ -1,0 +1,294 @@
+"""Noise qualification: repeat one pose k times and estimate the measurement noise.
+
+Before calibrating, the measuring chain is qualified (as industrial calibration tools
+qualify their sensors): one pose of a measuring plane is measured ``repeats`` times
+(default 10) with the table approaching the mark alternately moving up (+, even
+repeats) and down (-, odd repeats) on both axes, and the legs touching off from below
+every time (as in a campaign). From the recorded leg inputs s_j (3) and table readings
+t_j (2), grouped by approach direction d:
+
+- *alignment noise* σ_xy per table axis: the pooled standard deviation of t_j about its
+  group mean (both axes pooled; dof 2 (k - 2)). It holds the operator's alignment
+  error and every actuator error that moves the focus sideways;
+- *probe repeatability* σ_z: the spread of the touch-off height, Δz_j = g · (s_j - s̄_d)
+  with g = ∂F_z/∂s of the nominal model at the pose (dof k - 2). It holds the probe's
+  trigger scatter and the legs' repeatability: the z noise of a record;
+- *reversal error* per table axis: mean(t | +) - mean(t | -) with a Student-t interval
+  (pooled variance, dof k - 2). The legs always touch off from below, so their reversal
+  error is a constant offset the parameters dl_i absorb; it is not observable here.
+
+Each estimate comes with a two-sided confidence interval (``confidence``, default 95 %;
+chi-square for standard deviations, t for the reversal error; scipy.stats). A constant
+probe pre-travel shifts every repeat alike and cannot be seen by repetition.
+
+The identification uses the result for its weights: a campaign approaches the table from
+both sides, so its x, y noise is σ_c = sqrt(σ_xy² + (b_x² + b_y²) / 8) and the z weight is
+σ_c / max(σ_z, :data:`Z_NOISE_FLOOR`) (instead of the assumed 10).
+"""
+from dataclasses import dataclass
+import hashlib
+import json
+import math
+
+import numpy as np
+from scipy import stats
+
+from rps_calib.calibration.imperfections import ActuatorState, Imperfections
+from rps_calib.calibration.noise import NoiseModel
+from rps_calib.calibration.simulation import touch_off_home
+from rps_calib.model.geometry import Geometry, MachineLimits
+from rps_calib.model.jacobians import focus_jacobians
+from rps_calib.model.kinematics import axis_from_tilt_azimuth, inverse
+from rps_calib.model.parameters import ParameterSet
+
+#: Default qualification pose: plane (mm), tilt and azimuth (deg).
+DEFAULT_POSE = (1015.0, 10.0, 30.0)
+#: Default number of repeats.
+DEFAULT_REPEATS = 10
+#: Smallest z noise used for a weight, mm: the touch-off's bisection resolution (2 µm);
+#: below it the z residuals are trusted no further.
+Z_NOISE_FLOOR = 0.002
+#: Distance the table is pre-positioned from its target before each approach, mm.
+PRE_POSITION = 2.0
+
+
+@dataclass(frozen=True)
+class QualificationData:
+    """The records of a qualification run (mm, deg).
+
+    Attributes
+    ----------
+    plane_z, tilt_deg, azimuth_deg : float
+        The pose repeated.
+    directions : ndarray (k,)
+        Approach direction of the table per repeat (+1: moving up, -1: down).
+    legs : ndarray (k, 3)
+        Recorded leg inputs at the touch-off, mm.
+    table_xy : ndarray (k, 2)
+        Recorded table offsets from the plane's origin, mm.
+    source : str
+        Where the data come from (e.g. ``simulation machine.yaml seed 3``).
+    """
+
+    plane_z: float
+    tilt_deg: float
+    azimuth_deg: float
+    directions: np.ndarray
+    legs: np.ndarray
+    table_xy: np.ndarray
+    source: str = ''
+
+    def __post_init__(self):
+        k = len(self.directions)
+        if k < 4:
+            raise ValueError(f'qualification repeats: {k}, at least 4 are needed')
+        if np.asarray(self.legs).shape != (k, 3) or np.asarray(self.table_xy).shape != (k, 2):
+            raise ValueError(f'qualification: legs {np.shape(self.legs)} and table_xy '
+                             f'{np.shape(self.table_xy)} must be ({k}, 3) and ({k}, 2)')
+        d = np.asarray(self.directions)
+        if not np.isin(d, (-1, 1)).all() or min((d > 0).sum(), (d < 0).sum()) < 2:
+            raise ValueError('qualification directions: +1 / -1 with at least 2 repeats '
+                             'of each')
+
+    def digest(self):
+        """Short id of the data (12 hex digits of a sha256): names the qualification."""
+        raw = np.concatenate([np.ravel(self.directions), np.ravel(self.legs),
+                              np.ravel(self.table_xy),
+                              [self.plane_z, self.tilt_deg, self.azimuth_deg]])
+        return hashlib.sha256(np.asarray(raw, dtype=float).tobytes()).hexdigest()[:12]
+
+
+def simulate_qualification(truth, pose=DEFAULT_POSE, repeats=DEFAULT_REPEATS,
+                           noise=NoiseModel(), imperfections=Imperfections(), rng=None,
+                           geometry=Geometry(), limits=MachineLimits(), source=''):
+    """Run the qualification procedure (module docstring) on a simulated machine.
+
+    Parameters
+    ----------
+    truth : ParameterSet
+        True parameters.
+    pose : (float, float, float)
+        Plane height (mm), tilt and azimuth (deg).
+    repeats : int
+        Number of repeats k (>= 4), alternating the table's approach direction.
+    noise : NoiseModel
+        Operator's table-alignment error per axis.
+    imperfections : Imperfections
+    rng : numpy.random.Generator, optional
+
+    Returns
+    -------
+    QualificationData
+    """
+    rng = np.random.default_rng() if rng is None else rng
+    plane, tilt, azimuth = (float(v) for v in pose)
+    if int(repeats) < 4:
+        raise ValueError(f'repeats: {repeats}, at least 4 are needed')
+    state = ActuatorState(imperfections, rng, np.zeros(3), np.zeros(2))
+    state.set_directions([1.0, 1.0, 1.0, 0.0, 0.0])
+    s_home, home_focus = touch_off_home(truth, plane + state.trigger, state, geometry)
+    mark = home_focus[:2] - state.actual(s_home, np.zeros(2))[1]
+    axis = axis_from_tilt_azimuth(math.radians(tilt), math.radians(azimuth))
+    directions = np.where(np.arange(int(repeats)) % 2 == 0, 1.0, -1.0)
+    legs, table = [], []
+    for d in directions:
+        state.set_directions([1.0, 1.0, 1.0, d, d])
+        ik = inverse(truth, plane + state.trigger, axis, geometry=geometry, limits=limits)
+        if not ik.ok[0]:
+            raise ValueError(f'qualification pose {pose}: {ik.messages[0]}')
+        actual_table = ik.focus[0, :2] - mark + noise.sample(rng, 2)
+        command_legs, command_table = state.commanded_for(ik.legs[0], actual_table)
+        legs.append(command_legs)
+        table.append(command_table)
+    return QualificationData(plane, tilt, azimuth, directions, np.array(legs),
+                             np.array(table), source=source)
+
+
+@dataclass(frozen=True)
+class Qualification:
+    """Qualified measurement noise with confidence intervals (mm); see :func:`qualify`.
+
+    Attributes
+    ----------
+    id : str
+        :meth:`QualificationData.digest` of the data.
+    repeats : int
+    confidence : float
+    alignment_noise, probe_repeatability : float
+        σ_xy per table axis and σ_z, mm.
+    alignment_ci, probe_ci : (float, float)
+        Their confidence intervals, mm.
+    reversal : (float, float)
+        Table reversal error x, y, mm.
+    reversal_ci : ((float, float), (float, float))
+    dof_xy, dof_z : int
+        Degrees of freedom of σ_xy and σ_z.
+    pose : (float, float, float)
+    source : str
+    """
+
+    id: str
+    repeats: int
+    confidence: float
+    alignment_noise: float
+    alignment_ci: tuple
+    probe_repeatability: float
+    probe_ci: tuple
+    reversal: tuple
+    reversal_ci: tuple
+    dof_xy: int
+    dof_z: int
+    pose: tuple
+    source: str = ''
+
+    @property
+    def campaign_noise(self):
+        """x, y noise of a campaign's records, mm: σ_xy with the reversal error's share."""
+        return math.sqrt(self.alignment_noise ** 2 + sum(b * b for b in self.reversal) / 8.0)
+
+    @property
+    def z_noise(self):
+        """z noise of a record used for the weights, mm (at least :data:`Z_NOISE_FLOOR`)."""
+        return max(self.probe_repeatability, Z_NOISE_FLOOR)
+
+    @property
+    def z_weight(self):
+        """Weight of the F_z residuals against x, y for the identification."""
+        return self.campaign_noise / self.z_noise
+
+    def to_dict(self):
+        """JSON-able dict (mm); :meth:`from_dict` reads it back."""
+        return {'id': self.id, 'repeats': self.repeats, 'confidence': self.confidence,
+                'alignment_noise_mm': self.alignment_noise,
+                'alignment_ci_mm': list(self.alignment_ci),
+                'probe_repeatability_mm': self.probe_repeatability,
+                'probe_ci_mm': list(self.probe_ci),
+                'reversal_mm': list(self.reversal),
+                'reversal_ci_mm': [list(c) for c in self.reversal_ci],
+                'dof_xy': self.dof_xy, 'dof_z': self.dof_z,
+                'pose': {'plane_z': self.pose[0], 'tilt_deg': self.pose[1],
+                         'azimuth_deg': self.pose[2]},
+                'campaign_noise_mm': self.campaign_noise, 'z_noise_mm': self.z_noise,
+                'z_weight': self.z_weight, 'source': self.source,
+                'not_observable': 'probe pre-travel (a constant depth) and the legs\' '
+                                  'reversal error (every touch-off approaches from below)'}
+
+    @classmethod
+    def from_dict(cls, data):
+        """Read :meth:`to_dict`'s mapping; ValueError names the missing key."""
+        try:
+            pose = data['pose']
+            return cls(id=str(data['id']), repeats=int(data['repeats']),
+                       confidence=float(data['confidence']),
+                       alignment_noise=float(data['alignment_noise_mm']),
+                       alignment_ci=tuple(data['alignment_ci_mm']),
+                       probe_repeatability=float(data['probe_repeatability_mm']),
+                       probe_ci=tuple(data['probe_ci_mm']),
+                       reversal=tuple(data['reversal_mm']),
+                       reversal_ci=tuple(tuple(c) for c in data['reversal_ci_mm']),
+                       dof_xy=int(data['dof_xy']), dof_z=int(data['dof_z']),
+                       pose=(pose['plane_z'], pose['tilt_deg'], pose['azimuth_deg']),
+                       source=str(data.get('source', '')))
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f'qualification: missing or malformed key {exc}') from None
+
+    @classmethod
+    def from_json(cls, path):
+        """Read a qualification written by ``rps-calib qualify`` (JSON)."""
+        with open(path, encoding='utf-8') as stream:
+            try:
+                data = json.load(stream)
+            except json.JSONDecodeError as exc:
+                raise ValueError(f'qualification {path}: not valid JSON: {exc}') from None
+        return cls.from_dict(data.get('qualification', data))
+
+
+def _sigma_ci(sum_squares, dof, confidence):
+    """Standard deviation and its chi-square confidence interval, mm."""
+    alpha = 1.0 - confidence
+    sigma = math.sqrt(sum_squares / dof)
+    low = math.sqrt(sum_squares / stats.chi2.ppf(1.0 - alpha / 2.0, dof))
+    high = math.sqrt(sum_squares / stats.chi2.ppf(alpha / 2.0, dof))
+    return sigma, (low, high)
+
+
+def qualify(data, confidence=0.95, geometry=Geometry()):
+    """Estimate the measurement noise from a qualification run (module docstring).
+
+    Parameters
+    ----------
+    data : QualificationData
+    confidence : float
+        Level of the two-sided intervals, in (0, 1).
+
+    Returns
+    -------
+    Qualification
+    """
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f'confidence: {confidence}, must be in (0, 1)')
+    d = np.asarray(data.directions)
+    legs, table = np.asarray(data.legs, float), np.asarray(data.table_xy, float)
+    groups = [d > 0, d < 0]
+    dev_t = np.vstack([table[g] - table[g].mean(axis=0) for g in groups])
+    dev_s = np.vstack([legs[g] - legs[g].mean(axis=0) for g in groups])
+    _, d_legs, _ = focus_jacobians(ParameterSet.nominal(), legs.mean(axis=0)[None, :],
+                                   geometry=geometry)
+    dz = dev_s @ np.asarray(d_legs)[0, 2]
+    dof = d.size - 2
+    sigma_xy, ci_xy = _sigma_ci(float(np.sum(dev_t ** 2)), 2 * dof, confidence)
+    sigma_z, ci_z = _sigma_ci(float(np.sum(dz ** 2)), dof, confidence)
+    t = stats.t.ppf(0.5 + confidence / 2.0, dof)
+    spread = math.sqrt(1.0 / groups[0].sum() + 1.0 / groups[1].sum())
+    reversal, reversal_ci = [], []
+    for axis in range(2):
+        diff = float(table[groups[0], axis].mean() - table[groups[1], axis].mean())
+        half = t * math.sqrt(np.sum(dev_t[:, axis] ** 2) / dof) * spread
+        reversal.append(diff)
+        reversal_ci.append((diff - half, diff + half))
+    return Qualification(
+        id=data.digest(), repeats=int(d.size), confidence=float(confidence),
+        alignment_noise=sigma_xy, alignment_ci=ci_xy, probe_repeatability=sigma_z,
+        probe_ci=ci_z, reversal=tuple(reversal), reversal_ci=tuple(reversal_ci),
+        dof_xy=2 * dof, dof_z=dof, pose=(data.plane_z, data.tilt_deg, data.azimuth_deg),
+        source=data.source)
