@@ -224,3 +224,48 @@ def predicted_error_map(model, covariance, planes=None, geometry=Geometry()):
                       .clip(0.0))
         out.append((plane, tilt, azimuth, np.where(ok, rms, np.nan)))
     return out
+
+
+def score_imperfect_model(truth, model, imperfections=None, model_leg_scale=(0.0, 0.0, 0.0),
+                          planes=None, geometry=Geometry()):
+    """:func:`score_model` on a machine with leg imperfections, for a model with leg scales.
+
+    The true machine moves its legs to ``s (1 + k) - b / 2`` for commanded inputs s
+    (scale error k and backlash b of ``imperfections``, every leg approaching from below
+    as in the calibration's touch-offs; random errors and the table's reversal error are
+    repeatability, left to the acceptance test). Its home is the equal commanded input
+    touching the measuring plane. The model (21 parameters and leg scale factors
+    ``model_leg_scale``, fractions) commands s = IK(p̂) / (1 + k̂). Without
+    imperfections and leg scales this is exactly :func:`score_model`.
+
+    Returns
+    -------
+    list of PlaneScore
+    """
+    from rps_calib.calibration.imperfections import ActuatorState, Imperfections
+    from rps_calib.calibration.simulation import touch_off_home
+    imperfections = Imperfections() if imperfections is None else imperfections
+    planes = default_planes(geometry) if planes is None else tuple(float(z) for z in planes)
+    tilt, azimuth = grid_angles()
+    axis = axis_from_tilt_azimuth(tilt, azimuth)
+    # Directions +1 and no repeatability draws: the state is never moved.
+    state = ActuatorState(imperfections, None, np.zeros(3), np.zeros(2))
+    model_scale = 1.0 + np.asarray(model_leg_scale, dtype=float)
+    s_home = touch_off_home(truth, geometry.measuring_plane, state, geometry)[0]
+    home_true = np.asarray(forward(truth, state.actual(s_home, np.zeros(2))[0],
+                                   geometry=geometry).focus).reshape(3)
+    home_model = np.asarray(forward(model, s_home * model_scale,
+                                    geometry=geometry).focus).reshape(3)
+    scores = []
+    for plane in planes:
+        ik = inverse(model, np.full(tilt.size, plane), axis, geometry=geometry, limits=None)
+        command = np.where(ik.ok[:, None], ik.legs / model_scale, s_home)
+        true = forward(truth, state.actual(command, np.zeros(2))[0], geometry=geometry)
+        vectors = np.empty((tilt.size, 3))
+        vectors[:, :2] = (true.focus[:, :2] - home_true[:2]) - (ik.focus[:, :2]
+                                                                - home_model[:2])
+        vectors[:, 2] = true.focus[:, 2] - plane
+        failed = ~(ik.ok & true.ok)
+        vectors[failed] = np.nan
+        scores.append(PlaneScore(plane, tilt, azimuth, vectors, failed))
+    return scores

@@ -1,0 +1,243 @@
+"""Model adequacy: are the residuals of a fit the qualified noise, or an unmodelled error?
+
+After a fit, every residual is normalised by the qualified noise
+(:mod:`rps_calib.calibration.qualification`): x, y of the pose records by the campaign
+noise σ_c, z of every record by σ_z. Two tests, each at level ``alpha``:
+
+1. *Global*: the weighted residual sum S = Σ r² against its degrees of freedom
+   ν = residuals - identified directions. With exactly known noise S ~ χ²(ν); the noise
+   is itself estimated by the qualification with ν_q degrees of freedom, so
+   (S / ν) ~ F(ν, ν_q) (the chi-square test with the qualification's own uncertainty;
+   with ν_q = 16 from 10 repeats a clean fit must exceed about 1.6x to be flagged).
+   ``ratio`` = sqrt(S / ν) is "the residuals are ratio x the qualified noise".
+2. *Structure*: each candidate unmodelled error has a signature, the change of the
+   normalised residuals per unit of it; projected orthogonally to the model's Jacobian
+   (what the parameters cannot absorb) and regressed on the residuals, it explains
+   ΔS; F = ΔS / ((S - ΔS) / (ν - 1)) ~ F(1, ν - 1) needs no noise level, so it is
+   sensitive where the global test is not. Candidates: a scale error of each leg (ppm),
+   a reversal error of each table axis (its direction per record from the order of the
+   records) and a height error of each measuring plane but the first. The p-values are
+   Bonferroni-corrected over the candidates.
+
+The fit is *flagged* when either test rejects. The result also gives the normalised RMS
+per plane and per leg direction (x, y residuals projected on the horizontal direction
+u_i of leg i), for the report.
+"""
+from dataclasses import dataclass
+import math
+
+import numpy as np
+from scipy import stats
+
+from rps_calib.calibration.leg_scale import record_model, stack
+from rps_calib.model.geometry import BASE_ANGLES, Geometry
+
+#: Default level of both tests.
+DEFAULT_ALPHA = 0.01
+
+
+@dataclass(frozen=True)
+class Adequacy:
+    """Outcome of :func:`check_adequacy` (JSON-able via :meth:`to_dict`).
+
+    Attributes
+    ----------
+    flagged : bool
+        True when the residuals are not the qualified noise.
+    ratio : float
+        sqrt(S / ν): RMS normalised residual.
+    statistic, dof, qualification_dof : float, int, int
+        S, ν and ν_q.
+    p_value : float
+        Of the global test.
+    candidates : tuple of dict
+        Per candidate signature: ``name``, ``estimate`` and ``unit``, ``explained``
+        (fraction of S), ``p_value`` (Bonferroni-corrected), sorted most significant first.
+    per_plane : dict
+        ``{plane: {'rms_xy': .., 'rms_z': ..}}`` normalised RMS.
+    per_leg_direction : list of float
+        Normalised RMS of the x, y residuals along u_1, u_2, u_3.
+    message : str
+    qualification_id : str
+    """
+
+    flagged: bool
+    ratio: float
+    statistic: float
+    dof: int
+    qualification_dof: int
+    p_value: float
+    candidates: tuple
+    per_plane: dict
+    per_leg_direction: list
+    message: str
+    qualification_id: str = ''
+
+    def to_dict(self):
+        """JSON-able dict."""
+        return {'flagged': self.flagged, 'ratio': self.ratio, 'statistic': self.statistic,
+                'dof': self.dof, 'qualification_dof': self.qualification_dof,
+                'p_value': self.p_value, 'candidates': list(self.candidates),
+                'per_plane': {f'{k:g}': v for k, v in self.per_plane.items()},
+                'per_leg_direction': self.per_leg_direction, 'message': self.message,
+                'qualification_id': self.qualification_id}
+
+
+def table_directions(records):
+    """Approach direction (+1 / -1) of each table axis per record, (N, 2).
+
+    From the order of the records: the sign of the change of the table reading from the
+    previous record (home rows read 0); an axis that does not move keeps its direction;
+    +1 before the first motion.
+    """
+    out = np.ones((len(records), 2))
+    previous, direction = np.zeros(2), np.ones(2)
+    for i, reading in enumerate(records.table_xy):
+        step = np.sign(reading - previous)
+        direction = np.where(step != 0, step, direction)
+        out[i] = direction
+        previous = reading
+    return out
+
+
+def _signatures(records, d_scale, xy_noise, z_noise):
+    """Candidate signatures as normalised residual columns: list of (name, unit, column)."""
+    pose = records.is_pose
+    out = []
+    for i in range(3):
+        _, column = stack(records, np.zeros((len(records), 3)), [d_scale[:, :, i:i + 1] * 1e-6],
+                          xy_noise, z_noise)
+        out.append((f'leg scale error on leg {i + 1}', 'ppm', -column[:, 0]))
+    directions = table_directions(records)
+    home = records.home_index[pose]
+    zeros_z = np.zeros(len(records))
+    for axis, name in enumerate('xy'):
+        lag = -(directions[pose, axis] - directions[home, axis]) / 2.0
+        parts = [np.zeros(pose.sum()), np.zeros(pose.sum())]
+        parts[axis] = lag / xy_noise
+        out.append((f'reversal error of table axis {name}', 'mm',
+                    np.concatenate(parts + [zeros_z])))
+    for plane in records.planes[1:]:
+        column = np.concatenate([np.zeros(2 * pose.sum()),
+                                 (records.plane_z == plane) / z_noise])
+        out.append((f'height error of plane {plane:g} mm', 'mm', column))
+    return out
+
+
+def check_adequacy(records, parameters, rank, qualification, used=None, leg_scale=None,
+                   alpha=DEFAULT_ALPHA, geometry=Geometry()):
+    """Test the residuals of a fit against the qualified noise (module docstring).
+
+    Parameters
+    ----------
+    records : MeasurementSet
+    parameters : ParameterSet
+        The fitted model.
+    rank : int
+        Identified directions of the fit (21-parameter: ``result.rank``).
+    qualification : Qualification
+    used : array of int, optional
+        Indices of the records the fit used (default all; a robust fit's rejected
+        records are left out).
+    leg_scale : array (3,), optional
+        Leg scale factors of an extended fit (fractions); its Jacobian then includes
+        their columns, so a leg scale error is no longer a candidate it misses.
+    alpha : float
+        Level of each test.
+
+    Returns
+    -------
+    Adequacy
+    """
+    if used is not None:
+        records = records.select(np.asarray(used))
+    extended = leg_scale is not None
+    scale = np.zeros(3) if leg_scale is None else np.asarray(leg_scale, dtype=float)
+    xy_noise, z_noise = qualification.campaign_noise, qualification.z_noise
+    residuals, d_params, d_scale = record_model(parameters, scale, records, geometry)
+    model_columns = [d_params, d_scale] if extended else [d_params]
+    r, jac = stack(records, residuals, model_columns, xy_noise, z_noise)
+    statistic = float(r @ r)
+    dof = int(r.size - rank)
+    if dof < 2:
+        raise ValueError(f'adequacy: {r.size} residuals for {rank} directions leave '
+                         f'{dof} degrees of freedom, at least 2 are needed')
+    q_dof = int(qualification.dof_xy)
+    p_value = float(stats.f.sf(statistic / dof, dof, q_dof))
+    u, s, _ = np.linalg.svd(jac, full_matrices=False)
+    span = u[:, s > 1e-8 * s[0]]
+    signatures = [c for c in _signatures(records, d_scale, xy_noise, z_noise)
+                  if not (extended and c[0].startswith('leg scale'))]
+    candidates = []
+    for name, unit, column in signatures:
+        perp = column - span @ (span.T @ column)
+        norm2 = float(perp @ perp)
+        if norm2 <= 1e-12 * max(float(column @ column), 1e-300):
+            continue
+        coefficient = float(perp @ r) / norm2
+        explained = coefficient ** 2 * norm2
+        rest = max(statistic - explained, 1e-300)
+        f_value = explained / (rest / (dof - 1))
+        p = min(1.0, float(stats.f.sf(f_value, 1, dof - 1)) * len(signatures))
+        candidates.append({'name': name, 'estimate': coefficient, 'unit': unit,
+                           'explained': explained / statistic if statistic > 0 else 0.0,
+                           'p_value': p})
+    candidates.sort(key=lambda c: c['p_value'])
+    ratio = math.sqrt(statistic / dof)
+    structured = [c for c in candidates if c['p_value'] < alpha]
+    flagged = p_value < alpha or bool(structured)
+    pose = records.is_pose
+    n = int(pose.sum())
+    per_plane = {}
+    for plane in records.planes:
+        on = records.plane_z == plane
+        xy = np.concatenate([r[:n][on[pose]], r[n:2 * n][on[pose]]])
+        per_plane[plane] = {'rms_xy': float(np.sqrt(np.mean(xy ** 2))) if xy.size else 0.0,
+                            'rms_z': float(np.sqrt(np.mean(r[2 * n:][on] ** 2)))}
+    angles = np.asarray(BASE_ANGLES)
+    xy = np.column_stack([r[:n], r[n:2 * n]])
+    per_leg = [float(np.sqrt(np.mean((xy @ [math.cos(a), math.sin(a)]) ** 2))) if n else 0.0
+               for a in angles]
+    message = _message(flagged, ratio, p_value, structured, alpha)
+    return Adequacy(flagged=flagged, ratio=ratio, statistic=statistic, dof=dof,
+                    qualification_dof=q_dof, p_value=p_value, candidates=tuple(candidates),
+                    per_plane=per_plane, per_leg_direction=per_leg, message=message,
+                    qualification_id=qualification.id)
+
+
+def _message(flagged, ratio, p_value, structured, alpha):
+    head = f'residuals {ratio:.2g}x the qualified noise (p = {p_value:.2g})'
+    if not flagged:
+        return head + f': consistent with the qualified noise at level {alpha:g}'
+    if not structured:
+        return head + ': larger than the qualified noise, no known pattern'
+    best = structured[0]
+    return (head + f'; pattern consistent with a {best["name"]} '
+            f'({best["estimate"]:.3g} {best["unit"]}, explains '
+            f'{100 * best["explained"]:.0f} % of the sum, p = {best["p_value"]:.2g})')
+
+
+def compare_extended(base, extended, alpha=DEFAULT_ALPHA):
+    """Does the extended model help? Nested-model F-test of the two fits' sums.
+
+    Parameters
+    ----------
+    base, extended : Adequacy
+        :func:`check_adequacy` of the 21-parameter fit and of the extended fit.
+
+    Returns
+    -------
+    dict
+        ``helps`` (bool: the drop of S is significant at ``alpha``), ``p_value``,
+        ``ratio_before``, ``ratio_after``, ``message``.
+    """
+    extra = max(base.dof - extended.dof, 1)
+    drop = max(base.statistic - extended.statistic, 0.0)
+    f_value = (drop / extra) / (extended.statistic / extended.dof)
+    p = float(stats.f.sf(f_value, extra, extended.dof))
+    helps = p < alpha
+    verdict = 'helps' if helps else 'does not help'
+    return {'helps': helps, 'p_value': p, 'ratio_before': base.ratio,
+            'ratio_after': extended.ratio, 'extra_directions': extra,
+            'message': f'leg scale factors {verdict}: residuals {base.ratio:.2g}x -> '
+                       f'{extended.ratio:.2g}x the qualified noise (p = {p:.2g})'}
