@@ -70,4 +70,99 @@ def qualify(machine, repeats, plane, tilt, azimuth, confidence, seed, output):
     _echo(out)
 
 
-COMMANDS = [qualify]
+def _qualification(m, path, rng):
+    from rps_calib.calibration.qualification import (Qualification, qualify as estimate,
+                                                     simulate_qualification)
+    if path:
+        try:
+            return Qualification.from_json(path)
+        except (OSError, ValueError) as exc:
+            raise click.ClickException(f'--qualification: {exc}') from None
+    click.echo('qualifying: 10 repeats of the default pose', err=True)
+    data = simulate_qualification(m.parameters, noise=m.operator_noise,
+                                  imperfections=m.imperfections, rng=rng,
+                                  geometry=m.geometry, limits=m.limits,
+                                  source=f'simulation {m.source}')
+    return estimate(data, geometry=m.geometry)
+
+
+@click.command('acceptance')
+@_MACHINE_OPTION
+@click.option('--model', type=click.Path(exists=True, dir_okay=False), default=None,
+              help='Parameter set (YAML) the controller uses (default: nominal).')
+@click.option('--calibrate', 'poses', type=click.IntRange(0, 200), default=0,
+              show_default=True, help='Also calibrate offline with this many D-optimal '
+              'poses on both planes and accept again (before / after).')
+@click.option('--cycles', type=click.IntRange(2, 1000), default=None,
+              help='Cycles per pose (default 30; --quick 5).')
+@click.option('--quick', is_flag=True, help='5 cycles per pose.')
+@click.option('--qualification', type=click.Path(exists=True, dir_okay=False), default=None,
+              help='Qualification JSON (default: qualify the simulated machine first).')
+@click.option('--limit', type=click.FloatRange(min=0.0, min_open=True), default=0.5,
+              show_default=True, help='Requirement: attained focus within this, mm.')
+@click.option('--seed', type=int, default=None,
+              help="Seed of the simulated errors (default: the machine's noise_seed).")
+@click.option('--out', 'output', type=click.Path(file_okay=False), default=None,
+              help='Write acceptance.md, acceptance.json and acceptance.png here.')
+def acceptance(machine, model, poses, cycles, quick, qualification, limit, seed, output):
+    """ISO 9283-style acceptance test (AP, RP per pose and plane) on the simulated machine."""
+    from rps_calib.calibration.acceptance import (DEFAULT_CYCLES, QUICK_CYCLES,
+                                                  simulate_acceptance)
+    from rps_calib.model.parameters import ParameterSet
+    m = _machine(machine)
+    rng = np.random.default_rng(m.noise_seed if seed is None else seed)
+    cycles = cycles or (QUICK_CYCLES if quick else DEFAULT_CYCLES)
+    q = _qualification(m, qualification, rng)
+    try:
+        start = ParameterSet.from_yaml(model) if model else ParameterSet.nominal()
+    except (OSError, ValueError) as exc:
+        raise click.ClickException(f'--model: {exc}') from None
+    planes = (m.geometry.measuring_plane, m.geometry.highest_plane)
+
+    def accept(params):
+        return simulate_acceptance(m.parameters, params, q, m.operator_noise,
+                                   m.imperfections, cycles=cycles, planes=planes,
+                                   limit=limit, rng=rng, geometry=m.geometry).to_dict()
+
+    label = f'model {model}' if model else 'nominal model (before calibration)'
+    tests = {label: accept(start)}
+    out = {'machine': m.source, 'qualification': q.to_dict(), 'cycles': cycles}
+    if poses:
+        from rps_calib.calibration.adequacy import check_adequacy
+        from rps_calib.calibration.design import optimal_design
+        from rps_calib.calibration.identification import IdentificationOptions, identify
+        from rps_calib.calibration.simulation import simulate_campaign
+        click.echo(f'calibrating offline: {poses} D-optimal poses on {planes} mm', err=True)
+        design = optimal_design(poses, planes, 'doptimal', z_weight=q.z_weight,
+                                geometry=m.geometry, limits=m.limits)
+        records = simulate_campaign(m.parameters, design, m.operator_noise, rng,
+                                    m.geometry, m.limits,
+                                    imperfections=m.imperfections).measurements
+        result = identify(records, IdentificationOptions(z_weight=q.z_weight,
+                                                         predict_accuracy=False,
+                                                         initial=start),
+                          geometry=m.geometry, limits=m.limits)
+        adequacy = check_adequacy(records, result.parameters, result.rank, q,
+                                  geometry=m.geometry)
+        out['calibration'] = {'status': result.status, 'rank': result.rank,
+                              'records': len(records), 'adequacy': adequacy.to_dict()}
+        tests['after calibration'] = accept(result.parameters)
+        if output:
+            Path(output).mkdir(parents=True, exist_ok=True)
+            result.parameters.to_yaml(Path(output) / 'calibrated.yaml')
+    out['tests'] = {k: {'verdict': v['verdict'], 'planes': v['planes']}
+                    for k, v in tests.items()}
+    if output:
+        from rps_calib.io.acceptance_report import write_acceptance_report
+        notes = [f'machine: {m.source}', f'qualification {q.id}: alignment σ '
+                 f'{q.alignment_noise:.3f} mm, probe σ {q.probe_repeatability:.4f} mm, '
+                 f'{q.repeats} repeats ({q.source})']
+        if 'calibration' in out:
+            notes.append(f'calibration: {poses} D-optimal poses, rank '
+                         f'{out["calibration"]["rank"]}; adequacy: '
+                         f'{out["calibration"]["adequacy"]["message"]}')
+        out['report'] = write_acceptance_report(tests, output, notes)
+    _echo(out)
+
+
+COMMANDS = [qualify, acceptance]

@@ -1,0 +1,239 @@
+"""Acceptance test, ISO 9283-style: pose accuracy AP and repeatability RP per test pose.
+
+Test poses per plane: the centre (tilt 0) and four poses at ``fraction`` (80 %) of the
+tilt range at the standard azimuths 0, 90, 180, 270 deg. Each pose is attained
+``cycles`` times (default 30, quick 5), every axis approaching from the same side
+(moving up: a fixed approach direction). The controller commands the model's
+s = IK(p̂; z*, k*) / (1 + k̂) and the table offset F̂_xy(s) - F̂_xy(s_home) that puts the
+focus on the plane's table origin (the target); the attained focus P_j is the focus in
+table coordinates relative to that target (mm), MODEL.md's error vector e with the
+actuators' imperfections.
+
+Per pose (ISO 9283, 7.2.1 and 7.2.2): barycentre P̄ = mean P_j; AP = |P̄|;
+l_j = |P_j - P̄|; RP = l̄ + 3 S_l (S_l the sample standard deviation of l_j).
+
+*Measured* positions add the measuring chain's errors: the operator's alignment error
+on x, y and the probe's trigger scatter on z (the same chain as calibration). With the
+qualified noise (σ_c, σ_c, σ_z) the standard uncertainty of AP is
+u(AP) = sqrt(Σ_a (P̄_a / AP)² σ_a²) / sqrt(n). The measuring chain alone would show
+RP_noise (the expected RP of a noise cloud of n points, Monte Carlo with a fixed seed;
+RP scales with the noise, so the qualification's confidence interval of σ gives an
+interval of RP_noise), and RP_corrected = sqrt(max(RP² - RP_noise², 0)) estimates the
+machine's own, as an interval [low, high] from the high and low end of RP_noise.
+
+Verdict against the requirement (every attained focus within ``limit`` = 0.5 mm, i.e.
+AP + RP <= limit): ``pass`` when AP + 2 u(AP) + RP_corrected_high <= limit, ``fail`` when
+AP - 2 u(AP) + RP_corrected_low > limit, else ``inconclusive`` (the measuring chain
+cannot decide: with a 0.2 mm alignment error RP_noise alone is about 0.6 mm). The raw
+measured AP + RP is reported too (the conservative reading). In simulation the true AP
+and RP (from the ground truth) stand beside the measured ones.
+"""
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+from rps_calib.calibration.imperfections import ActuatorState, Imperfections
+from rps_calib.calibration.noise import NoiseModel
+from rps_calib.calibration.simulation import touch_off_home
+from rps_calib.model.geometry import Geometry
+from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, inverse
+
+#: Requirement: every attained focus within this distance of the target, mm.
+DEFAULT_LIMIT = 0.5
+#: Cycles per pose (ISO 9283 uses 30) and in quick mode.
+DEFAULT_CYCLES = 30
+QUICK_CYCLES = 5
+#: Azimuths of the four tilted poses, deg.
+AZIMUTHS_DEG = (0.0, 90.0, 180.0, 270.0)
+#: Monte Carlo draws of the noise-only RP.
+_NOISE_DRAWS = 400
+
+
+def acceptance_poses(planes, tilt_max_deg=20.0, fraction=0.8):
+    """Test poses: ``[(plane mm, tilt deg, azimuth deg), ...]``, five per plane."""
+    tilt = fraction * tilt_max_deg
+    return [pose for z in planes
+            for pose in [(float(z), 0.0, 0.0)] + [(float(z), tilt, a) for a in AZIMUTHS_DEG]]
+
+
+def pose_statistics(points):
+    """ISO 9283 AP and RP of attained positions ``points`` (n, 3) about the target 0, mm.
+
+    Returns
+    -------
+    dict
+        ``barycentre`` (3), ``ap``, ``rp``, ``l_mean``, ``l_std``.
+    """
+    points = np.asarray(points, dtype=float)
+    centre = points.mean(axis=0)
+    distance = np.linalg.norm(points - centre, axis=1)
+    spread = float(distance.std(ddof=1)) if len(points) > 1 else 0.0
+    return {'barycentre': centre.tolist(), 'ap': float(np.linalg.norm(centre)),
+            'rp': float(distance.mean() + 3.0 * spread), 'l_mean': float(distance.mean()),
+            'l_std': spread}
+
+
+def noise_rp(sigmas, cycles, rng=None):
+    """Expected RP (mm) of ``cycles`` points of pure measurement noise (σ per axis, mm)."""
+    rng = np.random.default_rng(0) if rng is None else rng
+    draws = rng.normal(0.0, 1.0, (_NOISE_DRAWS, cycles, 3)) * np.asarray(sigmas, float)
+    return float(np.mean([pose_statistics(d)['rp'] for d in draws]))
+
+
+@dataclass(frozen=True)
+class AcceptanceResult:
+    """Outcome of :func:`simulate_acceptance` (mm); :meth:`to_dict` is JSON-able.
+
+    Attributes
+    ----------
+    poses : list of dict
+        Per pose: ``plane_z``, ``tilt_deg``, ``azimuth_deg``, ``measured`` and ``true``
+        (:func:`pose_statistics`), ``u_ap``, ``rp_noise``, ``rp_corrected``,
+        ``verdict`` (measured) and ``true_verdict``.
+    planes : dict
+        Per plane: worst measured and true AP, RP and AP + RP, and the plane's verdict
+        (``fail`` if any pose fails, else ``inconclusive`` if any is, else ``pass``).
+    verdict : str
+        Over all planes.
+    cycles : int
+    limit : float
+    noise : (float, float, float)
+        Measurement σ per axis used for the uncertainties, mm.
+    qualification_id : str
+    """
+
+    poses: list
+    planes: dict
+    verdict: str
+    cycles: int
+    limit: float
+    noise: tuple
+    qualification_id: str = ''
+
+    def to_dict(self):
+        """JSON-able dict (mm, deg)."""
+        return {'verdict': self.verdict, 'cycles': self.cycles, 'limit_mm': self.limit,
+                'measurement_noise_mm': list(self.noise),
+                'qualification_id': self.qualification_id,
+                'planes': {f'{k:g}': v for k, v in self.planes.items()},
+                'poses': self.poses}
+
+
+def _combine(verdicts):
+    for word in ('fail', 'inconclusive'):
+        if word in verdicts:
+            return word
+    return 'pass'
+
+
+def simulate_acceptance(truth, model, qualification, noise=NoiseModel(),
+                        imperfections=Imperfections(), model_leg_scale=(0.0, 0.0, 0.0),
+                        cycles=DEFAULT_CYCLES, planes=None, limit=DEFAULT_LIMIT, rng=None,
+                        geometry=Geometry(), tilt_max_deg=20.0):
+    """Run the acceptance test on a simulated machine (module docstring).
+
+    Parameters
+    ----------
+    truth : ParameterSet
+        True parameters.
+    model : ParameterSet
+        The controller's model p̂ (and its leg scales ``model_leg_scale``, fractions).
+    qualification : Qualification
+        Measurement noise for the uncertainties.
+    noise : NoiseModel
+        The operator's actual alignment error (simulation).
+    imperfections : Imperfections
+        The machine's actual imperfections (simulation).
+    cycles : int
+        Attainments per pose (>= 2).
+    planes : sequence of float, optional
+        Default: the measuring and the highest plane of ``geometry``.
+    limit : float
+        Requirement, mm.
+    rng : numpy.random.Generator, optional
+
+    Returns
+    -------
+    AcceptanceResult
+    """
+    if int(cycles) < 2:
+        raise ValueError(f'cycles: {cycles}, at least 2 are needed')
+    if not (math.isfinite(limit) and limit > 0):
+        raise ValueError(f'limit: {limit} mm, must be > 0')
+    rng = np.random.default_rng() if rng is None else rng
+    planes = ((geometry.measuring_plane, geometry.highest_plane) if planes is None
+              else tuple(float(z) for z in planes))
+    sigmas = (qualification.campaign_noise, qualification.campaign_noise,
+              qualification.z_noise)
+    rp_floor = noise_rp(sigmas, int(cycles))
+    ci_low, ci_high = (v / qualification.alignment_noise if qualification.alignment_noise > 0
+                       else 1.0 for v in qualification.alignment_ci)
+    model_scale = 1.0 + np.asarray(model_leg_scale, dtype=float)
+    state = ActuatorState(imperfections, rng, np.zeros(3), np.zeros(2))
+    state.set_directions(np.ones(5))
+    s_home = touch_off_home(truth, geometry.measuring_plane + state.trigger, state,
+                            geometry)[0]
+    home_true = np.asarray(forward(truth, state.actual(s_home, np.zeros(2))[0],
+                                   geometry=geometry).focus).reshape(3)
+    origin = home_true[:2] - state.actual(s_home, np.zeros(2))[1]
+    home_model = np.asarray(forward(model, s_home * model_scale,
+                                    geometry=geometry).focus).reshape(3)
+    poses = []
+    for plane, tilt, azimuth in acceptance_poses(planes, tilt_max_deg):
+        axis = axis_from_tilt_azimuth(math.radians(tilt), math.radians(azimuth))
+        ik = inverse(model, plane, axis, geometry=geometry, limits=None)
+        if not ik.ok[0]:
+            raise ValueError(f'acceptance pose {plane:g} mm, tilt {tilt:g}, azimuth '
+                             f'{azimuth:g} deg: the model cannot reach it ({ik.messages[0]})')
+        legs = ik.legs[0] / model_scale
+        table = ik.focus[0, :2] - home_model[:2]
+        true_points = []
+        for _ in range(int(cycles)):
+            state.set_directions(np.ones(5))
+            actual_legs, actual_table = state.actual(legs, table)
+            focus = np.asarray(forward(truth, actual_legs, geometry=geometry).focus)
+            focus = focus.reshape(3)
+            true_points.append(np.r_[focus[:2] - actual_table - origin, focus[2] - plane])
+        true_points = np.array(true_points)
+        measured_points = true_points.copy()
+        measured_points[:, :2] += noise.sample(rng, (int(cycles), 2))
+        if imperfections.probe_repeatability > 0:
+            measured_points[:, 2] += rng.normal(0.0, imperfections.probe_repeatability,
+                                                int(cycles))
+        measured = pose_statistics(measured_points)
+        true = pose_statistics(true_points)
+        centre = np.asarray(measured['barycentre'])
+        weights = centre / measured['ap'] if measured['ap'] > 0 else np.ones(3) / math.sqrt(3)
+        u_ap = float(math.sqrt(np.sum((weights * sigmas) ** 2) / cycles))
+        corrected = [math.sqrt(max(measured['rp'] ** 2 - (rp_floor * f) ** 2, 0.0))
+                     for f in (1.0, ci_high, ci_low)]
+        verdict = ('pass' if measured['ap'] + 2 * u_ap + corrected[2] <= limit
+                   else 'fail' if measured['ap'] - 2 * u_ap + corrected[1] > limit
+                   else 'inconclusive')
+        rp_corrected = corrected[0]
+        poses.append({'plane_z': plane, 'tilt_deg': tilt, 'azimuth_deg': azimuth,
+                      'measured': measured, 'true': true, 'u_ap': u_ap,
+                      'rp_noise': rp_floor, 'rp_corrected': rp_corrected,
+                      'rp_corrected_interval': [corrected[1], corrected[2]],
+                      'measured_worst': measured['ap'] + measured['rp'],
+                      'verdict': verdict,
+                      'true_verdict': 'pass' if true['ap'] + true['rp'] <= limit
+                      else 'fail'})
+    summary = {}
+    for plane in planes:
+        rows = [p for p in poses if p['plane_z'] == plane]
+        summary[plane] = {
+            'ap_max': max(p['measured']['ap'] for p in rows),
+            'rp_max': max(p['measured']['rp'] for p in rows),
+            'rp_corrected_max': max(p['rp_corrected'] for p in rows),
+            'measured_worst': max(p['measured_worst'] for p in rows),
+            'true_ap_max': max(p['true']['ap'] for p in rows),
+            'true_rp_max': max(p['true']['rp'] for p in rows),
+            'true_worst': max(p['true']['ap'] + p['true']['rp'] for p in rows),
+            'verdict': _combine([p['verdict'] for p in rows]),
+            'true_verdict': _combine([p['true_verdict'] for p in rows])}
+    return AcceptanceResult(poses=poses, planes=summary,
+                            verdict=_combine([s['verdict'] for s in summary.values()]),
+                            cycles=int(cycles), limit=float(limit), noise=sigmas,
+                            qualification_id=qualification.id)
