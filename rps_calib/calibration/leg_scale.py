@@ -104,6 +104,8 @@ class ExtendedResult:
         Correlation of k_i with dl_i.
     status : str
         ``'converged'`` or ``'failed'`` (the start is returned).
+    legs : tuple of int
+        Legs whose scale factor was fitted.
     """
 
     parameters: ParameterSet
@@ -115,6 +117,7 @@ class ExtendedResult:
     condition_number: float
     scale_dl_correlation: np.ndarray
     status: str
+    legs: tuple = (1, 2, 3)
 
     def to_dict(self):
         """JSON-able summary (mm, deg, ppm)."""
@@ -122,14 +125,15 @@ class ExtendedResult:
                 'leg_scale_ppm': self.leg_scale_ppm.tolist(),
                 'leg_scale_std_ppm': self.leg_scale_std_ppm.tolist(),
                 'identifiability': {
-                    'rank': self.rank, 'fitted': 24,
+                    'rank': self.rank, 'fitted': 21 + len(self.legs),
+                    'scaled_legs': list(self.legs),
                     'condition_number': self.condition_number,
                     'singular_values': self.singular_values.tolist(),
                     'scale_dl_correlation': self.scale_dl_correlation.tolist()}}
 
 
 def identify_leg_scale(records, start, xy_noise, z_noise, std_limit=3.0, geometry=Geometry(),
-                       max_iterations=50):
+                       max_iterations=50, legs=(1, 2, 3)):
     """Fit the 24-parameter extended model from a 21-parameter solution.
 
     Parameters
@@ -142,13 +146,20 @@ def identify_leg_scale(records, start, xy_noise, z_noise, std_limit=3.0, geometr
         Noise of the x, y and of the z residuals, mm (the qualification's).
     std_limit : float
         Directions determined worse than this many bands keep the start value.
+    legs : sequence of int
+        Legs (1-3) whose scale factor is fitted; the others stay 0 (e.g. only the leg
+        the adequacy check names).
 
     Returns
     -------
     ExtendedResult
     """
+    legs = sorted({int(i) for i in legs})
+    if not legs or legs[0] < 1 or legs[-1] > 3:
+        raise ValueError(f'legs: {legs}, expected a non-empty subset of 1, 2, 3')
     base = np.concatenate([start.vector, np.zeros(3)])
-    scale = np.concatenate([TOLERANCES, np.full(3, LEG_SCALE_BAND)])
+    band = np.array([LEG_SCALE_BAND if i + 1 in legs else 0.0 for i in range(3)])
+    scale = np.concatenate([TOLERANCES, band])
 
     def evaluate(x):
         try:
@@ -163,6 +174,7 @@ def identify_leg_scale(records, start, xy_noise, z_noise, std_limit=3.0, geometr
         raise KinematicsError('extended model: the start does not assemble every record')
     _, s, vt = np.linalg.svd(j0 * scale, full_matrices=False)
     keep = (s > NULL_TOLERANCE * s[0]) & (1.0 / np.where(s > 0, s, np.inf) <= std_limit)
+    # Unfitted scale factors have zero columns: no kept direction moves them.
     basis = vt[keep].T
     cache = {}
 
@@ -204,4 +216,4 @@ def identify_leg_scale(records, start, xy_noise, z_noise, std_limit=3.0, geometr
         leg_scale_std_ppm=std[21:] * 1e6, residuals=res, rank=int(basis.shape[1]),
         singular_values=s_all / s_all[0],
         condition_number=float(sb[0] / sb[-1]) if sb.size and sb[-1] > 0 else math.inf,
-        scale_dl_correlation=np.array(corr), status=status)
+        scale_dl_correlation=np.array(corr), status=status, legs=tuple(legs))

@@ -198,8 +198,22 @@ def evaluate(truth, model, planes):
               show_default=True, help='Directory for study.md, study.json and the plots.')
 @click.option('--quick', is_flag=True, help='A few-second version (fewer repeats).')
 @click.option('--seed', type=int, default=2024, show_default=True)
-def study(output, quick, seed):
+@click.option('--imperfections', is_flag=True,
+              help='Instead: calibrated accuracy and the adequacy check against '
+                   'imperfection level (imperfections.md).')
+def study(output, quick, seed, imperfections):
     """Reproduce the paper's numerical study and put the designed poses beside it."""
+    if imperfections:
+        from rps_calib.calibration.imperfection_study import (ImperfectionStudyConfig,
+                                                              run_imperfection_study)
+        from rps_calib.io.quality_report import write_imperfection_study_report
+        config = (ImperfectionStudyConfig.quick(seed) if quick
+                  else ImperfectionStudyConfig(seed=seed))
+        result = run_imperfection_study(config, progress=_progress)
+        path = write_imperfection_study_report(result, output)
+        _echo({'report': path, 'targets': result['targets'],
+               'elapsed_s': result['elapsed_s']})
+        return
     from rps_calib.io.report import write_study_report
     from rps_calib.calibration.study import StudyConfig, run_study
     config = StudyConfig.quick(seed) if quick else StudyConfig(seed=seed)

@@ -153,7 +153,7 @@ def acceptance(machine, model, poses, cycles, quick, qualification, limit, seed,
     out['tests'] = {k: {'verdict': v['verdict'], 'planes': v['planes']}
                     for k, v in tests.items()}
     if output:
-        from rps_calib.io.acceptance_report import write_acceptance_report
+        from rps_calib.io.quality_report import write_acceptance_report
         notes = [f'machine: {m.source}', f'qualification {q.id}: alignment σ '
                  f'{q.alignment_noise:.3f} mm, probe σ {q.probe_repeatability:.4f} mm, '
                  f'{q.repeats} repeats ({q.source})']
