@@ -51,6 +51,9 @@ def test_existing_machine_files_read_and_write_as_before(tmp_path):
     ({'probe': {'jitter': 1}}, "imperfections.probe: unknown key 'jitter'"),
     ({'leg_scale_ppm': 'big'}, 'imperfections.leg_scale_ppm[0]: expected a finite'),
     ({'thermal': 1}, "imperfections: unknown key 'thermal'"),
+    ({'backlash': {'table': 1e200}}, 'imperfections.backlash.table[0]: 1e+200 exceeds the '
+                                     'limit 10'),
+    ({'leg_scale_ppm': [0, -2e5, 0]}, 'imperfections.leg_scale_ppm[1]: -200000.0 exceeds'),
 ])
 def test_bad_imperfections_name_the_key(data, message):
     with pytest.raises(ValueError, match=message.replace('[', r'\[').replace(']', r'\]')):

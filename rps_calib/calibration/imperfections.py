@@ -40,10 +40,14 @@ import numpy as np
 AXES = ('leg1', 'leg2', 'leg3', 'table_x', 'table_y')
 #: Keys of the ``imperfections`` mapping of a machine file.
 KEYS = ('repeatability', 'backlash', 'leg_scale_ppm', 'probe')
+#: Largest magnitude of a length imperfection (mm) and of a leg scale error (ppm).
+MAX_MM = 10.0
+MAX_PPM = 1e5
 
 
-def _values(where, value, count, minimum=0.0):
-    """A scalar (all axes alike) or a list of ``count`` finite numbers >= ``minimum``."""
+def _values(where, value, count, minimum=0.0, maximum=MAX_MM):
+    """One number (all axes alike) or a list of ``count`` finite numbers in
+    [``minimum``, ``maximum``] (``minimum`` None: |value| <= ``maximum``)."""
     items = value if isinstance(value, (list, tuple)) else [value] * count
     if len(items) != count:
         raise ValueError(f'{where}: expected one number or a list of {count}, got {value!r}')
@@ -54,6 +58,9 @@ def _values(where, value, count, minimum=0.0):
             raise ValueError(f'{where}[{i}]: expected a finite number, got {item!r}')
         if minimum is not None and item < minimum:
             raise ValueError(f'{where}[{i}]: {item!r} must be >= {minimum:g}')
+        if abs(item) > maximum:
+            raise ValueError(f'{where}[{i}]: {item!r} exceeds the limit {maximum:g} in '
+                             'magnitude')
         out.append(float(item))
     return tuple(out)
 
@@ -100,8 +107,10 @@ class Imperfections:
                                      ('table_repeatability', 2, 0.0),
                                      ('leg_backlash', 3, 0.0), ('table_backlash', 2, 0.0),
                                      ('leg_scale_ppm', 3, None)):
+            limit = MAX_PPM if name == 'leg_scale_ppm' else MAX_MM
             object.__setattr__(self, name, _values(f'imperfections {name}',
-                                                   getattr(self, name), count, minimum))
+                                                   getattr(self, name), count, minimum,
+                                                   limit))
         for name in ('probe_repeatability', 'probe_pretravel'):
             object.__setattr__(self, name, _values(f'imperfections {name}',
                                                    getattr(self, name), 1)[0])
@@ -150,7 +159,7 @@ class Imperfections:
                 fields[f'table_{key}'] = _values(f'{where}.{key}.table', part['table'], 2)
         if 'leg_scale_ppm' in data:
             fields['leg_scale_ppm'] = _values(f'{where}.leg_scale_ppm',
-                                              data['leg_scale_ppm'], 3, None)
+                                              data['leg_scale_ppm'], 3, None, MAX_PPM)
         probe = _mapping(f'{where}.probe', data.get('probe'), ('repeatability', 'pretravel'))
         for key in ('repeatability', 'pretravel'):
             if key in probe:
