@@ -1,5 +1,6 @@
 """Imperfections outside the 21-parameter model: machine file, physics, simulation."""
 import hashlib
+import re
 
 import numpy as np
 import pytest
@@ -56,7 +57,7 @@ def test_existing_machine_files_read_and_write_as_before(tmp_path):
     ({'leg_scale_ppm': [0, -2e5, 0]}, 'imperfections.leg_scale_ppm[1]: -200000.0 exceeds'),
 ])
 def test_bad_imperfections_name_the_key(data, message):
-    with pytest.raises(ValueError, match=message.replace('[', r'\[').replace(']', r'\]')):
+    with pytest.raises(ValueError, match=re.escape(message)):
         machine_from_dict({'imperfections': data})
 
 
