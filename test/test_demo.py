@@ -81,6 +81,12 @@ def test_live_demo_writes_report_and_bag(live):
     records = read_measurements(summary['bag'], campaign_id='calibration')
     assert records.n_poses == summary['calibration']['records'] - records.n_homes
     assert 'LM iteration' in err                # progress while it runs
+    acceptance = json.loads((out_dir / 'acceptance' / 'acceptance.json').read_text())
+    before = acceptance['nominal model (before calibration)']
+    after = acceptance['calibrated model (after calibration)']
+    assert before['verdict'] == 'fail'
+    assert all(p['true_verdict'] == 'pass' for p in after['poses'])
+    assert (out_dir / 'acceptance' / 'acceptance.png').stat().st_size > 0
 
 
 def test_replay_demo_on_the_sample_bag(tmp_path):

@@ -15,7 +15,9 @@
    validates the signed set and activates it;
 5. verifies with a second verification campaign (other fresh poses) and the
    true error on both planes;
-6. prints the before/after table and writes the report folder.
+6. prints the before/after table and writes the report folder, with an ISO 9283-style
+   acceptance test of both models (``acceptance/``; offline, simulated on the machine
+   file's truth: there is no ``/rps/acceptance_test`` action yet).
 
 :func:`run_replay` (``rps-calib demo --replay BAG``) is the offline path:
 the recorded bag's records are calibrated by the library, with every fourth
@@ -33,10 +35,13 @@ import time
 
 import numpy as np
 
+from rps_calib.calibration.acceptance import QUICK_CYCLES, simulate_acceptance
 from rps_calib.calibration.design import make_design, random_design
 from rps_calib.calibration.evaluation import score_model
 from rps_calib.calibration.identification import IdentificationOptions, identify
+from rps_calib.calibration.qualification import qualify, simulate_qualification
 from rps_calib.io.machine_file import load_machine_file
+from rps_calib.io.quality_report import write_acceptance_report
 from rps_calib.model.parameters import ParameterSet
 from rps_calib.suite.domain_lease import domain_for
 from rps_calib.suite.process_group import ProcessGroup, system_specs
@@ -162,7 +167,11 @@ def _run_live(options, leased):
     if dead:
         raise RuntimeError(f'demo: nodes died during the run (exit codes {dead}); '
                            f'see the logs in {out / "logs"}')
-    truth = load_machine_file(options.machine).parameters
+    machine = load_machine_file(options.machine)
+    truth = machine.parameters
+    _acceptance(machine, {'nominal model (before calibration)': nominal,
+                          'calibrated model (after calibration)': calibrated},
+                out / 'acceptance', options.seed)
     predicted = [{'plane_z': z, 'expected_max': e * 1e3} for z, e in zip(
         PLANES, (result.predicted_max_error_measuring, result.predicted_max_error_highest))]
     std = record_from_msg(result.parameters).std_devs
@@ -239,6 +248,33 @@ def _find_truth(bag_dir):
         if candidate.is_file():
             return candidate
     raise FileNotFoundError(f'{bag_dir}: no truth.yaml in or beside the bag; give --truth')
+
+
+def _acceptance(machine, models, directory, seed):
+    """Offline acceptance test of each model on the simulated machine (5 cycles per pose).
+
+    Qualifies the machine's measuring chain first (10 repeats); writes the report into
+    ``directory`` and prints each verdict.
+    """
+    rng = np.random.default_rng(seed)
+    q = qualify(simulate_qualification(machine.parameters, noise=machine.operator_noise,
+                                       imperfections=machine.imperfections, rng=rng,
+                                       geometry=machine.geometry, limits=machine.limits,
+                                       source=f'simulation {machine.source}'),
+                geometry=machine.geometry)
+    tests = {label: simulate_acceptance(machine.parameters, model, q, machine.operator_noise,
+                                        machine.imperfections, cycles=QUICK_CYCLES,
+                                        planes=PLANES, rng=rng,
+                                        geometry=machine.geometry).to_dict()
+             for label, model in models.items()}
+    path = write_acceptance_report(tests, directory, [
+        f'offline, simulated on {machine.source}', f'qualification {q.id}: alignment σ '
+        f'{q.alignment_noise:.3f} mm ({q.repeats} repeats)'])
+    for label, test in tests.items():
+        true = max(p['true_worst'] for p in test['planes'].values())
+        _say(f'demo: acceptance, {label}: {test["verdict"]} (true AP + RP up to '
+             f'{true:.3f} mm)')
+    _say(f'demo: acceptance report {path}')
 
 
 def _calibration_figures(report):
