@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rps_calib.calibration.imperfections import ActuatorState, Imperfections
+from rps_calib.calibration.simulation import touch_off_home
 from rps_calib.model.geometry import Geometry
 from rps_calib.model.jacobians import focus_jacobians
 from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, home_legs, inverse
@@ -242,8 +244,6 @@ def score_imperfect_model(truth, model, imperfections=None, model_leg_scale=(0.0
     -------
     list of PlaneScore
     """
-    from rps_calib.calibration.imperfections import ActuatorState, Imperfections
-    from rps_calib.calibration.simulation import touch_off_home
     imperfections = Imperfections() if imperfections is None else imperfections
     planes = default_planes(geometry) if planes is None else tuple(float(z) for z in planes)
     tilt, azimuth = grid_angles()

@@ -14,7 +14,10 @@ from rps_calib.calibration.design import METHODS, make_design
 from rps_calib.calibration.evaluation import score_model
 from rps_calib.calibration.identification import IdentificationOptions, identify
 from rps_calib.calibration.measurements import MeasurementSet, PoseDesign
+from rps_calib.calibration.imperfection_study import (ImperfectionStudyConfig,
+                                                      run_imperfection_study)
 from rps_calib.calibration.noise import NoiseModel
+from rps_calib.calibration.qualification import Qualification
 from rps_calib.model.parameters import ParameterSet
 
 
@@ -142,7 +145,6 @@ def calibrate(measurements, output, robust, report_dir, parameters, max_iteratio
     qualified = None
     try:
         if qualification:
-            from rps_calib.calibration.qualification import Qualification
             qualified = Qualification.from_json(qualification)
             z_weight = qualified.z_weight
         records = (read_measurements(measurements) if is_bag_dir(measurements)
@@ -204,8 +206,6 @@ def evaluate(truth, model, planes):
 def study(output, quick, seed, imperfections):
     """Reproduce the paper's numerical study and put the designed poses beside it."""
     if imperfections:
-        from rps_calib.calibration.imperfection_study import (ImperfectionStudyConfig,
-                                                              run_imperfection_study)
         from rps_calib.io.quality_report import write_imperfection_study_report
         config = (ImperfectionStudyConfig.quick(seed) if quick
                   else ImperfectionStudyConfig(seed=seed))

@@ -10,7 +10,15 @@ from pathlib import Path
 import click
 import numpy as np
 
+from rps_calib.calibration.acceptance import DEFAULT_CYCLES, QUICK_CYCLES, simulate_acceptance
+from rps_calib.calibration.adequacy import check_adequacy
+from rps_calib.calibration.design import optimal_design
+from rps_calib.calibration.identification import IdentificationOptions, identify
+from rps_calib.calibration.qualification import (Qualification, qualify as estimate,
+                                                 simulate_qualification)
+from rps_calib.calibration.simulation import simulate_campaign
 from rps_calib.io.machine_file import load_machine_file
+from rps_calib.model.parameters import ParameterSet
 
 #: Default simulated machine, relative to the checkout.
 DEFAULT_MACHINE = Path('config') / 'machine_demo.yaml'
@@ -48,8 +56,6 @@ _MACHINE_OPTION = click.option(
               help='Write the qualification (JSON) here, for calibrate --qualification.')
 def qualify(machine, repeats, plane, tilt, azimuth, confidence, seed, output):
     """Qualify the measuring noise: repeat one pose and estimate it with intervals."""
-    from rps_calib.calibration.qualification import qualify as estimate
-    from rps_calib.calibration.qualification import simulate_qualification
     m = _machine(machine)
     seed = m.noise_seed if seed is None else seed
     try:
@@ -71,8 +77,6 @@ def qualify(machine, repeats, plane, tilt, azimuth, confidence, seed, output):
 
 
 def _qualification(m, path, rng):
-    from rps_calib.calibration.qualification import (Qualification, qualify as estimate,
-                                                     simulate_qualification)
     if path:
         try:
             return Qualification.from_json(path)
@@ -106,9 +110,6 @@ def _qualification(m, path, rng):
               help='Write acceptance.md, acceptance.json and acceptance.png here.')
 def acceptance(machine, model, poses, cycles, quick, qualification, limit, seed, output):
     """ISO 9283-style acceptance test (AP, RP per pose and plane) on the simulated machine."""
-    from rps_calib.calibration.acceptance import (DEFAULT_CYCLES, QUICK_CYCLES,
-                                                  simulate_acceptance)
-    from rps_calib.model.parameters import ParameterSet
     m = _machine(machine)
     rng = np.random.default_rng(m.noise_seed if seed is None else seed)
     cycles = cycles or (QUICK_CYCLES if quick else DEFAULT_CYCLES)
@@ -128,10 +129,6 @@ def acceptance(machine, model, poses, cycles, quick, qualification, limit, seed,
     tests = {label: accept(start)}
     out = {'machine': m.source, 'qualification': q.to_dict(), 'cycles': cycles}
     if poses:
-        from rps_calib.calibration.adequacy import check_adequacy
-        from rps_calib.calibration.design import optimal_design
-        from rps_calib.calibration.identification import IdentificationOptions, identify
-        from rps_calib.calibration.simulation import simulate_campaign
         click.echo(f'calibrating offline: {poses} D-optimal poses on {planes} mm', err=True)
         design = optimal_design(poses, planes, 'doptimal', z_weight=q.z_weight,
                                 geometry=m.geometry, limits=m.limits)
