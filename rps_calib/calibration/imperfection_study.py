@@ -42,7 +42,8 @@ from rps_calib.model.kinematics import KinematicsError
 from rps_calib.model.parameters import ParameterSet
 
 #: Cells: label -> imperfections as keyword arguments; ``leg_scale_one`` (ppm) goes on one
-#: leg drawn per repeat, ``leg_scale_each`` (ppm) on every leg with a random sign.
+#: leg drawn per repeat, ``leg_scale_each`` (ppm) on every leg with a random sign. The
+#: issue's levels plus 50, 100 and 500 ppm, to show where detection becomes possible.
 CELLS = {
     'clean': {},
     'realistic': {'leg_repeatability': 0.005, 'table_repeatability': 0.005,
@@ -50,7 +51,10 @@ CELLS = {
                   'probe_repeatability': 0.01},
     'backlash 0.02 mm': {'leg_backlash': 0.02, 'table_backlash': 0.02},
     'backlash 0.1 mm': {'leg_backlash': 0.1, 'table_backlash': 0.1},
+    'leg scale 50 ppm': {'leg_scale_one': 50.0},
+    'leg scale 100 ppm': {'leg_scale_one': 100.0},
     'leg scale 200 ppm': {'leg_scale_one': 200.0},
+    'leg scale 500 ppm': {'leg_scale_one': 500.0},
     'leg scale 2000 ppm': {'leg_scale_one': 2000.0},
     'probe σ 0.01 mm': {'probe_repeatability': 0.01},
     'probe σ 0.05 mm': {'probe_repeatability': 0.05},

@@ -180,6 +180,7 @@ def _plot_study(study, directory):
     right.axvline(MATTERS_MM, color='red', linestyle='--', linewidth=1)
     right.axhline(90, color='grey', linestyle=':', linewidth=1)
     right.set_xscale('symlog', linthresh=0.01)
+    right.set_xlim(left=-0.002)
     right.set_xlabel('effect on the grid max (paired, mean), mm')
     right.set_ylabel('flagged by the adequacy check, %')
     fig.tight_layout()
