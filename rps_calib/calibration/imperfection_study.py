@@ -5,12 +5,12 @@ For each *cell* (an imperfection level, :data:`CELLS`) and each repeat: a random
 qualified (10 repeats of one pose), measured with 50 designed poses on two planes
 (I-optimal, as the paper study's headline design), identified with the qualified
 weights, checked for adequacy and refitted with the extended model (leg scale factors)
-and with a *targeted* extension (only the scale factor of the leg the adequacy check
-names, when it names one); every model is scored on MODEL.md's grid
-(:func:`score_imperfect_model`: the legs' scale error and backlash are in the true
-machine). Every cell uses the same machines and
-random streams (common random numbers), so the *effect* of an imperfection is the paired
-difference of the grid maximum from the clean cell's, per repeat.
+and, when the check finds a leg scale pattern, with a *targeted* extension (one scale
+factor: of the leg whose single-leg fit leaves the smallest residual sum); every model
+is scored on MODEL.md's grid (:func:`score_imperfect_model`: the legs' scale error and
+backlash are in the true machine). Every cell uses the same machines and random streams
+(common random numbers), so the *effect* of an imperfection is the paired difference of
+the grid maximum from the clean cell's, per repeat.
 
 Leg scale cells put the error on one leg drawn per repeat (the adequacy message should
 name it); the realistic machine has ±100 ppm on every leg (random signs), repeatability
@@ -28,7 +28,7 @@ import time
 
 import numpy as np
 
-from rps_calib.calibration.adequacy import check_adequacy, compare_extended
+from rps_calib.calibration.adequacy import check_adequacy, compare_extended, DEFAULT_ALPHA
 from rps_calib.calibration.design import optimal_design
 from rps_calib.calibration.evaluation import score_imperfect_model
 from rps_calib.calibration.identification import (CalibrationDataError, IdentificationOptions,
@@ -127,18 +127,25 @@ def _trial(spec, design, seed):
                            leg_scale=extended.leg_scale_ppm * 1e-6)
     verdict = compare_extended(base, after)
     named = base.candidates[0]['name'] if base.flagged and base.candidates else ''
-    targeted = grid_targeted = None
-    if named.startswith('leg scale error on leg '):
-        targeted = identify_leg_scale(records, result.parameters, q.campaign_noise,
-                                      q.z_noise, legs=(int(named[-1]),))
-        grid_targeted = _grid_max(truth, targeted.parameters, imperfections,
-                                  targeted.leg_scale_ppm * 1e-6)
+    grid_targeted, targeted_leg = None, 0
+    if base.flagged and any(c['name'].startswith('leg scale') and c['p_value'] < DEFAULT_ALPHA
+                            for c in base.candidates):
+        # One scale factor: the leg whose single-leg extension leaves the smallest sum.
+        fits = [identify_leg_scale(records, result.parameters, q.campaign_noise, q.z_noise,
+                                   legs=(leg,)) for leg in (1, 2, 3)]
+        sums = [check_adequacy(records, f.parameters, f.rank, q,
+                               leg_scale=f.leg_scale_ppm * 1e-6).statistic for f in fits]
+        best = fits[int(np.argmin(sums))]
+        targeted_leg = best.legs[0]
+        grid_targeted = _grid_max(truth, best.parameters, imperfections,
+                                  best.leg_scale_ppm * 1e-6)
     grid21 = _grid_max(truth, result.parameters, imperfections)
     grid24 = _grid_max(truth, extended.parameters, imperfections,
                        extended.leg_scale_ppm * 1e-6)
     scaled = [i for i, k in enumerate(imperfections.leg_scale_ppm) if abs(k) > 0]
     return {'grid21': grid21, 'grid24': grid24,
             'grid_targeted': grid_targeted or grid21,
+            'targeted_leg_right': bool(len(scaled) == 1 and targeted_leg == scaled[0] + 1),
             'grid_auto': grid24 if verdict['helps'] else grid21,
             'flagged': base.flagged, 'ratio': base.ratio, 'p_value': base.p_value,
             'message': base.message, 'named': named,
@@ -187,6 +194,8 @@ def run_imperfection_study(config=ImperfectionStudyConfig(), progress=None):
             'flagged_when_matters': (float(np.mean(mattering)) if mattering else None),
             'campaigns_mattering': len(mattering),
             'named_right_rate': float(np.mean([r['named_right'] for r, _ in good])),
+            'targeted_leg_right_rate': float(np.mean([r['targeted_leg_right']
+                                                      for r, _ in good])),
             'extended_helps_rate': float(np.mean([r['extended_helps'] for r, _ in good])),
             'ratio': _stats([r['ratio'] for r, _ in good]),
             'example_message': next((r['message'] for r, _ in good if r['flagged']),

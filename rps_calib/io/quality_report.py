@@ -115,12 +115,13 @@ def write_imperfection_study_report(study, directory):
              f'noise {study["alignment_noise_mm"]} mm, qualification of 10 repeats, '
              'weights from it. Grid max: MODEL.md score over both planes, mm (mean / '
              'worst over machines). 21: the 21-parameter model; 24: with 3 leg scale '
-             'factors; targeted: scale factor of the leg the adequacy check names only; '
+             'factors; targeted: one scale factor (the best single leg) where the adequacy '
+             'check finds a leg scale pattern; '
              'auto: 24 where the adequacy check says it helps. Effect: paired increase '
              'of the 21-model grid max over the clean machine.', '',
              '| cell | grid max 21 | grid max 24 | targeted | auto | effect | flagged '
-             '| flagged when effect > 0.1 | leg named right | ratio |',
-             '|---|---|---|---|---|---|---|---|---|---|']
+             '| flagged when effect > 0.1 | leg named right | targeted leg right | ratio |',
+             '|---|---|---|---|---|---|---|---|---|---|---|']
     for label, c in study['cells'].items():
         when = c['flagged_when_matters']
         lines.append(
@@ -131,7 +132,8 @@ def write_imperfection_study_report(study, directory):
             f'{c["effect"]["mean"]:+.3f} | {100 * c["flagged_rate"]:.0f} % | '
             + (f'{100 * when:.0f} % of {c["campaigns_mattering"]}' if when is not None
                else '—')
-            + f' | {100 * c["named_right_rate"]:.0f} % | {c["ratio"]["mean"]:.2f} |')
+            + f' | {100 * c["named_right_rate"]:.0f} % | '
+            f'{100 * c["targeted_leg_right_rate"]:.0f} % | {c["ratio"]["mean"]:.2f} |')
     lines += ['', '## Targets', '',
               f'- realistic machine <= 0.2 mm max: worst {t["realistic_worst_mm"]:.3f}, '
               f'mean {t["realistic_mean_mm"]:.3f} mm: '
