@@ -6,7 +6,7 @@ tilt range at the standard azimuths 0, 90, 180, 270 deg. Each pose is attained
 (moving up: a fixed approach direction). The controller commands the model's
 s = IK(p̂; z*, k*) / (1 + k̂) and the table offset F̂_xy(s) - F̂_xy(s_home) that puts the
 focus on the plane's table origin (the target); the attained focus P_j is the focus in
-table coordinates relative to that target (mm), MODEL.md's error vector e with the
+table coordinates relative to that target (mm), docs/model.md's error vector e with the
 actuators' imperfections.
 
 Per pose (ISO 9283, 7.2.1 and 7.2.2): barycentre P̄ = mean P_j; AP = |P̄|;

@@ -1,16 +1,16 @@
 """Study: calibrated accuracy and the adequacy check against imperfection level.
 
 For each *cell* (an imperfection level, :data:`CELLS`) and each repeat: a random machine
-(MODEL.md tolerances) with that cell's imperfections and 0.2 mm alignment noise is
+(docs/model.md tolerances) with that cell's imperfections and 0.2 mm alignment noise is
 qualified (10 repeats of one pose), measured with 50 designed poses on two planes
 (I-optimal, as the paper study's headline design), identified with the qualified
 weights, checked for adequacy and refitted with the extended model (leg scale factors)
 and, when the check finds a leg scale pattern, with a *targeted* extension (one scale
 factor: of the leg whose single-leg fit leaves the smallest residual sum); every model
-is scored on MODEL.md's grid (:func:`score_imperfect_model`: the legs' scale error and
-backlash are in the true machine). Every cell uses the same machines and random streams
-(common random numbers), so the *effect* of an imperfection is the paired difference of
-the grid maximum from the clean cell's, per repeat.
+is scored on docs/model.md's grid (:func:`score_imperfect_model`: the legs' scale error
+and backlash are in the true machine). Every cell uses the same machines and random
+streams (common random numbers), so the *effect* of an imperfection is the paired
+difference of the grid maximum from the clean cell's, per repeat.
 
 Leg scale cells put the error on one leg drawn per repeat (the adequacy message should
 name it); the realistic machine has ±100 ppm on every leg (random signs), repeatability

@@ -113,7 +113,7 @@ def write_imperfection_study_report(study, directory):
              f'{study["config"]["repeats"]} random machines per cell (the same in every '
              f'cell), {study["poses"]} I-optimal poses on {study["planes"]} mm, alignment '
              f'noise {study["alignment_noise_mm"]} mm, qualification of 10 repeats, '
-             'weights from it. Grid max: MODEL.md score over both planes, mm (mean / '
+             'weights from it. Grid max: docs/model.md score over both planes, mm (mean / '
              'worst over machines). 21: the 21-parameter model; 24: with 3 leg scale '
              'factors; targeted: one scale factor (the best single leg) where the adequacy '
              'check finds a leg scale pattern; '
