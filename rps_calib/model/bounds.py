@@ -28,7 +28,7 @@ import numpy as np
 #: geometry's dimensions and limits (10 m, several times the largest machine of the family).
 LENGTH_MAX = 10_000.0
 #: Largest magnitude of a length error parameter (offsets, side and leg deviations,
-#: focus offset), mm: 200 times the widest MODEL.md tolerance band.
+#: focus offset), mm: 200 times the widest docs/model.md tolerance band.
 PARAM_LENGTH_MAX = 1000.0
 #: Largest magnitude of an angle error parameter (a1, a2, a3), rad (90 deg; the band is
 #: 0.05 deg).
@@ -54,7 +54,7 @@ def fmt(value):
         return text if len(text) <= 24 else f'{text[:12]}...({len(text)} characters)'
 
 
-def _as_array(field, values, bound=''):
+def as_array(field, values, bound=''):
     """``values`` as a float array, or None when it is not numeric (left to the caller).
 
     A number too large for a float (a Python int of hundreds of digits) is a
@@ -93,7 +93,7 @@ def check_magnitude(field, values, bound, unit, count_limit=COUNT_MAX):
     count_limit : int
         Most values along the first axis (rows).
     """
-    arr = _as_array(field, values, f'±{fmt(bound)} {unit}'.strip())
+    arr = as_array(field, values, f'±{fmt(bound)} {unit}'.strip())
     if arr is None:
         return
     if arr.ndim:
@@ -108,43 +108,19 @@ def check_magnitude(field, values, bound, unit, count_limit=COUNT_MAX):
                           f'the bound ±{fmt(bound)}{unit}')
 
 
-def check_parameter_vector(values, field='parameter'):
-    """Bounds of a (21,) error-parameter vector in vector units (mm, rad a1-a3).
+def check_fk_inputs(legs):
+    """Bounds of :func:`~rps_calib.model.kinematics.forward`'s leg inputs (mm).
 
-    Only applies when ``values`` has the 21 entries (the shape is checked by the
-    callers); the message names the parameter.
+    The ``params`` argument is checked by :func:`rps_calib.model.parameters.check_params`.
     """
-    from rps_calib.model.parameters import ANGLE_PARAMS, PARAM_NAMES
-
-    arr = _as_array(field, values)
-    if arr is None or arr.shape != (len(PARAM_NAMES),):
-        return
-    for name, value in zip(PARAM_NAMES, arr.tolist()):
-        angle = name in ANGLE_PARAMS
-        bound = PARAM_ANGLE_MAX if angle else PARAM_LENGTH_MAX
-        if math.isfinite(value) and abs(value) > bound:
-            unit = 'rad' if angle else 'mm'
-            raise BoundsError(f'{field} {name!r} = {fmt(value)} {unit} is outside the bound '
-                              f'±{fmt(bound)} {unit}')
-
-
-def check_params(params):
-    """Bounds of the ``params`` argument of the kinematics (ParameterSet, vector or None)."""
-    from rps_calib.model.parameters import ParameterSet
-
-    if params is not None and not isinstance(params, ParameterSet):
-        check_parameter_vector(params, 'params:')
-
-
-def check_fk_inputs(params, legs):
-    """Bounds of :func:`~rps_calib.model.kinematics.forward`'s inputs (mm)."""
-    check_params(params)
     check_magnitude('legs', legs, LENGTH_MAX, 'mm')
 
 
-def check_ik_inputs(params, height, axis=None, target_xy=None):
-    """Bounds of :func:`~rps_calib.model.kinematics.inverse` / ``home_legs`` inputs (mm)."""
-    check_params(params)
+def check_ik_inputs(height, axis=None, target_xy=None):
+    """Bounds of :func:`~rps_calib.model.kinematics.inverse` / ``home_legs`` inputs (mm).
+
+    The ``params`` argument is checked by :func:`rps_calib.model.parameters.check_params`.
+    """
     check_magnitude('height', height, LENGTH_MAX, 'mm')
     if axis is not None:
         check_magnitude('axis', axis, AXIS_COMPONENT_MAX, '')

@@ -1,4 +1,4 @@
-"""The 21 kinematic error parameters of a 3-RPS machine (MODEL.md).
+"""The 21 kinematic error parameters of a 3-RPS machine (docs/model.md).
 
 A :class:`ParameterSet` holds one machine's deviations from the nominal
 :class:`~rps_calib.model.geometry.Geometry`. Internally, and in every vector handed
@@ -28,7 +28,8 @@ import numbers
 import numpy as np
 import yaml
 
-from rps_calib.model.bounds import BoundsError, check_parameter_vector, fmt
+from rps_calib.model import bounds
+from rps_calib.model.bounds import BoundsError, fmt
 
 #: The 21 parameter names in vector order.
 PARAM_NAMES = (
@@ -50,7 +51,7 @@ PARAM_UNITS = {name: ('deg' if name in ANGLE_PARAMS else 'mm') for name in PARAM
 
 _ANGLE_MASK = np.array([name in ANGLE_PARAMS for name in PARAM_NAMES])
 
-#: Half-widths of MODEL.md's tolerance bands, vector units (mm, rad), in vector order.
+#: Half-widths of docs/model.md's tolerance bands, vector units (mm, rad), in vector order.
 TOLERANCES = np.array(
     [2.0, 2.0, 0.5] * 3 + [1.0] * 3 + [1.0] * 3 + [math.radians(0.05)] * 3 + [5.0] * 3)
 TOLERANCES.setflags(write=False)
@@ -168,7 +169,7 @@ class ParameterSet:
         ----------
         rng : numpy.random.Generator
         scale : float
-            Multiplier of the MODEL.md tolerance bands.
+            Multiplier of the docs/model.md tolerance bands.
         """
         return cls(rng.uniform(-1.0, 1.0, len(PARAM_NAMES)) * TOLERANCES * float(scale))
 
@@ -215,3 +216,27 @@ class ParameterSet:
 
     def __reduce__(self):
         return (ParameterSet, (self._values.copy(),))
+
+
+def check_parameter_vector(values, field='parameter'):
+    """Bounds of a (21,) error-parameter vector in vector units (mm, rad a1-a3).
+
+    Only applies when ``values`` has the 21 entries (the shape is checked by the
+    callers); the message names the parameter.
+    """
+    arr = bounds.as_array(field, values)
+    if arr is None or arr.shape != (len(PARAM_NAMES),):
+        return
+    for name, value in zip(PARAM_NAMES, arr.tolist()):
+        angle = name in ANGLE_PARAMS
+        bound = bounds.PARAM_ANGLE_MAX if angle else bounds.PARAM_LENGTH_MAX
+        if math.isfinite(value) and abs(value) > bound:
+            unit = 'rad' if angle else 'mm'
+            raise BoundsError(f'{field} {name!r} = {fmt(value)} {unit} is outside the bound '
+                              f'±{fmt(bound)} {unit}')
+
+
+def check_params(params):
+    """Bounds of the ``params`` argument of the kinematics (ParameterSet, vector or None)."""
+    if params is not None and not isinstance(params, ParameterSet):
+        check_parameter_vector(params, 'params:')
