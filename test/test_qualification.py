@@ -7,8 +7,12 @@ import pytest
 
 from rps_calib.calibration.imperfections import Imperfections
 from rps_calib.calibration.noise import NoiseModel
-from rps_calib.calibration.qualification import (Qualification, QualificationData, qualify,
+from rps_calib.calibration.design import random_design
+from rps_calib.calibration.identification import identify
+from rps_calib.calibration.qualification import (identification_options, Qualification,
+                                                 QualificationData, qualify,
                                                  simulate_qualification, Z_NOISE_FLOOR)
+from rps_calib.calibration.simulation import simulate_campaign
 from rps_calib.cli import main
 from rps_calib.model.parameters import ParameterSet
 
@@ -42,6 +46,20 @@ def test_exact_machine_qualifies_to_the_floor_and_ten_repeats_give_wide_interval
     assert Qualification.from_dict(json.loads(json.dumps(q.to_dict()))) == q
 
 
+def test_identification_records_the_qualification_it_weighs_with():
+    q = qualify(simulate_qualification(TRUTH, noise=NoiseModel('gauss', 0.2),
+                                       imperfections=IMPERFECT,
+                                       rng=np.random.default_rng(4)))
+    options = identification_options(q, predict_accuracy=False)
+    assert options.z_weight == q.z_weight
+    design = random_design(20, (1015.0, 1215.0), np.random.default_rng(1))
+    records = simulate_campaign(TRUTH, design, NoiseModel('gauss', 0.2),
+                                np.random.default_rng(2)).measurements
+    report = identify(records, options).to_dict()
+    assert report['qualification']['id'] == q.id
+    assert identify(records).to_dict()['qualification'] is None
+
+
 def test_bad_qualification_input_is_refused():
     with pytest.raises(ValueError, match='at least 2 repeats of each'):
         QualificationData(1015.0, 10.0, 0.0, np.ones(5), np.zeros((5, 3)), np.zeros((5, 2)))
@@ -71,4 +89,5 @@ def test_cli_qualify_then_calibrate_records_the_qualification(tmp_path):
     assert out.exit_code == 0, out.output
     data = json.loads(out.stdout)
     assert data['qualification']['id'] == q.id
+    assert data['qualification']['file'] == str(q_path)
     assert data['z_weight'] == pytest.approx(q.z_weight)

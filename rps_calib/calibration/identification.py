@@ -244,4 +244,5 @@ def _result(outcome, run, needed, started):
         condition_number=analysis.condition_number, unidentifiable=analysis.unidentifiable,
         weakest=analysis.weakest, correlations=analysis.correlations, rejected=rejected,
         predicted=predicted, fitted=options.fitted, n_records=int(outcome.kept.size),
-        structural_rank=needed, elapsed=time.perf_counter() - started)
+        structural_rank=needed, elapsed=time.perf_counter() - started,
+        qualification=options.qualification)

@@ -63,6 +63,11 @@ class IdentificationOptions:
         (``'2-point'``, ``'3-point'``), for benchmarks.
     initial : ParameterSet or None
         Starting model (default nominal).
+    qualification : dict or None
+        The noise qualification the weights come from
+        (:meth:`rps_calib.calibration.qualification.Qualification.to_dict`); recorded in
+        the result. :func:`rps_calib.calibration.qualification.identification_options`
+        sets it with ``z_weight``.
     """
 
     robust: bool = False
@@ -77,6 +82,7 @@ class IdentificationOptions:
     predict_accuracy: bool = True
     jacobian: str = 'analytic'
     initial: ParameterSet = None
+    qualification: dict = None
 
     def __post_init__(self):
         if self.parameters is not None:
@@ -178,6 +184,8 @@ class IdentificationResult:
         Fitted parameter names.
     elapsed : float
         Wall time, s.
+    qualification : dict or None
+        The qualification the weights came from (``options.qualification``).
     """
 
     parameters: ParameterSet
@@ -206,6 +214,7 @@ class IdentificationResult:
     n_records: int
     structural_rank: int
     elapsed: float = field(default=0.0)
+    qualification: dict = None
 
     @property
     def success(self):
@@ -235,6 +244,7 @@ class IdentificationResult:
                             '(they keep their initial values)'},
             'correlations': list(self.correlations), 'rejected': list(self.rejected),
             'predicted_accuracy': self.predicted, 'elapsed_s': self.elapsed,
+            'qualification': self.qualification,
         }
 
 

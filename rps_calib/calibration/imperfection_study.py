@@ -31,12 +31,12 @@ import numpy as np
 from rps_calib.calibration.adequacy import check_adequacy, compare_extended, DEFAULT_ALPHA
 from rps_calib.calibration.design import optimal_design
 from rps_calib.calibration.evaluation import score_imperfect_model
-from rps_calib.calibration.identification import (CalibrationDataError, IdentificationOptions,
-                                                  identify)
+from rps_calib.calibration.identification import CalibrationDataError, identify
 from rps_calib.calibration.imperfections import Imperfections
 from rps_calib.calibration.leg_scale import identify_leg_scale
 from rps_calib.calibration.noise import NoiseModel
-from rps_calib.calibration.qualification import qualify, simulate_qualification
+from rps_calib.calibration.qualification import (identification_options, qualify,
+                                                 simulate_qualification)
 from rps_calib.calibration.simulation import simulate_campaign
 from rps_calib.model.kinematics import KinematicsError
 from rps_calib.model.parameters import ParameterSet
@@ -116,8 +116,7 @@ def _trial(spec, design, seed):
     records = simulate_campaign(truth, design, noise, rng,
                                 imperfections=imperfections).measurements
     try:
-        result = identify(records, IdentificationOptions(predict_accuracy=False,
-                                                         z_weight=q.z_weight))
+        result = identify(records, identification_options(q, predict_accuracy=False))
         extended = identify_leg_scale(records, result.parameters, q.campaign_noise,
                                       q.z_noise)
     except (CalibrationDataError, KinematicsError) as exc:

@@ -33,6 +33,7 @@ import math
 import numpy as np
 from scipy import stats
 
+from rps_calib.calibration.identification_types import IdentificationOptions
 from rps_calib.calibration.imperfections import ActuatorState, Imperfections
 from rps_calib.calibration.noise import NoiseModel
 from rps_calib.calibration.simulation import touch_off_home
@@ -292,3 +293,12 @@ def qualify(data, confidence=0.95, geometry=Geometry()):
         probe_ci=ci_z, reversal=tuple(reversal), reversal_ci=tuple(reversal_ci),
         dof_xy=2 * dof, dof_z=dof, pose=(data.plane_z, data.tilt_deg, data.azimuth_deg),
         source=data.source)
+
+
+def identification_options(qualification, **options):
+    """:class:`IdentificationOptions` weighted by ``qualification`` and recording it.
+
+    ``z_weight`` is :attr:`Qualification.z_weight`; other keyword arguments pass through.
+    """
+    return IdentificationOptions(z_weight=qualification.z_weight,
+                                 qualification=qualification.to_dict(), **options)

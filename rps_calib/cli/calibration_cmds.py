@@ -155,7 +155,9 @@ def calibrate(measurements, output, robust, report_dir, parameters, max_iteratio
             robust=robust, max_iterations=max_iterations, z_weight=z_weight,
             noise_std=noise_std,
             parameters=None if parameters is None else tuple(
-                p.strip() for p in parameters.split(',') if p.strip()))
+                p.strip() for p in parameters.split(',') if p.strip()),
+            qualification=None if qualified is None else dict(qualified.to_dict(),
+                                                              file=qualification))
 
         def callback(iteration, cost, rms):
             _progress(f'iteration {iteration}: cost {cost:.6g} mm^2, rms xy {rms:.4f} mm')
@@ -163,8 +165,6 @@ def calibrate(measurements, output, robust, report_dir, parameters, max_iteratio
         result = identify(records, options, callback=callback)
         result.parameters.to_yaml(output)
         data = result.to_dict()
-        data['qualification'] = None if qualified is None else dict(
-            qualified.to_dict(), file=qualification)
         data['z_weight'] = z_weight
         if report_dir:
             from rps_calib.io.report import write_calibration_report

@@ -13,9 +13,9 @@ import numpy as np
 from rps_calib.calibration.acceptance import DEFAULT_CYCLES, QUICK_CYCLES, simulate_acceptance
 from rps_calib.calibration.adequacy import check_adequacy
 from rps_calib.calibration.design import optimal_design
-from rps_calib.calibration.identification import IdentificationOptions, identify
-from rps_calib.calibration.qualification import (Qualification, qualify as estimate,
-                                                 simulate_qualification)
+from rps_calib.calibration.identification import identify
+from rps_calib.calibration.qualification import (identification_options, Qualification,
+                                                 qualify as estimate, simulate_qualification)
 from rps_calib.calibration.simulation import simulate_campaign
 from rps_calib.io.machine_file import load_machine_file
 from rps_calib.model.parameters import ParameterSet
@@ -135,9 +135,8 @@ def acceptance(machine, model, poses, cycles, quick, qualification, limit, seed,
         records = simulate_campaign(m.parameters, design, m.operator_noise, rng,
                                     m.geometry, m.limits,
                                     imperfections=m.imperfections).measurements
-        result = identify(records, IdentificationOptions(z_weight=q.z_weight,
-                                                         predict_accuracy=False,
-                                                         initial=start),
+        result = identify(records, identification_options(q, predict_accuracy=False,
+                                                          initial=start),
                           geometry=m.geometry, limits=m.limits)
         adequacy = check_adequacy(records, result.parameters, result.rank, q,
                                   geometry=m.geometry)
