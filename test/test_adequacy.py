@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from rps_calib.calibration.adequacy import check_adequacy, compare_extended, table_directions
+from rps_calib.calibration.adequacy import (assess_fit, check_adequacy, compare_extended,
+                                            table_directions)
 from rps_calib.calibration.design import random_design
 from rps_calib.calibration.evaluation import score_imperfect_model
 from rps_calib.calibration.identification import IdentificationOptions, identify
@@ -61,6 +62,18 @@ def test_leg_scale_error_is_flagged_named_and_fixed_by_the_extended_model():
     fixed = max(s.stats()['max'] for s in score_imperfect_model(
         truth, extended.parameters, imperfections, extended.leg_scale_ppm * 1e-6))
     assert before > 0.5 and fixed < 0.2
+
+
+def test_assess_fit_tries_leg_scales_only_when_a_leg_scale_pattern_is_found():
+    _, q, records, result = _fit(Imperfections(leg_scale_ppm=(900.0, 0.0, 0.0)), 2)
+    report = assess_fit(records, result, q)
+    assert report['adequacy']['flagged']
+    assert set(report['leg_scale']) == {'all legs', 'leg 1'}
+    best = report['leg_scale']['leg 1']
+    assert best['verdict']['helps'] and best['fit']['identifiability']['scaled_legs'] == [1]
+    assert abs(best['fit']['leg_scale_ppm'][0] - 900.0) < 200.0
+    _, q, records, result = _fit(Imperfections(), 2)
+    assert set(assess_fit(records, result, q)) == {'adequacy'}
 
 
 def test_table_directions_follow_the_record_order():

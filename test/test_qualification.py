@@ -90,4 +90,5 @@ def test_cli_qualify_then_calibrate_records_the_qualification(tmp_path):
     data = json.loads(out.stdout)
     assert data['qualification']['id'] == q.id
     assert data['qualification']['file'] == str(q_path)
+    assert data['adequacy']['qualification_id'] == q.id
     assert data['z_weight'] == pytest.approx(q.z_weight)

@@ -29,7 +29,7 @@ import math
 import numpy as np
 from scipy import stats
 
-from rps_calib.calibration.leg_scale import record_model, stack
+from rps_calib.calibration.leg_scale import identify_leg_scale, record_model, stack
 from rps_calib.model.geometry import BASE_ANGLES, Geometry
 
 #: Default level of both tests.
@@ -241,3 +241,53 @@ def compare_extended(base, extended, alpha=DEFAULT_ALPHA):
             'ratio_after': extended.ratio, 'extra_directions': extra,
             'message': f'leg scale factors {verdict}: residuals {base.ratio:.2g}x -> '
                        f'{extended.ratio:.2g}x the qualified noise (p = {p:.2g})'}
+
+
+def assess_fit(records, result, qualification, alpha=DEFAULT_ALPHA, geometry=Geometry()):
+    """Adequacy of a 21-parameter fit and, when flagged, whether leg scale factors help.
+
+    Parameters
+    ----------
+    records : MeasurementSet
+        The records given to the fit.
+    result : IdentificationResult
+    qualification : Qualification
+
+    Returns
+    -------
+    dict
+        ``adequacy`` (:meth:`Adequacy.to_dict`) and, when the fit is flagged with a leg
+        scale pattern, ``leg_scale``: the full extension (3 factors) and the best single
+        leg (smallest residual sum), each with its fit (:meth:`ExtendedResult.to_dict`),
+        its adequacy message and :func:`compare_extended`'s verdict.
+    """
+    rejected = {r['index'] for r in result.rejected}
+    used = np.array([i for i in range(len(records)) if i not in rejected])
+    base = check_adequacy(records, result.parameters, result.rank, qualification, used,
+                          alpha=alpha, geometry=geometry)
+    out = {'adequacy': base.to_dict()}
+    if not any(c['name'].startswith('leg scale') and c['p_value'] < alpha
+               for c in base.candidates):
+        return out
+    subset = records.select(used)
+    fits = {'all legs': identify_leg_scale(subset, result.parameters,
+                                           qualification.campaign_noise,
+                                           qualification.z_noise, geometry=geometry)}
+    single = []
+    for leg in (1, 2, 3):
+        fit = identify_leg_scale(subset, result.parameters, qualification.campaign_noise,
+                                 qualification.z_noise, geometry=geometry, legs=(leg,))
+        check = check_adequacy(subset, fit.parameters, fit.rank, qualification,
+                               leg_scale=fit.leg_scale_ppm * 1e-6, alpha=alpha,
+                               geometry=geometry)
+        single.append((check.statistic, leg, fit))
+    _, leg, fit = min(single, key=lambda item: item[0])
+    fits[f'leg {leg}'] = fit
+    out['leg_scale'] = {}
+    for label, fit in fits.items():
+        after = check_adequacy(subset, fit.parameters, fit.rank, qualification,
+                               leg_scale=fit.leg_scale_ppm * 1e-6, alpha=alpha,
+                               geometry=geometry)
+        out['leg_scale'][label] = {'fit': fit.to_dict(), 'adequacy': after.message,
+                                   'verdict': compare_extended(base, after, alpha)}
+    return out

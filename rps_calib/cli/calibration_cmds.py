@@ -10,6 +10,7 @@ import click
 import numpy as np
 
 from rps_calib.io.bag import BagError, is_bag_dir, read_measurements
+from rps_calib.calibration.adequacy import assess_fit
 from rps_calib.calibration.design import METHODS, make_design
 from rps_calib.calibration.evaluation import score_model
 from rps_calib.calibration.identification import IdentificationOptions, identify
@@ -140,7 +141,8 @@ def simulate(truth, machine_seed, poses_path, noise, seed, output, save_truth):
               help='Known table alignment noise per axis, mm (default: estimated).')
 @click.option('--qualification', type=click.Path(dir_okay=False, exists=True), default=None,
               help='Qualification (JSON of rps-calib qualify): its noise sets the z weight '
-                   '(overrides --z-weight) and the result records it.')
+                   '(overrides --z-weight), the result records it, and the fit is checked '
+                   'for adequacy (with leg scale factors tried when it is flagged).')
 def calibrate(measurements, output, robust, report_dir, parameters, max_iterations, z_weight,
               noise_std, qualification):
     """Identify the machine's parameters from a measurement-set CSV or a bag directory."""
@@ -166,6 +168,9 @@ def calibrate(measurements, output, robust, report_dir, parameters, max_iteratio
         result.parameters.to_yaml(output)
         data = result.to_dict()
         data['z_weight'] = z_weight
+        if qualified is not None:
+            # Diagnostic: the written parameters stay the 21-parameter model.
+            data.update(assess_fit(records, result, qualified))
         if report_dir:
             from rps_calib.io.report import write_calibration_report
             data['report'] = write_calibration_report(result, records, report_dir)
