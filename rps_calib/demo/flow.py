@@ -40,7 +40,7 @@ from rps_calib.calibration.design import make_design, random_design
 from rps_calib.calibration.evaluation import score_model
 from rps_calib.calibration.identification import IdentificationOptions, identify
 from rps_calib.calibration.qualification import qualify, simulate_qualification
-from rps_calib.handoff import ensure_key
+from rps_calib.handoff import ensure_key, load_key
 from rps_calib.io.bag.campaign import read_measurements
 from rps_calib.io.machine_file import load_machine_file
 from rps_calib.io.quality_report import write_acceptance_report
@@ -125,7 +125,7 @@ def _run_live(options, leased):
     with group:
         group.start()
         ros.init()
-        client = ros.DemoClient(progress=_say)
+        client = ros.DemoClient(progress=_say, key=load_key(key_file))
         try:
             start = time.monotonic()
             client.wait_ready(timeout=60.0)
