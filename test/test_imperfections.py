@@ -73,6 +73,8 @@ def test_backlash_depends_on_the_approach_direction():
     np.testing.assert_allclose(down_legs - up_legs, [0.1, 0.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(down_table - up_table, [0.0, 0.04], atol=1e-12)
     np.testing.assert_allclose(up_legs[0], 810.0 * 1.001 - 0.05)
+    path = state.actual_legs(np.full((4, 3), 810.0))
+    np.testing.assert_array_equal(path, np.tile(down_legs, (4, 1)))
     legs, table = state.commanded_for(down_legs, down_table)
     np.testing.assert_allclose(legs, 810.0)
     np.testing.assert_allclose(table, 5.0)

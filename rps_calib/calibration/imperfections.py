@@ -247,9 +247,13 @@ class ActuatorState:
 
     def actual(self, legs, table):
         """Actual leg lengths (3) and table position (2), mm, for commanded ones (mm)."""
-        off = self.offsets()
-        legs = np.asarray(legs, dtype=float) * (1.0 + self.imperfections.leg_scale) + off[:3]
-        return legs, np.asarray(table, dtype=float) + off[3:]
+        return self.actual_legs(legs), np.asarray(table, dtype=float) + self.offsets()[3:]
+
+    def actual_legs(self, legs):
+        """Actual leg lengths (..., 3), mm, for commanded inputs ``legs`` (..., 3) mm
+        (e.g. every sample of a probing path)."""
+        return (np.asarray(legs, dtype=float) * (1.0 + self.imperfections.leg_scale)
+                + self.offsets()[:3])
 
     def commanded_for(self, legs=None, table=None):
         """Inverse of :meth:`actual` with the current directions and errors, mm."""
