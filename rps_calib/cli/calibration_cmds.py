@@ -10,11 +10,15 @@ import click
 import numpy as np
 
 from rps_calib.io.bag import BagError, is_bag_dir, read_measurements
+from rps_calib.calibration.adequacy import assess_fit
 from rps_calib.calibration.design import METHODS, make_design
 from rps_calib.calibration.evaluation import score_model
 from rps_calib.calibration.identification import IdentificationOptions, identify
 from rps_calib.calibration.measurements import MeasurementSet, PoseDesign
+from rps_calib.calibration.imperfection_study import (ImperfectionStudyConfig,
+                                                      run_imperfection_study)
 from rps_calib.calibration.noise import NoiseModel
+from rps_calib.calibration.qualification import Qualification
 from rps_calib.calibration.simulation import simulate_campaign
 from rps_calib.calibration.study import StudyConfig, run_study
 from rps_calib.model.parameters import ParameterSet
@@ -135,17 +139,27 @@ def simulate(truth, machine_seed, poses_path, noise, seed, output, save_truth):
               show_default=True, help='Weight of the F_z = plane_z residuals against x, y.')
 @click.option('--noise-std', type=float, default=None,
               help='Known table alignment noise per axis, mm (default: estimated).')
+@click.option('--qualification', type=click.Path(dir_okay=False, exists=True), default=None,
+              help='Qualification (JSON of rps-calib qualify): its noise sets the z weight '
+                   '(overrides --z-weight), the result records it, and the fit is checked '
+                   'for adequacy (with leg scale factors tried when it is flagged).')
 def calibrate(measurements, output, robust, report_dir, parameters, max_iterations, z_weight,
-              noise_std):
+              noise_std, qualification):
     """Identify the machine's parameters from a measurement-set CSV or a bag directory."""
+    qualified = None
     try:
+        if qualification:
+            qualified = Qualification.from_json(qualification)
+            z_weight = qualified.z_weight
         records = (read_measurements(measurements) if is_bag_dir(measurements)
                    else MeasurementSet.from_csv(measurements))
         options = IdentificationOptions(
             robust=robust, max_iterations=max_iterations, z_weight=z_weight,
             noise_std=noise_std,
             parameters=None if parameters is None else tuple(
-                p.strip() for p in parameters.split(',') if p.strip()))
+                p.strip() for p in parameters.split(',') if p.strip()),
+            qualification=None if qualified is None else dict(qualified.to_dict(),
+                                                              file=qualification))
 
         def callback(iteration, cost, rms):
             _progress(f'iteration {iteration}: cost {cost:.6g} mm^2, rms xy {rms:.4f} mm')
@@ -153,6 +167,10 @@ def calibrate(measurements, output, robust, report_dir, parameters, max_iteratio
         result = identify(records, options, callback=callback)
         result.parameters.to_yaml(output)
         data = result.to_dict()
+        data['z_weight'] = z_weight
+        if qualified is not None:
+            # Diagnostic: the written parameters stay the 21-parameter model.
+            data.update(assess_fit(records, result, qualified))
         if report_dir:
             from rps_calib.io.report import write_calibration_report
             data['report'] = write_calibration_report(result, records, report_dir)
@@ -189,8 +207,20 @@ def evaluate(truth, model, planes):
               show_default=True, help='Directory for study.md, study.json and the plots.')
 @click.option('--quick', is_flag=True, help='A few-second version (fewer repeats).')
 @click.option('--seed', type=int, default=2024, show_default=True)
-def study(output, quick, seed):
+@click.option('--imperfections', is_flag=True,
+              help='Instead: calibrated accuracy and the adequacy check against '
+                   'imperfection level (imperfections.md).')
+def study(output, quick, seed, imperfections):
     """Reproduce the paper's numerical study and put the designed poses beside it."""
+    if imperfections:
+        from rps_calib.io.quality_report import write_imperfection_study_report
+        config = (ImperfectionStudyConfig.quick(seed) if quick
+                  else ImperfectionStudyConfig(seed=seed))
+        result = run_imperfection_study(config, progress=_progress)
+        path = write_imperfection_study_report(result, output)
+        _echo({'report': path, 'targets': result['targets'],
+               'elapsed_s': result['elapsed_s']})
+        return
     from rps_calib.io.report import write_study_report
     config = StudyConfig.quick(seed) if quick else StudyConfig(seed=seed)
     result = run_study(config, progress=_progress)
