@@ -13,8 +13,8 @@ import time
 import click
 
 from rps_calib import handoff
-from rps_calib.handoff.state import state_dir
-from rps_calib.suite.process_group import ProcessGroup, system_specs
+from rps_calib.suite import names
+from rps_calib.suite.process_group import ProcessGroup, SYSTEM_NODES, system_specs
 
 
 def _say(text, err=False):
@@ -26,8 +26,15 @@ def _say(text, err=False):
               help="The driver's simulated machine file (YAML; default: the driver's own).")
 @click.option('--time-scale', type=click.FloatRange(min=0.0, min_open=True),
               help='Speed-up of simulated actuator time in the driver (default: its own, 1).')
+@click.option('--namespace', default='/', show_default=True,
+              help='ROS namespace of the whole suite (one per machine): NS puts every '
+                   'interface under /NS/... (e.g. /NS/rps/measurements).')
+@click.option('--nodes', default=','.join(SYSTEM_NODES), show_default=True,
+              help='The nodes to start, comma-separated (a suite split across hosts: e.g. '
+                   'driver on the machine, the others on the workstation).')
 @click.option('--state-dir', type=click.Path(file_okay=False, path_type=Path),
-              default=state_dir, show_default='$XDG_STATE_HOME/rps_calib',
+              show_default='$XDG_STATE_HOME/rps_calib, for --namespace NS .../rps_calib/'
+                           'namespaces/NS',
               help="Persistent state: the controller's parameter sets (controller/), the "
                    'hand-off key (handoff.key), bags (bags/), logs (logs/).')
 @click.option('--key-file', type=click.Path(dir_okay=False, path_type=Path),
@@ -43,18 +50,29 @@ def _say(text, err=False):
                                       'parameter service).')
 @click.option('--probe-timeout', type=click.FloatRange(min=0.1), default=5.0,
               show_default=True, help='Seconds a node has to answer a probe.')
-def up(machine, time_scale, state_dir, key_file, log_dir, stop_timeout, probe_interval,
-       probe_timeout):
-    """Start every node (driver, kinematics, controller, calibration, recorder).
+def up(machine, time_scale, namespace, nodes, state_dir, key_file, log_dir, stop_timeout,
+       probe_interval, probe_timeout):
+    """Start every node (driver, kinematics, controller, calibration, recorder), or --nodes.
 
     Each node runs as its own process with DDS discovery on this machine only
     (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless set) and the caller's
-    ROS_DOMAIN_ID. Every PROBE_INTERVAL s each node is asked for a parameter; up says
-    when all answer (ready), and names a node that stops answering (still running but
-    stuck) and when it answers again. Ctrl-C (or SIGTERM) stops them all. Exits 0 after
-    a clean stop, 1 if a node dies (the others are then stopped) or does not stop cleanly.
+    ROS_DOMAIN_ID, in the ROS namespace --namespace (one per machine; its state then
+    defaults to its own directory). Every PROBE_INTERVAL s each node is asked for a
+    parameter; up says when all answer (ready), and names a node that stops answering
+    (still running but stuck) and when it answers again. Ctrl-C (or SIGTERM) stops them
+    all. Exits 0 after a clean stop, 1 if a node dies (the others are then stopped) or
+    does not stop cleanly.
     """
-    state_dir = Path(state_dir).expanduser()
+    try:
+        namespace = names.normalize_namespace(namespace, field='--namespace')
+    except ValueError as exc:
+        raise click.UsageError(str(exc)) from None
+    chosen = [n.strip() for n in nodes.split(',') if n.strip()]
+    unknown = [n for n in chosen if n not in SYSTEM_NODES]
+    if unknown or not chosen:
+        raise click.UsageError(f'--nodes: {unknown or "none"}; choose from '
+                               f'{",".join(SYSTEM_NODES)}')
+    state_dir = Path(state_dir or names.state_root(namespace)).expanduser()
     if key_file is None:
         key_file = (Path(os.environ[handoff.KEY_ENV]) if os.environ.get(handoff.KEY_ENV)
                     else state_dir / 'handoff.key')
@@ -65,10 +83,12 @@ def up(machine, time_scale, state_dir, key_file, log_dir, stop_timeout, probe_in
         handoff.ensure_key(key_file)
         specs = system_specs(key_file=key_file, state_dir=state_dir / 'controller',
                              bag_dir=state_dir / 'bags', machine_file=machine,
-                             time_scale=time_scale)
+                             time_scale=time_scale, namespace=namespace)
+        specs = [spec for spec in specs if spec.name in chosen]
     except (handoff.KeyFileError, FileNotFoundError) as exc:
         raise click.ClickException(str(exc)) from None
     (state_dir / 'bags').mkdir(parents=True, exist_ok=True)
+    _say(f'state in {state_dir}, hand-off key {key_file}')
     group = ProcessGroup(specs, log_dir, stop_timeout=stop_timeout)
     stop = []
 
@@ -77,25 +97,26 @@ def up(machine, time_scale, state_dir, key_file, log_dir, stop_timeout, probe_in
 
     previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        sys.exit(_run(group, stop, probe_interval, probe_timeout))
+        sys.exit(_run(group, stop, namespace, probe_interval, probe_timeout))
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
 
 
-def _run(group, stop, probe_interval, probe_timeout):
+def _run(group, stop, namespace, probe_interval, probe_timeout):
     """Start ``group``, probe it until a stop request or a death; return the exit status."""
     from rps_calib.nodes.readiness import ReadinessProbe
 
     env = group.env
     _say(f'ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0 (unset)")}, '
-         f'ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}')
+         f'ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}, '
+         f'namespace {namespace}')
     group.start()
     _say(f'logs in {group.log_dir}')
     for node in group.nodes:
         _say(f'  {node.name:<12} pid {node.pid:<8} log {node.log_path}')
     _say('running; Ctrl-C stops every node')
-    probe = ReadinessProbe([node.name for node in group.nodes])
+    probe = ReadinessProbe([node.name for node in group.nodes], namespace)
     try:
         dead = _watch(group, stop, probe, probe_interval, probe_timeout)
     finally:
@@ -144,7 +165,8 @@ def _watch(group, stop, probe, interval, timeout):
             if node.name not in answered and node.name not in silent:
                 silent.add(node.name)
                 _say(f'node {node.name} (pid {node.pid}) does not answer: no reply to '
-                     f'/{node.name}/get_parameters within {timeout:g} s, though it runs; see '
+                     f'{names.resolve(node.name, probe.namespace)}/get_parameters within '
+                     f'{timeout:g} s, though it runs; see '
                      f'{node.log_path}', err=True)
             elif node.name in answered and node.name in silent:
                 silent.discard(node.name)
