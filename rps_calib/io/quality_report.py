@@ -9,13 +9,10 @@ of :func:`rps_calib.calibration.acceptance.simulate_acceptance`;
 import json
 import os
 
-import matplotlib
+import numpy as np
 
-matplotlib.use('Agg')
-import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
-import numpy as np  # noqa: E402
-
-from rps_calib.io.report import _save  # noqa: E402
+from rps_calib.io.plots import figure
+from rps_calib.io.report import _save
 
 
 def _label(pose):
@@ -77,7 +74,7 @@ def write_acceptance_report(tests, directory, notes=()):
 
 
 def _plot(tests, directory):
-    fig, axes = plt.subplots(len(tests), 1, figsize=(11, 3.2 * len(tests)), squeeze=False)
+    fig, axes = figure(len(tests), 1, figsize=(11, 3.2 * len(tests)), squeeze=False)
     for ax, (label, test) in zip(axes[:, 0], tests.items()):
         poses = test['poses']
         x = np.arange(len(poses))
@@ -161,7 +158,7 @@ def write_imperfection_study_report(study, directory):
 def _plot_study(study, directory):
     cells = study['cells']
     labels = list(cells)
-    fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4))
+    fig, (left, right) = figure(1, 2, figsize=(12, 4))
     x = np.arange(len(labels))
     for offset, key, name in ((-0.25, 'grid21', '21 parameters'),
                               (0.0, 'grid24', '24 (leg scales)'),
