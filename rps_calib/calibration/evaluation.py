@@ -128,13 +128,16 @@ def score_model(truth, model, planes=None, geometry=Geometry(), limits=None):
     return scores
 
 
-def error_sensitivity(model, planes=None, geometry=Geometry(), limits=None):
+def error_sensitivity(model, planes=None, geometry=Geometry(), limits=None, angles=None):
     """Linearised score: d e / d p at the model, for each grid target.
 
     With δp = p - p̂ small, e ≈ G δp where, at s = IK(p̂; z*, k*) and the home
     s_home of p̂ on the measuring plane,
     G_xy = ∂F_xy/∂p (s) - ∂F_xy/∂p (s_home) and G_z = ∂F_z/∂p (s).
     (The change of s_home with p and of s with p̂ only enter at second order.)
+
+    ``angles`` = (tilt, azimuth) arrays (rad) replace the scoring grid (e.g. a
+    coarser one for pose selection).
 
     Returns
     -------
@@ -143,7 +146,7 @@ def error_sensitivity(model, planes=None, geometry=Geometry(), limits=None):
         unit, and the targets the model's IK reached.
     """
     planes = default_planes(geometry) if planes is None else tuple(float(z) for z in planes)
-    tilt, azimuth = grid_angles()
+    tilt, azimuth = grid_angles() if angles is None else angles
     axis = axis_from_tilt_azimuth(tilt, azimuth)
     s_home = home_legs(model, geometry.measuring_plane, geometry=geometry)[None, :]
     _, _, home_jac = focus_jacobians(model, s_home, geometry=geometry)

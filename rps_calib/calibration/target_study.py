@@ -1,0 +1,144 @@
+"""Studies of the predicted accuracy and of calibrating to a target.
+
+``coverage``
+    Does the predicted distribution of the grid maximum
+    (:mod:`rps_calib.calibration.prediction`) hold? Random machines (uniform in
+    the docs/model.md tolerances) and the paper's Table-1 machine, measured
+    with fixed I-optimal designs of a few sizes at the paper's noise; for
+    each campaign the true grid maximum (known truth) against the predicted
+    p50 and p95 of the fit. Coverage = share of campaigns whose true maximum
+    is at most the predicted p95 (goal >= 95 %); the predicted p50 should be
+    within 20 % of the true median.
+``targets``
+    Sequential campaigns (:mod:`rps_calib.calibration.sequential`) to a target
+    against fixed 50-pose designed campaigns, on the same machines and noise
+    streams: share of campaigns whose *true* maximum meets the target, poses
+    used.
+
+Every number is a grid maximum of the focus error in mm (docs/model.md's score).
+"""
+from dataclasses import asdict, dataclass
+import time
+
+import numpy as np
+
+from rps_calib.calibration.design import optimal_design
+from rps_calib.calibration.evaluation import score_model
+from rps_calib.calibration.identification import (CalibrationDataError, IdentificationOptions,
+                                                  identify)
+from rps_calib.calibration.noise import NoiseModel
+from rps_calib.calibration.prediction import Posterior, predict_max_error
+from rps_calib.calibration.simulation import simulate_campaign
+from rps_calib.calibration.study import PRACTICAL_MACHINE
+from rps_calib.model.parameters import ParameterSet
+
+PLANES = (1015.0, 1215.0)
+PLANE_NAMES = ('measuring', 'highest')
+
+
+@dataclass(frozen=True)
+class CoverageConfig:
+    """Sizes of the coverage study.
+
+    Attributes
+    ----------
+    machines : int
+        Random machines (one campaign each per design size).
+    practical_repeats : int
+        Campaigns (new noise) on the paper's Table-1 machine per design size.
+    sizes : tuple of int
+        Pose counts of the I-optimal two-plane designs.
+    noise : float
+        Gaussian table-alignment noise per axis, mm.
+    samples : int
+        Monte Carlo draws per prediction.
+    seed : int
+    """
+
+    machines: int = 100
+    practical_repeats: int = 10
+    sizes: tuple = (12, 20, 50)
+    noise: float = 0.2
+    samples: int = 500
+    seed: int = 2024
+
+    @classmethod
+    def quick(cls, seed=2024):
+        """A short version for tests."""
+        return cls(machines=6, practical_repeats=2, sizes=(50,), samples=200, seed=seed)
+
+
+def _coverage_campaign(truth, design, noise, rng, samples):
+    """True grid max and predicted p50/p95 per plane of one campaign (dict, mm)."""
+    campaign = simulate_campaign(truth, design, NoiseModel('gauss', noise), rng)
+    try:
+        fit = identify(campaign.measurements, IdentificationOptions(predict_accuracy=False))
+    except CalibrationDataError as exc:
+        return {'refused': str(exc)}
+    prediction = predict_max_error(Posterior.from_fit(fit, campaign.measurements), PLANES,
+                                   samples=samples, rng=rng)
+    true = [s.stats()['max'] for s in score_model(truth, fit.parameters, PLANES)]
+    return {'true': true, 'p50': [p.p50 for p in prediction.planes],
+            'p95': [p.p95 for p in prediction.planes], 'sigma': fit.sigma}
+
+
+def _coverage_summary(campaigns):
+    """Coverage figures of a list of campaign dicts (see :func:`_coverage_campaign`)."""
+    good = [c for c in campaigns if 'refused' not in c]
+    out = {'campaigns': len(campaigns), 'refused': len(campaigns) - len(good)}
+    if not good:
+        return out
+    true = np.array([c['true'] for c in good])
+    p50 = np.array([c['p50'] for c in good])
+    p95 = np.array([c['p95'] for c in good])
+    for k, name in enumerate(PLANE_NAMES):
+        out[name] = {
+            'coverage_p95': float(np.mean(true[:, k] <= p95[:, k])),
+            'share_below_p50': float(np.mean(true[:, k] <= p50[:, k])),
+            'true_median': float(np.median(true[:, k])),
+            'predicted_p50_median': float(np.median(p50[:, k])),
+            'median_ratio': float(np.median(true[:, k]) / np.median(p50[:, k])),
+            'true_max': float(true[:, k].max()), 'predicted_p95_mean': float(p95[:, k].mean())}
+    out['coverage_p95_both'] = float(np.mean(np.all(true <= p95, axis=1)))
+    out['coverage_met'] = all(out[n]['coverage_p95'] >= 0.95 for n in PLANE_NAMES)
+    out['median_met'] = all(abs(out[n]['median_ratio'] - 1.0) <= 0.2 for n in PLANE_NAMES)
+    return out
+
+
+def run_coverage(config=CoverageConfig(), progress=None):
+    """Run the coverage study. Returns a JSON-able dict (mm).
+
+    Per design size: ``random`` (one campaign per random machine),
+    ``practical`` (the Table-1 machine, new noise each repeat) and ``all``.
+    """
+    say = progress or (lambda text: None)
+    started = time.perf_counter()
+    seeds = np.random.SeedSequence(config.seed)
+    out = {'config': asdict(config), 'sizes': {}}
+    practical = ParameterSet.from_dict(PRACTICAL_MACHINE)
+    for size, child in zip(config.sizes, seeds.spawn(len(config.sizes))):
+        design = optimal_design(size, PLANES, 'ioptimal')
+        random_child, practical_child = child.spawn(2)
+        cells = {'random': [], 'practical': []}
+        for k, grandchild in enumerate(random_child.spawn(config.machines)):
+            rng = np.random.default_rng(grandchild)
+            truth = ParameterSet.random(rng)
+            cells['random'].append(_coverage_campaign(truth, design, config.noise, rng,
+                                                      config.samples))
+            if (k + 1) % 20 == 0:
+                say(f'    {size} poses: {k + 1} of {config.machines} machines')
+        for grandchild in practical_child.spawn(config.practical_repeats):
+            rng = np.random.default_rng(grandchild)
+            cells['practical'].append(_coverage_campaign(practical, design, config.noise, rng,
+                                                         config.samples))
+        summary = {name: _coverage_summary(c) for name, c in cells.items()}
+        summary['all'] = _coverage_summary(cells['random'] + cells['practical'])
+        summary['campaigns'] = cells
+        out['sizes'][str(size)] = summary
+        a = summary['all']
+        say(f'  {size} poses: coverage of p95 {a["measuring"]["coverage_p95"]:.0%} / '
+            f'{a["highest"]["coverage_p95"]:.0%}, true median / predicted p50 '
+            f'{a["measuring"]["median_ratio"]:.2f} / {a["highest"]["median_ratio"]:.2f} '
+            '(measuring / highest)')
+    out['elapsed_s'] = time.perf_counter() - started
+    return out
