@@ -1,0 +1,114 @@
+"""``rps-calib calibrate-to-target|target-study``: measure until the accuracy is proven.
+
+Every command prints one JSON document on standard output (mm, degrees) and
+progress on standard error.
+"""
+import json
+
+import click
+import numpy as np
+
+from rps_calib.calibration.evaluation import score_model
+from rps_calib.calibration.noise import NoiseModel
+from rps_calib.calibration.sequential import (SequentialOptions, SimulatedCollector,
+                                              calibrate_to_target)
+from rps_calib.io.machine_file import load_machine_file
+from rps_calib.model.geometry import Geometry, MachineLimits
+from rps_calib.model.parameters import ParameterSet
+
+
+def _progress(text):
+    click.echo(text, err=True)
+
+
+def _planes(text):
+    try:
+        planes = tuple(float(z) for z in text.split(',') if z.strip())
+    except ValueError:
+        raise click.BadParameter(f'{text!r} is not a comma-separated list of heights (mm)')
+    if not planes:
+        raise click.BadParameter('give at least one plane height (mm)')
+    return planes
+
+
+def _batch_line(report):
+    planes = ', '.join(f'{p.plane_z:g}: p50 {p.p50:.4f} p{100 * p.confidence:g} '
+                       f'{p.bound:.4f}' for p in report.prediction.planes)
+    return (f'batch {report.batch}: {report.poses} poses, rms xy {report.rms_xy:.4f} mm, '
+            f'predicted {planes} mm{" (proven)" if report.proven else ""}')
+
+
+@click.command('calibrate-to-target')
+@click.option('--target', type=float, required=True,
+              help='Required grid maximum focus error on every plane, mm.')
+@click.option('--truth', type=click.Path(dir_okay=False, exists=True), default=None,
+              help='True parameter set of the simulated machine (YAML, mm/deg).')
+@click.option('--machine', 'machine_path', type=click.Path(dir_okay=False, exists=True),
+              default=None, help='Or: a machine file (its parameters, geometry and limits; '
+                                 'e.g. config/machine_demo.yaml).')
+@click.option('--random-machine', 'machine_seed', type=int, default=None,
+              help='Or: a random machine (uniform in the tolerances) from this seed.')
+@click.option('--noise', default='gauss:0.2', show_default=True,
+              help='Simulated table alignment noise per axis: gauss:SIGMA, uniform:A (mm).')
+@click.option('--noise-std', type=float, default=None,
+              help='Qualified noise per axis, mm, taken as known (default: estimated).')
+@click.option('--confidence', type=float, default=0.95, show_default=True,
+              help='Probability with which the target must be proven.')
+@click.option('--planes', default='1015,1215', show_default=True,
+              help='Comma-separated measuring and scoring planes, mm.')
+@click.option('--budget', type=int, default=100, show_default=True, help='Pose budget.')
+@click.option('--batch', type=int, default=5, show_default=True, help='Poses per batch.')
+@click.option('--start', type=int, default=12, show_default=True,
+              help='Poses of the start design.')
+@click.option('--seed', type=int, default=None, help='Seed of the noise.')
+@click.option('--out', 'output', type=click.Path(dir_okay=False), default=None,
+              help='Identified parameter set (YAML) to write.')
+@click.option('--records', 'records_path', type=click.Path(dir_okay=False), default=None,
+              help='Measurement-set CSV of every record to write.')
+@click.option('--plot', 'plot_path', type=click.Path(dir_okay=False), default=None,
+              help='PNG of the predicted bound per batch.')
+def calibrate_to_target_cmd(target, truth, machine_path, machine_seed, noise, noise_std, confidence, planes,
+                            budget, batch, start, seed, output, records_path, plot_path):
+    """Simulate a sequential campaign: measure batches until the target is proven."""
+    if sum(x is not None for x in (truth, machine_path, machine_seed)) != 1:
+        raise click.UsageError('give exactly one of --truth, --machine and --random-machine')
+    geometry, limits = Geometry(), MachineLimits()
+    try:
+        if truth is not None:
+            params = ParameterSet.from_yaml(truth)
+        elif machine_path is not None:
+            machine = load_machine_file(machine_path)
+            params, geometry, limits = machine.parameters, machine.geometry, machine.limits
+        else:
+            params = ParameterSet.random(np.random.default_rng(machine_seed))
+        options = SequentialOptions(target=target, confidence=confidence,
+                                    planes=_planes(planes), budget=budget, batch=batch,
+                                    start=start, noise_std=noise_std)
+        collector = SimulatedCollector(params, NoiseModel.parse(noise),
+                                       np.random.default_rng(seed), geometry, limits)
+        result = calibrate_to_target(collector, options,
+                                     progress=lambda r: _progress(_batch_line(r)),
+                                     geometry=geometry, limits=limits)
+        if output and result.fit is not None:
+            result.fit.parameters.to_yaml(output)
+        if records_path and result.records is not None:
+            result.records.to_csv(records_path)
+    except (OSError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from None
+    data = result.to_dict()
+    data.pop('fit', None)
+    if result.fit is not None:
+        data['parameters'] = result.fit.parameters.to_dict()
+        data['true_max_mm'] = [s.stats()['max'] for s in
+                               score_model(params, result.fit.parameters, options.planes,
+                                           geometry=geometry)]
+    data['skipped'] = [{'pose': i, 'reason': r} for i, r in collector.skipped]
+    data.update(out=output, records_out=records_path)
+    if plot_path and result.batches:
+        from rps_calib.io.sequential_plot import plot_predicted_bounds
+        data['plot'] = plot_predicted_bounds(data['batches'], target, plot_path)
+    click.echo(json.dumps(data, indent=2))
+    _progress(result.message)
+
+
+COMMANDS = [calibrate_to_target_cmd]
