@@ -56,7 +56,8 @@ def test_cancel_keeps_every_record():
     def should_stop():
         calls.append(1)
         return len(calls) > 3
-    result = calibrate_to_target(collector, SequentialOptions(target=0.01), should_stop=should_stop)
+    result = calibrate_to_target(collector, SequentialOptions(target=0.01),
+                                 should_stop=should_stop)
     assert result.status == 'cancelled'
     assert result.records is collector.records and result.records.n_poses == 17
     assert result.fit is not None and len(result.batches) == 1

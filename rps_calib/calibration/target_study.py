@@ -142,3 +142,127 @@ def run_coverage(config=CoverageConfig(), progress=None):
             '(measuring / highest)')
     out['elapsed_s'] = time.perf_counter() - started
     return out
+
+
+@dataclass(frozen=True)
+class TargetConfig:
+    """Sizes of the target study (sequential against fixed 50-pose campaigns).
+
+    Attributes
+    ----------
+    machines : int
+        Random machines per target (the same machines and noise streams for
+        both arms and every target).
+    targets : tuple of float
+        Accuracy targets, mm.
+    noise : float
+        Gaussian table-alignment noise per axis, mm.
+    fixed_poses : int
+        Poses of the fixed I-optimal two-plane design.
+    budget, batch, start : int
+        Sequential pose budget, batch size and start design.
+    seed : int
+    """
+
+    machines: int = 100
+    targets: tuple = (0.15, 0.10)
+    noise: float = 0.2
+    fixed_poses: int = 50
+    budget: int = 100
+    batch: int = 5
+    start: int = 12
+    seed: int = 2025
+
+    @classmethod
+    def quick(cls, seed=2025):
+        """A short version for tests."""
+        return cls(machines=2, targets=(0.2,), budget=30, seed=seed)
+
+
+def _fixed_campaign(truth, design, noise, rng):
+    """True grid max (both planes) and predicted p95 of a fixed campaign (dict, mm)."""
+    campaign = simulate_campaign(truth, design, NoiseModel('gauss', noise), rng)
+    fit = identify(campaign.measurements, IdentificationOptions(predict_accuracy=False))
+    prediction = predict_max_error(Posterior.from_fit(fit, campaign.measurements), PLANES,
+                                   rng=rng)
+    true = [s.stats()['max'] for s in score_model(truth, fit.parameters, PLANES)]
+    return {'true': true, 'p95': [p.p95 for p in prediction.planes],
+            'poses': int(campaign.measurements.n_poses)}
+
+
+def run_targets(config=TargetConfig(), progress=None, partial=None):
+    """Sequential campaigns to each target against fixed campaigns. JSON-able dict (mm).
+
+    Parameters
+    ----------
+    config : TargetConfig
+    progress : callable, optional
+        ``progress(text)``.
+    partial : callable, optional
+        ``partial(out)`` with the results so far after every machine (long runs).
+    """
+    from rps_calib.calibration.sequential import (SequentialOptions, SimulatedCollector,
+                                                  calibrate_to_target)
+    say = progress or (lambda text: None)
+    started = time.perf_counter()
+    fixed_design = optimal_design(config.fixed_poses, PLANES, 'ioptimal')
+    start_design = optimal_design(config.start, PLANES, 'ioptimal')
+    streams = np.random.SeedSequence(config.seed).spawn(config.machines)
+    out = {'config': asdict(config), 'targets': {}}
+    fixed = []
+    for stream in streams:
+        machine_seed, noise_seed = stream.spawn(2)
+        truth = ParameterSet.random(np.random.default_rng(machine_seed))
+        fixed.append(_fixed_campaign(truth, fixed_design, config.noise,
+                                     np.random.default_rng(noise_seed)))
+    out['fixed'] = fixed
+    for target in config.targets:
+        options = SequentialOptions(target=target, budget=config.budget, batch=config.batch,
+                                    start=config.start)
+        runs = []
+        for k, stream in enumerate(streams):
+            machine_seed, noise_seed = stream.spawn(2)
+            truth = ParameterSet.random(np.random.default_rng(machine_seed))
+            collector = SimulatedCollector(truth, NoiseModel('gauss', config.noise),
+                                           np.random.default_rng(noise_seed))
+            result = calibrate_to_target(collector, options, start_design=start_design)
+            true = [s.stats()['max'] for s in score_model(truth, result.fit.parameters,
+                                                          PLANES)]
+            runs.append({'status': result.status, 'poses': int(result.records.n_poses),
+                         'true': true, 'bound': [p.bound for p in result.prediction.planes]})
+            out['targets'][f'{target:g}'] = _target_summary(runs, fixed[:k + 1], target)
+            out['targets'][f'{target:g}']['runs'] = runs
+            if partial:
+                partial(out)
+            if (k + 1) % 10 == 0:
+                say(f'    target {target:g} mm: {k + 1} of {config.machines} machines')
+        cell = out['targets'][f'{target:g}']
+        say(f'  target {target:g} mm: sequential meets {cell["sequential"]["share_meeting"]:.0%}'
+            f' with {cell["sequential"]["poses_mean"]:.1f} poses on average (max '
+            f'{cell["sequential"]["poses_max"]}), fixed {config.fixed_poses} poses meets '
+            f'{cell["fixed"]["share_meeting"]:.0%}')
+    out['elapsed_s'] = time.perf_counter() - started
+    return out
+
+
+def _target_summary(runs, fixed, target):
+    """Shares meeting ``target`` (true grid max, both planes) and poses of both arms."""
+    meets = [max(r['true']) <= target for r in runs]
+    proven = [r['status'] == 'proven' for r in runs]
+    poses = [r['poses'] for r in runs]
+    fixed_meets = [max(f['true']) <= target for f in fixed]
+    fixed_proven = [max(f['p95']) <= target for f in fixed]
+    return {
+        'machines': len(runs),
+        'sequential': {
+            'share_meeting': float(np.mean(meets)), 'share_proven': float(np.mean(proven)),
+            'share_meeting_when_proven': (float(np.mean([m for m, p in zip(meets, proven)
+                                                         if p])) if any(proven) else None),
+            'poses_mean': float(np.mean(poses)), 'poses_max': int(max(poses)),
+            'poses_min': int(min(poses)),
+            'true_max_worst': float(max(max(r['true']) for r in runs))},
+        'fixed': {
+            'poses': fixed[0]['poses'] if fixed else None,
+            'share_meeting': float(np.mean(fixed_meets)),
+            'share_proven': float(np.mean(fixed_proven)),
+            'true_max_worst': float(max(max(f['true']) for f in fixed))}}

@@ -67,8 +67,9 @@ def _batch_line(report):
               help='Measurement-set CSV of every record to write.')
 @click.option('--plot', 'plot_path', type=click.Path(dir_okay=False), default=None,
               help='PNG of the predicted bound per batch.')
-def calibrate_to_target_cmd(target, truth, machine_path, machine_seed, noise, noise_std, confidence, planes,
-                            budget, batch, start, seed, output, records_path, plot_path):
+def calibrate_to_target_cmd(target, truth, machine_path, machine_seed, noise, noise_std,
+                            confidence, planes, budget, batch, start, seed, output,
+                            records_path, plot_path):
     """Simulate a sequential campaign: measure batches until the target is proven."""
     if sum(x is not None for x in (truth, machine_path, machine_seed)) != 1:
         raise click.UsageError('give exactly one of --truth, --machine and --random-machine')
