@@ -17,6 +17,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/InverseKinematics.srv"
   "srv/RollbackParameters.srv"
   "srv/StartRecording.srv"
+  "action/AutoCalibrate.action"
   "action/Calibrate.action"
   "action/CollectMeasurements.action"
   "action/MoveActuators.action"

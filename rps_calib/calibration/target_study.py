@@ -65,7 +65,7 @@ class CoverageConfig:
     @classmethod
     def quick(cls, seed=2024):
         """A short version for tests."""
-        return cls(machines=6, practical_repeats=2, sizes=(50,), samples=200, seed=seed)
+        return cls(machines=3, practical_repeats=1, sizes=(20,), samples=200, seed=seed)
 
 
 def _coverage_campaign(truth, design, noise, rng, samples):

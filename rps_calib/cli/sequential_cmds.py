@@ -112,4 +112,72 @@ def calibrate_to_target_cmd(target, truth, machine_path, machine_seed, noise, no
     _progress(result.message)
 
 
-COMMANDS = [calibrate_to_target_cmd]
+def _study_markdown(coverage, targets):
+    lines = ['# Predicted accuracy and calibrating to a target', '',
+             'Grid maximum focus error (docs/model.md score), mm; gauss noise '
+             f'{coverage["config"]["noise"]:g} mm per table axis.', '',
+             '## Coverage of the predicted distribution', '',
+             '| poses | machines | plane | p95 covers true max | true <= p50 | true median | '
+             'predicted p50 (median) | ratio |', '|---|---|---|---|---|---|---|---|']
+    for size, cell in coverage['sizes'].items():
+        for group in ('random', 'practical', 'all'):
+            c = cell[group]
+            for plane in ('measuring', 'highest'):
+                f = c[plane]
+                lines.append(f'| {size} | {group} ({c["campaigns"]}) | {plane} | '
+                             f'{f["coverage_p95"]:.1%} | {f["share_below_p50"]:.1%} | '
+                             f'{f["true_median"]:.4f} | {f["predicted_p50_median"]:.4f} | '
+                             f'{f["median_ratio"]:.3f} |')
+    lines += ['', '## Sequential to a target against fixed designed campaigns', '',
+              '| target | machines | arm | true max meets target | proven | poses mean | '
+              'poses max | worst true max |', '|---|---|---|---|---|---|---|---|']
+    for target, cell in targets['targets'].items():
+        s, f = cell['sequential'], cell['fixed']
+        lines.append(f'| {target} | {cell["machines"]} | sequential | {s["share_meeting"]:.1%} | '
+                     f'{s["share_proven"]:.1%} | {s["poses_mean"]:.1f} | {s["poses_max"]} | '
+                     f'{s["true_max_worst"]:.4f} |')
+        lines.append(f'| {target} | {cell["machines"]} | fixed | {f["share_meeting"]:.1%} | '
+                     f'{f["share_proven"]:.1%} | {f["poses"]} | {f["poses"]} | '
+                     f'{f["true_max_worst"]:.4f} |')
+    return '\n'.join(lines) + '\n'
+
+
+@click.command('target-study')
+@click.option('--out', 'output', type=click.Path(file_okay=False), default='out/target_study',
+              show_default=True, help='Directory for target_study.md and target_study.json.')
+@click.option('--quick', is_flag=True, help='A short version (few machines).')
+@click.option('--machines', type=int, default=None, help='Random machines (default 100).')
+@click.option('--seed', type=int, default=2024, show_default=True)
+def target_study(output, quick, machines, seed):
+    """Coverage of the predicted accuracy; sequential campaigns against fixed ones."""
+    import dataclasses
+    import os
+    from rps_calib.calibration.target_study import (CoverageConfig, TargetConfig, run_coverage,
+                                                    run_targets)
+    coverage_config = CoverageConfig.quick(seed) if quick else CoverageConfig(seed=seed)
+    target_config = TargetConfig.quick(seed) if quick else TargetConfig(seed=seed)
+    if machines is not None:
+        if machines < 1:
+            raise click.BadParameter(f'{machines}, must be >= 1', param_hint='--machines')
+        coverage_config = dataclasses.replace(coverage_config, machines=machines)
+        target_config = dataclasses.replace(target_config, machines=machines)
+    _progress('coverage of the predicted accuracy')
+    coverage = run_coverage(coverage_config, progress=_progress)
+    _progress('sequential campaigns against fixed ones')
+    targets = run_targets(target_config, progress=_progress)
+    os.makedirs(output, exist_ok=True)
+    data = {'coverage': coverage, 'targets': targets}
+    with open(os.path.join(output, 'target_study.json'), 'w') as stream:
+        json.dump(data, stream, indent=1)
+    report = os.path.join(output, 'target_study.md')
+    with open(report, 'w') as stream:
+        stream.write(_study_markdown(coverage, targets))
+    keys = ('measuring', 'highest', 'coverage_p95_both', 'coverage_met', 'median_met')
+    summary = {size: {k: cell['all'][k] for k in keys}
+               for size, cell in coverage['sizes'].items()}
+    click.echo(json.dumps({'report': report, 'coverage': summary,
+                           'targets': {t: {k: v for k, v in c.items() if k != 'runs'}
+                                       for t, c in targets['targets'].items()}}, indent=2))
+
+
+COMMANDS = [calibrate_to_target_cmd, target_study]

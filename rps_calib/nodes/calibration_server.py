@@ -38,6 +38,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from rps_calib import handoff
+from rps_calib.nodes.auto_calibration import AutoCalibration
 from rps_calib.io.bag import BagError, is_bag_dir, read_measurements
 from rps_calib.calibration.identification import (CalibrationDataError, identify,
                                                   IdentificationOptions)
@@ -333,6 +334,7 @@ class CalibrationServer(Node):
             self, Calibrate, ACTION, execute_callback=self.execute_callback,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=self.group)
+        self.auto_calibration = AutoCalibration(self)
         self.get_logger().info(f'ready: {ACTION}, records from {MEASUREMENTS_TOPIC}, '
                                f'hand-off key {self.key_path}')
 
@@ -471,8 +473,9 @@ class CalibrationServer(Node):
         return False, f'controller refused {record.id}: {response.error_string}'
 
     def destroy_node(self):
-        """Destroy the action server, then the node."""
+        """Destroy the action servers, then the node."""
         self.action_server.destroy()
+        self.auto_calibration.destroy()
         super().destroy_node()
 
 

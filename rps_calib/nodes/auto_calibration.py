@@ -1,0 +1,219 @@
+"""``/rps/auto_calibrate`` (rps_calib_msgs/action/AutoCalibrate) on the calibration node.
+
+Thin plumbing around :func:`rps_calib.calibration.sequential.calibrate_to_target`: the goal
+becomes :class:`~rps_calib.calibration.sequential.SequentialOptions`; :class:`CampaignCollector`
+measures each batch with the controller's ``/rps/collect_measurements`` (campaign
+``<id>-b<k>`` per batch, every plane homed by the controller in each) and returns the live
+records of all batches, in order, from the node's record store. Feedback after every fit;
+a cancel request is honoured between batches (every record is kept in the store, nothing is
+applied). With ``apply`` the set goes to the controller only when the target is proven.
+"""
+import dataclasses
+import json
+import math
+import threading
+import time
+
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+
+from rps_calib.calibration.sequential import (Collector, SequentialOptions,
+                                              calibrate_to_target)
+from rps_calib.calibration.identification import IdentificationOptions
+from rps_calib.nodes.common import LockedActionClient
+from rps_calib.nodes.conversions import M_PER_MM, measurements_from_msgs
+from rps_calib_msgs.action import AutoCalibrate, CollectMeasurements
+
+ACTION = '/rps/auto_calibrate'
+COLLECT_ACTION = '/rps/collect_measurements'
+#: Poses of the start design (I-optimal on the goal's planes).
+START_POSES = 12
+_R = AutoCalibrate.Result
+
+
+class CollectError(Exception):
+    """The controller's campaign failed."""
+
+
+def options_from_goal(goal, z_weight):
+    """:class:`SequentialOptions` (mm) of a goal (SI); a ValueError names the bad field."""
+    if not (math.isfinite(goal.target) and goal.target > 0):
+        raise ValueError(f'target: {goal.target} m, must be finite and > 0')
+    planes = tuple(float(z) / M_PER_MM for z in goal.planes) or (1015.0, 1215.0)
+    confidence = float(goal.confidence) or 0.95
+    return SequentialOptions(
+        target=float(goal.target) / M_PER_MM, confidence=confidence, planes=planes,
+        budget=int(goal.pose_budget) or 100, batch=int(goal.batch_size) or 5,
+        start=START_POSES,
+        identification=IdentificationOptions(predict_accuracy=False,
+                                             z_weight=float(z_weight)))
+
+
+class CampaignCollector(Collector):
+    """Measures designs through ``/rps/collect_measurements``; records from the node's store."""
+
+    def __init__(self, node, client, prefix, timeout, should_stop):
+        self.node = node
+        self.client = client
+        self.prefix = prefix
+        self.timeout = timeout
+        self.should_stop = should_stop
+        self.campaigns = []
+        self.skipped = []
+
+    def _wait(self, future, what):
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(self.timeout):
+            raise CollectError(f'{COLLECT_ACTION}: no {what} within {self.timeout:g} s')
+        return future.result()
+
+    def measure(self, design):
+        campaign = f'{self.prefix}-b{len(self.campaigns)}'
+        if not self.client.wait_for_server(timeout_sec=self.timeout):
+            raise CollectError(f'{COLLECT_ACTION} not available within {self.timeout:g} s')
+        goal = CollectMeasurements.Goal(
+            campaign_id=campaign, plane_z=[float(z) * M_PER_MM for z in design.plane_z],
+            tilt=[float(t) for t in design.tilt], azimuth=[float(a) for a in design.azimuth])
+        handle = self._wait(self.client.send_goal_async(goal), 'goal response')
+        if not handle.accepted:
+            raise CollectError(f'{COLLECT_ACTION} rejected campaign {campaign}')
+        result = self._wait(handle.get_result_async(), 'result').result
+        R = CollectMeasurements.Result
+        if result.error_code not in (R.SUCCESSFUL, R.PARTIAL):
+            raise CollectError(f'campaign {campaign}: {result.error_string}')
+        self.skipped.extend(zip(result.failed_poses, result.failure_reasons))
+        self.campaigns.append(campaign)
+        deadline = time.monotonic() + self.timeout
+        while len(self.node.store.messages(campaign)) < result.records:
+            if time.monotonic() > deadline:
+                raise CollectError(f'campaign {campaign}: {result.records} records reported, '
+                                   f'{len(self.node.store.messages(campaign))} received on '
+                                   '/rps/measurements')
+            time.sleep(0.02)
+        messages = [m for c in self.campaigns for m in self.node.store.messages(c)]
+        return measurements_from_msgs(messages, comments=[f'auto calibration {self.prefix}'])
+
+
+def _fill(msg, report):
+    """Copy a BatchReport's numbers into a feedback or result message (SI)."""
+    planes = report.prediction.planes
+    msg.planes = [p.plane_z * M_PER_MM for p in planes]
+    msg.predicted_p50 = [p.p50 * M_PER_MM for p in planes]
+    msg.predicted_p95 = [p.p95 * M_PER_MM for p in planes]
+    msg.predicted_bound = [p.bound * M_PER_MM for p in planes]
+    msg.rms_residual = report.rms_xy * M_PER_MM
+    msg.poses = report.poses
+
+
+class AutoCalibration:
+    """The ``/rps/auto_calibrate`` action server of a :class:`CalibrationServer` node."""
+
+    def __init__(self, node, collect_timeout=600.0):
+        self.node = node
+        self.collect_timeout = collect_timeout
+        self.collect_client = LockedActionClient(node, CollectMeasurements, COLLECT_ACTION,
+                                                 callback_group=node.group)
+        self.server = ActionServer(node, AutoCalibrate, ACTION,
+                                   execute_callback=self.execute_callback,
+                                   goal_callback=self.goal_callback,
+                                   cancel_callback=lambda _: CancelResponse.ACCEPT,
+                                   callback_group=node.group)
+
+    def goal_callback(self, goal):
+        """One goal at a time (shared with /rps/calibrate)."""
+        with self.node.busy_lock:
+            if self.node.busy:
+                self.node.get_logger().warn('rejected an auto-calibration goal: a calibration '
+                                            'is running; one goal at a time')
+                return GoalResponse.REJECT
+            self.node.busy = True
+        return GoalResponse.ACCEPT
+
+    def execute_callback(self, goal_handle):
+        """Run the loop; the result says whether the target was proven."""
+        result = AutoCalibrate.Result()
+        try:
+            self._execute(goal_handle, result)
+        except Exception as exc:  # noqa: BLE001 -- any failure must end the goal with a reason
+            self.node.get_logger().error(f'auto calibration failed: {type(exc).__name__}: {exc}')
+            result.error_code, result.error_string = _R.FAILED, f'{type(exc).__name__}: {exc}'
+        finally:
+            with self.node.busy_lock:
+                self.node.busy = False
+        if not self.node.context.ok():
+            return result
+        if result.error_code == _R.PROVEN:
+            goal_handle.succeed()
+        elif result.error_code == _R.CANCELED and goal_handle.is_cancel_requested:
+            goal_handle.canceled()
+        else:
+            goal_handle.abort()
+        self.node.get_logger().info(f'auto calibration done: {result.error_code} '
+                                    f'{result.error_string}')
+        return result
+
+    def _execute(self, goal_handle, result):
+        from rps_calib.nodes.calibration_server import new_set_id, parameter_record
+        from rps_calib.nodes.conversions import record_to_msg
+        goal = goal_handle.request
+        try:
+            options = options_from_goal(goal, self.node.z_weight)
+        except ValueError as exc:
+            result.error_code, result.error_string = _R.INVALID_GOAL, str(exc)
+            return
+        now = self.node.get_clock().now().nanoseconds
+        set_id = new_set_id(now)
+        prefix = set_id.replace('calibration-', 'auto-')
+        result.campaign_id = prefix
+
+        def should_stop():
+            return goal_handle.is_cancel_requested or not self.node.context.ok()
+
+        def progress(report):
+            feedback = AutoCalibrate.Feedback(batch=report.batch, proven=report.proven)
+            _fill(feedback, report)
+            goal_handle.publish_feedback(feedback)
+
+        collector = CampaignCollector(self.node, self.collect_client, prefix,
+                                      self.collect_timeout, should_stop)
+        try:
+            outcome = calibrate_to_target(collector, options, progress, should_stop,
+                                          geometry=self.node.geometry, limits=self.node.limits)
+        except CollectError as exc:
+            result.error_code, result.error_string = _R.COLLECT_FAILED, str(exc)
+            return
+        except ValueError as exc:
+            result.error_code, result.error_string = _R.FAILED, str(exc)
+            return
+        if outcome.records is not None:
+            result.poses, result.records = int(outcome.records.n_poses), len(outcome.records)
+        report = outcome.to_dict()
+        report.pop('fit', None)
+        if outcome.batches:
+            _fill(result, outcome.batches[-1])
+        result.proven = outcome.proven
+        record = None
+        if outcome.fit is not None:
+            source = f'auto calibration {prefix} ({", ".join(collector.campaigns)})'
+            record = parameter_record(outcome.fit, set_id, source, now)
+            record = dataclasses.replace(
+                record, predicted_max_error=max(p.bound for p in outcome.prediction.planes))
+            result.parameters = record_to_msg(record)
+        result.report_json = json.dumps({'units': 'mm', 'campaigns': collector.campaigns,
+                                         **report})
+        codes = {'proven': _R.PROVEN, 'budget': _R.NOT_PROVEN, 'cancelled': _R.CANCELED}
+        result.error_code = codes.get(outcome.status, _R.FAILED)
+        result.error_string = '' if outcome.proven else outcome.message
+        if not (outcome.proven and goal.apply):
+            return
+        if should_stop():
+            result.error_code, result.error_string = _R.CANCELED, 'canceled before apply'
+            return
+        accepted, reason = self.node._apply(record)
+        if not accepted:
+            result.error_code, result.error_string = _R.APPLY_REFUSED, reason
+
+    def destroy(self):
+        """Destroy the action server and client."""
+        self.server.destroy()
+        self.collect_client.destroy()

@@ -1,0 +1,65 @@
+"""``/rps/auto_calibrate`` over DDS: driver, kinematics, controller and calibration processes.
+
+One small random machine campaign on a private domain (test/node_harness.py): a goal whose
+target cannot be proven within a pose budget of 14 (start design of 12, one batch of 2)
+ends NOT_PROVEN with feedback per batch and changes nothing active; a goal with a loose
+target and ``apply`` is proven on the start design and its set becomes the controller's.
+"""
+import json
+
+from action_msgs.msg import GoalStatus
+import node_harness
+
+from rps_calib import handoff
+from rps_calib.io.machine_file import random_machine
+from rps_calib_msgs.action import AutoCalibrate
+from rps_calib_msgs.srv import GetParameterHistory
+
+TIME_SCALE = 50.0
+MACHINE = random_machine(31)
+R = AutoCalibrate.Result
+
+
+def _history(h):
+    response = h.call(h.history, GetParameterHistory.Request())
+    return list(response.ids), response.active_id
+
+
+def test_auto_calibrate_batches_and_applies_only_when_proven(tmp_path):
+    MACHINE.to_yaml(tmp_path / 'machine.yaml')
+    key_file = handoff.ensure_key(tmp_path / 'keys' / 'handoff.key')
+    with node_harness.Harness(tmp_path, offset=47, timeout=60.0) as h:
+        h.start('driver', machine_file=str(tmp_path / 'machine.yaml'), time_scale=TIME_SCALE)
+        h.start('kinematics')
+        h.start('controller', state_dir=str(tmp_path / 'state'), key_file=str(key_file))
+        h.start('calibration', key_file=str(key_file))
+        h.history = h.client(GetParameterHistory, '/rps/controller/history')
+        action = h.action_client(AutoCalibrate, '/rps/auto_calibrate')
+
+        bad = AutoCalibrate.Goal(target=-1.0)
+        _, wrapped, _ = h.run_goal(action, bad)
+        assert wrapped.result.error_code == R.INVALID_GOAL
+        assert 'target' in wrapped.result.error_string
+
+        goal = AutoCalibrate.Goal(target=1e-6, pose_budget=14, batch_size=2, apply=True)
+        _, wrapped, feedback = h.run_goal(action, goal, timeout=400.0)
+        result = wrapped.result
+        assert result.error_code == R.NOT_PROVEN, result.error_string
+        assert wrapped.status == GoalStatus.STATUS_ABORTED and not result.proven
+        assert [f.poses for f in feedback] == [12, 14]
+        assert [f.batch for f in feedback] == [0, 1]
+        assert all(len(f.predicted_p95) == 2 and min(f.predicted_p95) > 1e-6 for f in feedback)
+        assert result.poses == 14 and result.records == 14 + 4
+        assert 'NOT proven' in result.error_string
+        report = json.loads(result.report_json)
+        assert report['campaigns'] == [f'{result.campaign_id}-b0', f'{result.campaign_id}-b1']
+        assert _history(h) == (['nominal'], 'nominal')
+
+        goal = AutoCalibrate.Goal(target=5e-3, apply=True)
+        _, wrapped, feedback = h.run_goal(action, goal, timeout=400.0)
+        result = wrapped.result
+        assert result.error_code == R.PROVEN, result.error_string
+        assert wrapped.status == GoalStatus.STATUS_SUCCEEDED and result.proven
+        assert len(feedback) == 1 and feedback[0].proven and result.poses == 12
+        assert max(result.predicted_bound) <= 5e-3
+        assert _history(h)[1] == result.parameters.id
