@@ -38,7 +38,7 @@ def options_from_goal(goal, z_weight):
     """:class:`SequentialOptions` (mm) of a goal (SI); a ValueError names the bad field."""
     if not (math.isfinite(goal.target) and goal.target > 0):
         raise ValueError(f'target: {goal.target} m, must be finite and > 0')
-    planes = tuple(float(z) / M_PER_MM for z in goal.planes) or (1015.0, 1215.0)
+    planes = tuple(round(float(z) / M_PER_MM, 6) for z in goal.planes) or (1015.0, 1215.0)
     confidence = float(goal.confidence) or 0.95
     return SequentialOptions(
         target=float(goal.target) / M_PER_MM, confidence=confidence, planes=planes,

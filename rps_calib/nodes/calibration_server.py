@@ -17,6 +17,10 @@ controller's ``/rps/controller/apply_parameters``; a refusal comes back as
 APPLY_REFUSED with the controller's reason. The identified set is in the result either
 way.
 
+The node also serves ``/rps/auto_calibrate`` (rps_calib_msgs/action/AutoCalibrate; see
+:mod:`rps_calib.nodes.auto_calibration`): measure in batches through the controller's
+``/rps/collect_measurements`` and fit between them until a target accuracy is proven.
+
 The nominal geometry and limits of the machine family (``base_radius`` ... ``tilt_max_deg``)
 are node parameters with the controller's names and defaults; the fit starts from that
 geometry and refuses records whose leg inputs are outside its stroke.
