@@ -75,7 +75,7 @@ def test_auto_calibrate_batches_and_applies_only_when_proven(tmp_path):
         goal = AutoCalibrate.Goal(target=5e-3, apply=True)
         _, wrapped, feedback = h.run_goal(action, goal, timeout=400.0)
         result = wrapped.result
-        assert result.error_code == R.PROVEN, result.error_string
+        assert result.error_code == R.SUCCESS, result.error_string
         assert wrapped.status == GoalStatus.STATUS_SUCCEEDED and result.proven
         assert len(feedback) == 1 and feedback[0].proven and result.poses == 12
         assert max(result.predicted_bound) <= 5e-3

@@ -76,6 +76,16 @@ EXPECTED = {
         'predicted_max_error_measuring': D, 'predicted_max_error_highest': D,
         'report_json': S},
     (action.Calibrate, 'Feedback'): {'iteration': U32, 'cost': D, 'rms_residual': D},
+    (action.AutoCalibrate, 'Goal'): {
+        'target': D, 'confidence': D, 'planes': SD, 'pose_budget': U32, 'batch_size': U32,
+        'apply': B},
+    (action.AutoCalibrate, 'Result'): {
+        'error_code': I32, 'error_string': S, 'proven': B, 'campaign_id': S, 'poses': U32,
+        'records': U32, 'parameters': PARAMS, 'planes': SD, 'predicted_p50': SD,
+        'predicted_p95': SD, 'predicted_bound': SD, 'rms_residual': D, 'report_json': S},
+    (action.AutoCalibrate, 'Feedback'): {
+        'batch': U32, 'poses': U32, 'planes': SD, 'predicted_p50': SD, 'predicted_p95': SD,
+        'predicted_bound': SD, 'rms_residual': D, 'proven': B},
 }
 
 #: Result codes each action defines (value 0 = success, errors negative).
@@ -85,6 +95,8 @@ RESULT_CODES = {
     action.CollectMeasurements: ('SUCCESSFUL', 'INVALID_GOAL', 'CANCELED'),
     action.Calibrate: ('SUCCESS', 'INVALID_GOAL', 'NO_DATA', 'NOT_IDENTIFIABLE', 'CANCELED',
                        'APPLY_REFUSED', 'FAILED'),
+    action.AutoCalibrate: ('SUCCESS', 'INVALID_GOAL', 'NOT_PROVEN', 'CANCELED', 'COLLECT_FAILED',
+                           'APPLY_REFUSED', 'FAILED'),
 }
 
 

@@ -142,7 +142,7 @@ class AutoCalibration:
                 self.node.busy = False
         if not self.node.context.ok():
             return result
-        if result.error_code == _R.PROVEN:
+        if result.error_code == _R.SUCCESS:
             goal_handle.succeed()
         elif result.error_code == _R.CANCELED and goal_handle.is_cancel_requested:
             goal_handle.canceled()
@@ -201,7 +201,7 @@ class AutoCalibration:
             result.parameters = record_to_msg(record)
         result.report_json = json.dumps({'units': 'mm', 'campaigns': collector.campaigns,
                                          **report})
-        codes = {'proven': _R.PROVEN, 'budget': _R.NOT_PROVEN, 'cancelled': _R.CANCELED}
+        codes = {'proven': _R.SUCCESS, 'budget': _R.NOT_PROVEN, 'cancelled': _R.CANCELED}
         result.error_code = codes.get(outcome.status, _R.FAILED)
         result.error_string = '' if outcome.proven else outcome.message
         if not (outcome.proven and goal.apply):
