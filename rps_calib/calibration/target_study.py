@@ -260,6 +260,8 @@ def _target_summary(runs, fixed, target):
                                                          if p])) if any(proven) else None),
             'poses_mean': float(np.mean(poses)), 'poses_max': int(max(poses)),
             'poses_min': int(min(poses)),
+            'coverage_at_stop': float(np.mean([np.all(np.array(r['true']) <= r['bound'])
+                                               for r in runs])),
             'true_max_worst': float(max(max(r['true']) for r in runs))},
         'fixed': {
             'poses': fixed[0]['poses'] if fixed else None,

@@ -130,15 +130,16 @@ def _study_markdown(coverage, targets):
                              f'{f["median_ratio"]:.3f} |')
     lines += ['', '## Sequential to a target against fixed designed campaigns', '',
               '| target | machines | arm | true max meets target | proven | poses mean | '
-              'poses max | worst true max |', '|---|---|---|---|---|---|---|---|']
+              'poses max | worst true max | true max <= predicted bound at the stop |',
+              '|---|---|---|---|---|---|---|---|---|']
     for target, cell in targets['targets'].items():
         s, f = cell['sequential'], cell['fixed']
         lines.append(f'| {target} | {cell["machines"]} | sequential | {s["share_meeting"]:.1%} | '
                      f'{s["share_proven"]:.1%} | {s["poses_mean"]:.1f} | {s["poses_max"]} | '
-                     f'{s["true_max_worst"]:.4f} |')
+                     f'{s["true_max_worst"]:.4f} | {s["coverage_at_stop"]:.1%} |')
         lines.append(f'| {target} | {cell["machines"]} | fixed | {f["share_meeting"]:.1%} | '
                      f'{f["share_proven"]:.1%} | {f["poses"]} | {f["poses"]} | '
-                     f'{f["true_max_worst"]:.4f} |')
+                     f'{f["true_max_worst"]:.4f} | |')
     return '\n'.join(lines) + '\n'
 
 
