@@ -28,6 +28,8 @@ from rps_calib.calibration.identification import (CalibrationDataError, Identifi
                                                   identify)
 from rps_calib.calibration.noise import NoiseModel
 from rps_calib.calibration.prediction import Posterior, predict_max_error
+from rps_calib.calibration.sequential import (SequentialOptions, SimulatedCollector,
+                                              calibrate_to_target)
 from rps_calib.calibration.simulation import simulate_campaign
 from rps_calib.calibration.study import PRACTICAL_MACHINE
 from rps_calib.model.parameters import ParameterSet
@@ -201,8 +203,6 @@ def run_targets(config=TargetConfig(), progress=None, partial=None):
     partial : callable, optional
         ``partial(out)`` with the results so far after every machine (long runs).
     """
-    from rps_calib.calibration.sequential import (SequentialOptions, SimulatedCollector,
-                                                  calibrate_to_target)
     say = progress or (lambda text: None)
     started = time.perf_counter()
     fixed_design = optimal_design(config.fixed_poses, PLANES, 'ioptimal')

@@ -3,7 +3,9 @@
 Every command prints one JSON document on standard output (mm, degrees) and
 progress on standard error.
 """
+import dataclasses
 import json
+import os
 
 import click
 import numpy as np
@@ -12,6 +14,8 @@ from rps_calib.calibration.evaluation import score_model
 from rps_calib.calibration.noise import NoiseModel
 from rps_calib.calibration.sequential import (SequentialOptions, SimulatedCollector,
                                               calibrate_to_target)
+from rps_calib.calibration.target_study import (CoverageConfig, TargetConfig, run_coverage,
+                                                run_targets)
 from rps_calib.io.machine_file import load_machine_file
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.parameters import ParameterSet
@@ -151,10 +155,6 @@ def _study_markdown(coverage, targets):
 @click.option('--seed', type=int, default=2024, show_default=True)
 def target_study(output, quick, machines, seed):
     """Coverage of the predicted accuracy; sequential campaigns against fixed ones."""
-    import dataclasses
-    import os
-    from rps_calib.calibration.target_study import (CoverageConfig, TargetConfig, run_coverage,
-                                                    run_targets)
     coverage_config = CoverageConfig.quick(seed) if quick else CoverageConfig(seed=seed)
     target_config = TargetConfig.quick(seed) if quick else TargetConfig(seed=seed)
     if machines is not None:

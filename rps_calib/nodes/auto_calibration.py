@@ -20,7 +20,7 @@ from rps_calib.calibration.sequential import (Collector, SequentialOptions,
                                               calibrate_to_target)
 from rps_calib.calibration.identification import IdentificationOptions
 from rps_calib.nodes.common import LockedActionClient
-from rps_calib.nodes.conversions import M_PER_MM, measurements_from_msgs
+from rps_calib.nodes.conversions import M_PER_MM, measurements_from_msgs, record_to_msg
 from rps_calib_msgs.action import AutoCalibrate, CollectMeasurements
 
 ACTION = '/rps/auto_calibrate'
@@ -108,8 +108,12 @@ def _fill(msg, report):
 class AutoCalibration:
     """The ``/rps/auto_calibrate`` action server of a :class:`CalibrationServer` node."""
 
-    def __init__(self, node, collect_timeout=600.0):
+    def __init__(self, node, new_set_id, parameter_record, collect_timeout=600.0):
+        """``node``: the CalibrationServer; ``new_set_id(now_ns)`` and
+        ``parameter_record(fit, set_id, source, now_ns)``: its set ids and records."""
         self.node = node
+        self.new_set_id = new_set_id
+        self.parameter_record = parameter_record
         self.collect_timeout = collect_timeout
         self.collect_client = LockedActionClient(node, CollectMeasurements, COLLECT_ACTION,
                                                  callback_group=node.group)
@@ -153,8 +157,6 @@ class AutoCalibration:
         return result
 
     def _execute(self, goal_handle, result):
-        from rps_calib.nodes.calibration_server import new_set_id, parameter_record
-        from rps_calib.nodes.conversions import record_to_msg
         goal = goal_handle.request
         try:
             options = options_from_goal(goal, self.node.z_weight)
@@ -162,7 +164,7 @@ class AutoCalibration:
             result.error_code, result.error_string = _R.INVALID_GOAL, str(exc)
             return
         now = self.node.get_clock().now().nanoseconds
-        set_id = new_set_id(now)
+        set_id = self.new_set_id(now)
         prefix = set_id.replace('calibration-', 'auto-')
         result.campaign_id = prefix
 
@@ -195,7 +197,7 @@ class AutoCalibration:
         record = None
         if outcome.fit is not None:
             source = f'auto calibration {prefix} ({", ".join(collector.campaigns)})'
-            record = parameter_record(outcome.fit, set_id, source, now)
+            record = self.parameter_record(outcome.fit, set_id, source, now)
             record = dataclasses.replace(
                 record, predicted_max_error=max(p.bound for p in outcome.prediction.planes))
             result.parameters = record_to_msg(record)

@@ -338,7 +338,7 @@ class CalibrationServer(Node):
             self, Calibrate, ACTION, execute_callback=self.execute_callback,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=self.group)
-        self.auto_calibration = AutoCalibration(self)
+        self.auto_calibration = AutoCalibration(self, new_set_id, parameter_record)
         self.get_logger().info(f'ready: {ACTION}, records from {MEASUREMENTS_TOPIC}, '
                                f'hand-off key {self.key_path}')
 
