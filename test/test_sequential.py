@@ -110,8 +110,8 @@ def test_target_study_quick(tmp_path):
     out = CliRunner().invoke(main, ['target-study', '--quick', '--out', str(tmp_path)])
     assert out.exit_code == 0, out.output
     data = json.loads(out.stdout)
-    cell = data['targets']['0.2']
-    assert cell['machines'] == 2 and cell['fixed']['poses'] == 50
-    assert 12 <= cell['sequential']['poses_min'] <= cell['sequential']['poses_max'] <= 30
+    cell = data['targets']['0.3']
+    assert cell['machines'] == 2 and cell['fixed']['poses'] == 20
+    assert 12 <= cell['sequential']['poses_min'] <= cell['sequential']['poses_max'] <= 22
     assert 0.0 <= data['coverage']['20']['coverage_p95_both'] <= 1.0
-    assert '| 0.2 | 2 | sequential |' in (tmp_path / 'target_study.md').read_text()
+    assert '| 0.3 | 2 | sequential |' in (tmp_path / 'target_study.md').read_text()

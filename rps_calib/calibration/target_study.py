@@ -178,7 +178,7 @@ class TargetConfig:
     @classmethod
     def quick(cls, seed=2025):
         """A short version for tests."""
-        return cls(machines=2, targets=(0.2,), budget=30, seed=seed)
+        return cls(machines=2, targets=(0.3,), budget=22, fixed_poses=20, seed=seed)
 
 
 def _fixed_campaign(truth, design, noise, rng):
