@@ -20,10 +20,11 @@ Examples
 """
 import numpy as np
 
+from rps_calib.model.bounds import check_fk_inputs
 from rps_calib.model.geometry import Geometry
 from rps_calib.model.forward_kinematics import forward_rows
 from rps_calib.model.machine import as_rows, machine
-from rps_calib.model.parameters import PARAM_INDEX, PARAM_NAMES
+from rps_calib.model.parameters import PARAM_INDEX, PARAM_NAMES, check_params
 from rps_calib.model.status import KinematicsError, status_name
 
 _NP = len(PARAM_NAMES)
@@ -63,10 +64,12 @@ def focus_jacobians(params, legs, geometry=Geometry()):
     Raises
     ------
     ValueError
-        Invalid inputs.
+        Invalid inputs (BoundsError: beyond their physical bounds).
     KinematicsError
         Some rows have no assembly on the machine's branch (no Jacobian there).
     """
+    check_params(params)
+    check_fk_inputs(legs)
     m = machine(params, geometry)
     s = as_rows(legs, 'legs', 3)
     return focus_jacobians_rows(m, s)

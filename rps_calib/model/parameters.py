@@ -29,7 +29,7 @@ import numpy as np
 import yaml
 
 from rps_calib.model import bounds
-from rps_calib.model.bounds import BoundsError, fmt
+from rps_calib.model.bounds import BoundsError, clip_text, fmt
 
 #: The 21 parameter names in vector order.
 PARAM_NAMES = (
@@ -60,7 +60,8 @@ TOLERANCES.setflags(write=False)
 def _number(key, value):
     """Return ``value`` as a finite float or raise ValueError naming ``key``."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f'parameter {key!r}: expected a number, got {value!r}')
+        raise ValueError(f'parameter {clip_text(repr(key), 40)}: expected a number, got '
+                         f'{clip_text(repr(value), 60)}')
     try:
         value = float(value)
     except OverflowError:
@@ -89,7 +90,13 @@ class ParameterSet:
     __slots__ = ('_values',)
 
     def __init__(self, values):
-        arr = np.array(values, dtype=float)
+        try:
+            arr = np.array(values, dtype=float)
+        except OverflowError:
+            raise BoundsError('parameter vector: a value is too large for a float') from None
+        except (TypeError, ValueError):
+            raise ValueError(f'parameter vector: expected {len(PARAM_NAMES)} numbers, got '
+                             f'{clip_text(repr(values), 60)}') from None
         if arr.shape != (len(PARAM_NAMES),):
             raise ValueError(
                 f'parameter vector: expected shape ({len(PARAM_NAMES)},), got {arr.shape}')
@@ -140,8 +147,8 @@ class ParameterSet:
         vec = np.zeros(len(PARAM_NAMES))
         for key, value in data.items():
             if key not in PARAM_INDEX:
-                raise ValueError(
-                    f'parameter set: unknown key {key!r} (known: {", ".join(PARAM_NAMES)})')
+                raise ValueError(f'parameter set: unknown key {clip_text(repr(key), 40)} '
+                                 f'(known: {", ".join(PARAM_NAMES)})')
             vec[PARAM_INDEX[key]] = _number(key, value)
         vec[_ANGLE_MASK] = np.radians(vec[_ANGLE_MASK])
         return cls(vec)
