@@ -18,6 +18,7 @@ _COMMAND_MODULES = (
     'rps_calib.cli.system_cmds',
     'rps_calib.cli.demo_cmds',
     'rps_calib.cli.quality_cmds',
+    'rps_calib.cli.sequential_cmds',
 )
 
 

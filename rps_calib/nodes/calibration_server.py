@@ -20,6 +20,10 @@ controller's ``/rps/controller/apply_parameters``; a refusal comes back as
 APPLY_REFUSED with the controller's reason. The identified set is in the result either
 way.
 
+The node also serves ``/rps/auto_calibrate`` (rps_calib_msgs/action/AutoCalibrate; see
+:mod:`rps_calib.nodes.auto_calibration`): measure in batches through the controller's
+``/rps/collect_measurements`` and fit between them until a target accuracy is proven.
+
 The nominal geometry and limits of the machine family (``base_radius`` ... ``tilt_max_deg``)
 are node parameters with the controller's names and defaults; the fit starts from that
 geometry and refuses records whose leg inputs are outside its stroke.
@@ -41,6 +45,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from rps_calib import handoff
+from rps_calib.nodes.auto_calibration import AutoCalibration
 from rps_calib.io.bag import BagError, is_bag_dir, read_measurements
 from rps_calib.calibration.identification import (CalibrationDataError, identify,
                                                   IdentificationOptions)
@@ -345,6 +350,7 @@ class CalibrationServer(Node):
             self, Calibrate, ACTION, execute_callback=self.execute_callback,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=self.group)
+        self.auto_calibration = AutoCalibration(self, new_set_id, parameter_record)
         self.get_logger().info(f'ready: {self.resolve_service_name(ACTION)}, records from '
                                f'{self.resolve_topic_name(MEASUREMENTS_TOPIC)}, '
                                f'hand-off key {self.key_path}')
@@ -484,8 +490,9 @@ class CalibrationServer(Node):
         return False, f'controller refused {record.id}: {response.error_string}'
 
     def destroy_node(self):
-        """Destroy the action server, then the node."""
+        """Destroy the action servers, then the node."""
         self.action_server.destroy()
+        self.auto_calibration.destroy()
         super().destroy_node()
 
 
