@@ -55,6 +55,8 @@ FORWARD_KINEMATICS = 'rps/forward_kinematics'
 INVERSE_KINEMATICS = 'rps/inverse_kinematics'
 #: action rps_calib_msgs/Calibrate.
 CALIBRATE = 'rps/calibrate'
+#: The calibration node's measure-until-proven action (AutoCalibrate).
+AUTO_CALIBRATE = 'rps/auto_calibrate'
 #: service rps_calib_msgs/StartRecording.
 RECORDER_START = 'rps/recorder/start'
 #: service std_srvs/Trigger.
