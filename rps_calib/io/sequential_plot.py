@@ -1,10 +1,7 @@
-"""Plot of a sequential calibration: predicted accuracy bound per batch (matplotlib, Agg)."""
+"""Plot of a sequential calibration: predicted accuracy bound per batch (io/plots.py)."""
 import os
 
-import matplotlib
-
-matplotlib.use('Agg')
-import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
+from rps_calib.io.plots import figure, save
 
 
 def plot_predicted_bounds(batches, target, path, title='Calibrating to a target'):
@@ -24,7 +21,7 @@ def plot_predicted_bounds(batches, target, path, title='Calibrating to a target'
     str
         ``path``.
     """
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig, ax = figure(figsize=(7, 4.2))
     poses = [b['poses'] for b in batches]
     for k, plane in enumerate(batches[0]['planes']):
         bound = [b['planes'][k]['bound'] for b in batches]
@@ -42,6 +39,4 @@ def plot_predicted_bounds(batches, target, path, title='Calibrating to a target'
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save(fig, path)
