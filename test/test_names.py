@@ -34,18 +34,19 @@ def test_bad_namespaces_are_refused_naming_the_field(bad):
         names.normalize_namespace(bad, field='--namespace')
 
 
-def test_state_is_separated_by_namespace(tmp_path):
-    env = {'XDG_STATE_HOME': str(tmp_path)}
-    assert names.state_root('/', env) == tmp_path / 'rps_calib'
-    assert names.default_state_dir('', env) == tmp_path / 'rps_calib' / 'controller'
-    assert names.default_key_file('/', env) == tmp_path / 'rps_calib' / 'handoff.key'
+def test_state_is_separated_by_namespace(tmp_path, monkeypatch):
+    monkeypatch.setenv('XDG_STATE_HOME', str(tmp_path))
+    monkeypatch.delenv('RPS_CALIB_HANDOFF_KEY', raising=False)
+    assert names.state_root('/') == tmp_path / 'rps_calib'
+    assert names.default_state_dir('') == tmp_path / 'rps_calib' / 'controller'
+    assert names.default_key_file('/') == tmp_path / 'rps_calib' / 'handoff.key'
     hifu2 = tmp_path / 'rps_calib' / 'namespaces' / 'hifu2'
-    assert names.state_root('hifu2', env) == hifu2
-    assert names.default_state_dir('/hifu2', env) == hifu2 / 'controller'
-    assert names.default_key_file('hifu2', env) == hifu2 / 'handoff.key'
+    assert names.state_root('hifu2') == hifu2
+    assert names.default_state_dir('/hifu2') == hifu2 / 'controller'
+    assert names.default_key_file('hifu2') == hifu2 / 'handoff.key'
     # An explicit key variable names one key for every machine.
-    env['RPS_CALIB_HANDOFF_KEY'] = str(tmp_path / 'one.key')
-    assert names.default_key_file('hifu2', env) == tmp_path / 'one.key'
+    monkeypatch.setenv('RPS_CALIB_HANDOFF_KEY', str(tmp_path / 'one.key'))
+    assert names.default_key_file('hifu2') == tmp_path / 'one.key'
 
 
 def test_nodes_use_no_absolute_interface_name():

@@ -16,6 +16,7 @@ from pathlib import Path
 import re
 
 from rps_calib.handoff.signing import KEY_ENV
+from rps_calib.handoff.state import state_dir
 
 # -- driver (the machine) ------------------------------------------------------------------
 #: sensor_msgs/JointState: leg inputs and table axes [m].
@@ -98,28 +99,25 @@ def resolve(name, namespace=DEFAULT_NAMESPACE):
     return f'{namespace.rstrip("/")}/{name}'
 
 
-def state_root(namespace=DEFAULT_NAMESPACE, env=None):
+def state_root(namespace=DEFAULT_NAMESPACE):
     """Directory of one machine's state: controller state, hand-off key, bags, logs.
 
-    ``$XDG_STATE_HOME/rps_calib`` (default ``~/.local/state/rps_calib``) for the default
-    namespace, ``.../rps_calib/namespaces/<ns>`` otherwise (``<ns>`` without the leading
-    ``/``; a nested namespace gives nested directories).
+    :func:`rps_calib.handoff.state.state_dir` (``$XDG_STATE_HOME/rps_calib``) for the
+    default namespace, ``.../rps_calib/namespaces/<ns>`` otherwise (``<ns>`` without the
+    leading ``/``; a nested namespace gives nested directories).
     """
-    env = os.environ if env is None else env
-    state = env.get('XDG_STATE_HOME') or os.path.join(os.path.expanduser('~'), '.local',
-                                                      'state')
-    root = Path(state) / 'rps_calib'
+    root = Path(state_dir())
     namespace = normalize_namespace(namespace)
     return root if namespace == DEFAULT_NAMESPACE else root / 'namespaces' / namespace[1:]
 
 
-def default_state_dir(namespace=DEFAULT_NAMESPACE, env=None):
+def default_state_dir(namespace=DEFAULT_NAMESPACE):
     """The controller's default state directory: ``state_root(namespace)/controller``."""
-    return state_root(namespace, env) / 'controller'
+    return state_root(namespace) / 'controller'
 
 
-def default_key_file(namespace=DEFAULT_NAMESPACE, env=None):
+def default_key_file(namespace=DEFAULT_NAMESPACE):
     """The default hand-off key: ``$RPS_CALIB_HANDOFF_KEY`` if set (it names one key for
     every machine), else ``state_root(namespace)/handoff.key``."""
-    env = os.environ if env is None else env
-    return Path(env[KEY_ENV]) if env.get(KEY_ENV) else state_root(namespace, env) / 'handoff.key'
+    key = os.environ.get(KEY_ENV)
+    return Path(key) if key else state_root(namespace) / 'handoff.key'
