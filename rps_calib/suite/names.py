@@ -99,25 +99,23 @@ def resolve(name, namespace=DEFAULT_NAMESPACE):
     return f'{namespace.rstrip("/")}/{name}'
 
 
-def state_root(namespace=DEFAULT_NAMESPACE):
+def state_root(namespace=DEFAULT_NAMESPACE, env=None):
     """Directory of one machine's state: controller state, hand-off key, bags, logs.
 
-    :func:`rps_calib.handoff.state.state_dir` (``$XDG_STATE_HOME/rps_calib``) for the
-    default namespace, ``.../rps_calib/namespaces/<ns>`` otherwise (``<ns>`` without the
-    leading ``/``; a nested namespace gives nested directories).
+    ``$XDG_STATE_HOME/rps_calib`` (default ``~/.local/state/rps_calib``) for the default
+    namespace, ``.../rps_calib/namespaces/<ns>`` otherwise (``<ns>`` without the leading
+    ``/``; a nested namespace gives nested directories).
     """
-    root = Path(state_dir())
-    namespace = normalize_namespace(namespace)
-    return root if namespace == DEFAULT_NAMESPACE else root / 'namespaces' / namespace[1:]
+    return Path(state_dir(normalize_namespace(namespace), env))
 
 
-def default_state_dir(namespace=DEFAULT_NAMESPACE):
+def default_state_dir(namespace=DEFAULT_NAMESPACE, env=None):
     """The controller's default state directory: ``state_root(namespace)/controller``."""
-    return state_root(namespace) / 'controller'
+    return state_root(namespace, env) / 'controller'
 
 
-def default_key_file(namespace=DEFAULT_NAMESPACE):
+def default_key_file(namespace=DEFAULT_NAMESPACE, env=None):
     """The default hand-off key: ``$RPS_CALIB_HANDOFF_KEY`` if set (it names one key for
     every machine), else ``state_root(namespace)/handoff.key``."""
-    key = os.environ.get(KEY_ENV)
-    return Path(key) if key else state_root(namespace) / 'handoff.key'
+    env = os.environ if env is None else env
+    return Path(env[KEY_ENV]) if env.get(KEY_ENV) else state_root(namespace, env) / 'handoff.key'
