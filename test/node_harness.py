@@ -59,7 +59,8 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, qos_profile_sensor_data,
                        ReliabilityPolicy)
 
-from rps_calib.nodes.common import LockedActionClient
+from rps_calib.nodes.compat import (call_service, DISCOVERY_SETTLE, LockedActionClient,
+                                    wait_future)
 from rps_calib.suite.domain_lease import DomainLease
 from rps_calib.suite.process_group import format_parameter
 
@@ -68,8 +69,6 @@ ROOT = Path(__file__).resolve().parents[1]
 BIN_DIR = ROOT / 'install' / 'rps_calib' / 'lib' / 'rps_calib'
 #: Default timeout of every wait, s.
 TIMEOUT = 30.0
-#: Pause after a service is discovered before it is called, s (see :meth:`Harness.client`).
-SERVICE_SETTLE = 0.3
 #: SIGINT -> SIGKILL grace period when stopping a node, s.
 GRACE = 5.0
 
@@ -297,8 +296,10 @@ class Harness:
         return process.popen.returncode
 
     def wait_future(self, future, what, timeout=None):
-        """Wait for an rclpy future; return its result."""
-        self.wait_for(future.done, what, timeout)
+        """Wait for an rclpy future; return its result (watching the processes meanwhile)."""
+        timeout = self.timeout if timeout is None else timeout
+        if not wait_future(future, timeout, check=self.check_alive):
+            raise HarnessError(f'{what}: not within {timeout:g} s\n{self.logs()}')
         return future.result()
 
     # -- clients ---------------------------------------------------------------------------
@@ -306,10 +307,7 @@ class Harness:
         """A service client, once the service is available."""
         client = self.node.create_client(srv_type, name, callback_group=self.group)
         self.wait_for(lambda: client.service_is_ready(), f'service {name}', timeout)
-        # The client sees the server before the server has matched the client's response
-        # reader; a response sent in that gap is dropped by Fast DDS ("failed to send
-        # response (timeout)"). Give that side of discovery a moment before the first call.
-        time.sleep(SERVICE_SETTLE)
+        time.sleep(DISCOVERY_SETTLE)   # see compat.DISCOVERY_SETTLE
         return client
 
     def call(self, client, request, timeout=None):
@@ -433,9 +431,14 @@ class Peer:
         """Call a service once it is offered; return the response."""
         assert client.wait_for_service(timeout_sec=self.timeout), \
             f'{client.srv_name} not offered'
-        future = client.call_async(request)
-        self.spin_until(future.done, what=f'answer of {client.srv_name}')
-        return future.result()
+        response = call_service(client, request, self.timeout,
+                                spin_once=self._spin_once)
+        if response is None:
+            raise TimeoutError(f'answer of {client.srv_name} not met within {self.timeout} s')
+        return response
+
+    def _spin_once(self, timeout_sec):
+        self.executor.spin_once(timeout_sec=timeout_sec)
 
     def wait_ready(self, node_name, parameter='use_sim_time'):
         """Wait until node ``node_name`` answers its parameter service; return the answer.
@@ -448,17 +451,12 @@ class Peer:
         client = self.node.create_client(GetParameters, f'/{node_name}/get_parameters')
         try:
             assert client.wait_for_service(timeout_sec=self.timeout), f'{node_name} not up'
-            deadline = time.monotonic() + self.timeout
-            while True:
-                future = client.call_async(GetParameters.Request(names=[parameter]))
-                try:
-                    self.spin_until(future.done, timeout=PROBE_RETRY, what='parameter answer')
-                    return future.result()
-                except TimeoutError:
-                    client.remove_pending_request(future)
-                    if time.monotonic() > deadline:
-                        raise TimeoutError(f'{node_name} did not answer its parameter '
-                                           f'service within {self.timeout} s') from None
+            response = call_service(client, GetParameters.Request(names=[parameter]),
+                                    self.timeout, retry=PROBE_RETRY, spin_once=self._spin_once)
+            if response is None:
+                raise TimeoutError(f'{node_name} did not answer its parameter '
+                                   f'service within {self.timeout} s')
+            return response
         finally:
             self.node.destroy_client(client)
 

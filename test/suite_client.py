@@ -40,7 +40,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rps_calib.calibration.design import make_design, random_design  # noqa: E402
 from rps_calib.model.kinematics import axis_from_tilt_azimuth  # noqa: E402
-from rps_calib.nodes.common import LockedActionClient  # noqa: E402
+from rps_calib.nodes.compat import (LockedActionClient, wait_for_server,  # noqa: E402
+                                    wait_future)
 from rps_calib.suite import names  # noqa: E402
 from rps_calib_msgs.action import Calibrate, CollectMeasurements, MoveFocus  # noqa: E402
 from rps_calib_msgs.msg import Measurement  # noqa: E402
@@ -97,10 +98,10 @@ class Client:
     def wait_ready(self, timeout):
         deadline = time.monotonic() + timeout
         for client in (self.collect, self.calibrate, self.move):
-            if not client.wait_for_server(timeout_sec=max(deadline - time.monotonic(), 0.1)):
+            if not wait_for_server(client, max(deadline - time.monotonic(), 0.1)):
                 raise TimeoutError(f'action {client._action_name} not up in {timeout:g} s')
         for client in (self.start, self.stop):
-            if not client.wait_for_service(timeout_sec=max(deadline - time.monotonic(), 0.1)):
+            if not wait_for_server(client, max(deadline - time.monotonic(), 0.1)):
                 raise TimeoutError(f'service {client.srv_name} not up in {timeout:g} s')
         while not self.truth:       # the driver (another host, maybe) is there too
             if time.monotonic() > deadline:
@@ -109,11 +110,8 @@ class Client:
 
     @staticmethod
     def wait(future, timeout, what):
-        deadline = time.monotonic() + timeout
-        while not future.done():
-            if time.monotonic() > deadline:
-                raise TimeoutError(f'{what}: no answer within {timeout:g} s')
-            time.sleep(0.01)
+        if not wait_future(future, timeout):
+            raise TimeoutError(f'{what}: no answer within {timeout:g} s')
         return future.result()
 
     def run_goal(self, client, goal, timeout, feedback=None):

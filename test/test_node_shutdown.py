@@ -5,9 +5,9 @@ import threading
 import time
 
 import pytest
-from rclpy._rclpy_pybind11 import RCLError
 
-from rps_calib.nodes.common import _join_callbacks, quiet_on_shutdown
+from rps_calib.nodes.common import quiet_on_shutdown
+from rps_calib.nodes.compat import join_executor_pool, RCLError
 
 
 class _Executor:
@@ -20,20 +20,20 @@ class _Executor:
 def test_join_waits_for_a_callback_that_ends():
     executor, finished = _Executor(), threading.Event()
     executor._executor.submit(lambda: (time.sleep(0.2), finished.set()))
-    assert _join_callbacks(executor, timeout=5.0)
+    assert join_executor_pool(executor, timeout=5.0)
     assert finished.is_set()
 
 
 def test_join_gives_up_on_a_callback_that_outlives_the_grace():
     executor, release = _Executor(), threading.Event()
     executor._executor.submit(release.wait)
-    assert not _join_callbacks(executor, timeout=0.1)
+    assert not join_executor_pool(executor, timeout=0.1)
     release.set()
-    assert _join_callbacks(executor, timeout=5.0)
+    assert join_executor_pool(executor, timeout=5.0)
 
 
 def test_an_executor_without_a_pool_has_nothing_to_wait_for():
-    assert _join_callbacks(object(), timeout=0.0)
+    assert join_executor_pool(object(), timeout=0.0)
 
 
 class _Context:

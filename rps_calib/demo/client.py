@@ -22,7 +22,8 @@ from std_srvs.srv import Trigger
 from rps_calib import handoff
 from rps_calib.io.bag.campaign import measurement_set_from_messages
 from rps_calib.model.bounds import clip_text
-from rps_calib.nodes.common import LATCHED, LockedActionClient
+from rps_calib.nodes.common import LATCHED
+from rps_calib.nodes.compat import LockedActionClient, wait_for_server, wait_future
 from rps_calib.model.units import M_PER_MM, MM_PER_M
 from rps_calib.nodes.conversions import record_from_msg, verify_active_set
 from rps_calib.suite import names
@@ -97,12 +98,12 @@ class DemoClient(Node):
         deadline = time.monotonic() + timeout
         for name, client in ((names.COLLECT_MEASUREMENTS, self._collect),
                              (names.CALIBRATE, self._calibrate)):
-            if not client.wait_for_server(timeout_sec=max(deadline - time.monotonic(), 0.1)):
+            if not wait_for_server(client, max(deadline - time.monotonic(), 0.1)):
                 raise DemoError(f'waiting for the suite: action server {name} did not appear '
                                 f'within {timeout:.0f} s')
         for name, client in ((names.RECORDER_START, self._start),
                              (names.RECORDER_STOP, self._stop)):
-            if not client.wait_for_service(timeout_sec=max(deadline - time.monotonic(), 0.1)):
+            if not wait_for_server(client, max(deadline - time.monotonic(), 0.1)):
                 raise DemoError(f'waiting for the suite: service {name} did not appear '
                                 f'within {timeout:.0f} s')
         self.active_parameters(timeout=max(deadline - time.monotonic(), 0.1))
@@ -128,11 +129,8 @@ class DemoClient(Node):
                         + (f' other than {not_id!r}' if not_id else ''))
 
     def _wait_future(self, future, timeout, what):
-        deadline = time.monotonic() + timeout
-        while not future.done():
-            if time.monotonic() > deadline:
-                raise DemoError(f'{what}: no answer within {timeout:.0f} s')
-            time.sleep(0.02)
+        if not wait_future(future, timeout):
+            raise DemoError(f'{what}: no answer within {timeout:.0f} s')
         return future.result()
 
     # -- campaigns -----------------------------------------------------------------------------

@@ -11,15 +11,14 @@ applied). With ``apply`` the set goes to the controller only when the target is 
 import dataclasses
 import json
 import math
-import threading
 import time
 
-from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action import ActionServer, CancelResponse
 
 from rps_calib.calibration.sequential import (Collector, SequentialOptions,
                                               calibrate_to_target)
 from rps_calib.calibration.identification import IdentificationOptions
-from rps_calib.nodes.common import LockedActionClient
+from rps_calib.nodes.compat import LockedActionClient, wait_for_server, wait_future
 from rps_calib.suite import names
 from rps_calib.nodes.conversions import M_PER_MM, measurements_from_msgs, record_to_msg
 from rps_calib_msgs.action import AutoCalibrate, CollectMeasurements
@@ -62,15 +61,13 @@ class CampaignCollector(Collector):
         self.skipped = []
 
     def _wait(self, future, what):
-        done = threading.Event()
-        future.add_done_callback(lambda _: done.set())
-        if not done.wait(self.timeout):
+        if not wait_future(future, self.timeout):
             raise CollectError(f'{COLLECT_ACTION}: no {what} within {self.timeout:g} s')
         return future.result()
 
     def measure(self, design):
         campaign = f'{self.prefix}-b{len(self.campaigns)}'
-        if not self.client.wait_for_server(timeout_sec=self.timeout):
+        if not wait_for_server(self.client, self.timeout):
             raise CollectError(f'{COLLECT_ACTION} not available within {self.timeout:g} s')
         goal = CollectMeasurements.Goal(
             campaign_id=campaign, plane_z=[float(z) * M_PER_MM for z in design.plane_z],
@@ -126,13 +123,8 @@ class AutoCalibration:
 
     def goal_callback(self, goal):
         """One goal at a time (shared with /rps/calibrate)."""
-        with self.node.busy_lock:
-            if self.node.busy:
-                self.node.get_logger().warn('rejected an auto-calibration goal: a calibration '
+        return self.node.single_goal.accept('rejected an auto-calibration goal: a calibration '
                                             'is running; one goal at a time')
-                return GoalResponse.REJECT
-            self.node.busy = True
-        return GoalResponse.ACCEPT
 
     def execute_callback(self, goal_handle):
         """Run the loop; the result says whether the target was proven."""
@@ -143,8 +135,7 @@ class AutoCalibration:
             self.node.get_logger().error(f'auto calibration failed: {type(exc).__name__}: {exc}')
             result.error_code, result.error_string = _R.FAILED, f'{type(exc).__name__}: {exc}'
         finally:
-            with self.node.busy_lock:
-                self.node.busy = False
+            self.node.single_goal.release()
         if not self.node.context.ok():
             return result
         if result.error_code == _R.SUCCESS:

@@ -39,7 +39,7 @@ import sys
 import threading
 import time
 
-from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -49,8 +49,9 @@ from rps_calib.nodes.auto_calibration import AutoCalibration
 from rps_calib.io.bag import BagError, is_bag_dir, read_measurements
 from rps_calib.calibration.identification import (CalibrationDataError, identify,
                                                   IdentificationOptions)
+from rps_calib.nodes.compat import call_service, wait_for_server
 from rps_calib.nodes.common import (declare_all, help_text, MODEL_PARAMS, model_from_params,
-                                    Param, run_node)
+                                    Param, run_node, SingleGoal)
 from rps_calib.nodes.conversions import (M_PER_MM, measurements_from_msgs, record_to_msg,
                                          sign_msg, vector_to_si)
 from rps_calib.handoff.parameter_store import ParameterRecord
@@ -334,8 +335,8 @@ class CalibrationServer(Node):
             self.get_logger().warn(f'no hand-off key at {self.key_path} yet: goals with apply '
                                    'will load it when they need it')
         self.store = CampaignStore()
-        self.busy_lock = threading.Lock()
-        self.busy = False
+        #: One goal at a time over /rps/calibrate and /rps/auto_calibrate.
+        self.single_goal = SingleGoal(self.get_logger())
         self.group = ReentrantCallbackGroup()
         self.measurement_subscription = self.create_subscription(
             Measurement, MEASUREMENTS_TOPIC, self.measurement_callback,
@@ -363,14 +364,9 @@ class CalibrationServer(Node):
 
     def goal_callback(self, goal):
         """Accept a goal only when no other one is running."""
-        with self.busy_lock:
-            if self.busy:
-                self.get_logger().warn(
-                    f'rejected a calibration goal ({goal_source(goal)}): another calibration '
-                    'is running; one goal at a time')
-                return GoalResponse.REJECT
-            self.busy = True
-        return GoalResponse.ACCEPT
+        return self.single_goal.accept(
+            f'rejected a calibration goal ({goal_source(goal)}): another calibration '
+            'is running; one goal at a time')
 
     def cancel_callback(self, goal_handle):
         """Accept every cancel request; the fit stops at its next iteration."""
@@ -387,8 +383,7 @@ class CalibrationServer(Node):
             result.error_code = _R.FAILED
             result.error_string = f'{type(exc).__name__}: {exc}'
         finally:
-            with self.busy_lock:
-                self.busy = False
+            self.single_goal.release()
         if not self.context.ok():
             # Shutting down (Ctrl-C): the goal's state and result can no longer be sent.
             self.get_logger().info(f'shutting down; the goal ended with {result.error_code}: '
@@ -469,19 +464,16 @@ class CalibrationServer(Node):
                 self.key = handoff.load_key(self.key_path)
         except handoff.KeyFileError as exc:
             return False, f'not applied, cannot sign: {exc}'
-        if not self.apply_client.wait_for_service(timeout_sec=self.apply_timeout):
+        if not wait_for_server(self.apply_client, self.apply_timeout):
             return False, (f'not applied: {self.apply_client.service_name} not available within '
                            f'{self.apply_timeout:g} s')
         request = ApplyParameters.Request()
         request.parameters = sign_msg(record_to_msg(record), self.key)
-        done = threading.Event()
-        future = self.apply_client.call_async(request)
-        future.add_done_callback(lambda _: done.set())
-        if not done.wait(self.apply_timeout):
-            self.apply_client.remove_pending_request(future)
+        # Sent once: a hand-off is not idempotent (the controller may refuse a replay).
+        response = call_service(self.apply_client, request, self.apply_timeout)
+        if response is None:
             return False, (f'not applied: {self.apply_client.service_name} gave no answer within '
                            f'{self.apply_timeout:g} s')
-        response = future.result()
         if response.accepted and response.active_id == record.id:
             return True, ''
         if response.accepted:

@@ -17,15 +17,16 @@ import threading
 import time
 
 import rclpy
-from rclpy.action import ActionClient
+from rclpy.action import GoalResponse
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
 
 from rps_calib.model.bounds import clip_text
 from rps_calib.model.geometry import Geometry, MachineLimits
+# LockedActionClient is re-exported for the controller (see compat for the workarounds).
+from rps_calib.nodes.compat import join_executor_pool, LockedActionClient, RCLError  # noqa: F401
 
 #: The latched state profile (the active parameter set): a late subscriber gets it.
 LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
@@ -41,7 +42,9 @@ RELIABLE = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
 CALLBACK_GRACE = 3.0
 
 _TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
-          float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
+          float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING,
+          tuple: ParameterType.PARAMETER_STRING_ARRAY}
+_TYPE_NAMES = {tuple: 'string[]'}
 
 
 def quiet_on_shutdown(result_type):
@@ -148,35 +151,46 @@ def failed_response(node, response, reason):
     return response
 
 
-class LockedActionClient(ActionClient):
-    """An ``ActionClient`` safe to use from several threads of a multi-threaded executor.
+class SingleGoal:
+    """One running goal over one or more action servers; a further goal is rejected.
 
-    rclpy 7.1 (Jazzy) sends a goal, result or cancel request *before* it stores the
-    future under the request's sequence number; when the response is taken and executed
-    on another executor thread in between, it is dropped ("Ignoring unexpected ... response")
-    and the future never completes. Here sending and storing, and executing responses,
-    hold one lock.
+    The node's ``goal_callback`` returns :meth:`accept`: ``ACCEPT`` and the goal becomes the
+    running one, or ``REJECT`` with the reason in the node log (a goal response carries no
+    reason) while another goal runs; the execute callback calls :meth:`release` when its
+    goal ends, however it ends. ros2/examples' ``server_single_goal`` also keeps one goal
+    under a lock, but aborts the running goal in favour of the new one; here the running
+    goal (a calibration, a motion) is never cut short by another client.
+
+    Parameters
+    ----------
+    logger : rclpy logger
+        Where rejections are written.
     """
 
-    def __init__(self, *args, **kwargs):
-        self._request_lock = threading.RLock()
-        super().__init__(*args, **kwargs)
+    def __init__(self, logger):
+        self._logger = logger
+        self._lock = threading.Lock()
+        self._running = False
 
-    async def execute(self, taken_data):
-        with self._request_lock:
-            await super().execute(taken_data)
+    def accept(self, rejection):
+        """``GoalResponse.ACCEPT`` (now running) or ``REJECT`` logging ``rejection``.
 
-    def send_goal_async(self, *args, **kwargs):
-        with self._request_lock:
-            return super().send_goal_async(*args, **kwargs)
+        Parameters
+        ----------
+        rejection : str
+            The log line if rejected: which goal and why.
+        """
+        with self._lock:
+            if self._running:
+                self._logger.warn(rejection)
+                return GoalResponse.REJECT
+            self._running = True
+        return GoalResponse.ACCEPT
 
-    def _get_result_async(self, goal_handle):
-        with self._request_lock:
-            return super()._get_result_async(goal_handle)
-
-    def _cancel_goal_async(self, goal_handle):
-        with self._request_lock:
-            return super()._cancel_goal_async(goal_handle)
+    def release(self):
+        """The running goal has ended: the next one may be accepted."""
+        with self._lock:
+            self._running = False
 
 
 class StartupError(ValueError):
@@ -190,8 +204,9 @@ class Param:
     Attributes
     ----------
     name : str
-    default : bool, int, float or str
-        Also fixes the type.
+    default : bool, int, float, str or tuple of str
+        Also fixes the type (a tuple: a string array, declared as a list; it must not be
+        empty, an empty list has no ROS type).
     description : str
         What it is, with the unit in brackets, e.g. ``'[mm] leg stroke minimum'``.
     low, high : float, optional
@@ -212,6 +227,10 @@ class Param:
     @property
     def type(self):
         return type(self.default)
+
+    @property
+    def type_name(self):
+        return _TYPE_NAMES.get(self.type, self.type.__name__)
 
     def descriptor(self):
         d = ParameterDescriptor(name=self.name, type=_TYPES[self.type],
@@ -241,7 +260,8 @@ class Param:
         if self.low is not None:
             rng = f' in {"(" if self.low_open else "["}{self.low:.10g}, {self.high:.10g}]'
         ro = ', read-only' if self.read_only else ''
-        return (f'  {self.name} ({self.type.__name__}, default {self.default!r}{rng}{ro})\n'
+        default = list(self.default) if self.type is tuple else self.default
+        return (f'  {self.name} ({self.type_name}, default {default!r}{rng}{ro})\n'
                 f'      {self.description}')
 
 
@@ -256,7 +276,8 @@ def declare_all(node, params):
     values = {}
     for p in params:
         try:
-            node.declare_parameter(p.name, p.default, p.descriptor())
+            default = list(p.default) if p.type is tuple else p.default
+            node.declare_parameter(p.name, default, p.descriptor())
         except Exception as exc:  # noqa: BLE001 -- rclpy raises several types here
             raise StartupError(f'parameter {p.name}: {exc}') from None
         value = node.get_parameter(p.name).value
@@ -332,6 +353,16 @@ def quiet_further_interrupts():
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def help_requested(args=None):
+    """Whether the command line ``args`` (default ``sys.argv[1:]``) asks for ``--help``.
+
+    Only outside the ``--ros-args`` part (there ``-h`` could be a value).
+    """
+    argv = sys.argv[1:] if args is None else list(args)
+    ros_part = argv[argv.index('--ros-args'):] if '--ros-args' in argv else []
+    return any(a in ('-h', '--help') for a in argv if a not in ros_part)
+
+
 def run_node(factory, name, help_message, args=None, threads=4, errors=(ValueError,)):
     """The Jazzy ``main()``: ``--help`` without DDS, then spin ``factory()`` until Ctrl-C.
 
@@ -340,8 +371,9 @@ def run_node(factory, name, help_message, args=None, threads=4, errors=(ValueErr
     instead of raising ``ExternalShutdownException`` now and then. That is a shutdown
     too, not a failure: it is recognised by the context no longer being ok. Callbacks that
     are still running (a motion, a campaign) see the context shut down and end; the node is
-    destroyed only after they have (:func:`_join_callbacks`). Further Ctrl-Cs while it
-    stops are ignored (:func:`quiet_further_interrupts`): it exits 0 without a traceback.
+    destroyed only after they have (:func:`~rps_calib.nodes.compat.join_executor_pool`).
+    Further Ctrl-Cs while it stops are ignored (:func:`quiet_further_interrupts`): it exits
+    0 without a traceback.
 
     Parameters
     ----------
@@ -363,9 +395,7 @@ def run_node(factory, name, help_message, args=None, threads=4, errors=(ValueErr
     int
         0 after Ctrl-C / external shutdown, 1 when the node could not start.
     """
-    argv = sys.argv[1:] if args is None else list(args)
-    ros_part = argv[argv.index('--ros-args'):] if '--ros-args' in argv else []
-    if any(a in ('-h', '--help') for a in argv if a not in ros_part):
+    if help_requested(args):
         print(help_message)
         return 0
     faulthandler.enable()   # a crash in the C layers leaves a Python traceback in the log
@@ -387,31 +417,10 @@ def run_node(factory, name, help_message, args=None, threads=4, errors=(ValueErr
     finally:
         quiet_further_interrupts()
         executor.shutdown()
-        # Destroying the node under a callback that still runs can crash (rclpy #893);
+        # Destroying the node under a callback that still runs can crash (ros2/rclpy#893);
         # a callback that outlives the grace keeps the node until the process exits.
-        if _join_callbacks(executor, CALLBACK_GRACE) and node is not None:
+        if join_executor_pool(executor, CALLBACK_GRACE) and node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
         quiet_further_interrupts()
     return 0
-
-
-def _join_callbacks(executor, timeout):
-    """Wait up to ``timeout`` s for callbacks still running on ``executor``'s thread pool.
-
-    rclpy 7.1.6's ``MultiThreadedExecutor.shutdown()`` leaves its pool running (fixed
-    upstream by ros2/rclpy#1309, in Jazzy from #1670); this joins it. Call it only after
-    ``spin()`` has returned, so nothing submits to the pool any more.
-
-    Returns
-    -------
-    bool
-        True when no callback is running any more.
-    """
-    pool = getattr(executor, '_executor', None)
-    if pool is None:
-        return True
-    joiner = threading.Thread(target=pool.shutdown, kwargs={'wait': True}, daemon=True)
-    joiner.start()
-    joiner.join(timeout)
-    return not joiner.is_alive()

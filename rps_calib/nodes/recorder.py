@@ -29,20 +29,6 @@ Crash safety: the bag file is flushed and fsynced after every message on a
 ``flush_topics`` topic (measurement records, parameter sets) and every
 ``flush_period`` seconds otherwise, so a recorder killed with SIGKILL loses at
 most the record being written; ``rps-calib bag recover DIR`` rebuilds the bag.
-
-Parameters:
-  output_dir        string   directory that receives the bags (default: current directory;
-                             '' = the machine's STATE/bags, see rps_calib.suite.names)
-  topics            string[] topics recorded by default
-  flush_topics      string[] topics flushed to disk after every message
-  flush_period      double   [s] flush period for the other topics
-  discovery_period  double   [s] how often new publishers are looked for
-  bag_name          string   start recording this bag at launch ('' = wait for a request)
-  record_campaigns  bool     record one bag per /rps/collect_measurements goal
-  preroll           double   [s] campaign mode: messages buffered so that a bag starts at
-                             the goal's acceptance stamp even if its status arrives late
-  campaign_grace    double   [s] campaign mode: the bag stays open this long after the
-                             goal ended, for records still in flight
 """
 from collections import deque
 import os
@@ -50,20 +36,18 @@ import sys
 from datetime import datetime, timezone
 from pathlib import Path
 
-import rclpy
 from action_msgs.msg import GoalStatus, GoalStatusArray
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, QoSProfile, qos_profile_action_status_default,
                        ReliabilityPolicy)
 from rclpy.serialization import deserialize_message
 from rclpy.time import Time
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from std_srvs.srv import Trigger
 
 from rps_calib.io.bag import BagError, BagWriter
-from rps_calib.nodes.common import answer_always, failed_response, quiet_further_interrupts
-from rps_calib.nodes.replay import from_rclpy_qos, message_class
+from rps_calib.nodes.bag_ros import from_rclpy_qos, message_class
+from rps_calib.nodes.common import (answer_always, declare_all, failed_response, help_text,
+                                    Param, run_node)
 from rps_calib.suite import names
 from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import StartRecording
@@ -78,6 +62,23 @@ _ACTIVE = (GoalStatus.STATUS_ACCEPTED, GoalStatus.STATUS_EXECUTING,
 #: Keys of custom_data that accumulate ids seen in the messages.
 _ID_FIELDS = {Measurement: ('campaign_ids', 'campaign_id'),
               KinematicParameters: ('parameter_set_ids', 'id')}
+
+
+PARAMS = (
+    Param('output_dir', '.', "directory that receives the bag directories ('' = the "
+          "machine's STATE/bags, see rps_calib.suite.names)"),
+    Param('topics', DEFAULT_TOPICS, 'topics recorded when a start request names none'),
+    Param('flush_topics', DEFAULT_FLUSH_TOPICS,
+          'topics whose every message is flushed and fsynced to disk'),
+    Param('flush_period', 0.5, '[s] flush period of the other topics', 0.01, 60.0),
+    Param('discovery_period', 0.1, '[s] how often to look for new publishers', 0.01, 10.0),
+    Param('bag_name', '', "bag to start recording at launch; '' = wait for a request"),
+    Param('record_campaigns', False, 'record one bag per /rps/collect_measurements goal'),
+    Param('campaign_grace', 1.0, '[s] campaign mode: how long the bag stays open after the '
+          'goal ended, for records still in flight', 0.0, 60.0),
+    Param('preroll', 10.0, '[s] messages kept in memory in campaign mode, so that a campaign '
+          'bag starts at the goal acceptance even if its status comes late', 0.0, 600.0),
+)
 
 
 def _now_text():
@@ -110,41 +111,11 @@ class Recorder(Node):
 
     def __init__(self):
         super().__init__('recorder')
-        self.declare_parameter('output_dir', '.', ParameterDescriptor(
-            description='directory that receives the bag directories', read_only=True))
-        self.declare_parameter('topics', list(DEFAULT_TOPICS), ParameterDescriptor(
-            description='topics recorded when a start request names none', read_only=True))
-        self.declare_parameter('flush_topics', list(DEFAULT_FLUSH_TOPICS), ParameterDescriptor(
-            description='topics whose every message is flushed and fsynced to disk',
-            read_only=True))
-        self.declare_parameter('flush_period', 0.5, ParameterDescriptor(
-            description='[s] flush period of the other topics',
-            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)],
-            read_only=True))
-        self.declare_parameter('discovery_period', 0.1, ParameterDescriptor(
-            description='[s] how often to look for new publishers',
-            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0)],
-            read_only=True))
-        self.declare_parameter('bag_name', '', ParameterDescriptor(
-            description="bag to start recording at launch; '' = wait for a request",
-            read_only=True))
-        self.declare_parameter('record_campaigns', False, ParameterDescriptor(
-            description='record one bag per /rps/collect_measurements goal', read_only=True))
-        self.declare_parameter('campaign_grace', 1.0, ParameterDescriptor(
-            description='[s] campaign mode: how long the bag stays open after the goal '
-                        'ended, for records still in flight',
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=60.0)],
-            read_only=True))
-        self.declare_parameter('preroll', 10.0, ParameterDescriptor(
-            description='[s] messages kept in memory in campaign mode, so that a campaign '
-                        'bag starts at the goal acceptance even if its status comes late',
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=600.0)],
-            read_only=True))
-        self.output_dir = Path(self.get_parameter('output_dir').value
+        values = declare_all(self, PARAMS)
+        self.output_dir = Path(values['output_dir']
                                or names.state_root(self.get_namespace()) / 'bags')
-        self.default_topics = [self._resolve(t) for t in self.get_parameter('topics').value if t]
-        self.flush_topics = {self._resolve(t) for t in self.get_parameter('flush_topics').value
-                             if t}
+        self.default_topics = [self._resolve(t) for t in values['topics'] if t]
+        self.flush_topics = {self._resolve(t) for t in values['flush_topics'] if t}
         self.topics = {}
         self.writer = None
         self.bag_topics = ()
@@ -156,21 +127,21 @@ class Recorder(Node):
         self.stop_service = self.create_service(Trigger, names.RECORDER_STOP,
                                                 self.stop_callback)
         self.discovery_timer = self.create_timer(
-            self.get_parameter('discovery_period').value, self.discovery_callback)
+            values['discovery_period'], self.discovery_callback)
         self.flush_timer = self.create_timer(
-            self.get_parameter('flush_period').value, self.flush_callback)
+            values['flush_period'], self.flush_callback)
         self.preroll = deque()
         self.preroll_period = None
         self.seen_goals = set()
         self.pending_stop = None
-        self.campaign_grace = self.get_parameter('campaign_grace').value
+        self.campaign_grace = values['campaign_grace']
         self.started_ns = self.get_clock().now().nanoseconds
-        if self.get_parameter('record_campaigns').value:
-            self.preroll_period = int(self.get_parameter('preroll').value * 1e9)
+        if values['record_campaigns']:
+            self.preroll_period = int(values['preroll'] * 1e9)
             self.status_subscription = self.create_subscription(
                 GoalStatusArray, CAMPAIGN_STATUS_TOPIC, self.campaign_status_callback,
                 qos_profile_action_status_default)
-        bag_name = self.get_parameter('bag_name').value
+        bag_name = values['bag_name']
         if bag_name:
             self.start(bag_name, [])
 
@@ -386,32 +357,14 @@ class Recorder(Node):
         return super().destroy_node()
 
 
-HELP = __doc__
+HELP = help_text('recorder', __doc__, PARAMS)
 
 
 def main(args=None):
     """Entry point of the ``recorder`` executable; ``--help`` prints usage without ROS."""
-    argv = sys.argv[1:] if args is None else list(args)
-    if '-h' in argv or '--help' in argv:
-        print(HELP)
-        return 0
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = Recorder()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (BagError, ValueError) as exc:
-        print(f'recorder: error: {exc}', file=sys.stderr)
-        return 1
-    finally:
-        quiet_further_interrupts()      # a second Ctrl-C must not cut the bag's closing short
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        quiet_further_interrupts()
-    return 0
+    # One executor thread: the recorder's callbacks share the open bag unlocked.
+    return run_node(Recorder, 'recorder', HELP, args=args, threads=1,
+                    errors=(BagError, ValueError))
 
 
 if __name__ == '__main__':

@@ -9,73 +9,36 @@ log-time order, message *i* at ``t0 + (log_time_i - log_time_0) / rate``.
 After the last message the publishers stay up for ``linger`` seconds (and
 until reliable subscribers acknowledged everything, within that time), so
 late subscribers of latched topics still get their message before it exits.
-
-Parameters (all read-only after start):
-  bag               string   bag directory
-  rate              double   time scale K > 0 (1.0 = recorded speed)
-  topics            string[] topics to replay; empty = all
-  wait_subscribers  integer  start once every replayed topic has this many subscribers
-  wait_timeout      double   [s] give up waiting for subscribers after this long
-  linger            double   [s] keep publishers alive after the last message
 """
-import importlib
+import dataclasses
 import sys
 import threading
 import time
 
 import rclpy
 from rclpy.duration import Duration
-from rclpy.exceptions import InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
-                       ReliabilityPolicy)
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
-from rps_calib.io.bag import BagError, BagReader, QosProfile
-from rps_calib.io.bag.definitions import split_type_name
+from rps_calib.io.bag import BagError, BagReader
 from rps_calib.io.bag.qos import DEFAULT
-from rps_calib.nodes.common import quiet_further_interrupts
+# to_rclpy_qos is imported from here by users of the replay module (tests).
+from rps_calib.nodes.bag_ros import message_class, to_rclpy_qos  # noqa: F401
+from rps_calib.nodes.common import (declare_all, help_requested, help_text, Param,
+                                    quiet_further_interrupts)
 
-_POLICIES = {
-    'history': HistoryPolicy,
-    'reliability': ReliabilityPolicy,
-    'durability': DurabilityPolicy,
-    'liveliness': LivelinessPolicy,
-}
-_DURATIONS = ('deadline', 'lifespan', 'liveliness_lease_duration')
-#: Depth used when a recorded profile does not say (rmw_qos_profile_default).
-DEFAULT_DEPTH = 10
-
-
-def to_rclpy_qos(profile):
-    """Convert a bag :class:`~rps_calib.io.bag.QosProfile` to an rclpy ``QoSProfile``.
-
-    An ``unknown`` or ``system_default`` history, or a keep_last depth of 0,
-    becomes keep_last :data:`DEFAULT_DEPTH`.
-    """
-    history, depth = profile.history, profile.depth
-    if history not in ('keep_last', 'keep_all') or (history == 'keep_last' and depth < 1):
-        history, depth = 'keep_last', DEFAULT_DEPTH
-    values = {name: _POLICIES[name][getattr(profile, name).upper()]
-              for name in ('reliability', 'durability', 'liveliness')}
-    for name in _DURATIONS:
-        sec, nsec = getattr(profile, name)
-        values[name] = Duration(nanoseconds=sec * 1_000_000_000 + nsec)
-    return QoSProfile(history=HistoryPolicy[history.upper()], depth=max(depth, 1),
-                      avoid_ros_namespace_conventions=profile.avoid_ros_namespace_conventions,
-                      **values)
-
-
-def from_rclpy_qos(qos):
-    """Convert an rclpy ``QoSProfile`` (e.g. a discovered offer) to a bag profile."""
-    values = {name: getattr(qos, name).name.lower() for name in _POLICIES}
-    for name in _DURATIONS:
-        nanoseconds = getattr(qos, name).nanoseconds
-        values[name] = divmod(nanoseconds, 1_000_000_000)
-    return QosProfile(depth=int(qos.depth),
-                      avoid_ros_namespace_conventions=bool(qos.avoid_ros_namespace_conventions),
-                      **values)
+#: The replay's ROS parameters (all read-only); :class:`BagReplay`'s arguments override
+#: the defaults.
+PARAMS = (
+    Param('bag', '', 'bag directory to replay (required)'),
+    Param('rate', 1.0, '[1] time scale: K times faster than recorded (1.0 = recorded speed)',
+          1e-3, 1e6),
+    Param('topics', ('',), 'topics to replay; empty = all'),
+    Param('wait_subscribers', 0, '[1] start once every replayed topic has this many '
+          'subscribers', 0, 1000),
+    Param('wait_timeout', 10.0, '[s] give up waiting for subscribers after this long'),
+    Param('linger', 1.0, '[s] keep publishing endpoints alive after the last message'),
+)
 
 
 def replay_profile(recorded):
@@ -94,22 +57,6 @@ def replay_profile(recorded):
     return DEFAULT
 
 
-def message_class(type_name):
-    """Import the Python message class of ``pkg/msg/Type``.
-
-    Raises
-    ------
-    BagError
-        If the interface package is not installed.
-    """
-    package, namespace, name = split_type_name(type_name)
-    try:
-        return getattr(importlib.import_module(f'{package}.{namespace}'), name)
-    except (ImportError, AttributeError):
-        raise BagError(f'message type {type_name} is not installed here (build the interface '
-                       'package and source env.sh)') from None
-
-
 def schedule(log_times, rate):
     """Return the send offsets (s from the start) of messages with these log times (ns)."""
     if rate <= 0:
@@ -126,38 +73,21 @@ class BagReplay(Node):
     def __init__(self, bag_dir=None, rate=None, topics=None, wait_subscribers=None,
                  wait_timeout=None, linger=None):
         super().__init__('replay')
-        read_only = {'read_only': True}
-        self.declare_parameter('bag', bag_dir or '', ParameterDescriptor(
-            description='bag directory to replay', **read_only))
-        self.declare_parameter('rate', 1.0 if rate is None else float(rate), ParameterDescriptor(
-            description='[1] time scale: K times faster than recorded',
-            floating_point_range=[FloatingPointRange(from_value=1e-3, to_value=1e6)],
-            **read_only))
-        self.declare_parameter('topics', list(topics or ['']), ParameterDescriptor(
-            description='topics to replay; empty = all', **read_only))
-        self.declare_parameter('wait_subscribers', int(wait_subscribers or 0),
-                               ParameterDescriptor(
-                                   description='[1] subscribers each topic must have first',
-                                   integer_range=[IntegerRange(from_value=0, to_value=1000)],
-                                   **read_only))
-        self.declare_parameter('wait_timeout', 10.0 if wait_timeout is None else
-                               float(wait_timeout), ParameterDescriptor(
-                                   description='[s] how long to wait for subscribers',
-                                   **read_only))
-        self.declare_parameter('linger', 1.0 if linger is None else float(linger),
-                               ParameterDescriptor(
-                                   description='[s] keep publishing endpoints alive after '
-                                               'the last message', **read_only))
-        self.bag_dir = self.get_parameter('bag').value
+        given = {'bag': bag_dir or None, 'rate': rate,
+                 'topics': tuple(topics) if topics else None,
+                 'wait_subscribers': wait_subscribers, 'wait_timeout': wait_timeout,
+                 'linger': linger}
+        values = declare_all(self, [
+            p if given[p.name] is None else dataclasses.replace(p, default=p.type(given[p.name]))
+            for p in PARAMS])
+        self.bag_dir = values['bag']
         if not self.bag_dir:
             raise ValueError('parameter bag (the bag directory) is required')
-        self.rate = self.get_parameter('rate').value
-        if not self.rate > 0:
-            raise ValueError(f'parameter rate must be > 0, got {self.rate}')
-        self.wait_subscribers = self.get_parameter('wait_subscribers').value
-        self.wait_timeout = self.get_parameter('wait_timeout').value
-        self.linger = self.get_parameter('linger').value
-        wanted = [t for t in self.get_parameter('topics').value if t] or None
+        self.rate = values['rate']
+        self.wait_subscribers = values['wait_subscribers']
+        self.wait_timeout = values['wait_timeout']
+        self.linger = values['linger']
+        wanted = [t for t in values['topics'] if t] or None
         self.reader = BagReader(self.bag_dir)
         names = wanted or list(self.reader.topics)
         unknown = [t for t in names if t not in self.reader.topics]
@@ -237,10 +167,7 @@ def replay_bag(bag_dir, rate=1.0, topics=None, wait_subscribers=0, wait_timeout=
     rclpy.init(args=args)
     node = None
     try:
-        try:
-            node = BagReplay(bag_dir, rate, topics, wait_subscribers, wait_timeout, linger)
-        except InvalidParameterValueException as exc:
-            raise ValueError(str(exc)) from None
+        node = BagReplay(bag_dir, rate, topics, wait_subscribers, wait_timeout, linger)
         return _run_spinning(node, progress)
     finally:
         if node is not None:
@@ -267,13 +194,16 @@ def _spin_quietly(executor):
         pass
 
 
-HELP = __doc__
+HELP = help_text('replay', __doc__, PARAMS)
 
 
 def main(args=None):
-    """Entry point of the ``replay`` executable; ``--help`` prints usage without ROS."""
-    argv = sys.argv[1:] if args is None else list(args)
-    if '-h' in argv or '--help' in argv:
+    """Entry point of the ``replay`` executable; ``--help`` prints usage without ROS.
+
+    Not :func:`~rps_calib.nodes.common.run_node`: the replay ends by itself when the bag
+    is done, and its publishing runs on the main thread.
+    """
+    if help_requested(args):
         print(HELP)
         return 0
     rclpy.init(args=args)
@@ -285,7 +215,7 @@ def main(args=None):
         return 0
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
-    except (BagError, ValueError, TimeoutError, InvalidParameterValueException) as exc:
+    except (BagError, ValueError, TimeoutError) as exc:
         print(f'replay: error: {exc}', file=sys.stderr)
         return 1
     finally:
