@@ -1,15 +1,18 @@
-"""The rclpy workarounds of ``rps_calib.nodes.compat`` are still needed.
+"""The rclpy workarounds of ``rps_calib.nodes.compat`` are still needed; its helpers work.
 
-Each test checks the defect in the pinned rclpy, without DDS; it fails once an upgrade
+The first three tests check a defect in the pinned rclpy, without DDS; it fails once an upgrade
 contains the upstream fix, and then the workaround (and the test) should go.
 """
 import inspect
+import threading
 
 import rclpy
-from rclpy.action import ActionClient
+from rclpy.action import ActionClient, GoalResponse
 from rclpy.executors import MultiThreadedExecutor
+from rclpy.task import Future
 
 from rps_calib.nodes import compat
+from rps_calib.nodes.common import SingleGoal
 
 
 def test_action_client_still_sends_before_it_stores_without_a_lock():
@@ -41,3 +44,63 @@ def test_rcl_error_is_still_private():
     assert not any(hasattr(m, 'RCLError') for m in public), (
         'rclpy exports RCLError publicly now: import it from there in compat')
     assert issubclass(compat.RCLError, Exception)
+
+
+def test_wait_future_returns_when_done_and_gives_up_after_the_timeout():
+    future = Future()
+    threading.Timer(0.05, future.set_result, args=(7,)).start()
+    assert compat.wait_future(future, timeout=5.0) and future.result() == 7
+    assert not compat.wait_future(Future(), timeout=0.05)
+    checks = []
+    assert not compat.wait_future(Future(), timeout=0.1, check=lambda: checks.append(1))
+    assert checks
+    spun = []
+    assert not compat.wait_future(Future(), timeout=0.05, spin_once=spun.append)
+    assert spun and all(0.0 <= t <= 0.02 for t in spun)
+
+
+class _Client:
+    """A service client whose first ``lost`` requests get no response."""
+
+    def __init__(self, lost):
+        self.lost, self.sent, self.removed = lost, 0, 0
+
+    def call_async(self, request):
+        self.sent += 1
+        future = Future()
+        if self.sent > self.lost:
+            future.set_result(('response', request))
+        return future
+
+    def remove_pending_request(self, future):
+        self.removed += 1
+
+
+def test_call_service_retries_only_when_told_and_within_the_timeout():
+    client = _Client(lost=2)
+    assert compat.call_service(client, 'q', timeout=5.0, retry=0.05) == ('response', 'q')
+    assert (client.sent, client.removed) == (3, 2)
+    once = _Client(lost=1)
+    assert compat.call_service(once, 'q', timeout=0.1) is None
+    assert (once.sent, once.removed) == (1, 1)
+    never = _Client(lost=10 ** 6)
+    assert compat.call_service(never, 'q', timeout=0.2, retry=0.05) is None
+    assert 2 <= never.sent <= 6
+
+
+class _Logger:
+    def __init__(self):
+        self.lines = []
+
+    def warn(self, text):
+        self.lines.append(text)
+
+
+def test_single_goal_rejects_a_second_goal_with_its_reason_until_released():
+    logger = _Logger()
+    policy = SingleGoal(logger)
+    assert policy.accept('first rejected') == GoalResponse.ACCEPT
+    assert policy.accept('second rejected: busy') == GoalResponse.REJECT
+    assert logger.lines == ['second rejected: busy']
+    policy.release()
+    assert policy.accept('third rejected') == GoalResponse.ACCEPT
