@@ -66,7 +66,10 @@ def _kinematics_log(system):
 
 
 def _publish_rogue(system, msg):
-    """Publish ``msg`` on the active-set topic; wait until the kinematics node ignored it."""
+    """Publish ``msg`` on the active-set topic; wait until the kinematics node ignored it.
+
+    The node writes at most 5 such lines per 10 s (LogLimiter): this module publishes 5.
+    """
     system.rogue.publish(msg)
     system.wait_for(lambda: f"ignored parameter set '{msg.id}'" in _kinematics_log(system),
                     f'the kinematics node ignores {msg.id}')
