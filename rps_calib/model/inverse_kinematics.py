@@ -26,7 +26,7 @@ import math
 import numpy as np
 
 from rps_calib.model.bounds import check_ik_inputs
-from rps_calib.model.forward_kinematics import FK_MAX_ITER, FK_TOL
+from rps_calib.model.forward_kinematics import FK_MAX_ITER, FK_TOL, PoseRows
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.parameters import check_params
 from rps_calib.model.jacobians import focus_jacobians_rows
@@ -39,7 +39,7 @@ AXIS_NORM_TOL = 1e-6
 
 
 @dataclasses.dataclass(eq=False)
-class IKResult:
+class IKResult(PoseRows):
     """Hybrid inverse kinematics of N targets; base frame, mm.
 
     Attributes
@@ -66,11 +66,6 @@ class IKResult:
     status: np.ndarray
     ok: np.ndarray
     messages: list
-
-    @property
-    def axis(self):
-        """(N, 3) focus axis K."""
-        return self.frame[:, 2]
 
 
 def axis_from_tilt_azimuth(tilt, azimuth):
