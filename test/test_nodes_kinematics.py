@@ -31,6 +31,9 @@ def system(tmp_path_factory):
         h.start('kinematics', key_file=str(h.tmp_dir / 'no-such-key'))
         h.fk = h.client(ForwardKinematics, '/rps/forward_kinematics')
         h.ik = h.client(InverseKinematics, '/rps/inverse_kinematics')
+        _, height, axis, legs = _nominal_poses()
+        h.fresh_fk = h.call(h.fk, _fk_request(legs))
+        h.fresh_ik = h.call(h.ik, _ik_request(height, axis))
         h.publisher = h.node.create_publisher(KinematicParameters, '/rps/kinematic_parameters',
                                               LATCHED)
         yield h
@@ -68,8 +71,8 @@ def _xyz(points):
     return np.array([[p.x, p.y, p.z] for p in points])
 
 
-def _check_fk_equals_library(system, params, set_id, legs):
-    response = system.call(system.fk, _fk_request(legs))
+def _check_fk_equals_library(system, params, set_id, legs, response=None):
+    response = response or system.call(system.fk, _fk_request(legs))
     lib = forward(params, legs, Geometry(), MachineLimits())
     assert response.parameter_set_id == set_id
     assert response.success, response.message
@@ -80,8 +83,8 @@ def _check_fk_equals_library(system, params, set_id, legs):
                                rtol=0, atol=1e-9)
 
 
-def _check_ik_equals_library(system, params, set_id, height, axis, target):
-    response = system.call(system.ik, _ik_request(height, axis, target))
+def _check_ik_equals_library(system, params, set_id, height, axis, target, response=None):
+    response = response or system.call(system.ik, _ik_request(height, axis, target))
     lib = inverse(params, height, axis, target, Geometry(), MachineLimits())
     assert response.parameter_set_id == set_id
     assert response.success, response.message
@@ -93,12 +96,17 @@ def _check_ik_equals_library(system, params, set_id, height, axis, target):
                                lib.table_offset, rtol=0, atol=1e-9)
 
 
-def test_nominal_until_a_set_is_published_then_that_set(system):
+def _nominal_poses():
     rng = np.random.default_rng(1)
     height, axis = _workspace(rng, 200)
-    legs = inverse(None, height, axis).legs
-    _check_fk_equals_library(system, None, 'nominal', legs)
-    _check_ik_equals_library(system, None, 'nominal', height, axis, None)
+    return rng, height, axis, inverse(None, height, axis).legs
+
+
+def test_nominal_until_a_set_is_published_then_that_set(system):
+    # The answers of the fresh node, before any test published a set (fixture).
+    rng, height, axis, legs = _nominal_poses()
+    _check_fk_equals_library(system, None, 'nominal', legs, system.fresh_fk)
+    _check_ik_equals_library(system, None, 'nominal', height, axis, None, system.fresh_ik)
 
     record = ParameterRecord(ParameterSet.random(rng), 'test-random-1', 'test', 1)
     _publish(system, record)
