@@ -93,6 +93,8 @@ def test_services_start_and_stop_a_bag_of_every_message(peer, tmp_path):
     stop = node.create_client(Trigger, '/rps/recorder/stop')
     try:
         with recorder(tmp_path) as process:
+            # This recorder, not the endpoints a previous test's recorder left in discovery.
+            peer.wait_ready(process.node_name)
             answer = peer.call(stop, Trigger.Request())
             assert not answer.success and 'not recording' in answer.message
             bad = peer.call(start, StartRecording.Request(bag_name='a/b'))
