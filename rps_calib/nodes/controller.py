@@ -9,6 +9,9 @@ It moves the machine through the ``driver`` node (action ``/rps/driver/move``, s
 ``/rps/driver/align_table``, topic ``/rps/probe/contact``) and uses the library's IK with
 the active set.
 
+Every name below is relative to the node's namespace (shown for the default ``/``;
+``--ros-args -r __ns:=/hifu2`` gives ``/hifu2/rps/...``; see :mod:`rps_calib.suite.names`).
+
 Actions (one motion goal at a time; a goal while another runs ends ``FAILED``, "busy"):
 
 * ``/rps/move_focus`` (MoveFocus): target in table coordinates [m] (x, y from the table
@@ -63,8 +66,9 @@ from rps_calib.nodes.common import (answer_always, declare_all, help_text, LATCH
 from rps_calib.nodes.conversions import (M_PER_MM, measurement_to_msg, MM_PER_M, ns_to_time,
                                          record_from_msg, record_to_msg, sign_msg,
                                          time_to_ns, verify_msg, verify_rollback)
-from rps_calib.handoff.parameter_store import (default_state_dir, ParameterStore, StoreError,
-                                               validate_record, ValidationLimits)
+from rps_calib.handoff.parameter_store import (ParameterStore, StoreError, validate_record,
+                                               ValidationLimits)
+from rps_calib.suite import names
 from rps_calib_msgs.action import CollectMeasurements, MoveActuators, MoveFocus
 from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import (AlignTable, ApplyParameters, GetParameterHistory,
@@ -76,9 +80,11 @@ DRIVER_DISCOVERY_TIMEOUT = 5.0
 
 PARAMS = MODEL_PARAMS + (
     Param('state_dir', '', 'directory of the persistent state (active set, history, audit '
-          f'log); empty = {default_state_dir()}'),
+          f'log); empty = {names.default_state_dir()} (namespace /; NS: '
+          '.../rps_calib/namespaces/NS/controller)'),
     Param('key_file', '', 'hand-off key file (hex, mode 0600; created if missing); empty = '
-          '$RPS_CALIB_HANDOFF_KEY or ~/.local/state/rps_calib/handoff.key'),
+          '$RPS_CALIB_HANDOFF_KEY or ~/.local/state/rps_calib/handoff.key (namespace NS: '
+          '.../rps_calib/namespaces/NS/handoff.key)'),
     Param('require_signature', True, 'refuse hand-offs without a valid signature'),
     Param('max_age', 300.0, '[s] largest age of a hand-off signature stamp', 0.0, 86400.0,
           low_open=True),
@@ -123,11 +129,15 @@ class Home:
     offset: float
 
 
-def _wait(future, timeout, what, context, poll=None):
+def _wait(future, timeout, what, context, poll=None, present=None):
     """Block (in a callback thread) until an rclpy future is done; return its result.
 
     ``poll()``, if given, is called every 20 ms while waiting. Raises :class:`_DriverGone`
-    after ``timeout`` s, or at once when ``context`` is shut down (the node is stopping).
+    after ``timeout`` s, at once when ``context`` is shut down (the node is stopping), or
+    when ``present()`` (the server is in the ROS graph) turns false: DDS drops a
+    participant it has not heard from for its lease duration (Fast DDS: 20 s), so a driver
+    whose host is gone ends the wait then, not after ``timeout``; a shorter cut of the link
+    leaves the server in the graph and the wait goes on.
     """
     done = threading.Event()
     future.add_done_callback(lambda _: done.set())
@@ -137,6 +147,9 @@ def _wait(future, timeout, what, context, poll=None):
             raise _DriverGone(f'{what}: the controller is shutting down')
         if time.monotonic() > deadline:
             raise _DriverGone(f'{what}: no answer within {timeout:g} s')
+        if present is not None and not present():
+            raise _DriverGone(f'{what}: the driver left the ROS graph (no DDS contact with '
+                              'its host)')
         if poll is not None:
             poll()
     return future.result()
@@ -169,12 +182,14 @@ class ControllerNode(Node):
         self.key = None
         if v['require_signature']:
             try:
-                path = handoff.ensure_key(v['key_file'] or handoff.default_key_path())
+                path = handoff.ensure_key(v['key_file']
+                                          or names.default_key_file(self.get_namespace()))
                 self.key = handoff.load_key(path)
             except (handoff.KeyFileError, OSError) as exc:
                 raise StartupError(str(exc)) from None
         try:
-            self.store = ParameterStore(v['state_dir'] or default_state_dir())
+            self.store = ParameterStore(v['state_dir']
+                                        or names.default_state_dir(self.get_namespace()))
         except StoreError as exc:
             raise StartupError(str(exc)) from None
         self._store_lock = threading.Lock()
@@ -186,32 +201,32 @@ class ControllerNode(Node):
         self._contact_value = None
 
         self._parameters_pub = self.create_publisher(KinematicParameters,
-                                                     '/rps/kinematic_parameters', LATCHED)
-        self._measurements_pub = self.create_publisher(Measurement, '/rps/measurements',
+                                                     names.KINEMATIC_PARAMETERS, LATCHED)
+        self._measurements_pub = self.create_publisher(Measurement, names.MEASUREMENTS,
                                                        RELIABLE)
         clients = ReentrantCallbackGroup()
         # Its own mutually exclusive group: contact messages are handled one by one, in order.
-        self.create_subscription(Bool, '/rps/probe/contact', self.contact_callback, RELIABLE,
+        self.create_subscription(Bool, names.PROBE_CONTACT, self.contact_callback, RELIABLE,
                                  callback_group=MutuallyExclusiveCallbackGroup())
-        self._move_client = LockedActionClient(self, MoveActuators, '/rps/driver/move',
+        self._move_client = LockedActionClient(self, MoveActuators, names.DRIVER_MOVE,
                                                callback_group=clients)
-        self._align_client = self.create_client(AlignTable, '/rps/driver/align_table',
+        self._align_client = self.create_client(AlignTable, names.ALIGN_TABLE,
                                                 callback_group=clients)
         actions = ReentrantCallbackGroup()
         self._focus_server = ActionServer(
-            self, MoveFocus, '/rps/move_focus', self.move_focus_callback,
+            self, MoveFocus, names.MOVE_FOCUS, self.move_focus_callback,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=actions)
         self._collect_server = ActionServer(
-            self, CollectMeasurements, '/rps/collect_measurements', self.collect_callback,
+            self, CollectMeasurements, names.COLLECT_MEASUREMENTS, self.collect_callback,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=actions)
         services = MutuallyExclusiveCallbackGroup()
-        self.create_service(ApplyParameters, '/rps/controller/apply_parameters',
+        self.create_service(ApplyParameters, names.APPLY_PARAMETERS,
                             self.apply_callback, callback_group=services)
-        self.create_service(RollbackParameters, '/rps/controller/rollback',
+        self.create_service(RollbackParameters, names.ROLLBACK,
                             self.rollback_callback, callback_group=services)
-        self.create_service(GetParameterHistory, '/rps/controller/history',
+        self.create_service(GetParameterHistory, names.HISTORY,
                             self.history_callback, callback_group=services)
         active = self.store.active
         how = 'restored' if self.store.restored else 'initialised with'
@@ -361,8 +376,9 @@ class ControllerNode(Node):
         goal.legs = [] if legs is None else [float(s) * M_PER_MM for s in legs]
         goal.table = [] if table is None else [float(t) * M_PER_MM for t in table]
         timeout = self.config['move_timeout']
+        present = self._move_client.server_is_ready
         handle = _wait(self._move_client.send_goal_async(goal, feedback_callback=feedback),
-                       timeout, 'driver move goal', self.context)
+                       timeout, 'driver move goal', self.context, present=present)
         if not handle.accepted:
             raise _Failure('the driver rejected the move goal')
         canceled = []
@@ -373,7 +389,7 @@ class ControllerNode(Node):
                 canceled.append(True)
 
         result = _wait(handle.get_result_async(), timeout, 'driver move', self.context,
-                       poll=forward_cancel).result
+                       poll=forward_cancel, present=present).result
         if result.error_code == MoveActuators.Result.CANCELED and canceled:
             raise _Canceled()
         if result.error_code != MoveActuators.Result.SUCCESSFUL:
@@ -386,7 +402,7 @@ class ControllerNode(Node):
                               f'(waited {DRIVER_DISCOVERY_TIMEOUT:g} s)')
         request = AlignTable.Request(plane_z=plane * M_PER_MM, mark=mark)
         answer = _wait(self._align_client.call_async(request), self.config['move_timeout'],
-                       'align_table', self.context)
+                       'align_table', self.context, present=self._align_client.service_is_ready)
         if not answer.success:
             raise _Failure(f'table alignment failed: {answer.message}')
         return np.array([answer.table_x, answer.table_y]) * MM_PER_M
