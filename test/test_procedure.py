@@ -206,14 +206,18 @@ def test_cancel_keeps_the_records_made():
 
 
 def test_a_machine_that_stops_answering_ends_the_campaign():
+    records = []
+
     def answer(sim, waypoints, feed):
-        if len(sim.probes) > 5:
+        if len(records) >= 3:             # after the home and two poses
             raise P.MachineGone('no answer within 120 s')
         return None
 
-    out, records = _run(_Counting(answer), _poses(6, (1015.0,)))
+    out = P.run_campaign(_Counting(answer), MACHINE.parameters.nominal(),
+                         _poses(6, (1015.0,)), MACHINE.geometry, MACHINE.limits, SETTINGS,
+                         lambda *r: records.append(r))
     assert out.status == 'machine_gone' and 'no answer' in out.message
-    assert out.measured == [0, 1] and len(records) == 3
+    assert out.measured == [0, 1] and len(records) == 3 and out.failed == []
 
 
 def test_a_resumed_campaign_measures_only_the_missing_poses_after_a_new_home():
