@@ -17,6 +17,7 @@ NODES = {
     'calibration': 'rps_calib.nodes.calibration_server:main',
     'recorder': 'rps_calib.nodes.recorder:main',
     'replay': 'rps_calib.nodes.replay:main',
+    'operator_sim': 'rps_calib.nodes.operator_sim:main',
 }
 
 #: Console scripts that are not nodes.

@@ -20,7 +20,9 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "action/Calibrate.action"
   "action/CollectMeasurements.action"
   "action/MoveActuators.action"
+  "action/Align.action"
   "action/MoveFocus.action"
+  "action/Probe.action"
   DEPENDENCIES builtin_interfaces geometry_msgs std_msgs
 )
 

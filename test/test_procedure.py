@@ -63,7 +63,7 @@ def test_sample_path_runs_the_leading_leg_at_the_feed():
 def test_campaign_records_touch_the_true_planes_and_calibrate():
     sim = _sim()
     out, records = _run(sim, _poses(30, design='doptimal'))
-    assert out.status == 'done' and out.failed == [] and out.homes == 2
+    assert out.status == 'done' and out.failed == [] and len(out.homes) == 2
     assert len(out.measured) == 30
     data = _measurement_set(records)
     focus = forward(MACHINE.parameters, data.legs).focus

@@ -16,3 +16,6 @@ float64 table_x                  # [m] table offset x_m from the table origin
 float64 table_y                  # [m] table offset y_m from the table origin
 float64 commanded_tilt           # [rad] commanded tilt of the focus axis from z
 float64 commanded_azimuth        # [rad] commanded azimuth of the focus axis about z
+float64 touch_resolution         # [m] how finely the touch point was found along the probed
+                                 # path (slow feed x servo period of the probe latch); 0 = not
+                                 # stated (records made before the probing procedure)

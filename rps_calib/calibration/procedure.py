@@ -325,8 +325,8 @@ class CampaignOutcome:
         Indices of the poses recorded in this run.
     failed : list of int
         Indices of the poses that failed, with ``reasons`` one each.
-    homes : int
-        Home records made.
+    homes : list of Home
+        The homes made (one per plane measured).
     servo_period : float
         The latch period reported by the machine, s (nan if nothing was probed).
     """
@@ -336,7 +336,7 @@ class CampaignOutcome:
     measured: list = field(default_factory=list)
     failed: list = field(default_factory=list)
     reasons: list = field(default_factory=list)
-    homes: int = 0
+    homes: list = field(default_factory=list)
     servo_period: float = math.nan
 
 
@@ -346,9 +346,10 @@ def run_campaign(machine, params, poses, geometry, limits, settings, record, sta
 
     Parameters
     ----------
-    record : callable(kind, pose_index, plane, legs, table, tilt, azimuth)
+    record : callable(kind, pose_index, plane, legs, table, tilt, azimuth, resolution)
         Receives each record as taken: ``HOME_KIND`` (pose_index -1, table 0) or
-        ``POSE_KIND`` with the table offset from the plane's home mark, mm.
+        ``POSE_KIND`` with the table offset from the plane's home mark, mm; ``resolution``
+        is the touch resolution, mm.
     status : callable(pose_index, text), optional
         Progress.
     todo : iterable of int, optional
@@ -375,8 +376,9 @@ def run_campaign(machine, params, poses, geometry, limits, settings, record, sta
                 out.reasons += [f'homing on plane {plane:g} mm failed: {exc}'] * len(indices)
                 continue
             out.servo_period = h.servo_period
-            record(HOME_KIND, -1, plane, h.legs, np.zeros(2), 0.0, 0.0)
-            out.homes += 1
+            record(HOME_KIND, -1, plane, h.legs, np.zeros(2), 0.0, 0.0,
+                   settings.resolution(h.servo_period))
+            out.homes.append(h)
             start = h.offset
             for i in indices:
                 p = poses[i]
@@ -397,7 +399,8 @@ def run_campaign(machine, params, poses, geometry, limits, settings, record, sta
                     status(i, f'pose {i + 1}/{n} failed: {exc}')
                     continue
                 start = touch.d
-                record(POSE_KIND, i, plane, touch.legs, table - h.table, p.tilt, p.azimuth)
+                record(POSE_KIND, i, plane, touch.legs, table - h.table, p.tilt, p.azimuth,
+                       settings.resolution(touch.servo_period))
                 out.measured.append(i)
     except Canceled:
         out.status, out.message = 'canceled', 'canceled'

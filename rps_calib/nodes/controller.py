@@ -3,9 +3,12 @@
 It holds the active kinematic parameter set (persisted by
 :class:`~rps_calib.handoff.parameter_store.ParameterStore` in ``state_dir``; restored on restart)
 and publishes it on ``/rps/kinematic_parameters`` (RELIABLE, TRANSIENT_LOCAL, depth 1).
-It moves the machine through the ``driver`` node (action ``/rps/driver/move``, service
-``/rps/driver/align_table``, topic ``/rps/probe/contact``) and uses the library's IK with
-the active set.
+It moves the machine through the ``driver`` node (actions ``/rps/driver/move`` and
+``/rps/driver/probe``) and the operator (action ``/rps/operator/align`` when an operator
+serves it, else the driver's simulated operator ``/rps/driver/align_table``), and uses the
+library's IK with the active set. The procedure itself is
+:mod:`rps_calib.calibration.procedure` (ROS-free); this node implements its machine
+interface over DDS (:mod:`rps_calib.nodes.machine_link`).
 
 Actions (one motion goal at a time; a goal while another runs ends ``FAILED``, "busy"):
 
@@ -15,14 +18,18 @@ Actions (one motion goal at a time; a goal while another runs ends ``FAILED``, "
   ``table_home + F_xy(s) - F_xy(s_home) - target_xy`` (model focus, touched-off home legs).
   Homes on the measuring plane first if it has not. Feedback: fraction of the motion.
 * ``/rps/collect_measurements`` (CollectMeasurements): the paper's procedure. For each
-  plane (order of first appearance): home by touch-off (equal legs stepped, then bisected,
-  on the probe contact signal; table at 0, the operator marks the touch point: the table
-  origin), publish the home record; then for each pose: touch off along the pose's
-  height direction (IK with the active set for heights around the plane, stepped and
-  bisected on contact), have the operator align the table, record
-  ``(s, table - table_home)``, publish it on ``/rps/measurements`` at once. Feedback per
-  pose; a pose that fails (unreachable, no contact, driver refusal) is reported in
-  ``failed_poses`` / ``failure_reasons`` and skipped; cancel keeps the records made.
+  plane (order of first appearance): home by touch-off (equal legs: a fast probing move,
+  then a slow one from ``back_off`` below the first trigger; table at 0; the operator marks
+  the touch point: the table origin), publish the home record; then for each pose: touch
+  off along the pose's IK path ``plane + d`` (active set) the same way, have the operator
+  align the table, record ``(s latched by the probe, table - table_home)``, publish it on
+  ``/rps/measurements`` at once (with the touch resolution ``slow_feed x servo_period``).
+  Feedback per pose; a pose that fails (unreachable, no contact, driver refusal) is
+  reported in ``failed_poses`` / ``failure_reasons`` and skipped; cancel keeps the records
+  made. Each campaign's design and recorded poses are kept in ``state_dir/campaigns``
+  (written atomically after every record); ``resume = true`` continues a stored campaign:
+  a new home on each plane, then only its missing poses (the goal's poses, if any, are
+  appended to its design first).
 
 Services:
 
@@ -35,7 +42,6 @@ Services:
 * ``/rps/controller/rollback`` (RollbackParameters): reactivate a set of the history.
 * ``/rps/controller/history`` (GetParameterHistory): the sets held, oldest first.
 """
-import dataclasses
 import datetime
 import math
 import threading
@@ -45,26 +51,24 @@ import numpy as np
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
-from std_msgs.msg import Bool
 
 from rps_calib import handoff
-from rps_calib.model.kinematics import AXIS_NORM_TOL, forward, home_legs, inverse, KinematicsError
+from rps_calib.calibration import procedure
+from rps_calib.calibration.campaign_store import CampaignError, CampaignStore
+from rps_calib.model.kinematics import AXIS_NORM_TOL, forward, inverse
 from rps_calib.calibration.measurements import HOME, POSE
 from rps_calib.nodes.common import (declare_all, help_text, LATCHED, LockedActionClient,
                                     MODEL_PARAMS, model_from_params, Param,
                                     quiet_on_shutdown, RELIABLE, run_node, StartupError)
 from rps_calib.nodes.conversions import (M_PER_MM, measurement_to_msg, MM_PER_M, ns_to_time,
                                          record_from_msg, record_to_msg, verify_msg)
+from rps_calib.nodes.machine_link import DdsMachine
 from rps_calib.handoff.parameter_store import (default_state_dir, ParameterStore, StoreError,
                                                validate_record, ValidationLimits)
-from rps_calib_msgs.action import CollectMeasurements, MoveActuators, MoveFocus
+from rps_calib_msgs.action import Align, CollectMeasurements, MoveActuators, MoveFocus, Probe
 from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import (AlignTable, ApplyParameters, GetParameterHistory,
                                 RollbackParameters)
-
-#: How long a motion waits for the driver's action server / service to be discovered, s
-#: (right after start-up or a driver restart DDS discovery takes a moment).
-DRIVER_DISCOVERY_TIMEOUT = 5.0
 
 PARAMS = MODEL_PARAMS + (
     Param('state_dir', '', 'directory of the persistent state (active set, history, audit '
@@ -80,58 +84,23 @@ PARAMS = MODEL_PARAMS + (
           0.0, 1000.0, low_open=True),
     Param('max_predicted_error', 1.0, '[mm] largest predicted worst focus error accepted',
           0.0, 1000.0, low_open=True),
-    Param('touch_step', 3.0, '[mm] step of the touch-off search (below the probe travel)',
-          0.0, 50.0, low_open=True),
-    Param('touch_resolution', 0.002, '[mm] bisection resolution of the touch-off',
-          0.0, 1.0, low_open=True),
+    Param('fast_feed', 5.0, '[mm/s] feed of the first probing move of a touch-off (leading '
+          'leg)', 0.0, 1000.0, low_open=True),
+    Param('slow_feed', 0.5, '[mm/s] feed of the second probing move (the touch resolution '
+          'is slow_feed x the driver\'s servo period)', 0.0, 1000.0, low_open=True),
+    Param('back_off', 0.1, '[mm] the second probe starts this far below the first trigger',
+          0.0, 10.0, low_open=True),
+    Param('touch_approach', 3.0, '[mm] a pose\'s first probe starts this far below the '
+          'predicted touch point', 0.0, 50.0, low_open=True),
     Param('touch_search', 15.0, '[mm] largest distance searched from the predicted touch '
           'point', 0.0, 200.0, low_open=True),
+    Param('waypoint_step', 1.0, '[mm] spacing along the focus axis of the IK path\'s '
+          'waypoints sent to the driver', 0.0, 50.0, low_open=True),
     Param('move_timeout', 120.0, '[s] longest wait for one driver motion', 0.0, 3600.0,
           low_open=True),
 )
 
 HELP = help_text('controller', __doc__, PARAMS)
-
-
-class _Failure(Exception):
-    """A step failed; the message says why (reported, not raised to the executor)."""
-
-
-class _DriverGone(_Failure):
-    """The driver did not answer: the campaign cannot go on."""
-
-
-class _Canceled(Exception):
-    pass
-
-
-@dataclasses.dataclass(frozen=True)
-class Home:
-    """A touched-off home on one plane: equal leg inputs and the table origin (mm)."""
-
-    plane: float
-    legs: np.ndarray
-    table: np.ndarray
-    offset: float
-
-
-def _wait(future, timeout, what, context, poll=None):
-    """Block (in a callback thread) until an rclpy future is done; return its result.
-
-    ``poll()``, if given, is called every 20 ms while waiting. Raises :class:`_DriverGone`
-    after ``timeout`` s, or at once when ``context`` is shut down (the node is stopping).
-    """
-    done = threading.Event()
-    future.add_done_callback(lambda _: done.set())
-    deadline = time.monotonic() + timeout
-    while not done.wait(0.02):
-        if not context.ok():
-            raise _DriverGone(f'{what}: the controller is shutting down')
-        if time.monotonic() > deadline:
-            raise _DriverGone(f'{what}: no answer within {timeout:g} s')
-        if poll is not None:
-            poll()
-    return future.result()
 
 
 class ControllerNode(Node):
@@ -160,20 +129,26 @@ class ControllerNode(Node):
         self._store_lock = threading.Lock()
         self._busy = threading.Lock()
         self._homes = {}
-        self._contact = threading.Condition()
-        self._contact_stamp = 0
-        self._contact_value = None
+        self.campaigns = CampaignStore(self.store.state_dir)
+        try:
+            self.probe_settings = procedure.ProbeSettings(
+                fast_feed=v['fast_feed'], slow_feed=v['slow_feed'], back_off=v['back_off'],
+                approach=v['touch_approach'], search=v['touch_search'],
+                waypoint_step=v['waypoint_step'])
+        except ValueError as exc:
+            raise StartupError(str(exc)) from None
 
         self._parameters_pub = self.create_publisher(KinematicParameters,
                                                      '/rps/kinematic_parameters', LATCHED)
         self._measurements_pub = self.create_publisher(Measurement, '/rps/measurements',
                                                        RELIABLE)
         clients = ReentrantCallbackGroup()
-        # Its own mutually exclusive group: contact messages are handled one by one, in order.
-        self.create_subscription(Bool, '/rps/probe/contact', self.contact_callback, RELIABLE,
-                                 callback_group=MutuallyExclusiveCallbackGroup())
         self._move_client = LockedActionClient(self, MoveActuators, '/rps/driver/move',
                                                callback_group=clients)
+        self._probe_client = LockedActionClient(self, Probe, '/rps/driver/probe',
+                                                callback_group=clients)
+        self._operator_client = LockedActionClient(self, Align, '/rps/operator/align',
+                                                   callback_group=clients)
         self._align_client = self.create_client(AlignTable, '/rps/driver/align_table',
                                                 callback_group=clients)
         actions = ReentrantCallbackGroup()
@@ -279,150 +254,18 @@ class ControllerNode(Node):
             response.active_id = self.store.active.id
         return response
 
-    # -- driver --------------------------------------------------------------------------
-    def contact_callback(self, msg, info):
-        """Latest probe contact signal and its source (publication) stamp, ns."""
-        with self._contact:
-            self._contact_value = bool(msg.data)
-            self._contact_stamp = int(info['source_timestamp'])
-            self._contact.notify_all()
+    # -- machine -------------------------------------------------------------------------
+    def _machine(self, goal_handle=None):
+        """The procedure's machine interface over DDS for one goal."""
+        return DdsMachine(self, self._move_client, self._probe_client, self._operator_client,
+                          self._align_client, self.config['move_timeout'], goal_handle)
 
-    def _fresh_contact(self, after_ns):
-        """The contact signal of the first message the driver published after ``after_ns``.
-
-        ``after_ns`` is the end of a motion (the driver's result stamp): the driver publishes
-        the contact there right after, so the message shows the probe where the motion left
-        it, whatever backlog of older messages was queued, without waiting for the next
-        periodic publication. (The DDS source stamps and the driver's clock are the same
-        host's system clock; a driver on another host needs synchronised clocks.)
-        """
-        with self._contact:
-            if not self._contact.wait_for(lambda: self._contact_stamp >= after_ns, 5.0):
-                raise _DriverGone('no fresh /rps/probe/contact message from the driver')
-            return self._contact_value
-
-    def _drive(self, legs=None, table=None, goal_handle=None, feedback=None):
-        """Move the driver to legs / table (mm); return when the motion ended (driver clock,
-        ns since the epoch)."""
-        if not self._move_client.wait_for_server(timeout_sec=DRIVER_DISCOVERY_TIMEOUT):
-            raise _DriverGone('the driver action /rps/driver/move is not available '
-                              f'(waited {DRIVER_DISCOVERY_TIMEOUT:g} s)')
-        goal = MoveActuators.Goal()
-        goal.legs = [] if legs is None else [float(s) * M_PER_MM for s in legs]
-        goal.table = [] if table is None else [float(t) * M_PER_MM for t in table]
-        timeout = self.config['move_timeout']
-        handle = _wait(self._move_client.send_goal_async(goal, feedback_callback=feedback),
-                       timeout, 'driver move goal', self.context)
-        if not handle.accepted:
-            raise _Failure('the driver rejected the move goal')
-        canceled = []
-
-        def forward_cancel():
-            if goal_handle is not None and goal_handle.is_cancel_requested and not canceled:
-                handle.cancel_goal_async()      # the driver stops where it is
-                canceled.append(True)
-
-        result = _wait(handle.get_result_async(), timeout, 'driver move', self.context,
-                       poll=forward_cancel).result
-        if result.error_code == MoveActuators.Result.CANCELED and canceled:
-            raise _Canceled()
-        if result.error_code != MoveActuators.Result.SUCCESSFUL:
-            raise _Failure(f'driver refused the move: {result.error_string}')
-        return result.stamp.sec * 10 ** 9 + result.stamp.nanosec
-
-    def _align(self, plane, mark):
-        if not self._align_client.wait_for_service(timeout_sec=DRIVER_DISCOVERY_TIMEOUT):
-            raise _DriverGone('the driver service /rps/driver/align_table is not available '
-                              f'(waited {DRIVER_DISCOVERY_TIMEOUT:g} s)')
-        request = AlignTable.Request(plane_z=plane * M_PER_MM, mark=mark)
-        answer = _wait(self._align_client.call_async(request), self.config['move_timeout'],
-                       'align_table', self.context)
-        if not answer.success:
-            raise _Failure(f'table alignment failed: {answer.message}')
-        return np.array([answer.table_x, answer.table_y]) * MM_PER_M
-
-    def _probe(self, legs, goal_handle):
-        if goal_handle is not None and goal_handle.is_cancel_requested:
-            raise _Canceled()
-        return self._fresh_contact(self._drive(legs=legs))
-
-    def _touch_off(self, legs_at, start, goal_handle):
-        """Search the contact point along ``legs_at(d)`` from ``d = start``.
-
-        Steps of ``touch_step`` towards the surface, then bisection to
-        ``touch_resolution``; returns ``(d, legs)`` of the touching side, the machine
-        left there.
-        """
-        step, search = self.config['touch_step'], self.config['touch_search']
-        d = start
-        if self._probe(legs_at(d), goal_handle):
-            hi = d
-            while True:
-                d -= step
-                if d < start - search:
-                    raise _Failure(f'probe touches at every point down to {-search:g} mm '
-                                   'from the prediction')
-                if not self._probe(legs_at(d), goal_handle):
-                    lo = d
-                    break
-                hi = d
-        else:
-            lo = d
-            while True:
-                d += step
-                if d > start + search:
-                    raise _Failure(f'no probe contact within {search:g} mm of the predicted '
-                                   'touch point')
-                if self._probe(legs_at(d), goal_handle):
-                    hi = d
-                    break
-                lo = d
-        at_hi = True
-        while hi - lo > self.config['touch_resolution']:
-            mid = 0.5 * (lo + hi)
-            if self._probe(legs_at(mid), goal_handle):
-                hi, at_hi = mid, True
-            else:
-                lo, at_hi = mid, False
-        legs = legs_at(hi)
-        if not at_hi and not self._probe(legs, goal_handle):
-            raise _Failure('lost the probe contact at the touch point')
-        return hi, legs
-
-    def _home(self, plane, params, goal_handle):
-        """Touch off with equal legs on ``plane`` (mm), have the mark made; return Home."""
-        try:
-            predicted = float(home_legs(params, plane, self.geometry)[0])
-        except KinematicsError as exc:
-            raise _Failure(f'no home pose on plane {plane:g} mm: {exc}') from None
-        lim = self.limits
-
-        def legs_at(d):
-            s = predicted + d
-            if not lim.stroke_min <= s <= lim.stroke_max:
-                raise _Failure(f'home leg input {s:.3f} mm outside the stroke')
-            return np.full(3, s)
-
-        self._drive(legs=legs_at(-self.config['touch_step']), table=np.zeros(2),
-                    goal_handle=goal_handle)
-        offset, legs = self._touch_off(legs_at, -self.config['touch_step'], goal_handle)
-        table = self._align(plane, mark=True)
-        home = Home(plane, legs, table, offset)
+    def _home(self, machine, plane, params):
+        """Home on ``plane`` (mm) through the procedure; remember it for move_focus."""
+        home = procedure.home(machine, params, plane, self.geometry, self.limits,
+                              self.probe_settings, machine.check_cancel)
         self._homes[plane] = home
         return home
-
-    def _measure_pose(self, params, plane, axis, start, goal_handle):
-        """Touch off one pose; return (legs mm, table offset mm, touch offset mm)."""
-        def legs_at(d):
-            ik = inverse(params, plane + d, axis, geometry=self.geometry, limits=self.limits)
-            if not ik.ok[0]:
-                raise _Failure(f'unreachable: {ik.messages[0]}')
-            return ik.legs[0]
-
-        legs_at(0.0)
-        offset, legs = self._touch_off(legs_at, start, goal_handle)
-        table = self._align(plane, mark=False)
-        return legs, table, offset
 
     # -- actions -------------------------------------------------------------------------
     def goal_callback(self, goal_request):
@@ -450,76 +293,84 @@ class ControllerNode(Node):
         finally:
             self._busy.release()
 
+    def _open_campaign(self, goal, planes):
+        """The goal's campaign (created, or loaded and extended); raise CampaignError."""
+        tilt, azimuth = list(goal.tilt), list(goal.azimuth)
+        if goal.resume:
+            if not goal.campaign_id:
+                raise CampaignError('resume = true needs the campaign_id to resume')
+            campaign = self.campaigns.load(goal.campaign_id)
+            if planes:
+                campaign.extend(planes, tilt, azimuth)
+                campaign.save()
+            return campaign
+        campaign_id = goal.campaign_id or datetime.datetime.now(
+            datetime.timezone.utc).strftime('campaign-%Y%m%dT%H%M%S')
+        return self.campaigns.create(campaign_id, planes, tilt, azimuth)
+
     def _collect(self, goal_handle, goal, result):
         R = CollectMeasurements.Result
         active = self.store.active
-        campaign = goal.campaign_id or datetime.datetime.now(datetime.timezone.utc).strftime(
-            'campaign-%Y%m%dT%H%M%S')
         planes = [round(z * MM_PER_M, 6) for z in goal.plane_z]
-        n = len(planes)
+        try:
+            campaign = self._open_campaign(goal, planes)
+        except CampaignError as exc:
+            return self._end(goal_handle, result, R.INVALID_GOAL, str(exc))
+        result.campaign_id = campaign.id
+        n = len(campaign.planes)
+        todo = campaign.missing
+        poses = [procedure.PoseSpec(z, t, a) for z, t, a in
+                 zip(campaign.planes, campaign.tilt, campaign.azimuth)]
         feedback = CollectMeasurements.Feedback(pose_count=n)
-        failed, reasons, index, poses_done = [], [], 0, 0
-        self.get_logger().info(f'campaign {campaign}: {n} poses with set {active.id}')
+        machine = self._machine(goal_handle)
+        made = []
+        resolution = []
+        self.get_logger().info(f'campaign {campaign.id}: {len(todo)} of {n} poses to measure '
+                               f'with set {active.id}')
 
-        def report(i, status):
-            feedback.pose_index, feedback.status = i, status
+        def status(i, text):
+            feedback.pose_index, feedback.status = i, text
             goal_handle.publish_feedback(feedback)
 
-        def publish(kind, plane, legs, table, tilt, azimuth):
-            nonlocal index
+        def record(kind, pose_index, plane, legs, table, tilt, azimuth, touch_resolution):
             self._measurements_pub.publish(measurement_to_msg(
-                campaign, index, kind, plane, legs, table, tilt, azimuth, time.time_ns()))
-            index += 1
+                campaign.id, campaign.next_index, HOME if kind == procedure.HOME_KIND else POSE,
+                plane, legs, table, tilt, azimuth, time.time_ns(), touch_resolution))
+            campaign.next_index += 1
+            if kind == procedure.POSE_KIND:
+                campaign.recorded.add(pose_index)
+            campaign.touch_resolution = touch_resolution
+            campaign.save()
+            made.append(kind)
+            resolution[:] = [touch_resolution]
 
-        try:
-            for plane in dict.fromkeys(planes):
-                poses = [i for i in range(n) if planes[i] == plane]
-                report(poses[0], f'homing on plane {plane:g} mm')
-                try:
-                    home = self._home(plane, active.params, goal_handle)
-                except _DriverGone:
-                    raise
-                except _Failure as exc:
-                    for i in poses:
-                        failed.append(i)
-                        reasons.append(f'homing on plane {plane:g} mm failed: {exc}')
-                    continue
-                publish(HOME, plane, home.legs, np.zeros(2), 0.0, 0.0)
-                start = home.offset
-                for i in poses:
-                    tilt, azimuth = goal.tilt[i], goal.azimuth[i]
-                    report(i, f'pose {i + 1}/{n}: plane {plane:g} mm, tilt '
-                              f'{math.degrees(tilt):.2f} deg, azimuth '
-                              f'{math.degrees(azimuth):.2f} deg')
-                    axis = np.array([math.sin(tilt) * math.cos(azimuth),
-                                     math.sin(tilt) * math.sin(azimuth), math.cos(tilt)])
-                    try:
-                        legs, table, start = self._measure_pose(active.params, plane, axis,
-                                                                start, goal_handle)
-                    except _DriverGone:
-                        raise
-                    except _Failure as exc:
-                        failed.append(i)
-                        reasons.append(str(exc))
-                        report(i, f'pose {i + 1}/{n} failed: {exc}')
-                        continue
-                    publish(POSE, plane, legs, table - home.table, tilt, azimuth)
-                    poses_done += 1
-        except _Canceled:
-            result.records, result.failed_poses, result.failure_reasons = index, failed, reasons
+        out = procedure.run_campaign(machine, active.params, poses, self.geometry,
+                                     self.limits, self.probe_settings, record, status, todo,
+                                     machine.check_cancel)
+        for home in out.homes:
+            self._homes[home.plane] = home
+        result.records = len(made)
+        result.failed_poses, result.failure_reasons = out.failed, out.reasons
+        result.missing_poses = campaign.missing
+        result.touch_resolution = resolution[0] * M_PER_MM if resolution else 0.0
+        measured = len(out.measured)
+        if out.status == 'canceled':
             return self._end(goal_handle, result, R.CANCELED,
-                             f'canceled after {index} records (kept)', canceled=True)
-        except _DriverGone as exc:
-            result.records, result.failed_poses, result.failure_reasons = index, failed, reasons
-            return self._end(goal_handle, result, R.FAILED, f'driver unavailable: {exc}')
-        result.records, result.failed_poses, result.failure_reasons = index, failed, reasons
-        if poses_done == 0:
+                             f'canceled after {len(made)} records (kept; resume with '
+                             f'campaign_id {campaign.id!r})', canceled=True)
+        if out.status == 'machine_gone':
+            return self._end(goal_handle, result, R.FAILED,
+                             f'driver unavailable: {out.message} (resume with campaign_id '
+                             f'{campaign.id!r})')
+        if todo and measured == 0:
             return self._end(goal_handle, result, R.FAILED, 'no pose could be measured: '
-                             + '; '.join(reasons[:3]))
-        if failed:
+                             + '; '.join(out.reasons[:3]))
+        if out.failed:
             return self._end(goal_handle, result, R.PARTIAL,
-                             f'{len(failed)} of {n} poses failed (see failure_reasons)')
-        self.get_logger().info(f'campaign {campaign}: {index} records')
+                             f'{len(out.failed)} of {len(todo)} poses failed (see '
+                             'failure_reasons)')
+        self.get_logger().info(f'campaign {campaign.id}: {len(made)} records, goals to the '
+                               f'driver {machine.goals}')
         return self._end(goal_handle, result, R.SUCCESSFUL, '')
 
     @quiet_on_shutdown(MoveFocus.Result)
@@ -556,13 +407,14 @@ class ControllerNode(Node):
                              f'unreachable: {ik.messages[0]}')
         plane = self.geometry.measuring_plane
         home = self._homes.get(plane)
+        machine = self._machine(goal_handle)
         try:
             if home is None:
-                home = self._home(plane, active.params, goal_handle)
-        except _Canceled:
+                home = self._home(machine, plane, active.params)
+        except procedure.Canceled:
             return self._end(goal_handle, result, R.CANCELED, 'canceled while homing',
                              canceled=True)
-        except _Failure as exc:
+        except procedure.StepFailed as exc:
             return self._end(goal_handle, result, R.FAILED,
                              f'homing on the measuring plane {plane:g} mm failed: {exc}')
         try:
@@ -575,10 +427,10 @@ class ControllerNode(Node):
             legs = ik.legs[0]
             result.legs = [float(s) * M_PER_MM for s in legs]
             result.table = [float(v) * M_PER_MM for v in table]
-            self._drive(legs, table, goal_handle, _progress(goal_handle, legs, table))
-        except _Canceled:
+            machine.move(legs, table, _progress(goal_handle, legs, table))
+        except procedure.Canceled:
             return self._end(goal_handle, result, R.CANCELED, 'canceled', canceled=True)
-        except _Failure as exc:
+        except procedure.StepFailed as exc:
             return self._end(goal_handle, result, R.DRIVER_FAILED, str(exc))
         goal_handle.publish_feedback(MoveFocus.Feedback(progress=1.0))
         return self._end(goal_handle, result, R.SUCCESSFUL, '')
@@ -619,7 +471,7 @@ def _progress(goal_handle, legs, table):
 def _check_campaign(goal, limits):
     """Return why a CollectMeasurements goal is invalid, or ''."""
     n = len(goal.plane_z)
-    if n == 0:
+    if n == 0 and not goal.resume:
         return 'no poses: plane_z, tilt and azimuth are empty'
     if len(goal.tilt) != n or len(goal.azimuth) != n:
         return (f'plane_z has {n} values, tilt {len(goal.tilt)}, azimuth '

@@ -183,7 +183,7 @@ def verify_msg(msg, key, **kwargs):
 # Measurements
 # ------------------------------------------------------------------------------------------
 def measurement_to_msg(campaign_id, index, kind, plane_z, legs, table_xy, tilt=0.0,
-                       azimuth=0.0, stamp_ns=0):
+                       azimuth=0.0, stamp_ns=0, touch_resolution=0.0):
     """One record (mm, rad) -> ``Measurement`` message (m, rad).
 
     Parameters
@@ -203,8 +203,11 @@ def measurement_to_msg(campaign_id, index, kind, plane_z, legs, table_xy, tilt=0
         Commanded focus-axis tilt and azimuth, rad.
     stamp_ns : int
         Header stamp, ns since the epoch.
+    touch_resolution : float
+        Resolution of the touch point along the probed path, mm (0 = not stated).
     """
     msg = Measurement()
+    msg.touch_resolution = float(touch_resolution) * M_PER_MM
     msg.header.stamp = ns_to_time(stamp_ns)
     msg.header.frame_id = 'base'
     msg.campaign_id = str(campaign_id)

@@ -2,7 +2,9 @@
 
 It *is* the true machine: it loads a machine file (:mod:`rps_calib.io.machine_file`) or
 draws a random machine from a seed, and computes everything it reports from the true
-parameters. A real machine replaces only this node.
+parameters through :mod:`rps_calib.calibration.machine_sim` (the simulated physics). A
+real machine replaces only this node (and the simulated operator); README, "A real
+machine", lists what it must serve.
 
 Interfaces (SI units, REP 103):
 
@@ -23,6 +25,17 @@ Interfaces (SI units, REP 103):
   stops the motion where it is (``CANCELED``). The result's ``stamp`` is when the motion
   ended; the probe contact published at the stop is stamped after it, so a client waits
   for that message rather than the next periodic one.
+* action ``/rps/driver/probe`` (rps_calib_msgs/Probe): a probing move (see the action
+  file): approach to the first waypoint (and the table target) like a move, then the
+  remaining leg-space waypoints at the feed rate, the probe sampled every ``servo_period``
+  of simulated time; stops at the first sample in the stop edge's state and returns the
+  positions latched there on the ``encoder_resolution`` grid (``TRIGGERED``), or
+  ``NO_CONTACT`` at the path's end, ``ALREADY_TRIGGERED`` at the approach point,
+  ``OUT_OF_RANGE`` (a waypoint outside the envelope, a feed rate above the leg speed;
+  nothing moved), ``CANCELED``, ``INVALID_GOAL``, ``ABORTED`` (another motion runs).
+  Feedback with the positions and the probe signal at up to 20 Hz.
+* ``/rps/driver/statistics`` (std_msgs/String, latched; JSON): goals served per kind and
+  the simulated motion time they took, s (updated after every motion).
 * service ``/rps/driver/align_table`` (rps_calib_msgs/AlignTable): the simulated
   operator. ``mark = true``: marks the touch point on the table (the home pose; the
   plane's table origin). Otherwise jogs the table until that mark lies under the probe
@@ -30,6 +43,7 @@ Interfaces (SI units, REP 103):
   reports the table position and the error. Refused (``success = false``, reason) when
   the probe does not touch the plane or no mark was made on it.
 """
+import json
 import math
 import threading
 import time
@@ -41,14 +55,15 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool
+from std_msgs.msg import Bool, String
 
+from rps_calib.calibration.machine_sim import encoder, plan_probe, probe_contact, true_focus
 from rps_calib.model.kinematics import forward
 from rps_calib.io.machine_file import load_machine_file, random_machine
-from rps_calib.nodes.common import (declare_all, help_text, Param, quiet_on_shutdown,
-                                    RELIABLE, run_node, StartupError)
+from rps_calib.nodes.common import (declare_all, help_text, LATCHED, Param,
+                                    quiet_on_shutdown, RELIABLE, run_node, StartupError)
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
-from rps_calib_msgs.action import MoveActuators
+from rps_calib_msgs.action import MoveActuators, Probe
 from rps_calib_msgs.srv import AlignTable
 
 JOINT_NAMES = ('leg1', 'leg2', 'leg3', 'table_x', 'table_y')
@@ -70,6 +85,10 @@ PARAMS = (
     Param('publish_rate', 25.0, '[Hz] rate of /joint_states, /rps/probe/contact and '
           '/rps/driver/true_focus (contact is also published at the end of every motion; '
           'rclpy subscribers on a busy machine fall behind at 100 Hz)', 1.0, 1000.0),
+    Param('servo_period', 0.001, '[s] probe latch sampling period (simulated time)',
+          1e-6, 0.1),
+    Param('encoder_resolution', 0.0001, '[mm] resolution of the latched encoder positions',
+          1e-9, 0.1),
     Param('sim_rate', 200.0, '[Hz] motion integration rate (moves send feedback at up to '
           f'{1.0 / FEEDBACK_PERIOD:g} Hz)', 10.0, 2000.0),
 )
@@ -104,17 +123,25 @@ class DriverNode(Node):
         self._leg_speed = m.leg_speed * config['time_scale']
         self._table_speed = m.table_speed * config['time_scale']
         self._dt = 1.0 / config['sim_rate']
+        self._true_planes = [true for _, true in m.planes]
+        self._stats = {'move_goals': 0, 'probe_goals': 0, 'align_calls': 0,
+                       'motion_time_s': 0.0}
 
         self._joint_pub = self.create_publisher(JointState, '/joint_states',
                                                 qos_profile_sensor_data)
         self._contact_pub = self.create_publisher(Bool, '/rps/probe/contact', RELIABLE)
         self._truth_pub = self.create_publisher(PointStamped, '/rps/driver/true_focus',
                                                 RELIABLE)
+        self._stats_pub = self.create_publisher(String, '/rps/driver/statistics', LATCHED)
         self._timer = self.create_timer(1.0 / config['publish_rate'], self.publish_callback,
                                         callback_group=MutuallyExclusiveCallbackGroup())
         group = ReentrantCallbackGroup()
         self._move_server = ActionServer(
             self, MoveActuators, '/rps/driver/move', self.execute_callback,
+            goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
+            callback_group=group, result_timeout=RESULT_TIMEOUT)
+        self._probe_server = ActionServer(
+            self, Probe, '/rps/driver/probe', self.probe_callback,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=group, result_timeout=RESULT_TIMEOUT)
         self._align_service = self.create_service(
@@ -126,11 +153,22 @@ class DriverNode(Node):
 
     # -- state ---------------------------------------------------------------------------
     def _set_state(self, legs, table):
-        fk = forward(self.machine.parameters, legs, self.machine.geometry)
+        focus = true_focus(self.machine.parameters, legs, self.machine.geometry)[0]
         with self._state_lock:
             self._legs = np.array(legs, dtype=float)
             self._table = np.array(table, dtype=float)
-            self._focus = fk.focus[0]
+            self._focus = focus
+
+    def _count(self, kind, motion_time):
+        """Add one goal of ``kind`` and its simulated motion time (s); publish the totals."""
+        self._stats[kind] += 1
+        self._stats['motion_time_s'] += motion_time
+        self._stats_pub.publish(String(data=json.dumps(self._stats)))
+
+    def _contact(self, focus_z):
+        m = self.machine
+        return bool(probe_contact(focus_z, self._true_planes, m.contact_tolerance,
+                                  m.probe_travel))
 
     def _state(self):
         with self._state_lock:
@@ -159,10 +197,10 @@ class DriverNode(Node):
         self._truth_pub.publish(truth)
 
     def _publish_contact(self, focus):
-        self._contact_pub.publish(Bool(data=bool(self.machine.contact(float(focus[2])))))
+        self._contact_pub.publish(Bool(data=self._contact(float(focus[2]))))
 
     # -- motion --------------------------------------------------------------------------
-    def _run_motion(self, legs_target, table_target, goal_handle=None):
+    def _run_motion(self, legs_target, table_target, goal_handle=None, feedback=None):
         """Move towards the targets (mm) at the actuator speeds.
 
         Returns ``(outcome, ended)``: outcome ``'done'``, ``'canceled'`` or ``'shutdown'``
@@ -171,7 +209,7 @@ class DriverNode(Node):
         probe contact there is published. The caller holds ``_motion_lock``."""
         last = time.monotonic()
         last_feedback = -math.inf
-        feedback = MoveActuators.Feedback()
+        feedback = MoveActuators.Feedback() if feedback is None else feedback
         while True:
             legs, table, _ = self._state()
             if np.array_equal(legs, legs_target) and np.array_equal(table, table_target):
@@ -190,13 +228,24 @@ class DriverNode(Node):
             self._set_state(legs, table)
             if goal_handle is not None and now - last_feedback >= FEEDBACK_PERIOD:
                 last_feedback = now
-                feedback.legs = [float(v) * M_PER_MM for v in legs]
-                feedback.table = [float(v) * M_PER_MM for v in table]
-                goal_handle.publish_feedback(feedback)
+                self._send_feedback(goal_handle, feedback, legs, table)
         with self._publish_lock:      # after any state the timer read before the stop
             ended = self.get_clock().now()
             self._publish_contact(self._state()[2])
         return outcome, ended
+
+    def _send_feedback(self, goal_handle, feedback, legs, table):
+        feedback.legs = [float(v) * M_PER_MM for v in legs]
+        feedback.table = [float(v) * M_PER_MM for v in table]
+        if hasattr(feedback, 'contact'):
+            feedback.contact = self._contact(float(self._state()[2][2]))
+        goal_handle.publish_feedback(feedback)
+
+    def _motion_time(self, legs_from, table_from, legs_to, table_to):
+        """Simulated time (s) of a move between two states at the actuator speeds."""
+        m = self.machine
+        return max(float(np.abs(legs_to - legs_from).max()) / m.leg_speed,
+                   float(np.abs(table_to - table_from).max()) / m.table_speed)
 
     def goal_callback(self, goal_request):
         """Accept every goal; :meth:`execute_callback` checks it and reports why not."""
@@ -248,10 +297,14 @@ class DriverNode(Node):
             self.get_logger().warning(f'move refused: {reason}')
             goal_handle.abort()
         else:
+            legs_from, table_from, _ = self._state()
             try:
                 outcome, ended = self._run_motion(legs, table, goal_handle)
             finally:
                 self._motion_lock.release()
+            legs_now, table_now, _ = self._state()
+            self._count('move_goals', self._motion_time(legs_from, table_from, legs_now,
+                                                        table_now))
             if outcome == 'shutdown':
                 self.get_logger().info('shutting down: the motion stopped where it was')
                 return result
@@ -266,6 +319,136 @@ class DriverNode(Node):
         result.error_string = reason
         result.legs = [float(v) * M_PER_MM for v in legs_now]
         result.table = [float(v) * M_PER_MM for v in table_now]
+        return result
+
+    # -- probing -------------------------------------------------------------------------
+    def _check_probe(self, goal):
+        """Return (error_code, reason, waypoints (n, 3) mm, table mm) for a Probe goal."""
+        r = Probe.Result
+        legs = np.asarray(goal.legs, dtype=float) * MM_PER_M
+        table = np.asarray(goal.table, dtype=float) * MM_PER_M
+        if legs.size < 6 or legs.size % 3 or table.size not in (0, 2):
+            return (r.INVALID_GOAL, f'legs: {legs.size} values, expected 3 per waypoint and '
+                    f'at least 2 waypoints; table: {table.size} values, expected 0 or 2',
+                    None, None)
+        if not (np.isfinite(legs).all() and np.isfinite(table).all()
+                and math.isfinite(goal.feed_rate)):
+            return (r.INVALID_GOAL, 'non-finite waypoint, table or feed_rate', None, None)
+        if goal.edge not in (Probe.Goal.EDGE_RISING, Probe.Goal.EDGE_FALLING):
+            return (r.INVALID_GOAL, f'edge = {goal.edge}: expected EDGE_RISING (0) or '
+                    'EDGE_FALLING (1)', None, None)
+        feed = goal.feed_rate * MM_PER_M
+        if not 0.0 < feed <= self.machine.leg_speed:
+            return (r.OUT_OF_RANGE, f'feed_rate {feed:g} mm/s is outside (0, '
+                    f'{self.machine.leg_speed:g}] mm/s (the leg speed)', None, None)
+        table = table if table.size else self._state()[1]
+        waypoints = legs.reshape(-1, 3)
+        lim = self.machine.limits
+        for name, v in zip('xy', table):
+            if abs(v) > lim.table_travel:
+                return (r.OUT_OF_RANGE, f'table {name} target {v:.4f} mm is outside the '
+                        f'travel ±{lim.table_travel:g} mm', None, None)
+        outside = (waypoints < lim.stroke_min) | (waypoints > lim.stroke_max)
+        if outside.any():
+            i, j = np.argwhere(outside)[0]
+            return (r.OUT_OF_RANGE, f'waypoint {i} leg {j + 1} {waypoints[i, j]:.4f} mm is '
+                    f'outside the stroke [{lim.stroke_min:g}, {lim.stroke_max:g}] mm',
+                    None, None)
+        fk = forward(self.machine.parameters, waypoints, self.machine.geometry, lim)
+        if not fk.ok.all():
+            i = int(np.flatnonzero(~fk.ok)[0])
+            return (r.OUT_OF_RANGE, f'waypoint {i} {waypoints[i].round(4).tolist()} mm: '
+                    f'{fk.messages[i]}', None, None)
+        return r.TRIGGERED, '', waypoints, table
+
+    def _play(self, samples, table, goal_handle, feedback):
+        """Go through the servo samples (mm) in wall time (the time scale applied); return
+        ``'done'``, ``'canceled'`` (stopped at the current sample) or ``'shutdown'``."""
+        period = self.config['servo_period']
+        start = time.monotonic()
+        last_feedback = -math.inf
+        k = 0
+        while k < len(samples) - 1:
+            if goal_handle.is_cancel_requested:
+                return 'canceled'
+            if not self.context.ok():
+                return 'shutdown'
+            time.sleep(self._dt)
+            now = time.monotonic()
+            k = min(len(samples) - 1,
+                    int((now - start) * self.config['time_scale'] / period))
+            self._set_state(samples[k], table)
+            if now - last_feedback >= FEEDBACK_PERIOD:
+                last_feedback = now
+                self._send_feedback(goal_handle, feedback, samples[k], table)
+        return 'done'
+
+    @quiet_on_shutdown(Probe.Result)
+    def probe_callback(self, goal_handle):
+        """Run one Probe goal (see the module docstring and the action file)."""
+        r = Probe.Result
+        goal = goal_handle.request
+        result = Probe.Result()
+        result.servo_period = self.config['servo_period']
+        result.encoder_resolution = self.config['encoder_resolution'] * M_PER_MM
+        code, reason, waypoints, table = self._check_probe(goal)
+        if code == r.TRIGGERED and not self._motion_lock.acquire(blocking=False):
+            code, reason = r.ABORTED, 'another motion is in progress (one goal at a time)'
+        if code != r.TRIGGERED:
+            self.get_logger().warning(f'probe refused: {reason}')
+            return self._end_probe(goal_handle, result, code, reason)
+        m = self.machine
+        try:
+            legs_from, table_from, _ = self._state()
+            feedback = Probe.Feedback()
+            outcome, _ = self._run_motion(waypoints[0], table, goal_handle, feedback)
+            motion = self._motion_time(legs_from, table_from, *self._state()[:2])
+            plan = None
+            if outcome == 'done':
+                plan = plan_probe(m.parameters, m.geometry, self._true_planes,
+                                  m.contact_tolerance, m.probe_travel, waypoints,
+                                  goal.feed_rate * MM_PER_M, self.config['servo_period'],
+                                  self.config['encoder_resolution'],
+                                  goal.edge == Probe.Goal.EDGE_RISING)
+                outcome = self._play(plan.samples, table, goal_handle, feedback)
+                motion += plan.duration * self.config['servo_period']
+        finally:
+            self._motion_lock.release()
+        self._count('probe_goals', motion)
+        if outcome == 'shutdown':
+            self.get_logger().info('shutting down: the probing move stopped where it was')
+            return result
+        if outcome == 'canceled':
+            return self._end_probe(goal_handle, result, r.CANCELED,
+                                   'canceled: stopped where it was')
+        with self._publish_lock:
+            result.trigger_stamp = self.get_clock().now().to_msg()
+            self._publish_contact(self._state()[2])
+        if plan.already:
+            return self._end_probe(goal_handle, result, r.ALREADY_TRIGGERED,
+                                   'the probe signal is already in the stop state at the '
+                                   'approach point')
+        if not plan.triggered:
+            return self._end_probe(goal_handle, result, r.NO_CONTACT,
+                                   'no trigger by the end of the path')
+        result.latched_legs = [float(v) * M_PER_MM for v in plan.latched]
+        result.latched_table = [float(v) * M_PER_MM for v in
+                                encoder(table, self.config['encoder_resolution'])]
+        return self._end_probe(goal_handle, result, r.TRIGGERED, '')
+
+    def _end_probe(self, goal_handle, result, code, reason):
+        legs_now, table_now, _ = self._state()
+        result.error_code = code
+        result.error_string = reason
+        result.legs = [float(v) * M_PER_MM for v in legs_now]
+        result.table = [float(v) * M_PER_MM for v in table_now]
+        if code == Probe.Result.CANCELED:
+            goal_handle.canceled()
+        elif code in (Probe.Result.INVALID_GOAL, Probe.Result.OUT_OF_RANGE,
+                      Probe.Result.ABORTED):
+            goal_handle.abort()
+        else:
+            goal_handle.succeed()
         return result
 
     # -- operator ------------------------------------------------------------------------
@@ -312,6 +495,7 @@ class DriverNode(Node):
             self._run_motion(legs, target)
         finally:
             self._motion_lock.release()
+        self._count('align_calls', self._motion_time(legs, table, legs, target))
         response.success = True
         response.message = f'table aligned on plane {nominal:g} mm'
         response.table_x, response.table_y = (float(v) * M_PER_MM for v in target)

@@ -1,0 +1,154 @@
+"""The procedure's machine interface over DDS: the driver's move and probe actions and the
+operator's alignment.
+
+:class:`DdsMachine` implements :class:`rps_calib.calibration.procedure.MachineInterface`
+for the ``controller`` node: ``move`` -> ``/rps/driver/move`` (MoveActuators), ``probe`` ->
+``/rps/driver/probe`` (Probe), ``align`` -> ``/rps/operator/align`` (Align) when an
+operator serves it (discovered), else the driver's simulated operator service
+``/rps/driver/align_table``. Every wait has a timeout (:class:`MachineGone` after it);
+a cancel of the campaign goal is forwarded to the driver's running goal.
+
+Units: the procedure's mm and mm/s here, SI in the messages.
+"""
+import threading
+import time
+
+import numpy as np
+
+from rps_calib.calibration.procedure import (ALREADY_TRIGGERED, CANCELED, Canceled,
+                                             MachineGone, NO_CONTACT, OUT_OF_RANGE,
+                                             ProbeResult, RISING, StepFailed, TRIGGERED)
+from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
+from rps_calib_msgs.action import Align, MoveActuators, Probe
+from rps_calib_msgs.srv import AlignTable
+
+#: How long a motion waits for the driver's action server / service to be discovered, s
+#: (right after start-up or a driver restart DDS discovery takes a moment).
+DRIVER_DISCOVERY_TIMEOUT = 5.0
+
+_PROBE_CODES = {Probe.Result.TRIGGERED: TRIGGERED, Probe.Result.NO_CONTACT: NO_CONTACT,
+                Probe.Result.ALREADY_TRIGGERED: ALREADY_TRIGGERED,
+                Probe.Result.OUT_OF_RANGE: OUT_OF_RANGE, Probe.Result.CANCELED: CANCELED}
+
+
+def wait_future(future, timeout, what, context, poll=None):
+    """Block (in a callback thread) until an rclpy future is done; return its result.
+
+    ``poll()``, if given, is called every 20 ms while waiting. Raises :class:`MachineGone`
+    after ``timeout`` s, or at once when ``context`` is shut down (the node is stopping).
+    """
+    done = threading.Event()
+    future.add_done_callback(lambda _: done.set())
+    deadline = time.monotonic() + timeout
+    while not done.wait(0.02):
+        if not context.ok():
+            raise MachineGone(f'{what}: the controller is shutting down')
+        if time.monotonic() > deadline:
+            raise MachineGone(f'{what}: no answer within {timeout:g} s')
+        if poll is not None:
+            poll()
+    return future.result()
+
+
+class DdsMachine:
+    """The machine as the driver (and the operator) serve it over DDS.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+    move_client, probe_client, align_action : LockedActionClient
+        Clients of ``/rps/driver/move``, ``/rps/driver/probe``, ``/rps/operator/align``.
+    align_service : rclpy client
+        Client of ``/rps/driver/align_table`` (the driver's simulated operator).
+    timeout : float
+        Longest wait for one motion or alignment, s.
+    goal_handle : optional
+        The campaign goal whose cancel request stops the running motion.
+    """
+
+    def __init__(self, node, move_client, probe_client, align_action, align_service,
+                 timeout, goal_handle=None):
+        self.node = node
+        self.move_client, self.probe_client = move_client, probe_client
+        self.align_action, self.align_service = align_action, align_service
+        self.timeout = timeout
+        self.goal_handle = goal_handle
+        self.goals = 0
+
+    def check_cancel(self):
+        """Raise :class:`Canceled` if the campaign goal is to stop."""
+        if self.goal_handle is not None and self.goal_handle.is_cancel_requested:
+            raise Canceled()
+
+    def _run(self, client, name, goal, feedback=None):
+        if not client.wait_for_server(timeout_sec=DRIVER_DISCOVERY_TIMEOUT):
+            raise MachineGone(f'the action {name} is not available '
+                              f'(waited {DRIVER_DISCOVERY_TIMEOUT:g} s)')
+        context = self.node.context
+        handle = wait_future(client.send_goal_async(goal, feedback_callback=feedback),
+                             self.timeout, f'{name} goal', context)
+        if not handle.accepted:
+            raise StepFailed(f'{name} rejected the goal')
+        self.goals += 1
+        canceled = []
+
+        def forward_cancel():
+            if (self.goal_handle is not None and self.goal_handle.is_cancel_requested
+                    and not canceled):
+                handle.cancel_goal_async()      # the motion stops where it is
+                canceled.append(True)
+
+        result = wait_future(handle.get_result_async(), self.timeout, name, context,
+                             poll=forward_cancel).result
+        return result, bool(canceled)
+
+    def move(self, legs=None, table=None, feedback=None):
+        """A plain motion of the legs / the table (mm); see the MoveActuators action."""
+        goal = MoveActuators.Goal()
+        goal.legs = [] if legs is None else [float(s) * M_PER_MM for s in legs]
+        goal.table = [] if table is None else [float(t) * M_PER_MM for t in table]
+        result, canceled = self._run(self.move_client, '/rps/driver/move', goal, feedback)
+        if result.error_code == MoveActuators.Result.CANCELED and canceled:
+            raise Canceled()
+        if result.error_code != MoveActuators.Result.SUCCESSFUL:
+            raise StepFailed(f'driver refused the move: {result.error_string}')
+        return result
+
+    def probe(self, waypoints, feed, edge=RISING, table=None):
+        """A probing move (waypoints (n, 3) mm, feed mm/s); see the Probe action."""
+        goal = Probe.Goal()
+        goal.legs = [float(v) * M_PER_MM for v in np.asarray(waypoints, float).ravel()]
+        goal.table = [] if table is None else [float(t) * M_PER_MM for t in table]
+        goal.feed_rate = float(feed) * M_PER_MM
+        goal.edge = Probe.Goal.EDGE_RISING if edge == RISING else Probe.Goal.EDGE_FALLING
+        result, _ = self._run(self.probe_client, '/rps/driver/probe', goal)
+        code = _PROBE_CODES.get(result.error_code)
+        if code is None:
+            raise StepFailed(f'driver refused the probing move: {result.error_string}')
+        if code == TRIGGERED:
+            legs, table_now = result.latched_legs, result.latched_table
+        else:
+            legs, table_now = result.legs, result.table
+        return ProbeResult(code, np.array(legs) * MM_PER_M, np.array(table_now) * MM_PER_M,
+                           result.servo_period, result.error_string)
+
+    def align(self, plane, pose_index, pose_count, mark):
+        """The operator's alignment; returns the table x, y at the confirmation, mm."""
+        if self.align_action.server_is_ready():
+            goal = Align.Goal(plane_z=plane * M_PER_MM, pose_index=int(pose_index),
+                              pose_count=int(pose_count), mark=bool(mark))
+            result, canceled = self._run(self.align_action, '/rps/operator/align', goal)
+            if result.error_code == Align.Result.CANCELED and canceled:
+                raise Canceled()
+            if result.error_code != Align.Result.CONFIRMED:
+                raise StepFailed(f'table alignment failed: {result.error_string}')
+            return np.array([result.table_x, result.table_y]) * MM_PER_M
+        if not self.align_service.wait_for_service(timeout_sec=DRIVER_DISCOVERY_TIMEOUT):
+            raise MachineGone('neither /rps/operator/align nor the driver service '
+                              '/rps/driver/align_table is available')
+        request = AlignTable.Request(plane_z=plane * M_PER_MM, mark=mark)
+        answer = wait_future(self.align_service.call_async(request), self.timeout,
+                             'align_table', self.node.context)
+        if not answer.success:
+            raise StepFailed(f'table alignment failed: {answer.message}')
+        return np.array([answer.table_x, answer.table_y]) * MM_PER_M
