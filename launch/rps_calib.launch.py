@@ -3,8 +3,8 @@
     ros2 launch rps_calib rps_calib.launch.py [machine_file:=M.yaml] [time_scale:=K]
         [state_dir:=DIR] [key_file:=PATH] [bag_dir:=DIR]
 
-The same five nodes as ``rps-calib up`` (driver, kinematics, controller, calibration,
-recorder), each its own process. The controller and the calibration server share the
+The same six nodes as ``rps-calib up`` (driver, operator_sim, kinematics, controller,
+calibration, recorder), each its own process. The controller and the calibration server share the
 hand-off key ``key_file`` (created with mode 0600 if missing). Set
 ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (``source env.sh``) to keep DDS on this
 machine; ``ros2 launch`` passes the environment through.
@@ -44,7 +44,7 @@ def _param(name, value_type=str):
 
 
 def generate_launch_description():
-    """The launch arguments, the key check and the five node processes."""
+    """The launch arguments, the key check and the six node processes."""
     def node(executable, **params):
         return Node(package=PACKAGE, executable=executable, name=executable, output='screen',
                     emulate_tty=True, parameters=[params] if params else [])
@@ -55,6 +55,7 @@ def generate_launch_description():
         OpaqueFunction(function=_ensure_key),
         node('driver', machine_file=_param('machine_file'),
              time_scale=_param('time_scale', float)),
+        node('operator_sim', machine_file=_param('machine_file')),
         node('kinematics'),
         node('controller', state_dir=_param('state_dir'), key_file=_param('key_file')),
         node('calibration', key_file=_param('key_file')),

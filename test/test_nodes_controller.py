@@ -22,6 +22,9 @@ from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import (ApplyParameters, ForwardKinematics, GetParameterHistory,
                                 RollbackParameters)
 
+from rps_calib.calibration.design import make_design
+from rps_calib.calibration.evaluation import score_model
+from rps_calib.calibration.identification import IdentificationOptions, identify
 from rps_calib.nodes.common import LATCHED
 from rps_calib import handoff
 from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward
@@ -242,6 +245,49 @@ def test_cancel_mid_campaign_keeps_the_records_made(system):
     time.sleep(0.3)
     assert len([m for m in system.measurements if m.campaign_id == 'ctl-cancel']) == \
         result.records
+
+
+def test_stopped_mid_campaign_then_resumed_calibrates_like_an_uninterrupted_campaign(system):
+    design = make_design(24, 'doptimal', (1015.0, 1215.0))
+    goal = CollectMeasurements.Goal(campaign_id='ctl-resume', plane_z=list(design.plane_z * 1e-3),
+                                    tilt=list(design.tilt), azimuth=list(design.azimuth))
+
+    def records():
+        return [m for m in system.measurements if m.campaign_id == 'ctl-resume']
+
+    system.goal_under_way(system.collect_action, goal, 'campaign under way',
+                          until=lambda fb: any(m.pose_index >= 8 for m in fb), timeout=120.0)
+    # Stopped mid-campaign (SIGINT: a SIGKILLed participant stays discoverable for DDS's
+    # lease time, and the goal would go to the dead server).
+    system.stop_cleanly('controller')
+    before = len(records())
+    assert 2 <= before < 26
+    stored = json.loads((system.state_dir / 'campaigns' / 'ctl-resume.json').read_text())
+    assert stored['next_index'] == before and len(stored['recorded']) == before - 1
+    _start_controller(system)
+    resume = CollectMeasurements.Goal(campaign_id='ctl-resume', resume=True)
+    _, wrapped, _ = system.run_goal(system.collect_action, resume, timeout=300.0)
+    result = wrapped.result
+    assert result.error_code == C.SUCCESSFUL, result.error_string
+    assert list(result.missing_poses) == [] and result.campaign_id == 'ctl-resume'
+    assert result.touch_resolution == pytest.approx(0.5e-6)     # 0.5 mm/s x 1 ms
+    system.wait_for(lambda: len(records()) >= before + result.records, 'the resumed records')
+    msgs = sorted(records(), key=lambda m: m.index)
+    assert [m.index for m in msgs] == list(range(len(msgs)))
+    data = measurements_from_msgs(msgs)
+    assert data.n_poses == 24 and data.n_homes >= 3           # a new home on resuming
+    assert all(m.touch_resolution == pytest.approx(0.5e-6) for m in msgs)
+    fit = identify(data, IdentificationOptions())
+    assert fit.success, fit.message
+    worst = max(s.stats()['max'] for s in score_model(MACHINE.parameters, fit.parameters))
+    assert worst < 0.5          # the accuracy class of an uninterrupted 24-pose campaign
+
+
+def test_resuming_an_unknown_campaign_is_refused(system):
+    goal = CollectMeasurements.Goal(campaign_id='no-such-campaign', resume=True)
+    _, wrapped, _ = system.run_goal(system.collect_action, goal)
+    assert wrapped.result.error_code == C.INVALID_GOAL
+    assert "no stored campaign 'no-such-campaign'" in wrapped.result.error_string
 
 
 def test_ctrl_c_mid_campaign_then_restart_restores_the_active_set_and_rollback_works(system):

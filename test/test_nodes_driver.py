@@ -10,7 +10,7 @@ import node_harness
 import numpy as np
 import pytest
 from geometry_msgs.msg import PointStamped
-from rps_calib_msgs.action import MoveActuators
+from rps_calib_msgs.action import MoveActuators, Probe
 from rps_calib_msgs.srv import AlignTable
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
@@ -37,6 +37,7 @@ def system(tmp_path_factory):
         h.start('driver', machine_file=str(tmp / 'machine.yaml'), time_scale=TIME_SCALE)
         h.move = h.action_client(MoveActuators, '/rps/driver/move')
         h.align = h.client(AlignTable, '/rps/driver/align_table')
+        h.probe = h.action_client(Probe, '/rps/driver/probe')
         yield h
         h.check_alive()
 
@@ -199,6 +200,58 @@ def test_operator_marks_home_and_aligns_the_table_with_noise(system):
         errors.append(error)
     errors = np.array(errors)
     assert np.all(errors != 0.0) and np.all(np.abs(errors) < 5 * MACHINE.operator_noise.std)
+
+
+P = Probe.Result
+
+
+def _probe(system, waypoints, feed=5.0, table=(), edge=Probe.Goal.EDGE_RISING):
+    goal = Probe.Goal(legs=[v * 1e-3 for v in np.ravel(waypoints)],
+                      table=[v * 1e-3 for v in table], feed_rate=feed * 1e-3, edge=edge)
+    handle, wrapped, feedback = system.run_goal(system.probe, goal)
+    assert handle.accepted
+    return wrapped.result, feedback
+
+
+def test_probing_move_latches_where_the_true_probe_triggers(system):
+    truth = MACHINE.parameters
+    plane = dict(MACHINE.planes)[1015.0]
+    s_home = home_legs(truth, 1015.0)
+    path = [s_home - 3.0, s_home + 3.0]
+    result, _ = _probe(system, path, 5.0, [1.0, 2.0])
+    assert result.error_code == P.TRIGGERED, result.error_string
+    assert result.servo_period == pytest.approx(1e-3)
+    assert result.encoder_resolution == pytest.approx(1e-7)
+    latched = np.array(result.latched_legs) * 1e3
+    np.testing.assert_allclose(latched, np.round(latched / 1e-4) * 1e-4, atol=1e-9)
+    np.testing.assert_allclose(np.array(result.latched_table) * 1e3, [1.0, 2.0], atol=1e-9)
+    # The first servo sample in contact: within one sample (5 um of leg) past the edge.
+    z = forward(truth, latched).focus[0, 2]
+    z_before = forward(truth, latched - 0.005).focus[0, 2]
+    edge = plane - MACHINE.contact_tolerance
+    assert z >= edge - 1e-4 and z_before < edge + 1e-4
+    # The probe stopped at the trigger and touches: a rising probe from here triggers at once.
+    again, _ = _probe(system, [latched, latched + 1.0])
+    assert again.error_code == P.ALREADY_TRIGGERED and len(again.latched_legs) == 0
+    # No contact by the end of the path: stopped at its end.
+    low = [s_home - 8.0, s_home - 6.0]
+    result, _ = _probe(system, low, 5.0)
+    assert result.error_code == P.NO_CONTACT, result.error_string
+    np.testing.assert_allclose(np.array(result.legs) * 1e3, low[1], atol=1e-6)
+
+
+def test_bad_probing_goals_are_refused_and_nothing_moves(system):
+    before = _latest_state(system)
+    s = home_legs(MACHINE.parameters, 1015.0)
+    for waypoints, feed, text, code in (
+            ([s], 5.0, 'at least 2 waypoints', P.INVALID_GOAL),
+            ([s, s + 1.0], 50.0, 'feed_rate 50 mm/s is outside', P.OUT_OF_RANGE),
+            ([s, s + 1.0], math.nan, 'non-finite', P.INVALID_GOAL),
+            ([s, [2000.0, s[1], s[2]]], 5.0, 'waypoint 1 leg 1', P.OUT_OF_RANGE),
+            ([s, TILTED], 5.0, 'waypoint 1', P.OUT_OF_RANGE)):
+        result, _ = _probe(system, waypoints, feed)
+        assert result.error_code == code and text in result.error_string, result.error_string
+    np.testing.assert_allclose(_latest_state(system), before, atol=1e-9)
 
 
 @pytest.mark.parametrize('params, message', [

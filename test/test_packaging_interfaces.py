@@ -23,7 +23,7 @@ EXPECTED = {
     (msg.Measurement, None): {
         'header': 'std_msgs/Header', 'campaign_id': S, 'index': U32, 'kind': U8,
         'plane_z': D, 'legs': 'double[3]', 'table_x': D, 'table_y': D,
-        'commanded_tilt': D, 'commanded_azimuth': D},
+        'commanded_tilt': D, 'commanded_azimuth': D, 'touch_resolution': D},
     (srv.ForwardKinematics, 'Request'): {'legs': SD},
     (srv.ForwardKinematics, 'Response'): {
         'success': B, 'message': S, 'parameter_set_id': S, 'focus': f'sequence<{POINT}>',
@@ -60,10 +60,21 @@ EXPECTED = {
         'parameter_set_id': S},
     (action.MoveFocus, 'Feedback'): {'progress': D},
     (action.CollectMeasurements, 'Goal'): {
-        'campaign_id': S, 'plane_z': SD, 'tilt': SD, 'azimuth': SD},
+        'campaign_id': S, 'resume': B, 'plane_z': SD, 'tilt': SD, 'azimuth': SD},
     (action.CollectMeasurements, 'Result'): {
-        'error_code': I32, 'error_string': S, 'records': U32,
+        'error_code': I32, 'error_string': S, 'records': U32, 'campaign_id': S,
+        'missing_poses': 'sequence<uint32>', 'touch_resolution': D,
         'failed_poses': 'sequence<uint32>', 'failure_reasons': SS},
+    (action.Probe, 'Goal'): {'legs': SD, 'table': SD, 'feed_rate': D, 'edge': U8},
+    (action.Probe, 'Result'): {
+        'error_code': I32, 'error_string': S, 'latched_legs': SD, 'latched_table': SD,
+        'trigger_stamp': 'builtin_interfaces/Time', 'servo_period': D,
+        'encoder_resolution': D, 'legs': SD, 'table': SD},
+    (action.Probe, 'Feedback'): {'legs': SD, 'table': SD, 'contact': B},
+    (action.Align, 'Goal'): {'plane_z': D, 'pose_index': U32, 'pose_count': U32, 'mark': B},
+    (action.Align, 'Result'): {'error_code': I32, 'error_string': S, 'table_x': D,
+                               'table_y': D},
+    (action.Align, 'Feedback'): {'status': S, 'table_x': D, 'table_y': D},
     (action.CollectMeasurements, 'Feedback'): {
         'pose_index': U32, 'pose_count': U32, 'status': S},
     (action.Calibrate, 'Goal'): {
@@ -83,6 +94,9 @@ RESULT_CODES = {
     action.MoveActuators: ('SUCCESSFUL', 'INVALID_GOAL', 'OUT_OF_RANGE', 'CANCELED'),
     action.MoveFocus: ('SUCCESSFUL', 'INVALID_GOAL', 'OUT_OF_RANGE', 'CANCELED'),
     action.CollectMeasurements: ('SUCCESSFUL', 'INVALID_GOAL', 'CANCELED'),
+    action.Probe: ('TRIGGERED', 'NO_CONTACT', 'ALREADY_TRIGGERED', 'OUT_OF_RANGE', 'CANCELED',
+                   'INVALID_GOAL', 'ABORTED'),
+    action.Align: ('CONFIRMED', 'REFUSED', 'CANCELED', 'INVALID_GOAL'),
     action.Calibrate: ('SUCCESS', 'INVALID_GOAL', 'NO_DATA', 'NOT_IDENTIFIABLE', 'CANCELED',
                        'APPLY_REFUSED', 'FAILED'),
 }
@@ -108,7 +122,8 @@ def test_every_interface_file_is_checked():
 @pytest.mark.parametrize('kind', RESULT_CODES, ids=lambda k: k.__name__)
 def test_result_codes(kind):
     values = {name: getattr(kind.Result, name) for name in RESULT_CODES[kind]}
-    success = 'SUCCESS' if 'SUCCESS' in values else 'SUCCESSFUL'
+    success = next(n for n in ('SUCCESS', 'SUCCESSFUL', 'TRIGGERED', 'CONFIRMED')
+                   if n in values)
     assert values[success] == 0
     assert len(set(values.values())) == len(values), 'result codes must differ'
     assert all(v < 0 for name, v in values.items() if name != success)

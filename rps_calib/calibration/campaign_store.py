@@ -108,11 +108,9 @@ class CampaignStore:
         return self._path(campaign_id).is_file()
 
     def create(self, campaign_id, planes, tilt, azimuth):
-        """A new campaign (saved); :class:`CampaignError` if the id is taken."""
+        """A new campaign (saved). A stored campaign of the same id is started over (its
+        progress is replaced, as a new campaign under a used id restarts its indices)."""
         path = self._path(campaign_id)
-        if path.exists():
-            raise CampaignError(f'campaign {campaign_id!r} exists already in {self.dir}: '
-                                'resume it (resume = true) or choose another id')
         campaign = Campaign(path, campaign_id, planes, tilt, azimuth)
         campaign.save()
         return campaign

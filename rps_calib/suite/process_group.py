@@ -37,7 +37,8 @@ import time
 #: Package whose executables :func:`find_executable` looks up.
 PACKAGE = 'rps_calib'
 #: The nodes ``rps-calib up`` starts, in start order (stopped in reverse).
-SYSTEM_NODES = ('driver', 'kinematics', 'controller', 'calibration', 'recorder')
+SYSTEM_NODES = ('driver', 'operator_sim', 'kinematics', 'controller', 'calibration',
+                'recorder')
 #: Default discovery range of every node (DEVELOPERS.md: nothing leaves loopback).
 DEFAULT_DISCOVERY_RANGE = 'LOCALHOST'
 #: prctl(2) option that signals a child when the thread that started it exits (Linux).
@@ -200,6 +201,7 @@ def system_specs(key_file, state_dir, bag_dir, machine_file=None, time_scale=Non
     params = {
         'driver': {'machine_file': None if machine_file is None else str(machine_file),
                    'time_scale': None if time_scale is None else float(time_scale)},
+        'operator_sim': {'machine_file': None if machine_file is None else str(machine_file)},
         'kinematics': {},
         'controller': {'state_dir': str(state_dir), 'key_file': str(key_file)},
         'calibration': {'key_file': str(key_file)},

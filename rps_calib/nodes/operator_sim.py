@@ -1,0 +1,206 @@
+"""``operator_sim`` node: the simulated operator who aligns the table at each record.
+
+Serves action ``/rps/operator/align`` (rps_calib_msgs/Align) as a person at the machine
+would, but seeing the simulation's ground truth: the driver's ``/rps/driver/true_focus``
+(the point of the table under the true focus, frame ``table``) and ``/rps/probe/contact``.
+
+* ``mark = true`` (home): marks the table point under the focus as the plane's origin; no
+  jogging. Result: the table position of the driver's ``/joint_states`` (the encoders).
+* ``mark = false``: jogs the table, through the driver's ``/rps/driver/move`` (table
+  only), until the plane's mark lies under the focus up to the operator's error drawn
+  from the machine file's noise model (``operator_noise``, ``noise_seed``), and confirms;
+  the result is the table position in the move's result (the driver's encoders).
+
+Refused (``REFUSED``, reason) when the probe does not touch, no mark was made on the plane
+or the aligned table would be beyond the travel. Cancel stops the jog. The first two
+ground-truth messages received after the goal arrives are awaited (the second shows the
+machine at rest, as does the joint state received with it), so no stamps of different
+processes are compared.
+"""
+import threading
+import time
+
+from geometry_msgs.msg import PointStamped
+import numpy as np
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
+
+from rps_calib.io.machine_file import load_machine_file, random_machine
+from rps_calib.nodes.common import (declare_all, help_text, LockedActionClient, Param,
+                                    quiet_on_shutdown, RELIABLE, run_node, StartupError)
+from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
+from rps_calib_msgs.action import Align, MoveActuators
+
+PARAMS = (
+    Param('machine_file', '', 'machine file (YAML) whose operator_noise and noise_seed '
+          'model the operator; empty = the random machine of seed'),
+    Param('seed', 0, 'seed of the random machine when machine_file is empty', 0, 2 ** 31 - 1),
+    Param('timeout', 30.0, '[s] longest wait for the ground truth or a driver move',
+          0.0, 3600.0, low_open=True),
+)
+
+HELP = help_text('operator_sim', __doc__, PARAMS)
+
+
+class OperatorSimNode(Node):
+    """The simulated operator (see the module docstring)."""
+
+    def __init__(self):
+        super().__init__('operator_sim')
+        self.config = config = declare_all(self, PARAMS)
+        try:
+            machine = (load_machine_file(config['machine_file']) if config['machine_file']
+                       else random_machine(config['seed']))
+        except (OSError, ValueError) as exc:
+            raise StartupError(f'machine: {exc}') from None
+        self.noise = machine.operator_noise
+        self.travel = machine.limits.table_travel
+        self._rng = np.random.default_rng(machine.noise_seed)
+        self._marks = {}
+        self._seen = threading.Condition()
+        self._truth_count = 0
+        self._truth = None
+        self._contact = None
+        sensors = MutuallyExclusiveCallbackGroup()
+        self.create_subscription(PointStamped, '/rps/driver/true_focus', self.truth_callback,
+                                 RELIABLE, callback_group=sensors)
+        self.create_subscription(Bool, '/rps/probe/contact', self.contact_callback,
+                                 RELIABLE, callback_group=sensors)
+        self.create_subscription(JointState, '/joint_states', self.joints_callback,
+                                 qos_profile_sensor_data, callback_group=sensors)
+        self._table = None
+        group = ReentrantCallbackGroup()
+        self._move = LockedActionClient(self, MoveActuators, '/rps/driver/move',
+                                        callback_group=group)
+        self._server = ActionServer(self, Align, '/rps/operator/align', self.align_callback,
+                                    goal_callback=lambda _: GoalResponse.ACCEPT,
+                                    cancel_callback=lambda _: CancelResponse.ACCEPT,
+                                    callback_group=group)
+        self.get_logger().info(f'simulated operator: noise {self.noise} '
+                               f'(seed {machine.noise_seed})')
+
+    def truth_callback(self, msg):
+        """Latest ground truth: table point under the focus and F_z, mm."""
+        with self._seen:
+            self._truth = np.array([msg.point.x, msg.point.y, msg.point.z]) * MM_PER_M
+            self._truth_count += 1
+            self._seen.notify_all()
+
+    def contact_callback(self, msg):
+        """Latest probe signal."""
+        with self._seen:
+            self._contact = bool(msg.data)
+
+    def joints_callback(self, msg):
+        """Latest table position from the encoders, mm."""
+        names = list(msg.name)
+        if 'table_x' in names and 'table_y' in names:
+            with self._seen:
+                self._table = np.array([msg.position[names.index('table_x')],
+                                        msg.position[names.index('table_y')]]) * MM_PER_M
+
+    def _look(self):
+        """(truth, contact, table) from the second ground-truth message from now (the
+        machine at rest); None on timeout."""
+        with self._seen:
+            start = self._truth_count
+            if not self._seen.wait_for(lambda: self._truth_count >= start + 2
+                                       and self._table is not None, self.config['timeout']):
+                return None
+            return self._truth.copy(), self._contact, self._table.copy()
+
+    def _move_table(self, table, goal_handle):
+        """Jog the table (mm) through the driver; return the MoveActuators result."""
+        if not self._move.wait_for_server(timeout_sec=5.0):
+            raise RuntimeError('the driver action /rps/driver/move is not available')
+        goal = MoveActuators.Goal(table=[float(v) * M_PER_MM for v in table])
+        handle = _wait(self._move.send_goal_async(goal), self.config['timeout'])
+        if handle is None or not handle.accepted:
+            raise RuntimeError('the driver did not accept the table move')
+        future = handle.get_result_async()
+        deadline = time.monotonic() + self.config['timeout']
+        while not future.done():
+            if goal_handle.is_cancel_requested:
+                handle.cancel_goal_async()
+            if time.monotonic() > deadline:
+                raise RuntimeError('the driver did not finish the table move')
+            time.sleep(0.005)
+        return future.result().result
+
+    @quiet_on_shutdown(Align.Result)
+    def align_callback(self, goal_handle):
+        """Align: mark the touch point or align the table to it (see the module docstring)."""
+        R = Align.Result
+        goal = goal_handle.request
+        result = Align.Result()
+        plane = round(goal.plane_z * MM_PER_M, 6)
+        if not np.isfinite(plane) or goal.pose_index >= max(goal.pose_count, 1):
+            return _end(goal_handle, result, R.INVALID_GOAL,
+                        f'plane_z {goal.plane_z} m / pose_index {goal.pose_index} of '
+                        f'{goal.pose_count}: expected a finite plane and index < count')
+        seen = self._look()
+        if seen is None:
+            return _end(goal_handle, result, R.REFUSED, 'no ground truth from the driver')
+        truth, contact, table_now = seen
+        if not contact:
+            return _end(goal_handle, result, R.REFUSED,
+                        f'the probe does not touch the plane {plane:g} mm')
+        try:
+            if goal.mark:
+                self._marks[plane] = truth[:2]
+                result.table_x, result.table_y = (float(v) * M_PER_MM for v in table_now)
+                return _end(goal_handle, result, R.CONFIRMED, '')
+            else:
+                if plane not in self._marks:
+                    return _end(goal_handle, result, R.REFUSED,
+                                f'no mark on plane {plane:g} mm: home on it first (mark)')
+                error = self.noise.sample(self._rng, 2)
+                target = truth[:2] + table_now - self._marks[plane] + error
+                if (np.abs(target) > self.travel).any():
+                    return _end(goal_handle, result, R.REFUSED,
+                                f'the mark would need the table at '
+                                f'{target.round(3).tolist()} mm, beyond the travel '
+                                f'±{self.travel:g} mm')
+                moved = self._move_table(target, goal_handle)
+        except RuntimeError as exc:
+            return _end(goal_handle, result, R.REFUSED, str(exc))
+        if moved.error_code == MoveActuators.Result.CANCELED:
+            return _end(goal_handle, result, R.CANCELED, 'canceled during the jog')
+        if moved.error_code != MoveActuators.Result.SUCCESSFUL:
+            return _end(goal_handle, result, R.REFUSED,
+                        f'the driver refused the jog: {moved.error_string}')
+        result.table_x, result.table_y = float(moved.table[0]), float(moved.table[1])
+        return _end(goal_handle, result, R.CONFIRMED, '')
+
+
+def _wait(future, timeout):
+    deadline = time.monotonic() + timeout
+    while not future.done():
+        if time.monotonic() > deadline:
+            return None
+        time.sleep(0.002)
+    return future.result()
+
+
+def _end(goal_handle, result, code, reason):
+    result.error_code, result.error_string = code, reason
+    if code == Align.Result.CONFIRMED:
+        goal_handle.succeed()
+    elif code == Align.Result.CANCELED:
+        goal_handle.canceled()
+    else:
+        goal_handle.abort()
+    return result
+
+
+def main(args=None):
+    """Entry point of the ``operator_sim`` executable (``--help`` prints usage)."""
+    return run_node(OperatorSimNode, 'operator_sim', HELP, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
