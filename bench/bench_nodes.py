@@ -175,6 +175,7 @@ def main(argv=None):
         key = handoff.ensure_key(tmp / 'handoff.key')
         specs = [node_spec('driver', machine_file=str(tmp / 'machine.yaml'),
                            time_scale=TIME_SCALE),
+                 node_spec('operator_sim', machine_file=str(tmp / 'machine.yaml')),
                  node_spec('kinematics'),
                  node_spec('controller', state_dir=str(tmp / 'state'), key_file=str(key)),
                  node_spec('calibration', key_file=str(key))]

@@ -10,7 +10,6 @@ find_package(std_msgs REQUIRED)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/KinematicParameters.msg"
   "msg/Measurement.msg"
-  "srv/AlignTable.srv"
   "srv/ApplyParameters.srv"
   "srv/ForwardKinematics.srv"
   "srv/GetParameterHistory.srv"

@@ -1,9 +1,10 @@
 """Calibrate -> apply on a simulated machine, over DDS, with every node a real process.
 
-One random machine (the driver's truth) for the module: driver, kinematics, controller
-and calibration server on a private domain (test/node_harness.py). In order: a designed
-campaign through ``/rps/collect_measurements``; the nominal model misses the target by
-millimetres (the driver's ground truth); ``/rps/calibrate`` with ``apply`` on the live
+One random machine (the driver's truth) for the module: driver, simulated operator
+(operator_sim), kinematics, controller and calibration server on a private domain
+(test/node_harness.py). In order: a designed campaign through
+``/rps/collect_measurements``; the nominal model misses the target by millimetres (the
+driver's ground truth); ``/rps/calibrate`` with ``apply`` on the live
 campaign records: the controller and the kinematics service then report the new id and
 ``/rps/move_focus`` lands the true focus within 0.2 mm; a second concurrent calibration
 goal is rejected; a cancelled calibration changes nothing; a calibration node killed
@@ -57,6 +58,7 @@ def system(tmp_path_factory):
                                  LATCHED)
         h.truth = h.collect(PointStamped, '/rps/driver/true_focus')
         h.start('driver', machine_file=str(tmp / 'machine.yaml'), time_scale=TIME_SCALE)
+        h.start('operator_sim', machine_file=str(tmp / 'machine.yaml'))
         h.start('kinematics')
         h.start('controller', state_dir=str(tmp / 'state'), key_file=str(key_file))
         h.start('calibration', key_file=str(key_file), iteration_pause=ITERATION_PAUSE)

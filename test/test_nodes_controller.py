@@ -57,6 +57,7 @@ def system(tmp_path_factory):
                                  LATCHED)
         h.truth = h.collect(PointStamped, '/rps/driver/true_focus')
         h.start('driver', machine_file=str(tmp / 'machine.yaml'), time_scale=TIME_SCALE)
+        h.start('operator_sim', machine_file=str(tmp / 'machine.yaml'))
         h.start('kinematics')
         _start_controller(h)
         h.fk = h.client(ForwardKinematics, '/rps/forward_kinematics')

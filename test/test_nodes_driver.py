@@ -1,4 +1,4 @@
-"""The ``driver`` node over DDS: motion at finite speed, limits, cancel, probe and operator.
+"""The ``driver`` node over DDS: motion at finite speed, limits, cancel, probing moves.
 
 The driver runs a random machine from a machine file; the test compares what it reports
 with the library's kinematics of the same true parameters.
@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import PointStamped
 from rps_calib_msgs.action import MoveActuators, Probe
-from rps_calib_msgs.srv import AlignTable
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
@@ -36,7 +35,6 @@ def system(tmp_path_factory):
         h.truth = h.collect(PointStamped, '/rps/driver/true_focus')
         h.start('driver', machine_file=str(tmp / 'machine.yaml'), time_scale=TIME_SCALE)
         h.move = h.action_client(MoveActuators, '/rps/driver/move')
-        h.align = h.client(AlignTable, '/rps/driver/align_table')
         h.probe = h.action_client(Probe, '/rps/driver/probe')
         yield h
         h.check_alive()
@@ -169,37 +167,6 @@ def test_probe_contact_and_true_focus_follow_the_true_machine(system):
     assert [point.x * 1e3, point.y * 1e3, point.z * 1e3] == pytest.approx(focus, abs=1e-9)
     result, _ = _move(system, s_home + MACHINE.probe_travel + 1.0)
     assert _fresh(system, system.contact).data is False
-
-
-def test_operator_marks_home_and_aligns_the_table_with_noise(system):
-    truth = MACHINE.parameters
-    s_home = home_legs(truth, 1015.0)
-    _move(system, s_home - 2.0, [3.0, -4.0])
-    refused = system.call(system.align, AlignTable.Request(plane_z=1.015, mark=True))
-    assert not refused.success and 'does not touch' in refused.message
-    _move(system, s_home)
-    unknown = system.call(system.align, AlignTable.Request(plane_z=1.3, mark=True))
-    assert not unknown.success and 'no measuring plane with nominal height 1300' in \
-        unknown.message
-    marked = system.call(system.align, AlignTable.Request(plane_z=1.015, mark=True))
-    assert marked.success, marked.message
-    home_focus = forward(truth, s_home).focus[0]
-    errors = []
-    for tilt, azimuth in ((15.0, 30.0), (20.0, 200.0), (10.0, 100.0)):
-        ik = inverse(truth, 1015.0, axis_from_tilt_azimuth(math.radians(tilt),
-                                                           math.radians(azimuth)))
-        _move(system, ik.legs[0])
-        answer = system.call(system.align, AlignTable.Request(plane_z=0.0))
-        assert answer.success, answer.message
-        error = np.array([answer.alignment_error_x, answer.alignment_error_y]) * 1e3
-        expected = np.array([3.0, -4.0]) + ik.focus[0, :2] - home_focus[:2] + error
-        table = np.array([answer.table_x, answer.table_y]) * 1e3
-        np.testing.assert_allclose(table, expected, atol=1e-6)
-        joints = _latest_state(system)
-        np.testing.assert_allclose(joints[3:], table, atol=1e-6)
-        errors.append(error)
-    errors = np.array(errors)
-    assert np.all(errors != 0.0) and np.all(np.abs(errors) < 5 * MACHINE.operator_noise.std)
 
 
 P = Probe.Result

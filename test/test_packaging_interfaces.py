@@ -35,10 +35,6 @@ EXPECTED = {
         'success': B, 'message': S, 'parameter_set_id': S, 'legs': SD,
         'focus': f'sequence<{POINT}>', 'table_offset': SD, 'status': 'sequence<uint8>',
         'row_messages': SS},
-    (srv.AlignTable, 'Request'): {'plane_z': D, 'mark': B},
-    (srv.AlignTable, 'Response'): {
-        'success': B, 'message': S, 'table_x': D, 'table_y': D,
-        'alignment_error_x': D, 'alignment_error_y': D},
     (srv.ApplyParameters, 'Request'): {'parameters': PARAMS},
     (srv.ApplyParameters, 'Response'): {'accepted': B, 'error_string': S, 'active_id': S},
     (srv.RollbackParameters, 'Request'): {'id': S},

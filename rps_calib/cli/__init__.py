@@ -16,6 +16,7 @@ _COMMAND_MODULES = (
     'rps_calib.cli.bag_cmds',
     'rps_calib.cli.system_cmds',
     'rps_calib.cli.demo_cmds',
+    'rps_calib.cli.operator_cmds',
 )
 
 

@@ -4,8 +4,8 @@ It holds the active kinematic parameter set (persisted by
 :class:`~rps_calib.handoff.parameter_store.ParameterStore` in ``state_dir``; restored on restart)
 and publishes it on ``/rps/kinematic_parameters`` (RELIABLE, TRANSIENT_LOCAL, depth 1).
 It moves the machine through the ``driver`` node (actions ``/rps/driver/move`` and
-``/rps/driver/probe``) and the operator (action ``/rps/operator/align`` when an operator
-serves it, else the driver's simulated operator ``/rps/driver/align_table``), and uses the
+``/rps/driver/probe``) and the operator (action ``/rps/operator/align``: a person at
+``rps-calib operator`` or the simulated ``operator_sim``), and uses the
 library's IK with the active set. The procedure itself is
 :mod:`rps_calib.calibration.procedure` (ROS-free); this node implements its machine
 interface over DDS (:mod:`rps_calib.nodes.machine_link`).
@@ -67,8 +67,7 @@ from rps_calib.handoff.parameter_store import (default_state_dir, ParameterStore
                                                validate_record, ValidationLimits)
 from rps_calib_msgs.action import Align, CollectMeasurements, MoveActuators, MoveFocus, Probe
 from rps_calib_msgs.msg import KinematicParameters, Measurement
-from rps_calib_msgs.srv import (AlignTable, ApplyParameters, GetParameterHistory,
-                                RollbackParameters)
+from rps_calib_msgs.srv import ApplyParameters, GetParameterHistory, RollbackParameters
 
 PARAMS = MODEL_PARAMS + (
     Param('state_dir', '', 'directory of the persistent state (active set, history, audit '
@@ -149,8 +148,6 @@ class ControllerNode(Node):
                                                 callback_group=clients)
         self._operator_client = LockedActionClient(self, Align, '/rps/operator/align',
                                                    callback_group=clients)
-        self._align_client = self.create_client(AlignTable, '/rps/driver/align_table',
-                                                callback_group=clients)
         actions = ReentrantCallbackGroup()
         self._focus_server = ActionServer(
             self, MoveFocus, '/rps/move_focus', self.move_focus_callback,
@@ -258,7 +255,7 @@ class ControllerNode(Node):
     def _machine(self, goal_handle=None):
         """The procedure's machine interface over DDS for one goal."""
         return DdsMachine(self, self._move_client, self._probe_client, self._operator_client,
-                          self._align_client, self.config['move_timeout'], goal_handle)
+                          self.config['move_timeout'], goal_handle)
 
     def _home(self, machine, plane, params):
         """Home on ``plane`` (mm) through the procedure; remember it for move_focus."""

@@ -1,10 +1,11 @@
-"""``driver`` node: the simulated machine (3-RPS legs, X-Y table, probe, operator).
+"""``driver`` node: the simulated machine (3-RPS legs, X-Y table, probe).
 
 It *is* the true machine: it loads a machine file (:mod:`rps_calib.io.machine_file`) or
 draws a random machine from a seed, and computes everything it reports from the true
 parameters through :mod:`rps_calib.calibration.machine_sim` (the simulated physics). A
-real machine replaces only this node (and the simulated operator); README, "A real
-machine", lists what it must serve.
+real machine replaces this node (and the simulated operator, ``operator_sim``, by a person
+at ``rps-calib operator``); the README's "The measurement procedure, and what a real
+machine must serve" lists what it must serve.
 
 Interfaces (SI units, REP 103):
 
@@ -36,12 +37,6 @@ Interfaces (SI units, REP 103):
   Feedback with the positions and the probe signal at up to 20 Hz.
 * ``/rps/driver/statistics`` (std_msgs/String, latched; JSON): goals served per kind and
   the simulated motion time they took, s (updated after every motion).
-* service ``/rps/driver/align_table`` (rps_calib_msgs/AlignTable): the simulated
-  operator. ``mark = true``: marks the touch point on the table (the home pose; the
-  plane's table origin). Otherwise jogs the table until that mark lies under the probe
-  ball, up to the operator's error drawn from the machine file's noise model, and
-  reports the table position and the error. Refused (``success = false``, reason) when
-  the probe does not touch the plane or no mark was made on it.
 """
 import json
 import math
@@ -64,7 +59,6 @@ from rps_calib.nodes.common import (declare_all, help_text, LATCHED, Param,
                                     quiet_on_shutdown, RELIABLE, run_node, StartupError)
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib_msgs.action import MoveActuators, Probe
-from rps_calib_msgs.srv import AlignTable
 
 JOINT_NAMES = ('leg1', 'leg2', 'leg3', 'table_x', 'table_y')
 
@@ -118,14 +112,11 @@ class DriverNode(Node):
         self._state_lock = threading.Lock()
         self._motion_lock = threading.Lock()
         self._publish_lock = threading.Lock()
-        self._rng = np.random.default_rng(m.noise_seed)
-        self._marks = {}
         self._leg_speed = m.leg_speed * config['time_scale']
         self._table_speed = m.table_speed * config['time_scale']
         self._dt = 1.0 / config['sim_rate']
         self._true_planes = [true for _, true in m.planes]
-        self._stats = {'move_goals': 0, 'probe_goals': 0, 'align_calls': 0,
-                       'motion_time_s': 0.0}
+        self._stats = {'move_goals': 0, 'probe_goals': 0, 'motion_time_s': 0.0}
 
         self._joint_pub = self.create_publisher(JointState, '/joint_states',
                                                 qos_profile_sensor_data)
@@ -144,12 +135,10 @@ class DriverNode(Node):
             self, Probe, '/rps/driver/probe', self.probe_callback,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=group, result_timeout=RESULT_TIMEOUT)
-        self._align_service = self.create_service(
-            AlignTable, '/rps/driver/align_table', self.align_callback, callback_group=group)
         self.get_logger().info(
-            f'machine {m.source}: planes {[p[0] for p in m.planes]} mm, noise '
-            f'{m.operator_noise}, leg speed {self._leg_speed:g} mm/s, table speed '
-            f'{self._table_speed:g} mm/s (time scale {config["time_scale"]:g})')
+            f'machine {m.source}: planes {[p[0] for p in m.planes]} mm, leg speed '
+            f'{self._leg_speed:g} mm/s, table speed {self._table_speed:g} mm/s (time scale '
+            f'{config["time_scale"]:g})')
 
     # -- state ---------------------------------------------------------------------------
     def _set_state(self, legs, table):
@@ -450,58 +439,6 @@ class DriverNode(Node):
         else:
             goal_handle.succeed()
         return result
-
-    # -- operator ------------------------------------------------------------------------
-    def align_callback(self, request, response):
-        """The simulated operator: mark the home touch point, or align the table to it."""
-        m = self.machine
-        # Rounded to 1e-6 mm so that 1.015 m names the 1015 mm plane exactly.
-        nominal = (m.geometry.measuring_plane if request.plane_z == 0.0
-                   else round(float(request.plane_z) * MM_PER_M, 6))
-        legs, table, focus = self._state()
-        response.table_x, response.table_y = (float(v) * M_PER_MM for v in table)
-        try:
-            true = m.plane_height(nominal)
-        except KeyError as exc:
-            response.success, response.message = False, str(exc.args[0])
-            return response
-        if not (math.isfinite(nominal)
-                and true - m.contact_tolerance <= focus[2] <= true + m.probe_travel):
-            response.success = False
-            response.message = f'the probe does not touch the plane {nominal:g} mm'
-            return response
-        if request.mark:
-            self._marks[nominal] = focus[:2] - table
-            response.success = True
-            response.message = f'marked the touch point on plane {nominal:g} mm'
-            return response
-        if nominal not in self._marks:
-            response.success = False
-            response.message = (f'no mark on plane {nominal:g} mm: home on it first '
-                                '(align_table with mark = true)')
-            return response
-        error = m.operator_noise.sample(self._rng, 2)
-        target = focus[:2] - self._marks[nominal] + error
-        if (np.abs(target) > m.limits.table_travel).any():
-            response.success = False
-            response.message = (f'the mark would need the table at {target.round(3).tolist()} '
-                                f'mm, beyond the travel ±{m.limits.table_travel:g} mm')
-            return response
-        if not self._motion_lock.acquire(blocking=False):
-            response.success = False
-            response.message = 'a motion is in progress'
-            return response
-        try:
-            self._run_motion(legs, target)
-        finally:
-            self._motion_lock.release()
-        self._count('align_calls', self._motion_time(legs, table, legs, target))
-        response.success = True
-        response.message = f'table aligned on plane {nominal:g} mm'
-        response.table_x, response.table_y = (float(v) * M_PER_MM for v in target)
-        response.alignment_error_x, response.alignment_error_y = (float(v) * M_PER_MM
-                                                                  for v in error)
-        return response
 
 
 def _advance(current, target, step):

@@ -3,10 +3,10 @@ operator's alignment.
 
 :class:`DdsMachine` implements :class:`rps_calib.calibration.procedure.MachineInterface`
 for the ``controller`` node: ``move`` -> ``/rps/driver/move`` (MoveActuators), ``probe`` ->
-``/rps/driver/probe`` (Probe), ``align`` -> ``/rps/operator/align`` (Align) when an
-operator serves it (discovered), else the driver's simulated operator service
-``/rps/driver/align_table``. Every wait has a timeout (:class:`MachineGone` after it);
-a cancel of the campaign goal is forwarded to the driver's running goal.
+``/rps/driver/probe`` (Probe), ``align`` -> ``/rps/operator/align`` (Align: the person
+at ``rps-calib operator`` or the simulated ``operator_sim``). Every wait has a timeout
+(:class:`MachineGone` after it); a cancel of the campaign goal is forwarded to the running
+goal.
 
 Units: the procedure's mm and mm/s here, SI in the messages.
 """
@@ -20,7 +20,6 @@ from rps_calib.calibration.procedure import (ALREADY_TRIGGERED, CANCELED, Cancel
                                              ProbeResult, RISING, StepFailed, TRIGGERED)
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib_msgs.action import Align, MoveActuators, Probe
-from rps_calib_msgs.srv import AlignTable
 
 #: How long a motion waits for the driver's action server / service to be discovered, s
 #: (right after start-up or a driver restart DDS discovery takes a moment).
@@ -58,19 +57,17 @@ class DdsMachine:
     node : rclpy.node.Node
     move_client, probe_client, align_action : LockedActionClient
         Clients of ``/rps/driver/move``, ``/rps/driver/probe``, ``/rps/operator/align``.
-    align_service : rclpy client
-        Client of ``/rps/driver/align_table`` (the driver's simulated operator).
     timeout : float
         Longest wait for one motion or alignment, s.
     goal_handle : optional
         The campaign goal whose cancel request stops the running motion.
     """
 
-    def __init__(self, node, move_client, probe_client, align_action, align_service,
-                 timeout, goal_handle=None):
+    def __init__(self, node, move_client, probe_client, align_action, timeout,
+                 goal_handle=None):
         self.node = node
         self.move_client, self.probe_client = move_client, probe_client
-        self.align_action, self.align_service = align_action, align_service
+        self.align_action = align_action
         self.timeout = timeout
         self.goal_handle = goal_handle
         self.goals = 0
@@ -134,21 +131,11 @@ class DdsMachine:
 
     def align(self, plane, pose_index, pose_count, mark):
         """The operator's alignment; returns the table x, y at the confirmation, mm."""
-        if self.align_action.server_is_ready():
-            goal = Align.Goal(plane_z=plane * M_PER_MM, pose_index=int(pose_index),
-                              pose_count=int(pose_count), mark=bool(mark))
-            result, canceled = self._run(self.align_action, '/rps/operator/align', goal)
-            if result.error_code == Align.Result.CANCELED and canceled:
-                raise Canceled()
-            if result.error_code != Align.Result.CONFIRMED:
-                raise StepFailed(f'table alignment failed: {result.error_string}')
-            return np.array([result.table_x, result.table_y]) * MM_PER_M
-        if not self.align_service.wait_for_service(timeout_sec=DRIVER_DISCOVERY_TIMEOUT):
-            raise MachineGone('neither /rps/operator/align nor the driver service '
-                              '/rps/driver/align_table is available')
-        request = AlignTable.Request(plane_z=plane * M_PER_MM, mark=mark)
-        answer = wait_future(self.align_service.call_async(request), self.timeout,
-                             'align_table', self.node.context)
-        if not answer.success:
-            raise StepFailed(f'table alignment failed: {answer.message}')
-        return np.array([answer.table_x, answer.table_y]) * MM_PER_M
+        goal = Align.Goal(plane_z=plane * M_PER_MM, pose_index=int(pose_index),
+                          pose_count=int(pose_count), mark=bool(mark))
+        result, canceled = self._run(self.align_action, '/rps/operator/align', goal)
+        if result.error_code == Align.Result.CANCELED and canceled:
+            raise Canceled()
+        if result.error_code != Align.Result.CONFIRMED:
+            raise StepFailed(f'table alignment failed: {result.error_string}')
+        return np.array([result.table_x, result.table_y]) * MM_PER_M

@@ -1,0 +1,280 @@
+"""``rps-calib operator``: the alignment console for a person at the machine.
+
+Serves action ``/rps/operator/align`` (rps_calib_msgs/Align) like ``operator_sim``, but
+the person does the work. The terminal shows what to do (pose k of N, the plane, home
+mark or measure), the table position live from the driver's ``/joint_states`` (the
+encoders), and jogs the table through the driver's ``/rps/driver/move``:
+
+* arrow keys: x (left / right) and y (down / up) by the current step;
+* ``+`` / ``-``: the step (0.01, 0.1, 1, 5 mm);
+* a typed increment, ``x 0.25`` or ``y -1`` then Enter: a relative jog of that many mm;
+* Enter on an empty line: confirm; ``a`` then Enter: refuse the request (abort).
+
+A typed number only ever moves the table; the confirmed measurement is the table position
+the driver reports at the moment of the confirmation, never a typed value.
+"""
+import os
+import select
+import sys
+import termios
+import threading
+import time
+import tty
+
+import numpy as np
+import rclpy
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import JointState
+
+from rps_calib.nodes.common import LockedActionClient
+from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
+from rps_calib_msgs.action import Align, MoveActuators
+
+STEPS = (0.01, 0.1, 1.0, 5.0)
+ARROWS = {'\x1b[A': (0, +1), '\x1b[B': (0, -1), '\x1b[C': (+1, 0), '\x1b[D': (-1, 0)}
+#: Longest wait for a jog, s.
+JOG_TIMEOUT = 60.0
+
+
+def parse_increment(line):
+    """``'x 0.25'`` -> ``(0.25, 0.0)`` mm; raise ValueError with the expected form."""
+    parts = line.replace('=', ' ').split()
+    if len(parts) != 2 or parts[0].lower() not in ('x', 'y'):
+        raise ValueError(f'{line!r}: type an axis and an increment in mm, e.g. "x 0.25" or '
+                         '"y -1" (a number alone is not accepted)')
+    try:
+        value = float(parts[1])
+    except ValueError:
+        raise ValueError(f'{parts[1]!r} is not a number of mm') from None
+    if not np.isfinite(value) or abs(value) > 50.0:
+        raise ValueError(f'increment {value} mm: at most ±50 mm per jog')
+    return (value, 0.0) if parts[0].lower() == 'x' else (0.0, value)
+
+
+class Console:
+    """The screen and the key handling (no ROS): the node feeds it and applies its actions.
+
+    Parameters
+    ----------
+    out : file
+        The terminal to draw on.
+    """
+
+    def __init__(self, out):
+        self.out = out
+        self.step = 0.1
+        self.line = ''
+        self.message = ''
+
+    def draw(self, request, table):
+        """Redraw the screen for ``request`` (an Align goal or None) and ``table`` (mm)."""
+        rows = ['rps-calib operator: table alignment (/rps/operator/align)', '']
+        if request is None:
+            rows.append('Waiting for an alignment request from the controller ...')
+        else:
+            plane = request.plane_z * MM_PER_M
+            what = ('HOME: mark the touch point of the probe ball on the table'
+                    if request.mark else
+                    'MEASURE: jog the table until the mark lies under the probe ball')
+            rows += [f'Pose {request.pose_index + 1} of {request.pose_count}   plane '
+                     f'{plane:g} mm', what]
+        rows.append('')
+        rows.append('Table (encoders): ' + ('no /joint_states yet' if table is None else
+                                            f'x {table[0]:+10.4f} mm   y {table[1]:+10.4f} mm'))
+        rows += [f'Step {self.step:g} mm   arrows: jog   +/-: step   "x 0.25" Enter: jog x',
+                 'Enter on an empty line: confirm   "a" Enter: refuse', '',
+                 f'> {self.line}', self.message]
+        self.out.write('\x1b[H\x1b[2J' + '\r\n'.join(rows) + '\r\n')
+        self.out.flush()
+
+    def key(self, key):
+        """Handle one key; return an action: ``('jog', dx, dy)``, ``('confirm',)``,
+        ``('refuse',)`` or None."""
+        if key in ARROWS:
+            dx, dy = ARROWS[key]
+            return ('jog', dx * self.step, dy * self.step)
+        if key in ('+', '-') and not self.line:
+            i = STEPS.index(self.step) if self.step in STEPS else 1
+            self.step = STEPS[min(len(STEPS) - 1, i + 1) if key == '+' else max(0, i - 1)]
+            return None
+        if key in ('\r', '\n'):
+            line, self.line = self.line.strip(), ''
+            if not line:
+                return ('confirm',)
+            if line.lower() == 'a':
+                return ('refuse',)
+            try:
+                dx, dy = parse_increment(line)
+            except ValueError as exc:
+                self.message = str(exc)
+                return None
+            return ('jog', dx, dy)
+        if key in ('\x7f', '\b'):
+            self.line = self.line[:-1]
+            return None
+        if len(key) == 1 and key.isprintable():
+            self.line += key
+        return None
+
+
+class OperatorConsoleNode(Node):
+    """The Align server whose operator is the person at the console."""
+
+    def __init__(self):
+        super().__init__('operator_console')
+        self._lock = threading.Lock()
+        self.request = None
+        self.table = None
+        self._answer = None
+        self._answered = threading.Condition(self._lock)
+        group = ReentrantCallbackGroup()
+        self.create_subscription(JointState, '/joint_states', self.joints_callback,
+                                 qos_profile_sensor_data, callback_group=group)
+        self.move = LockedActionClient(self, MoveActuators, '/rps/driver/move',
+                                       callback_group=group)
+        self._server = ActionServer(self, Align, '/rps/operator/align', self.align_callback,
+                                    goal_callback=self._one_at_a_time,
+                                    cancel_callback=lambda _: CancelResponse.ACCEPT,
+                                    callback_group=group)
+
+    def _one_at_a_time(self, goal):
+        with self._lock:
+            return GoalResponse.REJECT if self.request is not None else GoalResponse.ACCEPT
+
+    def joints_callback(self, msg):
+        """The table position from the encoders, mm."""
+        names = list(msg.name)
+        if 'table_x' in names and 'table_y' in names:
+            with self._lock:
+                self.table = np.array([msg.position[names.index('table_x')],
+                                       msg.position[names.index('table_y')]]) * MM_PER_M
+
+    def align_callback(self, goal_handle):
+        """Show the request; wait for the person's confirm / refuse, or a cancel."""
+        result = Align.Result()
+        with self._lock:
+            self.request, self._answer = goal_handle.request, None
+            while self._answer is None and not goal_handle.is_cancel_requested \
+                    and self.context.ok():
+                self._answered.wait(0.1)
+            answer, self.request = self._answer, None
+        if answer is None:
+            result.error_code, result.error_string = Align.Result.CANCELED, 'canceled'
+            goal_handle.canceled()
+        elif answer[0] == 'confirm':
+            result.error_code = Align.Result.CONFIRMED
+            result.table_x, result.table_y = (float(v) * M_PER_MM for v in answer[1])
+            goal_handle.succeed()
+        else:
+            result.error_code = Align.Result.REFUSED
+            result.error_string = 'refused by the operator at the console'
+            goal_handle.abort()
+        return result
+
+    def answer(self, kind, table=None):
+        """The person's answer to the current request."""
+        with self._lock:
+            self._answer = (kind, table)
+            self._answered.notify_all()
+
+    def jog(self, delta):
+        """Move the table by ``delta`` (mm) through the driver; return (table mm, message)."""
+        with self._lock:
+            table = None if self.table is None else self.table.copy()
+        if table is None:
+            return None, 'no table position yet (is the driver running?)'
+        result = self._move(table + np.asarray(delta))
+        if result is None:
+            return None, 'the driver did not answer the jog'
+        if result.error_code != MoveActuators.Result.SUCCESSFUL:
+            return None, f'jog refused: {result.error_string}'
+        return np.array(result.table) * MM_PER_M, f'jogged by {np.round(delta, 4).tolist()} mm'
+
+    def read_encoders(self):
+        """The table position now (mm): a zero-length move's result from the driver."""
+        result = self._move(None)
+        return None if result is None else np.array(result.table) * MM_PER_M
+
+    def _move(self, table):
+        if not self.move.wait_for_server(timeout_sec=5.0):
+            return None
+        goal = MoveActuators.Goal(table=[] if table is None else
+                                  [float(v) * M_PER_MM for v in table])
+        handle = _wait(self.move.send_goal_async(goal), JOG_TIMEOUT)
+        if handle is None or not handle.accepted:
+            return None
+        response = _wait(handle.get_result_async(), JOG_TIMEOUT)
+        return None if response is None else response.result
+
+
+def _wait(future, timeout):
+    deadline = time.monotonic() + timeout
+    while not future.done() and time.monotonic() < deadline:
+        time.sleep(0.005)
+    return future.result() if future.done() else None
+
+
+def _read_key(fd, timeout):
+    """One key (an escape sequence as one string) or None after ``timeout`` s."""
+    if not select.select([fd], [], [], timeout)[0]:
+        return None
+    key = os.read(fd, 1).decode(errors='replace')
+    if key == '\x1b' and select.select([fd], [], [], 0.05)[0]:
+        key += os.read(fd, 2).decode(errors='replace')
+    return key
+
+
+def run_console(stdin=None, stdout=None):
+    """Run the console until Ctrl-C (or end of input); return the exit status."""
+    stdin = stdin or sys.stdin
+    stdout = stdout or sys.stdout
+    fd = stdin.fileno()
+    saved = termios.tcgetattr(fd) if os.isatty(fd) else None
+    rclpy.init()
+    node = OperatorConsoleNode()
+    executor = MultiThreadedExecutor(num_threads=3)
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    console = Console(stdout)
+    try:
+        if saved is not None:
+            tty.setraw(fd)
+        while True:
+            with node._lock:
+                request, table = node.request, node.table
+            console.draw(request, table)
+            key = _read_key(fd, 0.1)
+            if key is None:
+                continue
+            if key in ('\x03', '\x04', ''):            # Ctrl-C, Ctrl-D, end of input
+                return 0
+            action = console.key(key)
+            if action is None:
+                continue
+            if request is None:
+                console.message = 'no alignment request: nothing to jog or confirm'
+            elif action[0] == 'jog':
+                _, console.message = node.jog(action[1:])
+            elif action[0] == 'confirm':
+                reading = node.read_encoders()
+                if reading is None:
+                    console.message = 'could not read the encoders from the driver'
+                else:
+                    node.answer('confirm', reading)
+                    console.message = (f'confirmed: table x {reading[0]:+.4f} mm, '
+                                       f'y {reading[1]:+.4f} mm (encoders)')
+            else:
+                node.answer('refuse')
+                console.message = 'refused'
+    finally:
+        if saved is not None:
+            termios.tcsetattr(fd, termios.TCSADRAIN, saved)
+        stdout.write('\r\n')
+        executor.shutdown(timeout_sec=2.0)
+        node.destroy_node()
+        rclpy.try_shutdown()
