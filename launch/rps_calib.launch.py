@@ -56,7 +56,7 @@ def generate_launch_description():
         node('driver', machine_file=_param('machine_file'),
              time_scale=_param('time_scale', float)),
         node('operator_sim', machine_file=_param('machine_file')),
-        node('kinematics'),
+        node('kinematics', key_file=_param('key_file')),
         node('controller', state_dir=_param('state_dir'), key_file=_param('key_file')),
         node('calibration', key_file=_param('key_file')),
         node('recorder', output_dir=_param('bag_dir')),

@@ -37,7 +37,8 @@ EXPECTED = {
         'row_messages': SS},
     (srv.ApplyParameters, 'Request'): {'parameters': PARAMS},
     (srv.ApplyParameters, 'Response'): {'accepted': B, 'error_string': S, 'active_id': S},
-    (srv.RollbackParameters, 'Request'): {'id': S},
+    (srv.RollbackParameters, 'Request'): {'id': S, 'stamp': 'builtin_interfaces/Time',
+                                          'nonce': S, 'signature': S},
     (srv.RollbackParameters, 'Response'): {'success': B, 'error_string': S, 'active_id': S},
     (srv.GetParameterHistory, 'Request'): {},
     (srv.GetParameterHistory, 'Response'): {

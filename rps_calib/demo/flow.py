@@ -8,7 +8,7 @@
 2. measures the nominal model: a verification campaign of fresh random
    poses through ``/rps/collect_measurements`` scored by held-out residuals
    (what a real machine can measure) and, the machine being simulated, the
-   true focus error over MODEL.md's grid;
+   true focus error over docs/model.md's grid;
 3. runs a designed (D-optimal, two planes) calibration campaign while the
    recorder writes a bag;
 4. calibrates through ``/rps/calibrate`` with ``apply``: the controller
@@ -36,8 +36,11 @@ import numpy as np
 from rps_calib.calibration.design import make_design, random_design
 from rps_calib.calibration.evaluation import score_model
 from rps_calib.calibration.identification import IdentificationOptions, identify
+from rps_calib.handoff import ensure_key, load_key
+from rps_calib.io.bag.campaign import read_measurements
 from rps_calib.io.machine_file import load_machine_file
 from rps_calib.model.parameters import ParameterSet
+from rps_calib.suite.domain_lease import domain_for
 from rps_calib.suite.process_group import ProcessGroup, system_specs
 from rps_calib.calibration.verification import holdout_residuals
 from rps_calib.demo.summary import DemoSummary, Stage, write_report
@@ -82,17 +85,28 @@ def _say(line):
 
 
 def run_live(options):
-    """Run the demo through the node suite; return the :class:`DemoSummary`."""
+    """Run the demo through the node suite; return the :class:`DemoSummary`.
+
+    The suite runs on the user's ``ROS_DOMAIN_ID`` if set, else on one leased for the run
+    (:mod:`rps_calib.suite.domain_lease`), so two demos never share a domain.
+    """
+    with domain_for() as (domain_id, leased):
+        os.environ['ROS_DOMAIN_ID'] = str(domain_id)
+        try:
+            return _run_live(options, leased)
+        finally:
+            if leased:
+                del os.environ['ROS_DOMAIN_ID']
+
+
+def _run_live(options, leased):
     from rps_calib.demo import client as ros
-    from rps_calib.handoff import ensure_key
     from rps_calib.nodes.conversions import record_from_msg
 
     out = Path(options.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     key_file = ensure_key(out / 'state' / 'handoff.key')
     env = dict(os.environ)
-    env.setdefault('ROS_DOMAIN_ID', str(os.getpid() % 90 + 5))
-    os.environ['ROS_DOMAIN_ID'] = env['ROS_DOMAIN_ID']
     rng = np.random.default_rng(options.seed)
     verify_before = random_design(options.verification_poses, PLANES, rng)
     verify_after = random_design(options.verification_poses, PLANES, rng)
@@ -101,11 +115,12 @@ def run_live(options):
     specs = system_specs(key_file, out / 'state', out / 'bags', options.machine,
                          options.time_scale, env)
     group = ProcessGroup(specs, log_dir=out / 'logs', env=env)
-    _say(f'demo: ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, node logs in {out / "logs"}')
+    _say(f'demo: ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]} ({"leased" if leased else "yours"}), '
+         f'node logs in {out / "logs"}')
     with group:
         group.start()
         ros.init()
-        client = ros.DemoClient(progress=_say)
+        client = ros.DemoClient(progress=_say, key=load_key(key_file))
         try:
             start = time.monotonic()
             client.wait_ready(timeout=60.0)
@@ -184,8 +199,6 @@ def run_replay(bag_dir, out_dir, truth_path=None, target_mm=0.5, holdout_every=4
     holdout_every : int
         Every k-th pose record is held out of the fit and used for verification.
     """
-    from rps_calib.io.bag.campaign import read_measurements
-
     bag_dir = Path(bag_dir)
     truth_path = Path(truth_path) if truth_path else _find_truth(bag_dir)
     truth = ParameterSet.from_yaml(truth_path)

@@ -3,11 +3,11 @@
 A machine file is a YAML mapping (mm, degrees, seconds)::
 
     # every key is optional; missing keys take the defaults shown
-    parameters:              # true error parameters (MODEL.md names, mm / deg; missing = 0)
+    parameters:              # true error parameters (docs/model.md names, mm / deg; missing = 0)
       d1x: 1.2
       a1: 0.03
     random:                  # instead of `parameters`: draw them uniformly in
-      seed: 7                #   ±scale x MODEL.md tolerances from this seed
+      seed: 7                #   ±scale x docs/model.md tolerances from this seed
       scale: 1.0
     geometry: {base_radius: 200.0, platform_radius: 140.0, focus_offset: 244.0,
                measuring_plane: 1015.0, highest_plane: 1215.0}
@@ -40,6 +40,7 @@ import numbers
 import numpy as np
 import yaml
 
+from rps_calib.model.bounds import check_magnitude, clip_text, LENGTH_MAX
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.calibration.noise import NoiseModel
 from rps_calib.model.parameters import ParameterSet
@@ -61,7 +62,8 @@ DEFAULT_INITIAL_LEGS = (750.0, 750.0, 750.0)
 
 def _number(where, value, positive=False):
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f'{where}: expected a number, got {value!r}')
+        raise ValueError(f'{where}: expected a number, got {clip_text(repr(value), 60)}')
+    check_magnitude(where, value, LENGTH_MAX, '')
     value = float(value)
     if not math.isfinite(value):
         raise ValueError(f'{where}: expected a finite number, got {value!r}')
@@ -196,7 +198,7 @@ class Machine:
 
 
 def random_machine(seed, scale=1.0, **overrides):
-    """A machine with parameters uniform in ±``scale`` x MODEL.md tolerances from ``seed``.
+    """A machine with parameters uniform in ±``scale`` x docs/model.md tolerances from ``seed``.
 
     ``overrides`` set other :class:`Machine` fields; ``noise_seed`` defaults to ``seed``.
     """

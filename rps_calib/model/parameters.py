@@ -1,4 +1,4 @@
-"""The 21 kinematic error parameters of a 3-RPS machine (MODEL.md).
+"""The 21 kinematic error parameters of a 3-RPS machine (docs/model.md).
 
 A :class:`ParameterSet` holds one machine's deviations from the nominal
 :class:`~rps_calib.model.geometry.Geometry`. Internally, and in every vector handed
@@ -28,6 +28,9 @@ import numbers
 import numpy as np
 import yaml
 
+from rps_calib.model import bounds
+from rps_calib.model.bounds import BoundsError, clip_text, fmt
+
 #: The 21 parameter names in vector order.
 PARAM_NAMES = (
     'd1x', 'd1y', 'd1z', 'd2x', 'd2y', 'd2z', 'd3x', 'd3y', 'd3z',
@@ -48,7 +51,7 @@ PARAM_UNITS = {name: ('deg' if name in ANGLE_PARAMS else 'mm') for name in PARAM
 
 _ANGLE_MASK = np.array([name in ANGLE_PARAMS for name in PARAM_NAMES])
 
-#: Half-widths of MODEL.md's tolerance bands, vector units (mm, rad), in vector order.
+#: Half-widths of docs/model.md's tolerance bands, vector units (mm, rad), in vector order.
 TOLERANCES = np.array(
     [2.0, 2.0, 0.5] * 3 + [1.0] * 3 + [1.0] * 3 + [math.radians(0.05)] * 3 + [5.0] * 3)
 TOLERANCES.setflags(write=False)
@@ -57,8 +60,12 @@ TOLERANCES.setflags(write=False)
 def _number(key, value):
     """Return ``value`` as a finite float or raise ValueError naming ``key``."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f'parameter {key!r}: expected a number, got {value!r}')
-    value = float(value)
+        raise ValueError(f'parameter {clip_text(repr(key), 40)}: expected a number, got '
+                         f'{clip_text(repr(value), 60)}')
+    try:
+        value = float(value)
+    except OverflowError:
+        raise BoundsError(f'parameter {key!r}: {fmt(value)} is too large for a float') from None
     if not math.isfinite(value):
         raise ValueError(f'parameter {key!r}: expected a finite number, got {value!r}')
     return value
@@ -71,7 +78,8 @@ class ParameterSet:
     ----------
     values : array_like, shape (21,)
         Values in vector units (mm; rad for ``a1 a2 a3``), in :data:`PARAM_NAMES` order.
-        Prefer the class methods; this constructor validates shape and finiteness.
+        Prefer the class methods; this constructor validates shape, finiteness and the
+        physical bounds (:mod:`rps_calib.model.bounds`, BoundsError).
 
     Attributes
     ----------
@@ -82,7 +90,13 @@ class ParameterSet:
     __slots__ = ('_values',)
 
     def __init__(self, values):
-        arr = np.array(values, dtype=float)
+        try:
+            arr = np.array(values, dtype=float)
+        except OverflowError:
+            raise BoundsError('parameter vector: a value is too large for a float') from None
+        except (TypeError, ValueError):
+            raise ValueError(f'parameter vector: expected {len(PARAM_NAMES)} numbers, got '
+                             f'{clip_text(repr(values), 60)}') from None
         if arr.shape != (len(PARAM_NAMES),):
             raise ValueError(
                 f'parameter vector: expected shape ({len(PARAM_NAMES)},), got {arr.shape}')
@@ -91,6 +105,7 @@ class ParameterSet:
             i = int(np.flatnonzero(bad)[0])
             raise ValueError(
                 f'parameter {PARAM_NAMES[i]!r}: expected a finite number, got {arr[i]!r}')
+        check_parameter_vector(arr)
         arr.setflags(write=False)
         object.__setattr__(self, '_values', arr)
 
@@ -132,8 +147,8 @@ class ParameterSet:
         vec = np.zeros(len(PARAM_NAMES))
         for key, value in data.items():
             if key not in PARAM_INDEX:
-                raise ValueError(
-                    f'parameter set: unknown key {key!r} (known: {", ".join(PARAM_NAMES)})')
+                raise ValueError(f'parameter set: unknown key {clip_text(repr(key), 40)} '
+                                 f'(known: {", ".join(PARAM_NAMES)})')
             vec[PARAM_INDEX[key]] = _number(key, value)
         vec[_ANGLE_MASK] = np.radians(vec[_ANGLE_MASK])
         return cls(vec)
@@ -161,7 +176,7 @@ class ParameterSet:
         ----------
         rng : numpy.random.Generator
         scale : float
-            Multiplier of the MODEL.md tolerance bands.
+            Multiplier of the docs/model.md tolerance bands.
         """
         return cls(rng.uniform(-1.0, 1.0, len(PARAM_NAMES)) * TOLERANCES * float(scale))
 
@@ -208,3 +223,27 @@ class ParameterSet:
 
     def __reduce__(self):
         return (ParameterSet, (self._values.copy(),))
+
+
+def check_parameter_vector(values, field='parameter'):
+    """Bounds of a (21,) error-parameter vector in vector units (mm, rad a1-a3).
+
+    Only applies when ``values`` has the 21 entries (the shape is checked by the
+    callers); the message names the parameter.
+    """
+    arr = bounds.as_array(field, values)
+    if arr is None or arr.shape != (len(PARAM_NAMES),):
+        return
+    for name, value in zip(PARAM_NAMES, arr.tolist()):
+        angle = name in ANGLE_PARAMS
+        bound = bounds.PARAM_ANGLE_MAX if angle else bounds.PARAM_LENGTH_MAX
+        if math.isfinite(value) and abs(value) > bound:
+            unit = 'rad' if angle else 'mm'
+            raise BoundsError(f'{field} {name!r} = {fmt(value)} {unit} is outside the bound '
+                              f'±{fmt(bound)} {unit}')
+
+
+def check_params(params):
+    """Bounds of the ``params`` argument of the kinematics (ParameterSet, vector or None)."""
+    if params is not None and not isinstance(params, ParameterSet):
+        check_parameter_vector(params, 'params:')

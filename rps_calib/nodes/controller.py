@@ -2,7 +2,9 @@
 
 It holds the active kinematic parameter set (persisted by
 :class:`~rps_calib.handoff.parameter_store.ParameterStore` in ``state_dir``; restored on restart)
-and publishes it on ``/rps/kinematic_parameters`` (RELIABLE, TRANSIENT_LOCAL, depth 1).
+and publishes it on ``/rps/kinematic_parameters`` (RELIABLE, TRANSIENT_LOCAL, depth 1),
+signed with the hand-off key for the purpose ``active_set`` (consumers with the key adopt
+only such sets; unsigned when ``require_signature`` is false).
 It moves the machine through the ``driver`` node (actions ``/rps/driver/move`` and
 ``/rps/driver/probe``) and the operator (action ``/rps/operator/align``: a person at
 ``rps-calib operator`` or the simulated ``operator_sim``), and uses the
@@ -36,10 +38,12 @@ Services:
 * ``/rps/controller/apply_parameters`` (ApplyParameters): the hand-off. Accepted only if
   the HMAC-SHA256 signature verifies with the shared key (``key_file``, mode 0600), its
   nonce is unused and its stamp within ``max_age``; every value is finite and within
-  ``tolerance_multiple`` x the MODEL.md tolerance band; the RMS residual and predicted
+  ``tolerance_multiple`` x the docs/model.md tolerance band; the RMS residual and predicted
   worst error are under their limits; the id is new. A refused set changes nothing; every
   attempt is written to the audit log.
-* ``/rps/controller/rollback`` (RollbackParameters): reactivate a set of the history.
+* ``/rps/controller/rollback`` (RollbackParameters): reactivate a set of the history;
+  with signatures required, only a request signed with the key (purpose ``rollback``,
+  unused nonce, stamp within ``max_age``), like a hand-off.
 * ``/rps/controller/history`` (GetParameterHistory): the sets held, oldest first.
 """
 import datetime
@@ -55,13 +59,17 @@ from rclpy.node import Node
 from rps_calib import handoff
 from rps_calib.calibration import procedure
 from rps_calib.calibration.campaign_store import CampaignError, CampaignStore
+from rps_calib.model import bounds
+from rps_calib.model.bounds import clip_text
 from rps_calib.model.kinematics import AXIS_NORM_TOL, forward, inverse
 from rps_calib.calibration.measurements import HOME, POSE
-from rps_calib.nodes.common import (declare_all, help_text, LATCHED, LockedActionClient,
+from rps_calib.nodes.common import (answer_always, declare_all, help_text, LATCHED,
+                                    LockedActionClient, LogLimiter,
                                     MODEL_PARAMS, model_from_params, Param,
                                     quiet_on_shutdown, RELIABLE, run_node, StartupError)
 from rps_calib.nodes.conversions import (M_PER_MM, measurement_to_msg, MM_PER_M, ns_to_time,
-                                         record_from_msg, record_to_msg, verify_msg)
+                                         record_from_msg, record_to_msg, sign_msg,
+                                         time_to_ns, verify_msg, verify_rollback)
 from rps_calib.nodes.machine_link import DdsMachine
 from rps_calib.handoff.parameter_store import (default_state_dir, ParameterStore, StoreError,
                                                validate_record, ValidationLimits)
@@ -78,7 +86,7 @@ PARAMS = MODEL_PARAMS + (
     Param('max_age', 300.0, '[s] largest age of a hand-off signature stamp', 0.0, 86400.0,
           low_open=True),
     Param('tolerance_multiple', 5.0, '[1] every value must lie within this multiple of its '
-          'MODEL.md tolerance band', 0.0, 1000.0, low_open=True),
+          'docs/model.md tolerance band', 0.0, 1000.0, low_open=True),
     Param('max_rms_residual', 1.0, '[mm] largest calibration RMS residual accepted',
           0.0, 1000.0, low_open=True),
     Param('max_predicted_error', 1.0, '[mm] largest predicted worst focus error accepted',
@@ -100,6 +108,18 @@ PARAMS = MODEL_PARAMS + (
 )
 
 HELP = help_text('controller', __doc__, PARAMS)
+
+
+def _refused(node, response, reason):
+    response.accepted, response.error_string = False, reason
+    response.active_id = node.store.active.id
+    return response
+
+
+def _rollback_failed(node, response, reason):
+    response.success, response.error_string = False, reason
+    response.active_id = node.store.active.id
+    return response
 
 
 class ControllerNode(Node):
@@ -126,6 +146,7 @@ class ControllerNode(Node):
         except StoreError as exc:
             raise StartupError(str(exc)) from None
         self._store_lock = threading.Lock()
+        self._refusals = LogLimiter()
         self._busy = threading.Lock()
         self._homes = {}
         self.campaigns = CampaignStore(self.store.state_dir)
@@ -173,12 +194,20 @@ class ControllerNode(Node):
 
     # -- parameter sets ------------------------------------------------------------------
     def _publish_active(self):
-        self._parameters_pub.publish(record_to_msg(self.store.active, time.time_ns()))
+        """Publish the active set, signed for the purpose ``active_set`` when there is a key
+        (consumers adopt only such sets: :class:`~rps_calib.handoff.ActiveSetGate`)."""
+        msg = record_to_msg(self.store.active, time.time_ns())
+        if self.key is not None:
+            sign_msg(msg, self.key, purpose=handoff.ACTIVE_SET)
+        self._parameters_pub.publish(msg)
 
     def _refuse(self, msg, code, reason):
+        reason = clip_text(reason)
         self.store.audit('refuse', id=msg.id, source=msg.source, code=code, reason=reason,
                          active_id=self.store.active.id)
-        self.get_logger().warning(f'refused parameter set {msg.id!r}: {reason}')
+        # Refusals can come fast from anyone on the domain: a few lines per period.
+        self._refusals.log(self.get_logger().warning,
+                           f'refused parameter set {clip_text(msg.id, 60)!r}: {reason}')
         return f'refused ({code}): {reason}'
 
     def _try_apply(self, msg):
@@ -207,6 +236,7 @@ class ControllerNode(Node):
         self.get_logger().info(f'applied parameter set {record.id} ({record.source})')
         return ''
 
+    @answer_always(_refused)
     def apply_callback(self, request, response):
         """ApplyParameters: the validated hand-off (see the module docstring)."""
         with self._store_lock:
@@ -220,26 +250,46 @@ class ControllerNode(Node):
             response.active_id = self.store.active.id
         return response
 
+    @answer_always(_rollback_failed)
     def rollback_callback(self, request, response):
-        """RollbackParameters: reactivate a history entry."""
+        """RollbackParameters: reactivate a history entry (signed like a hand-off)."""
         with self._store_lock:
+            response.success = False
             try:
-                self.store.rollback(request.id)
+                reason = self._check_rollback(request)
+                if reason:
+                    response.error_string = reason
+                else:
+                    self.store.rollback(request.id)
+                    response.success = True
+                    self._publish_active()
+                    self.get_logger().info(f'rolled back to parameter set {request.id}')
             except KeyError:
-                response.success = False
-                response.error_string = (f'unknown id {request.id!r}; the history holds '
-                                         f'{list(self.store.ids)}')
-                self.store.audit('rollback_refused', id=request.id,
+                response.error_string = (f'unknown id {clip_text(request.id, 60)!r}; the '
+                                         f'history holds {list(self.store.ids)[-20:]}')
+                self.store.audit('rollback_refused', id=request.id, code='unknown_id',
                                  active_id=self.store.active.id)
             except StoreError as exc:
-                response.success = False
                 response.error_string = str(exc)
-            else:
-                response.success = True
-                self._publish_active()
-                self.get_logger().info(f'rolled back to parameter set {request.id}')
             response.active_id = self.store.active.id
         return response
+
+    def _check_rollback(self, request):
+        """'' if the rollback request is authentic (or signatures are off), else why not."""
+        if self.key is None:
+            return ''
+        verdict = verify_rollback(request, self.key, seen_nonces=self.store.nonces,
+                                  max_age=self.config['max_age'])
+        if not verdict.ok:
+            reason = clip_text(verdict.message)
+            self.store.audit('rollback_refused', id=request.id, code=verdict.code,
+                             reason=reason, active_id=self.store.active.id)
+            self._refusals.log(self.get_logger().warning,
+                               f'refused rollback to {clip_text(request.id, 60)!r}: {reason}')
+            return f'refused ({verdict.code}): {reason}'
+        window = self.config['max_age'] + handoff.DEFAULT_MAX_SKEW
+        self.store.consume_nonce(request.nonce, time_to_ns(request.stamp), int(window * 1e9))
+        return ''
 
     def history_callback(self, request, response):
         """GetParameterHistory: every set held, oldest first."""
@@ -381,6 +431,11 @@ class ControllerNode(Node):
         if not (np.isfinite(t).all() and np.isfinite(k).all()):
             return self._end(goal_handle, result, R.INVALID_GOAL,
                              f'target {t.tolist()} mm / axis {k.tolist()} not finite')
+        try:
+            bounds.check_magnitude('target', t, bounds.LENGTH_MAX, 'mm')
+            bounds.check_magnitude('axis', k, bounds.AXIS_COMPONENT_MAX, '')
+        except bounds.BoundsError as exc:
+            return self._end(goal_handle, result, R.INVALID_GOAL, str(exc))
         if abs(np.linalg.norm(k) - 1.0) > AXIS_NORM_TOL:
             return self._end(goal_handle, result, R.INVALID_GOAL,
                              f'axis {k.tolist()} has norm {np.linalg.norm(k):.9g}, expected '
@@ -473,6 +528,13 @@ def _check_campaign(goal, limits):
     if len(goal.tilt) != n or len(goal.azimuth) != n:
         return (f'plane_z has {n} values, tilt {len(goal.tilt)}, azimuth '
                 f'{len(goal.azimuth)}: one each per pose')
+    try:
+        bounds.check_count('plane_z', n)
+        bounds.check_magnitude('plane_z', np.asarray(goal.plane_z) * MM_PER_M,
+                               bounds.LENGTH_MAX, 'mm')
+        bounds.check_magnitude('azimuth', goal.azimuth, bounds.ANGLE_MAX, 'rad')
+    except bounds.BoundsError as exc:
+        return str(exc)
     for name, values in (('plane_z', goal.plane_z), ('tilt', goal.tilt),
                          ('azimuth', goal.azimuth)):
         bad = [i for i, v in enumerate(values) if not math.isfinite(v)]

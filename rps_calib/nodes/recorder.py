@@ -56,6 +56,7 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from std_srvs.srv import Trigger
 
 from rps_calib.io.bag import BagError, BagWriter
+from rps_calib.nodes.common import answer_always, failed_response, quiet_further_interrupts
 from rps_calib.nodes.replay import from_rclpy_qos, message_class
 from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import StartRecording
@@ -299,6 +300,7 @@ class Recorder(Node):
 
     # -- services and campaigns ---------------------------------------------------------------
 
+    @answer_always(failed_response)
     def start_callback(self, request, response):
         try:
             response.path = str(self.start(request.bag_name, list(request.topics)))
@@ -309,6 +311,7 @@ class Recorder(Node):
             response.message = str(exc)
         return response
 
+    @answer_always(failed_response)
     def stop_callback(self, request, response):
         try:
             path, counts = self.stop()
@@ -388,9 +391,11 @@ def main(args=None):
         print(f'recorder: error: {exc}', file=sys.stderr)
         return 1
     finally:
+        quiet_further_interrupts()      # a second Ctrl-C must not cut the bag's closing short
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        quiet_further_interrupts()
     return 0
 
 
