@@ -154,11 +154,14 @@ class Path:
         Leg inputs at ``d``, mm; raises :class:`StepFailed` where the path is unreachable.
     step : float
         Waypoint spacing along ``d``, mm.
+    legs_many : callable(ndarray) -> (ndarray (n, 3), ndarray of bool, list of str), optional
+        The same for many ``d`` at once: legs, reachable, why not (vectorised IK).
     """
 
-    def __init__(self, legs_at, step):
+    def __init__(self, legs_at, step, legs_many=None):
         self.legs_at = legs_at
         self.step = step
+        self.legs_many = legs_many
 
     def waypoints(self, d_from, d_to):
         """Return ``(d, legs)``: the waypoints from ``d_from`` towards ``d_to`` (both mm).
@@ -167,6 +170,13 @@ class Path:
         when not even ``d_from`` and one more point are reachable."""
         count = max(1, math.ceil(abs(d_to - d_from) / self.step - 1e-9))
         ds = np.linspace(d_from, d_to, count + 1)
+        if self.legs_many is not None:
+            legs, ok, messages = self.legs_many(ds)
+            bad = np.flatnonzero(~np.asarray(ok))
+            end = int(bad[0]) if bad.size else len(ds)
+            if end < 2:
+                raise StepFailed(f'unreachable: {messages[bad[0]]}')
+            return ds[:end], np.asarray(legs[:end], dtype=float)
         legs = []
         for d in ds:
             try:
@@ -293,7 +303,12 @@ def pose_path(params, plane, axis, geometry, limits, step):
             raise StepFailed(f'unreachable: {ik.messages[0]}')
         return ik.legs[0]
 
-    return Path(legs_at, step)
+    def legs_many(ds):
+        ik = inverse(params, plane + np.asarray(ds), np.tile(axis, (len(ds), 1)),
+                     geometry=geometry, limits=limits)
+        return ik.legs, ik.ok, ik.messages
+
+    return Path(legs_at, step, legs_many)
 
 
 def axis_of(tilt, azimuth):

@@ -51,7 +51,7 @@ def _say(text, err=False):
               show_default=True, help='Seconds a node has to answer a probe.')
 def up(machine, time_scale, state_dir, key_file, log_dir, stop_timeout, probe_interval,
        probe_timeout):
-    """Start every node (driver, kinematics, controller, calibration, recorder).
+    """Start every node (driver, operator_sim, kinematics, controller, calibration, recorder).
 
     Each node runs as its own process with DDS discovery on this machine only
     (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless set) and the caller's

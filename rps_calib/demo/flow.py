@@ -2,9 +2,9 @@
 
 :func:`run_live` (``rps-calib demo``):
 
-1. starts the node suite (driver on a simulated machine, kinematics,
-   controller, calibration server, recorder), each its own process, on a
-   ROS domain of its own;
+1. starts the node suite (driver on a simulated machine, the simulated
+   operator, kinematics, controller, calibration server, recorder), each its
+   own process, on a ROS domain of its own;
 2. measures the nominal model: a verification campaign of fresh random
    poses through ``/rps/collect_measurements`` scored by held-out residuals
    (what a real machine can measure) and, the machine being simulated, the
@@ -22,7 +22,8 @@ the recorded bag's records are calibrated by the library, with every fourth
 pose held out for verification, and scored against the true parameters kept
 beside the bag (``truth.yaml``).
 
-Only the driver reads the machine file (it *is* the machine); the demo reads
+Only the driver and the simulated operator (its noise model) read the machine
+file (they *are* the machine and its operator); the demo reads
 it a second time, after the fact, solely to score against the truth.
 """
 from dataclasses import dataclass

@@ -1,0 +1,35 @@
+"""Campaign files: create, record, reload, resume bookkeeping, bad ids and files."""
+import json
+
+import pytest
+
+from rps_calib.calibration.campaign_store import CampaignError, CampaignStore
+
+
+def test_a_campaign_survives_a_reload_with_its_progress(tmp_path):
+    store = CampaignStore(tmp_path)
+    c = store.create('c-1', [1015.0, 1015.0, 1215.0], [0.1, 0.2, 0.3], [0.0, 1.0, 2.0])
+    c.recorded.add(1)
+    c.next_index = 2
+    c.touch_resolution = 0.0005
+    c.save()
+    again = store.load('c-1')
+    assert again.missing == [0, 2] and again.next_index == 2
+    assert again.touch_resolution == 0.0005
+    again.extend([1215.0], [0.4], [3.0])
+    assert again.missing == [0, 2, 3]
+    assert [p.name for p in (tmp_path / 'campaigns').iterdir()] == ['c-1.json']  # no temp
+
+
+def test_unknown_ids_bad_ids_and_broken_files_are_refused_with_the_reason(tmp_path):
+    store = CampaignStore(tmp_path)
+    with pytest.raises(CampaignError, match="no stored campaign 'nope'"):
+        store.load('nope')
+    with pytest.raises(CampaignError, match='letters, digits'):
+        store.create('../escape', [1015.0], [0.1], [0.0])
+    (tmp_path / 'campaigns').mkdir(exist_ok=True)
+    (tmp_path / 'campaigns' / 'bad.json').write_text(json.dumps(
+        {'id': 'bad', 'planes': [1015.0], 'tilt': [], 'azimuth': [], 'recorded': [],
+         'next_index': 0}))
+    with pytest.raises(CampaignError, match='different lengths'):
+        store.load('bad')
