@@ -182,11 +182,13 @@ class OperatorConsoleNode(Node):
             self._answered.notify_all()
 
     def jog(self, delta):
-        """Move the table by ``delta`` (mm) through the driver; return (table mm, message)."""
-        with self._lock:
-            table = None if self.table is None else self.table.copy()
+        """Move the table by ``delta`` (mm) through the driver; return (table mm, message).
+
+        The jog starts from the encoders' reading now (a zero-length move's result), not
+        from the last ``/joint_states`` message, which may predate the previous jog."""
+        table = self.read_encoders()
         if table is None:
-            return None, 'no table position yet (is the driver running?)'
+            return None, 'the driver did not answer (is it running?)'
         result = self._move(table + np.asarray(delta))
         if result is None:
             return None, 'the driver did not answer the jog'
