@@ -6,10 +6,10 @@ In one run, side by side:
 * a 50-pose two-plane campaign (random design on 1015 and 1215 mm, machine seed 31) at
   time scale 50 through ``/rps/collect_measurements`` with the driver, the simulated
   operator (``operator_sim``), kinematics and controller as processes: wall time, the
-  driver's goals (``/rps/driver/statistics``: move and probe goals, the operator's table
-  jogs included) per measured pose (target <= 3), and the simulated motion time the driver
-  reports, also in wall seconds (divided by the time scale); target wall <= 1.5 x motion
-  (wall seconds) + 5 s;
+  driver's goals (``/rps/driver/statistics``: move and probe goals) per measured pose,
+  with and without the simulated operator's table jog (target <= 3), and the simulated
+  motion time the driver reports, also in wall seconds (divided by the time scale);
+  target wall <= 1.5 x motion (wall seconds) + 5 s;
 * ``rps-calib demo`` with its defaults (target <= 30 s) and its before/after table.
 
 Writes ``bench/results/procedure.json``. ``ROS_DOMAIN_ID`` from the environment (default
@@ -104,22 +104,27 @@ def bench_campaign(poses):
         'wall_over_motion': wall / motion_wall if motion_wall else None,
         'target_wall_s': 1.5 * motion_wall + 5.0,
         'driver_goals': goals,
+        # Every goal the driver served (the simulated operator's table jog included) and
+        # the controller's own (the touch-offs: probing goals only).
         'driver_goals_per_pose': (goals['move_goals'] + goals['probe_goals']) / measured,
-        'probe_goals_per_pose': goals['probe_goals'] / measured,
+        'controller_goals_per_pose': goals['probe_goals'] / measured,
         'touch_resolution_mm': result.touch_resolution * 1e3,
     }
 
 
 def bench_demo():
     with tempfile.TemporaryDirectory(prefix='bench_demo_') as tmp:
-        env = dict(os.environ, ROS_DOMAIN_ID=str(int(os.environ['ROS_DOMAIN_ID']) + 1))
+        env = dict(os.environ)
+        env.pop('ROS_DOMAIN_ID')            # the demo leases a domain of its own
         start = time.perf_counter()
         run = subprocess.run([sys.executable, '-m', 'rps_calib.cli', 'demo', '--out',
                               str(Path(tmp) / 'demo')], cwd=ROOT, env=env,
                              capture_output=True, text=True, timeout=900)
         wall = time.perf_counter() - start
-    return {'wall_s': wall, 'exit_code': run.returncode,
-            'table': run.stdout.strip().splitlines()[-12:]}
+    lines = run.stdout.strip().splitlines()
+    first = next((i for i, line in enumerate(lines) if line.startswith('mm ')), 0)
+    return {'wall_s': wall, 'exit_code': run.returncode, 'table': lines[first:first + 11],
+            'verdict': lines[-1] if lines else ''}
 
 
 def main(argv=None):
@@ -140,7 +145,9 @@ def main(argv=None):
           f's, simulated motion {c["motion_simulated_s"]:.1f} s = {c["motion_wall_s"]:.2f} s '
           f'wall (target wall <= {c["target_wall_s"]:.1f} s); {c["measured"]} measured')
     print(f'driver goals per measured pose: {c["driver_goals_per_pose"]:.2f} (target <= 3; '
-          f'{c["driver_goals"]}); touch resolution {c["touch_resolution_mm"] * 1e3:.2f} um')
+          f'{c["driver_goals"]}, the simulated operator\'s jogs included), of them the '
+          f'controller\'s {c["controller_goals_per_pose"]:.2f}; touch resolution '
+          f'{c["touch_resolution_mm"] * 1e3:.2f} um')
     if demo:
         print(f'rps-calib demo (defaults): {demo["wall_s"]:.1f} s, exit {demo["exit_code"]}')
         print('\n'.join(demo['table']))

@@ -15,9 +15,10 @@ measures:
 * **homing** on a plane: touch-off with equal legs (table at 0), then the operator marks
   the touch point (the plane's table origin).
 * **the campaign**: per plane (order of first appearance) a home, then per pose a
-  touch-off and the operator's alignment; each record handed to a callback as taken. A
-  pose that fails is skipped and reported; a machine that stops answering or a cancel ends
-  the campaign with the records made kept.
+  touch-off (the table moving during its approach to where the active model puts the mark
+  under the ball) and the operator's alignment (who corrects the model's error); each
+  record handed to a callback as taken. A pose that fails is skipped and reported; a
+  machine that stops answering or a cancel ends the campaign with the records made kept.
 
 Units: mm, mm/s, s, rad (the library's); frames as in ``docs/model.md``.
 """
@@ -28,7 +29,7 @@ from typing import Protocol
 
 import numpy as np
 
-from rps_calib.model import home_legs, inverse, KinematicsError
+from rps_calib.model import forward, home_legs, inverse, KinematicsError
 
 #: Probe result codes (the Probe action's, see ``msg_defs/action/Probe.action``).
 TRIGGERED = 'triggered'
@@ -311,6 +312,15 @@ def pose_path(params, plane, axis, geometry, limits, step):
     return Path(legs_at, step, legs_many)
 
 
+def _predicted_table(params, geometry, limits, h, legs):
+    """Where the model puts the table for the mark to lie under the ball at ``legs`` (mm),
+    so that it moves there during the probe's approach and the operator only corrects the
+    model's error; None when beyond the travel (the table stays)."""
+    focus = forward(params, np.stack([h.legs, legs]), geometry).focus
+    table = h.table + focus[1, :2] - focus[0, :2]
+    return None if (np.abs(table) > limits.table_travel).any() else table
+
+
 def axis_of(tilt, azimuth):
     """Unit focus axis (3,) of a tilt and azimuth (rad)."""
     return np.array([math.sin(tilt) * math.cos(azimuth), math.sin(tilt) * math.sin(azimuth),
@@ -403,8 +413,8 @@ def run_campaign(machine, params, poses, geometry, limits, settings, record, sta
                 try:
                     path = pose_path(params, plane, axis_of(p.tilt, p.azimuth), geometry,
                                      limits, settings.waypoint_step)
-                    path.legs_at(0.0)
-                    touch = touch_off(machine, path, start, settings, check_cancel)
+                    table = _predicted_table(params, geometry, limits, h, path.legs_at(0.0))
+                    touch = touch_off(machine, path, start, settings, check_cancel, table)
                     table = np.asarray(machine.align(plane, i, n, False), float)
                 except MachineGone:
                     raise

@@ -124,6 +124,7 @@ class DriverNode(Node):
         self._truth_pub = self.create_publisher(PointStamped, '/rps/driver/true_focus',
                                                 RELIABLE)
         self._stats_pub = self.create_publisher(String, '/rps/driver/statistics', LATCHED)
+        self._stats_pub.publish(String(data=json.dumps(self._stats)))
         self._timer = self.create_timer(1.0 / config['publish_rate'], self.publish_callback,
                                         callback_group=MutuallyExclusiveCallbackGroup())
         group = ReentrantCallbackGroup()
