@@ -51,6 +51,7 @@ def test_node_list_is_the_agreed_one():
         'calibration': 'rps_calib.nodes.calibration_server:main',
         'recorder': 'rps_calib.nodes.recorder:main',
         'replay': 'rps_calib.nodes.replay:main',
+        'operator_sim': 'rps_calib.nodes.operator_sim:main',
     }
     assert SCRIPTS == {'rps-calib': 'rps_calib.cli:main'}
 

@@ -195,7 +195,8 @@ def test_one_bag_per_campaign_goal(peer, tmp_path):
 
 
 def test_a_real_campaign_of_the_node_suite_is_recorded_whole(peer, tmp_path):
-    """driver + controller + recorder: the campaign bag holds what the suite published."""
+    """driver + operator + controller + recorder: the campaign bag holds what the suite
+    published."""
     from rps_calib import handoff
     from rps_calib.io.bag import measurement_set_from_messages
     from rps_calib.calibration.design import random_design
@@ -213,6 +214,8 @@ def test_a_real_campaign_of_the_node_suite_is_recorded_whole(peer, tmp_path):
     try:
         with node_process('driver', tmp_path, machine_file=str(tmp_path / 'machine.yaml'),
                           time_scale=50.0), \
+                node_process('operator_sim', tmp_path,
+                             machine_file=str(tmp_path / 'machine.yaml')), \
                 node_process('controller', tmp_path, state_dir=str(tmp_path / 'state'),
                              key_file=str(key)), \
                 recorder(bags, record_campaigns=True) as process:
