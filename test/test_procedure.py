@@ -52,6 +52,12 @@ def _measurement_set(records):
         [r[3] for r in records], [r[4] for r in records])
 
 
+def test_a_plane_is_measured_in_azimuth_order():
+    out, _ = _run(_Counting(), _poses(6, (1015.0,)))
+    azimuths = [_poses(6, (1015.0,))[i].azimuth % (2 * math.pi) for i in out.measured]
+    assert azimuths == sorted(azimuths) and len(out.measured) == 6
+
+
 def test_sample_path_runs_the_leading_leg_at_the_feed():
     wps = np.array([[800.0, 800.0, 800.0], [801.0, 800.5, 800.0], [802.0, 801.0, 800.0]])
     s = sample_path(wps, 2.0, 1e-3)          # 2 um per sample on the leading leg
@@ -164,7 +170,7 @@ def test_already_touching_at_the_start_starts_lower():
 def test_touching_everywhere_fails_with_the_reason():
     sim = _Counting(lambda s, w, f: P.ProbeResult(P.ALREADY_TRIGGERED, s.legs, s.table, 1e-3))
     out, records = _run(sim, _poses(2, (1015.0,)))
-    assert out.failed == [0, 1] and records == []
+    assert sorted(out.failed) == [0, 1] and records == []
     assert 'probe touches at every point down to -15 mm' in out.reasons[0]
 
 
@@ -178,16 +184,16 @@ def test_lost_contact_on_the_slow_probe_fails_the_pose_and_the_campaign_goes_on(
         return None
 
     out, records = _run(_Counting(answer), _poses(3, (1015.0,)))
-    assert out.failed == [0] and out.measured == [1, 2]
+    assert len(out.failed) == 1 and sorted(out.failed + out.measured) == [0, 1, 2]
     assert 'lost the probe contact' in out.reasons[0]
-    assert [r[1] for r in records] == [-1, 1, 2]
+    assert [r[1] for r in records] == [-1] + out.measured
 
 
 def test_an_unreachable_pose_is_skipped_and_reported():
     poses = _poses(3, (1015.0,))
     poses.insert(1, P.PoseSpec(1015.0, math.radians(45.0), 0.0))
     out, records = _run(_Counting(), poses)
-    assert out.status == 'done' and out.failed == [1] and out.measured == [0, 2, 3]
+    assert out.status == 'done' and out.failed == [1] and sorted(out.measured) == [0, 2, 3]
     assert out.reasons[0].startswith('unreachable:')
 
 
@@ -202,7 +208,7 @@ def test_cancel_keeps_the_records_made():
     out = P.run_campaign(sim, MACHINE.parameters.nominal(), _poses(6, (1015.0,)),
                          MACHINE.geometry, MACHINE.limits, SETTINGS,
                          lambda *r: records.append(r), check_cancel=check)
-    assert out.status == 'canceled' and len(records) == 3 and out.measured == [0, 1]
+    assert out.status == 'canceled' and len(records) == 3 and len(out.measured) == 2
 
 
 def test_a_machine_that_stops_answering_ends_the_campaign():
@@ -217,19 +223,23 @@ def test_a_machine_that_stops_answering_ends_the_campaign():
                          _poses(6, (1015.0,)), MACHINE.geometry, MACHINE.limits, SETTINGS,
                          lambda *r: records.append(r))
     assert out.status == 'machine_gone' and 'no answer' in out.message
-    assert out.measured == [0, 1] and len(records) == 3 and out.failed == []
+    assert len(out.measured) == 2 and len(records) == 3 and out.failed == []
 
 
 def test_a_resumed_campaign_measures_only_the_missing_poses_after_a_new_home():
     poses = _poses(12)
     sim = _Counting()
     out, records = _run(sim, poses, todo=[0, 3, 11])
-    assert out.measured == [0, 3, 11]
+    assert sorted(out.measured) == [0, 3, 11]
     planes = [poses[i].plane for i in (0, 3, 11)]
     homes = [r[2] for r in records if r[0] == P.HOME_KIND]
     assert homes == list(dict.fromkeys(planes))       # one fresh home per plane, first
-    assert [r[1] for r in records if r[0] == P.POSE_KIND] == sorted(
-        (0, 3, 11), key=lambda i: homes.index(poses[i].plane))
+    plane_of_record = []                              # each pose after its plane's home
+    for r in records:
+        if r[0] == P.HOME_KIND:
+            plane_of_record.append(r[2])
+        else:
+            assert poses[r[1]].plane == plane_of_record[-1]
 
 
 def test_probe_plan_latches_on_the_encoder_grid_and_reports_already_triggered():

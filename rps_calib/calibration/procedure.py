@@ -14,7 +14,8 @@ measures:
   No stamps are compared: the contact point comes from the probe's own latch.
 * **homing** on a plane: touch-off with equal legs (table at 0), then the operator marks
   the touch point (the plane's table origin).
-* **the campaign**: per plane (order of first appearance) a home, then per pose a
+* **the campaign**: per plane (order of first appearance) a home, then per pose (in
+  azimuth order: short moves between neighbours) a
   touch-off (the table moving during its approach to where the active model puts the mark
   under the ball) and the operator's alignment (who corrects the model's error); each
   record handed to a callback as taken. A pose that fails is skipped and reported; a
@@ -389,7 +390,9 @@ def run_campaign(machine, params, poses, geometry, limits, settings, record, sta
     out = CampaignOutcome()
     try:
         for plane in dict.fromkeys(poses[i].plane for i in todo):
-            indices = [i for i in todo if poses[i].plane == plane]
+            # In azimuth order: neighbouring poses need short leg moves between them.
+            indices = sorted((i for i in todo if poses[i].plane == plane),
+                             key=lambda i: (poses[i].azimuth % (2 * math.pi), i))
             status(indices[0], f'homing on plane {plane:g} mm')
             try:
                 h = home(machine, params, plane, geometry, limits, settings, check_cancel,
