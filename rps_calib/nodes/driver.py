@@ -11,9 +11,10 @@ Interfaces (SI units, REP 103):
 
 * ``/joint_states`` (sensor_msgs/JointState, sensor-data QoS, ``publish_rate``): names
   ``leg1 leg2 leg3 table_x table_y``, positions [m] (leg inputs s_i and the table axes).
-* ``/rps/probe/contact`` (std_msgs/Bool, reliable, ``publish_rate`` and at the end of
-  every motion): true when the true focus touches a mounted measuring plane:
-  ``h_true - contact_tolerance <= F_z <= h_true + probe_travel``.
+* ``/rps/probe/contact`` (std_msgs/Bool, reliable, ``publish_rate`` and, like the joint
+  states and the true focus, at the end of every motion): true when the true focus
+  touches a mounted measuring plane: ``h_true - contact_tolerance <= F_z <= h_true +
+  probe_travel``.
 * ``/rps/driver/true_focus`` (geometry_msgs/PointStamped, frame ``table``; simulation
   only): the true focus in table coordinates [m] (x, y: the point of the table under the
   focus, ``F_xy - table``; z: F_z). Ground truth for tests and demos.
@@ -24,8 +25,7 @@ Interfaces (SI units, REP 103):
   machine cannot assemble or that tilt it beyond ``tilt_max``, end ``OUT_OF_RANGE`` with
   the reason, nothing moved; a goal while another motion runs ends ``ABORTED``; cancel
   stops the motion where it is (``CANCELED``). The result's ``stamp`` is when the motion
-  ended; the probe contact published at the stop is stamped after it, so a client waits
-  for that message rather than the next periodic one.
+  ended (information only: no client compares it with other hosts' stamps).
 * action ``/rps/driver/probe`` (rps_calib_msgs/Probe): a probing move (see the action
   file): approach to the first waypoint (and the table target) like a move, then the
   remaining leg-space waypoints at the feed rate, the probe sampled every ``servo_period``
@@ -221,7 +221,7 @@ class DriverNode(Node):
                 self._send_feedback(goal_handle, feedback, legs, table)
         with self._publish_lock:      # after any state the timer read before the stop
             ended = self.get_clock().now()
-            self._publish_contact(self._state()[2])
+            self._publish_state()
         return outcome, ended
 
     def _send_feedback(self, goal_handle, feedback, legs, table):
@@ -413,7 +413,7 @@ class DriverNode(Node):
                                    'canceled: stopped where it was')
         with self._publish_lock:
             result.trigger_stamp = self.get_clock().now().to_msg()
-            self._publish_contact(self._state()[2])
+            self._publish_state()
         if plan.already:
             return self._end_probe(goal_handle, result, r.ALREADY_TRIGGERED,
                                    'the probe signal is already in the stop state at the '

@@ -12,10 +12,10 @@ would, but seeing the simulation's ground truth: the driver's ``/rps/driver/true
   the result is the table position in the move's result (the driver's encoders).
 
 Refused (``REFUSED``, reason) when the probe does not touch, no mark was made on the plane
-or the aligned table would be beyond the travel. Cancel stops the jog. The first two
-ground-truth messages received after the goal arrives are awaited (the second shows the
-machine at rest, as does the joint state received with it), so no stamps of different
-processes are compared.
+or the aligned table would be beyond the travel. Cancel stops the jog. The operator looks
+at the first ground-truth message received after the goal arrives that repeats the one
+before it (the machine at rest; the driver also publishes at the end of every motion), so
+no stamps of different processes are compared.
 """
 import threading
 import time
@@ -64,6 +64,7 @@ class OperatorSimNode(Node):
         self._seen = threading.Condition()
         self._truth_count = 0
         self._truth = None
+        self._at_rest = False
         self._contact = None
         sensors = MutuallyExclusiveCallbackGroup()
         self.create_subscription(PointStamped, '/rps/driver/true_focus', self.truth_callback,
@@ -84,9 +85,12 @@ class OperatorSimNode(Node):
                                f'(seed {machine.noise_seed})')
 
     def truth_callback(self, msg):
-        """Latest ground truth: table point under the focus and F_z, mm."""
+        """Latest ground truth: table point under the focus and F_z, mm; and whether it
+        repeats the one before (the machine at rest)."""
+        truth = np.array([msg.point.x, msg.point.y, msg.point.z]) * MM_PER_M
         with self._seen:
-            self._truth = np.array([msg.point.x, msg.point.y, msg.point.z]) * MM_PER_M
+            self._at_rest = self._truth is not None and np.array_equal(truth, self._truth)
+            self._truth = truth
             self._truth_count += 1
             self._seen.notify_all()
 
@@ -104,11 +108,11 @@ class OperatorSimNode(Node):
                                         msg.position[names.index('table_y')]]) * MM_PER_M
 
     def _look(self):
-        """(truth, contact, table) from the second ground-truth message from now (the
-        machine at rest); None on timeout."""
+        """(truth, contact, table) from the first ground-truth message from now that
+        repeats its predecessor (the machine at rest); None on timeout."""
         with self._seen:
             start = self._truth_count
-            if not self._seen.wait_for(lambda: self._truth_count >= start + 2
+            if not self._seen.wait_for(lambda: self._truth_count > start and self._at_rest
                                        and self._table is not None, self.config['timeout']):
                 return None
             return self._truth.copy(), self._contact, self._table.copy()
