@@ -14,8 +14,9 @@ would, but seeing the simulation's ground truth: the driver's ``/rps/driver/true
 Refused (``REFUSED``, reason) when the probe does not touch, no mark was made on the plane
 or the aligned table would be beyond the travel. Cancel stops the jog. The operator looks
 at the first ground-truth message received after the goal arrives that repeats the one
-before it (the machine at rest; the driver also publishes at the end of every motion), so
-no stamps of different processes are compared.
+before it (the machine at rest; the driver also publishes at the end of every motion) with
+the probe touching (waiting up to ``CONTACT_WAIT`` for it: older messages may still be
+queued on a busy host), so no stamps of different processes are compared.
 """
 import threading
 import time
@@ -44,6 +45,9 @@ PARAMS = (
 )
 
 HELP = help_text('operator_sim', __doc__, PARAMS)
+#: How long the operator looks for the probe touching before refusing, s: messages of the
+#: machine at rest before the last motion may still be in the queue on a busy host.
+CONTACT_WAIT = 1.0
 
 
 class OperatorSimNode(Node):
@@ -109,12 +113,19 @@ class OperatorSimNode(Node):
 
     def _look(self):
         """(truth, contact, table) from the first ground-truth message from now that
-        repeats its predecessor (the machine at rest); None on timeout."""
+        repeats its predecessor (the machine at rest) with the probe touching; if the probe
+        does not touch within ``CONTACT_WAIT``, the first one at rest (the caller refuses).
+        None on timeout."""
         with self._seen:
             start = self._truth_count
-            if not self._seen.wait_for(lambda: self._truth_count > start and self._at_rest
-                                       and self._table is not None, self.config['timeout']):
-                return None
+
+            def at_rest():
+                return (self._truth_count > start and self._at_rest
+                        and self._table is not None)
+
+            if not self._seen.wait_for(lambda: at_rest() and self._contact, CONTACT_WAIT):
+                if not self._seen.wait_for(at_rest, self.config['timeout']):
+                    return None
             return self._truth.copy(), self._contact, self._table.copy()
 
     def _move_table(self, table, goal_handle):
