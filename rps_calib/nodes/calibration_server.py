@@ -2,6 +2,9 @@
 
 Run as ``ros2 run rps_calib calibration [--ros-args -p key_file:=PATH ...]``.
 
+Every name below is relative to the node's namespace (shown for the default ``/``;
+``--ros-args -r __ns:=/hifu2`` gives ``/hifu2/rps/...``; see :mod:`rps_calib.suite.names`).
+
 It keeps every record published on ``/rps/measurements`` (RELIABLE, per campaign id, a
 re-sent index replacing the earlier record) and identifies the machine's parameters
 (:func:`rps_calib.calibration.identification.identify`) from either a bag directory (``bag_path``,
@@ -16,6 +19,10 @@ With ``apply``, a converged fit is signed with the hand-off key
 controller's ``/rps/controller/apply_parameters``; a refusal comes back as
 APPLY_REFUSED with the controller's reason. The identified set is in the result either
 way.
+
+The node also serves ``/rps/auto_calibrate`` (rps_calib_msgs/action/AutoCalibrate; see
+:mod:`rps_calib.nodes.auto_calibration`): measure in batches through the controller's
+``/rps/collect_measurements`` and fit between them until a target accuracy is proven.
 
 The nominal geometry and limits of the machine family (``base_radius`` ... ``tilt_max_deg``)
 are node parameters with the controller's names and defaults; the fit starts from that
@@ -38,6 +45,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from rps_calib import handoff
+from rps_calib.nodes.auto_calibration import AutoCalibration
 from rps_calib.io.bag import BagError, is_bag_dir, read_measurements
 from rps_calib.calibration.identification import (CalibrationDataError, identify,
                                                   IdentificationOptions)
@@ -47,13 +55,14 @@ from rps_calib.nodes.conversions import (M_PER_MM, measurements_from_msgs, recor
                                          sign_msg, vector_to_si)
 from rps_calib.handoff.parameter_store import ParameterRecord
 from rps_calib.model.parameters import PARAM_INDEX, PARAM_NAMES
+from rps_calib.suite import names
 from rps_calib_msgs.action import Calibrate
 from rps_calib_msgs.msg import Measurement
 from rps_calib_msgs.srv import ApplyParameters
 
-ACTION = '/rps/calibrate'
-MEASUREMENTS_TOPIC = '/rps/measurements'
-APPLY_SERVICE = '/rps/controller/apply_parameters'
+ACTION = names.CALIBRATE
+MEASUREMENTS_TOPIC = names.MEASUREMENTS
+APPLY_SERVICE = names.APPLY_PARAMETERS
 #: Largest iteration cap a goal may ask for.
 MAX_ITERATIONS = 10000
 
@@ -61,7 +70,8 @@ MAX_ITERATIONS = 10000
 #: geometry and limits (as the controller's) and the fit's settings.
 PARAMS = MODEL_PARAMS + (
     Param('key_file', '', "hand-off key file (mode 0600) shared with the controller; '' = "
-          '$RPS_CALIB_HANDOFF_KEY or ~/.local/state/rps_calib/handoff.key. Loaded at start '
+          '$RPS_CALIB_HANDOFF_KEY or ~/.local/state/rps_calib/handoff.key (namespace NS: '
+          '.../rps_calib/namespaces/NS/handoff.key). Loaded at start '
           'if present (an unsafe file stops the node), else at the first apply'),
     Param('default_max_iterations', 100, 'iteration cap of a goal with max_iterations = 0',
           1, MAX_ITERATIONS),
@@ -310,7 +320,7 @@ class CalibrationServer(Node):
     def __init__(self):
         super().__init__('calibration')
         values = declare_all(self, PARAMS)
-        self.key_path = values['key_file'] or handoff.default_key_path()
+        self.key_path = values['key_file'] or str(names.default_key_file(self.get_namespace()))
         self.default_max_iterations = values['default_max_iterations']
         self.z_weight = values['z_weight']
         self.geometry, self.limits = model_from_params(values)
@@ -340,7 +350,9 @@ class CalibrationServer(Node):
             self, Calibrate, ACTION, execute_callback=self.execute_callback,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=self.group)
-        self.get_logger().info(f'ready: {ACTION}, records from {MEASUREMENTS_TOPIC}, '
+        self.auto_calibration = AutoCalibration(self, new_set_id, parameter_record)
+        self.get_logger().info(f'ready: {self.resolve_service_name(ACTION)}, records from '
+                               f'{self.resolve_topic_name(MEASUREMENTS_TOPIC)}, '
                                f'hand-off key {self.key_path}')
 
     # -- callbacks ----------------------------------------------------------------------------
@@ -458,7 +470,7 @@ class CalibrationServer(Node):
         except handoff.KeyFileError as exc:
             return False, f'not applied, cannot sign: {exc}'
         if not self.apply_client.wait_for_service(timeout_sec=self.apply_timeout):
-            return False, (f'not applied: {APPLY_SERVICE} not available within '
+            return False, (f'not applied: {self.apply_client.service_name} not available within '
                            f'{self.apply_timeout:g} s')
         request = ApplyParameters.Request()
         request.parameters = sign_msg(record_to_msg(record), self.key)
@@ -467,7 +479,7 @@ class CalibrationServer(Node):
         future.add_done_callback(lambda _: done.set())
         if not done.wait(self.apply_timeout):
             self.apply_client.remove_pending_request(future)
-            return False, (f'not applied: {APPLY_SERVICE} gave no answer within '
+            return False, (f'not applied: {self.apply_client.service_name} gave no answer within '
                            f'{self.apply_timeout:g} s')
         response = future.result()
         if response.accepted and response.active_id == record.id:
@@ -478,8 +490,9 @@ class CalibrationServer(Node):
         return False, f'controller refused {record.id}: {response.error_string}'
 
     def destroy_node(self):
-        """Destroy the action server, then the node."""
+        """Destroy the action servers, then the node."""
         self.action_server.destroy()
+        self.auto_calibration.destroy()
         super().destroy_node()
 
 

@@ -12,6 +12,9 @@ library's IK with the active set. The procedure itself is
 :mod:`rps_calib.calibration.procedure` (ROS-free); this node implements its machine
 interface over DDS (:mod:`rps_calib.nodes.machine_link`).
 
+Every name below is relative to the node's namespace (shown for the default ``/``;
+``--ros-args -r __ns:=/hifu2`` gives ``/hifu2/rps/...``; see :mod:`rps_calib.suite.names`).
+
 Actions (one motion goal at a time; a goal while another runs ends ``FAILED``, "busy"):
 
 * ``/rps/move_focus`` (MoveFocus): target in table coordinates [m] (x, y from the table
@@ -71,17 +74,20 @@ from rps_calib.nodes.conversions import (M_PER_MM, measurement_to_msg, MM_PER_M,
                                          record_from_msg, record_to_msg, sign_msg,
                                          time_to_ns, verify_msg, verify_rollback)
 from rps_calib.nodes.machine_link import DdsMachine
-from rps_calib.handoff.parameter_store import (default_state_dir, ParameterStore, StoreError,
-                                               validate_record, ValidationLimits)
+from rps_calib.handoff.parameter_store import (ParameterStore, StoreError, validate_record,
+                                               ValidationLimits)
+from rps_calib.suite import names
 from rps_calib_msgs.action import Align, CollectMeasurements, MoveActuators, MoveFocus, Probe
 from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import ApplyParameters, GetParameterHistory, RollbackParameters
 
 PARAMS = MODEL_PARAMS + (
     Param('state_dir', '', 'directory of the persistent state (active set, history, audit '
-          f'log); empty = {default_state_dir()}'),
+          f'log); empty = {names.default_state_dir()} (namespace /; NS: '
+          '.../rps_calib/namespaces/NS/controller)'),
     Param('key_file', '', 'hand-off key file (hex, mode 0600; created if missing); empty = '
-          '$RPS_CALIB_HANDOFF_KEY or ~/.local/state/rps_calib/handoff.key'),
+          '$RPS_CALIB_HANDOFF_KEY or ~/.local/state/rps_calib/handoff.key (namespace NS: '
+          '.../rps_calib/namespaces/NS/handoff.key)'),
     Param('require_signature', True, 'refuse hand-offs without a valid signature'),
     Param('max_age', 300.0, '[s] largest age of a hand-off signature stamp', 0.0, 86400.0,
           low_open=True),
@@ -137,12 +143,14 @@ class ControllerNode(Node):
         self.key = None
         if v['require_signature']:
             try:
-                path = handoff.ensure_key(v['key_file'] or handoff.default_key_path())
+                path = handoff.ensure_key(v['key_file']
+                                          or names.default_key_file(self.get_namespace()))
                 self.key = handoff.load_key(path)
             except (handoff.KeyFileError, OSError) as exc:
                 raise StartupError(str(exc)) from None
         try:
-            self.store = ParameterStore(v['state_dir'] or default_state_dir())
+            self.store = ParameterStore(v['state_dir']
+                                        or names.default_state_dir(self.get_namespace()))
         except StoreError as exc:
             raise StartupError(str(exc)) from None
         self._store_lock = threading.Lock()
@@ -159,31 +167,31 @@ class ControllerNode(Node):
             raise StartupError(str(exc)) from None
 
         self._parameters_pub = self.create_publisher(KinematicParameters,
-                                                     '/rps/kinematic_parameters', LATCHED)
-        self._measurements_pub = self.create_publisher(Measurement, '/rps/measurements',
+                                                     names.KINEMATIC_PARAMETERS, LATCHED)
+        self._measurements_pub = self.create_publisher(Measurement, names.MEASUREMENTS,
                                                        RELIABLE)
         clients = ReentrantCallbackGroup()
-        self._move_client = LockedActionClient(self, MoveActuators, '/rps/driver/move',
+        self._move_client = LockedActionClient(self, MoveActuators, names.DRIVER_MOVE,
                                                callback_group=clients)
-        self._probe_client = LockedActionClient(self, Probe, '/rps/driver/probe',
+        self._probe_client = LockedActionClient(self, Probe, names.DRIVER_PROBE,
                                                 callback_group=clients)
-        self._operator_client = LockedActionClient(self, Align, '/rps/operator/align',
+        self._operator_client = LockedActionClient(self, Align, names.OPERATOR_ALIGN,
                                                    callback_group=clients)
         actions = ReentrantCallbackGroup()
         self._focus_server = ActionServer(
-            self, MoveFocus, '/rps/move_focus', self.move_focus_callback,
+            self, MoveFocus, names.MOVE_FOCUS, self.move_focus_callback,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=actions)
         self._collect_server = ActionServer(
-            self, CollectMeasurements, '/rps/collect_measurements', self.collect_callback,
+            self, CollectMeasurements, names.COLLECT_MEASUREMENTS, self.collect_callback,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=actions)
         services = MutuallyExclusiveCallbackGroup()
-        self.create_service(ApplyParameters, '/rps/controller/apply_parameters',
+        self.create_service(ApplyParameters, names.APPLY_PARAMETERS,
                             self.apply_callback, callback_group=services)
-        self.create_service(RollbackParameters, '/rps/controller/rollback',
+        self.create_service(RollbackParameters, names.ROLLBACK,
                             self.rollback_callback, callback_group=services)
-        self.create_service(GetParameterHistory, '/rps/controller/history',
+        self.create_service(GetParameterHistory, names.HISTORY,
                             self.history_callback, callback_group=services)
         active = self.store.active
         how = 'restored' if self.store.restored else 'initialised with'

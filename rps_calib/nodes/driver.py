@@ -7,6 +7,9 @@ real machine replaces this node (and the simulated operator, ``operator_sim``, b
 at ``rps-calib operator``); the README's "The measurement procedure, and what a real
 machine must serve" lists what it must serve.
 
+Every name below is relative to the node's namespace (shown for the default ``/``;
+``--ros-args -r __ns:=/hifu2`` gives ``/hifu2/rps/...``; see :mod:`rps_calib.suite.names`).
+
 Interfaces (SI units, REP 103):
 
 * ``/joint_states`` (sensor_msgs/JointState, sensor-data QoS, ``publish_rate``): names
@@ -58,6 +61,7 @@ from rps_calib.io.machine_file import load_machine_file, random_machine
 from rps_calib.nodes.common import (declare_all, help_text, LATCHED, Param,
                                     quiet_on_shutdown, RELIABLE, run_node, StartupError)
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
+from rps_calib.suite import names
 from rps_calib_msgs.action import MoveActuators, Probe
 
 JOINT_NAMES = ('leg1', 'leg2', 'leg3', 'table_x', 'table_y')
@@ -118,22 +122,22 @@ class DriverNode(Node):
         self._true_planes = [true for _, true in m.planes]
         self._stats = {'move_goals': 0, 'probe_goals': 0, 'motion_time_s': 0.0}
 
-        self._joint_pub = self.create_publisher(JointState, '/joint_states',
+        self._joint_pub = self.create_publisher(JointState, names.JOINT_STATES,
                                                 qos_profile_sensor_data)
-        self._contact_pub = self.create_publisher(Bool, '/rps/probe/contact', RELIABLE)
-        self._truth_pub = self.create_publisher(PointStamped, '/rps/driver/true_focus',
+        self._contact_pub = self.create_publisher(Bool, names.PROBE_CONTACT, RELIABLE)
+        self._truth_pub = self.create_publisher(PointStamped, names.TRUE_FOCUS,
                                                 RELIABLE)
-        self._stats_pub = self.create_publisher(String, '/rps/driver/statistics', LATCHED)
+        self._stats_pub = self.create_publisher(String, names.DRIVER_STATISTICS, LATCHED)
         self._stats_pub.publish(String(data=json.dumps(self._stats)))
         self._timer = self.create_timer(1.0 / config['publish_rate'], self.publish_callback,
                                         callback_group=MutuallyExclusiveCallbackGroup())
         group = ReentrantCallbackGroup()
         self._move_server = ActionServer(
-            self, MoveActuators, '/rps/driver/move', self.execute_callback,
+            self, MoveActuators, names.DRIVER_MOVE, self.execute_callback,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=group, result_timeout=RESULT_TIMEOUT)
         self._probe_server = ActionServer(
-            self, Probe, '/rps/driver/probe', self.probe_callback,
+            self, Probe, names.DRIVER_PROBE, self.probe_callback,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=group, result_timeout=RESULT_TIMEOUT)
         self.get_logger().info(

@@ -13,6 +13,9 @@ unreadable or out-of-bounds set) is ignored with a log line (at most 5 per 10 s,
 a key file the node runs **unverified**: it adopts every readable set published on the
 topic, says so at start and in every response's ``message``.
 
+Every name below is relative to the node's namespace (shown for the default ``/``;
+``--ros-args -r __ns:=/hifu2`` gives ``/hifu2/rps/...``; see :mod:`rps_calib.suite.names`).
+
 Services (SI units: metres, radians; every input and output in the base frame, origin at
 the centre of the base circle, z up; rows batched, see the .srv files):
 
@@ -43,6 +46,7 @@ from rps_calib.nodes.common import (answer_always, declare_all, help_text, LATCH
                                     StartupError)
 from rps_calib.nodes.conversions import (MAX_ROWS, record_from_msg, solve_forward,
                                          solve_inverse, verify_active_set)
+from rps_calib.suite import names
 from rps_calib_msgs.msg import KinematicParameters
 from rps_calib_msgs.srv import ForwardKinematics, InverseKinematics
 
@@ -79,7 +83,7 @@ class KinematicsServer(Node):
         self.geometry, limits = model_from_params(values)
         self.limits = limits if values['check_limits'] else None
         self.max_rows = values['max_rows']
-        key_path = values['key_file'] or handoff.default_key_path()
+        key_path = values['key_file'] or str(names.default_key_file(self.get_namespace()))
         self.gate = None
         if os.path.lexists(key_path):
             try:
@@ -90,11 +94,11 @@ class KinematicsServer(Node):
         self._ignored = LogLimiter()
         self._active = ParameterRecord.nominal()
         group = ReentrantCallbackGroup()
-        self.create_subscription(KinematicParameters, '/rps/kinematic_parameters',
+        self.create_subscription(KinematicParameters, names.KINEMATIC_PARAMETERS,
                                  self.parameters_callback, LATCHED)
-        self.create_service(ForwardKinematics, '/rps/forward_kinematics',
+        self.create_service(ForwardKinematics, names.FORWARD_KINEMATICS,
                             self.forward_callback, callback_group=group)
-        self.create_service(InverseKinematics, '/rps/inverse_kinematics',
+        self.create_service(InverseKinematics, names.INVERSE_KINEMATICS,
                             self.inverse_callback, callback_group=group)
         if self.gate is None:
             self.get_logger().warning(f'UNVERIFIED mode: no hand-off key at {key_path}; every '

@@ -19,6 +19,7 @@ from rps_calib.calibration.procedure import (ALREADY_TRIGGERED, CANCELED, Cancel
                                              MachineGone, NO_CONTACT, OUT_OF_RANGE,
                                              ProbeResult, RISING, StepFailed, TRIGGERED)
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
+from rps_calib.suite import names
 from rps_calib_msgs.action import Align, MoveActuators, Probe
 
 #: How long a motion waits for the driver's action server / service to be discovered, s
@@ -30,11 +31,14 @@ _PROBE_CODES = {Probe.Result.TRIGGERED: TRIGGERED, Probe.Result.NO_CONTACT: NO_C
                 Probe.Result.OUT_OF_RANGE: OUT_OF_RANGE, Probe.Result.CANCELED: CANCELED}
 
 
-def wait_future(future, timeout, what, context, poll=None):
+def wait_future(future, timeout, what, context, poll=None, present=None):
     """Block (in a callback thread) until an rclpy future is done; return its result.
 
     ``poll()``, if given, is called every 20 ms while waiting. Raises :class:`MachineGone`
-    after ``timeout`` s, or at once when ``context`` is shut down (the node is stopping).
+    after ``timeout`` s, at once when ``context`` is shut down (the node is stopping), or
+    when ``present()`` (the server is in the ROS graph) turns false: DDS drops a
+    participant it has not heard from for its lease duration (Fast DDS: 20 s), so a server
+    whose host is gone ends the wait then, not after ``timeout``.
     """
     done = threading.Event()
     future.add_done_callback(lambda _: done.set())
@@ -44,6 +48,9 @@ def wait_future(future, timeout, what, context, poll=None):
             raise MachineGone(f'{what}: the controller is shutting down')
         if time.monotonic() > deadline:
             raise MachineGone(f'{what}: no answer within {timeout:g} s')
+        if present is not None and not present():
+            raise MachineGone(f'{what}: the server left the ROS graph (no DDS contact with '
+                              'its host)')
         if poll is not None:
             poll()
     return future.result()
@@ -82,8 +89,9 @@ class DdsMachine:
             raise MachineGone(f'the action {name} is not available '
                               f'(waited {DRIVER_DISCOVERY_TIMEOUT:g} s)')
         context = self.node.context
+        present = client.server_is_ready
         handle = wait_future(client.send_goal_async(goal, feedback_callback=feedback),
-                             self.timeout, f'{name} goal', context)
+                             self.timeout, f'{name} goal', context, present=present)
         if not handle.accepted:
             raise StepFailed(f'{name} rejected the goal')
         self.goals += 1
@@ -96,7 +104,7 @@ class DdsMachine:
                 canceled.append(True)
 
         result = wait_future(handle.get_result_async(), self.timeout, name, context,
-                             poll=forward_cancel).result
+                             poll=forward_cancel, present=present).result
         return result, bool(canceled)
 
     def move(self, legs=None, table=None, feedback=None):
@@ -104,7 +112,7 @@ class DdsMachine:
         goal = MoveActuators.Goal()
         goal.legs = [] if legs is None else [float(s) * M_PER_MM for s in legs]
         goal.table = [] if table is None else [float(t) * M_PER_MM for t in table]
-        result, canceled = self._run(self.move_client, '/rps/driver/move', goal, feedback)
+        result, canceled = self._run(self.move_client, names.DRIVER_MOVE, goal, feedback)
         if result.error_code == MoveActuators.Result.CANCELED and canceled:
             raise Canceled()
         if result.error_code != MoveActuators.Result.SUCCESSFUL:
@@ -118,7 +126,7 @@ class DdsMachine:
         goal.table = [] if table is None else [float(t) * M_PER_MM for t in table]
         goal.feed_rate = float(feed) * M_PER_MM
         goal.edge = Probe.Goal.EDGE_RISING if edge == RISING else Probe.Goal.EDGE_FALLING
-        result, _ = self._run(self.probe_client, '/rps/driver/probe', goal)
+        result, _ = self._run(self.probe_client, names.DRIVER_PROBE, goal)
         code = _PROBE_CODES.get(result.error_code)
         if code is None:
             raise StepFailed(f'driver refused the probing move: {result.error_string}')
@@ -133,7 +141,7 @@ class DdsMachine:
         """The operator's alignment; returns the table x, y at the confirmation, mm."""
         goal = Align.Goal(plane_z=plane * M_PER_MM, pose_index=int(pose_index),
                           pose_count=int(pose_count), mark=bool(mark))
-        result, canceled = self._run(self.align_action, '/rps/operator/align', goal)
+        result, canceled = self._run(self.align_action, names.OPERATOR_ALIGN, goal)
         if result.error_code == Align.Result.CANCELED and canceled:
             raise Canceled()
         if result.error_code != Align.Result.CONFIRMED:

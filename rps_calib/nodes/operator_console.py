@@ -32,6 +32,7 @@ from sensor_msgs.msg import JointState
 
 from rps_calib.nodes.common import LockedActionClient
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
+from rps_calib.suite import names
 from rps_calib_msgs.action import Align, MoveActuators
 
 STEPS = (0.01, 0.1, 1.0, 5.0)
@@ -132,11 +133,11 @@ class OperatorConsoleNode(Node):
         self._answer = None
         self._answered = threading.Condition(self._lock)
         group = ReentrantCallbackGroup()
-        self.create_subscription(JointState, '/joint_states', self.joints_callback,
+        self.create_subscription(JointState, names.JOINT_STATES, self.joints_callback,
                                  qos_profile_sensor_data, callback_group=group)
-        self.move = LockedActionClient(self, MoveActuators, '/rps/driver/move',
+        self.move = LockedActionClient(self, MoveActuators, names.DRIVER_MOVE,
                                        callback_group=group)
-        self._server = ActionServer(self, Align, '/rps/operator/align', self.align_callback,
+        self._server = ActionServer(self, Align, names.OPERATOR_ALIGN, self.align_callback,
                                     goal_callback=self._one_at_a_time,
                                     cancel_callback=lambda _: CancelResponse.ACCEPT,
                                     callback_group=group)

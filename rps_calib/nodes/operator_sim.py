@@ -34,6 +34,7 @@ from rps_calib.io.machine_file import load_machine_file, random_machine
 from rps_calib.nodes.common import (declare_all, help_text, LockedActionClient, Param,
                                     quiet_on_shutdown, RELIABLE, run_node, StartupError)
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
+from rps_calib.suite import names
 from rps_calib_msgs.action import Align, MoveActuators
 
 PARAMS = (
@@ -71,17 +72,17 @@ class OperatorSimNode(Node):
         self._at_rest = False
         self._contact = None
         sensors = MutuallyExclusiveCallbackGroup()
-        self.create_subscription(PointStamped, '/rps/driver/true_focus', self.truth_callback,
+        self.create_subscription(PointStamped, names.TRUE_FOCUS, self.truth_callback,
                                  RELIABLE, callback_group=sensors)
-        self.create_subscription(Bool, '/rps/probe/contact', self.contact_callback,
+        self.create_subscription(Bool, names.PROBE_CONTACT, self.contact_callback,
                                  RELIABLE, callback_group=sensors)
-        self.create_subscription(JointState, '/joint_states', self.joints_callback,
+        self.create_subscription(JointState, names.JOINT_STATES, self.joints_callback,
                                  qos_profile_sensor_data, callback_group=sensors)
         self._table = None
         group = ReentrantCallbackGroup()
-        self._move = LockedActionClient(self, MoveActuators, '/rps/driver/move',
+        self._move = LockedActionClient(self, MoveActuators, names.DRIVER_MOVE,
                                         callback_group=group)
-        self._server = ActionServer(self, Align, '/rps/operator/align', self.align_callback,
+        self._server = ActionServer(self, Align, names.OPERATOR_ALIGN, self.align_callback,
                                     goal_callback=lambda _: GoalResponse.ACCEPT,
                                     cancel_callback=lambda _: CancelResponse.ACCEPT,
                                     callback_group=group)
