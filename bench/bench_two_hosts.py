@@ -75,6 +75,7 @@ def _argv(name, **params):
 def _params(tmp, machine_file):
     key = handoff.ensure_key(tmp / 'handoff.key')
     return {'driver': {'machine_file': str(machine_file), 'time_scale': TIME_SCALE},
+            'operator_sim': {'machine_file': str(machine_file)},
             'kinematics': {},
             'controller': {'state_dir': str(tmp / 'state'), 'key_file': str(key)},
             'calibration': {'key_file': str(key)},
@@ -110,7 +111,7 @@ def _same_host(tmp, machine_file, poses, domain):
     params = _params(tmp, machine_file)
     processes = []
     try:
-        for name in ('driver', *WORKSTATION):
+        for name in ('driver', 'operator_sim', *WORKSTATION):
             log = open(tmp / f'{name}.log', 'ab')
             processes.append(subprocess.Popen(_argv(name, **params[name]), env=env,
                                               stdout=log, stderr=subprocess.STDOUT,
@@ -139,6 +140,8 @@ def _two_hosts(tmp, machine_file, poses, domain, case):
         if case.startswith('two_hosts_netem'):
             hosts.impair(DELAY_MS, LOSS_PCT)
         hosts.start('machine', 'driver', _argv('driver', **params['driver']), env=base)
+        hosts.start('machine', 'operator_sim', _argv('operator_sim', **params['operator_sim']),
+                    env=base)
         for name in WORKSTATION:
             hosts.start('workstation', name, _argv(name, **params[name]), env=base)
         fired = threading.Event()

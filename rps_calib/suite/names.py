@@ -27,8 +27,14 @@ PROBE_CONTACT = 'rps/probe/contact'
 TRUE_FOCUS = 'rps/driver/true_focus'
 #: action rps_calib_msgs/MoveActuators.
 DRIVER_MOVE = 'rps/driver/move'
-#: service rps_calib_msgs/AlignTable (the operator).
-ALIGN_TABLE = 'rps/driver/align_table'
+#: action rps_calib_msgs/Probe: probing moves latched at the trigger.
+DRIVER_PROBE = 'rps/driver/probe'
+#: std_msgs/String, latched (JSON): goals served and simulated motion time (simulation).
+DRIVER_STATISTICS = 'rps/driver/statistics'
+
+# -- operator --------------------------------------------------------------------------------
+#: action rps_calib_msgs/Align: the operator aligns the table (operator_sim or the console).
+OPERATOR_ALIGN = 'rps/operator/align'
 
 # -- controller ----------------------------------------------------------------------------
 #: rps_calib_msgs/KinematicParameters, latched: the active parameter set.
