@@ -10,7 +10,6 @@ find_package(std_msgs REQUIRED)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/KinematicParameters.msg"
   "msg/Measurement.msg"
-  "srv/AlignTable.srv"
   "srv/ApplyParameters.srv"
   "srv/ForwardKinematics.srv"
   "srv/GetParameterHistory.srv"
@@ -21,7 +20,9 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "action/Calibrate.action"
   "action/CollectMeasurements.action"
   "action/MoveActuators.action"
+  "action/Align.action"
   "action/MoveFocus.action"
+  "action/Probe.action"
   DEPENDENCIES builtin_interfaces geometry_msgs std_msgs
 )
 

@@ -47,6 +47,7 @@ def test_auto_calibrate_batches_and_applies_only_when_proven(tmp_path):
     key_file = handoff.ensure_key(tmp_path / 'keys' / 'handoff.key')
     with node_harness.Harness(tmp_path, offset=47, timeout=60.0) as h:
         h.start('driver', machine_file=str(tmp_path / 'machine.yaml'), time_scale=TIME_SCALE)
+        h.start('operator_sim', machine_file=str(tmp_path / 'machine.yaml'))
         h.start('kinematics')
         h.start('controller', state_dir=str(tmp_path / 'state'), key_file=str(key_file))
         h.start('calibration', key_file=str(key_file))
