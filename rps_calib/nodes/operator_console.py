@@ -18,7 +18,6 @@ import select
 import sys
 import termios
 import threading
-import time
 import tty
 
 import numpy as np
@@ -30,7 +29,7 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 
-from rps_calib.nodes.common import LockedActionClient
+from rps_calib.nodes.compat import LockedActionClient, wait_future
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib.suite import names
 from rps_calib_msgs.action import Align, MoveActuators
@@ -215,10 +214,8 @@ class OperatorConsoleNode(Node):
 
 
 def _wait(future, timeout):
-    deadline = time.monotonic() + timeout
-    while not future.done() and time.monotonic() < deadline:
-        time.sleep(0.005)
-    return future.result() if future.done() else None
+    """The future's result, or None after ``timeout`` s."""
+    return future.result() if wait_future(future, timeout) else None
 
 
 def _read_key(fd, timeout):

@@ -31,8 +31,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
 from rps_calib.io.machine_file import load_machine_file, random_machine
-from rps_calib.nodes.common import (declare_all, help_text, LockedActionClient, Param,
-                                    quiet_on_shutdown, RELIABLE, run_node, StartupError)
+from rps_calib.nodes.common import (declare_all, help_text, Param, quiet_on_shutdown, RELIABLE,
+                                    run_node, StartupError)
+from rps_calib.nodes.compat import LockedActionClient, wait_future
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib.suite import names
 from rps_calib_msgs.action import Align, MoveActuators
@@ -194,12 +195,8 @@ class OperatorSimNode(Node):
 
 
 def _wait(future, timeout):
-    deadline = time.monotonic() + timeout
-    while not future.done():
-        if time.monotonic() > deadline:
-            return None
-        time.sleep(0.002)
-    return future.result()
+    """The future's result, or None after ``timeout`` s."""
+    return future.result() if wait_future(future, timeout) else None
 
 
 def _end(goal_handle, result, code, reason):
