@@ -49,7 +49,7 @@ rosbag2_bagfile_information:
           sec: 9223372036
           nsec: 854775807
         avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_6c855c83c93297e40aa0606451c0bd88123cc78c511da9e3d5f6d8452767409c
+      type_description_hash: RIHS01_4e6eb0a105e8cf2ce7892152c3239f0bda9ac84112d0db2cc3999279952328ec
     message_count: 21
   - topic_metadata:
       name: /joint_states
