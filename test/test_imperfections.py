@@ -7,10 +7,12 @@ import pytest
 
 from rps_calib.calibration.design import random_design
 from rps_calib.calibration.imperfections import ActuatorState, Imperfections
+from rps_calib.calibration.machine_sim import plan_probe, true_focus
 from rps_calib.calibration.noise import NoiseModel
 from rps_calib.calibration.simulation import simulate_campaign
 from rps_calib.io.machine_file import load_machine_file, machine_from_dict
-from rps_calib.model.kinematics import forward
+from rps_calib.model.geometry import Geometry
+from rps_calib.model.kinematics import forward, home_legs
 from rps_calib.model.parameters import ParameterSet
 
 #: sha256 of legs, table and true focus of the campaign below, computed with the
@@ -92,3 +94,21 @@ def test_imperfect_records_move_the_true_focus_and_keep_home_legs_equal():
     # The recorded (commanded) legs are not the actual ones: the exact model misses.
     fk = forward(truth, m.legs)
     assert np.abs(fk.focus[:, 2] - m.plane_z).max() > 0.1
+
+
+def test_machine_sim_probe_triggers_at_the_actual_legs_and_the_trigger_depth():
+    truth = ParameterSet.nominal()
+    home = home_legs(truth, 1015.0)
+    waypoints = np.array([home - 3.0, home + 3.0])
+    args = (truth, Geometry(), [1015.0], 0.005, 10.0, waypoints, 1.0, 0.001, 1e-6)
+    exact = plan_probe(*args)
+    imp = Imperfections(probe_pretravel=0.05, leg_scale_ppm=(1000.0, 1000.0, 1000.0))
+    state = ActuatorState(imp, np.random.default_rng(0), home - 3.0, np.zeros(2))
+    state.move(legs=home + 3.0)
+    imperfect = plan_probe(*args, actuators=state)
+    assert exact.triggered and imperfect.triggered
+    z_exact = true_focus(truth, exact.latched, Geometry())[0, 2]
+    z_imperfect = true_focus(truth, imperfect.latched, Geometry(), state)[0, 2]
+    assert abs(z_exact - 1014.995) < 0.01 and abs(z_imperfect - z_exact - 0.05) < 0.01
+    # The legs (scale 1000 ppm) trigger about 0.77 mm earlier in commanded input.
+    assert 0.5 < float(np.mean(exact.latched - imperfect.latched)) < 1.0

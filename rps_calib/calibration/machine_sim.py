@@ -27,10 +27,14 @@ from rps_calib.model import forward
 _STRIDE = 64
 
 
-def true_focus(parameters, legs, geometry):
+def true_focus(parameters, legs, geometry, actuators=None):
     """True focus (n, 3), base frame, mm, of leg inputs ``legs`` (n, 3) mm.
 
-    Rows whose legs do not assemble are nan."""
+    ``actuators``: an :class:`rps_calib.calibration.imperfections.ActuatorState`; the legs
+    then move to its actual lengths (scale error, backlash, repeatability). Rows whose legs
+    do not assemble are nan."""
+    if actuators is not None:
+        legs = actuators.actual_legs(legs)
     return forward(parameters, np.atleast_2d(legs), geometry).focus
 
 
@@ -84,15 +88,19 @@ class ProbePlan:
 
 
 def plan_probe(parameters, geometry, planes, tolerance, travel, waypoints, feed,
-               servo_period, encoder_resolution, rising=True):
+               servo_period, encoder_resolution, rising=True, actuators=None):
     """Simulate a probing move along ``waypoints`` (n, 3) mm at ``feed`` mm/s (leading leg),
     latching at ``servo_period`` s; see the module docstring. Returns :class:`ProbePlan`.
 
-    ``rising``: stop when contact appears (else when it disappears)."""
+    ``rising``: stop when contact appears (else when it disappears). ``actuators``: an
+    :class:`~rps_calib.calibration.imperfections.ActuatorState` (actual leg lengths; the
+    probe triggers its ``trigger`` depth into the plane)."""
     samples = sample_path(waypoints, feed, servo_period)
+    if actuators is not None:
+        planes = np.asarray(planes, dtype=float) + actuators.trigger
 
     def stop_state(rows):
-        z = true_focus(parameters, samples[rows], geometry)[:, 2]
+        z = true_focus(parameters, samples[rows], geometry, actuators)[:, 2]
         return probe_contact(z, planes, tolerance, travel) == rising
 
     # Coarse samples first (spaced well below the contact band, so that no band is

@@ -55,6 +55,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, String
 
+from rps_calib.calibration.imperfections import ActuatorState
 from rps_calib.calibration.machine_sim import encoder, plan_probe, probe_contact, true_focus
 from rps_calib.model.kinematics import forward
 from rps_calib.io.machine_file import load_machine_file, random_machine
@@ -120,6 +121,11 @@ class DriverNode(Node):
         self._table_speed = m.table_speed * config['time_scale']
         self._dt = 1.0 / config['sim_rate']
         self._true_planes = [true for _, true in m.planes]
+        # The machine file's imperfections (legs and probe; none by default), drawn from a
+        # generator of their own so that the operator's errors stay as they were.
+        self._actuators = ActuatorState(m.imperfections,
+                                        np.random.default_rng([m.noise_seed, 14]),
+                                        self._legs, self._table)
         self._stats = {'move_goals': 0, 'probe_goals': 0, 'motion_time_s': 0.0}
 
         self._joint_pub = self.create_publisher(JointState, names.JOINT_STATES,
@@ -147,7 +153,8 @@ class DriverNode(Node):
 
     # -- state ---------------------------------------------------------------------------
     def _set_state(self, legs, table):
-        focus = true_focus(self.machine.parameters, legs, self.machine.geometry)[0]
+        focus = true_focus(self.machine.parameters, legs, self.machine.geometry,
+                           self._actuators)[0]
         with self._state_lock:
             self._legs = np.array(legs, dtype=float)
             self._table = np.array(table, dtype=float)
@@ -161,7 +168,8 @@ class DriverNode(Node):
 
     def _contact(self, focus_z):
         m = self.machine
-        return bool(probe_contact(focus_z, self._true_planes, m.contact_tolerance,
+        return bool(probe_contact(focus_z - self._actuators.trigger, self._true_planes,
+                                  m.contact_tolerance,
                                   m.probe_travel))
 
     def _state(self):
@@ -204,6 +212,7 @@ class DriverNode(Node):
         last = time.monotonic()
         last_feedback = -math.inf
         feedback = MoveActuators.Feedback() if feedback is None else feedback
+        self._actuators.move(legs_target, table_target)
         while True:
             legs, table, _ = self._state()
             if np.array_equal(legs, legs_target) and np.array_equal(table, table_target):
@@ -399,11 +408,12 @@ class DriverNode(Node):
             motion = self._motion_time(legs_from, table_from, *self._state()[:2])
             plan = None
             if outcome == 'done':
+                self._actuators.move(waypoints[-1], table)
                 plan = plan_probe(m.parameters, m.geometry, self._true_planes,
                                   m.contact_tolerance, m.probe_travel, waypoints,
                                   goal.feed_rate * MM_PER_M, self.config['servo_period'],
                                   self.config['encoder_resolution'],
-                                  goal.edge == Probe.Goal.EDGE_RISING)
+                                  goal.edge == Probe.Goal.EDGE_RISING, self._actuators)
                 outcome = self._play(plan.samples, table, goal_handle, feedback)
                 motion += plan.duration * self.config['servo_period']
         finally:
