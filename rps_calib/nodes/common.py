@@ -18,7 +18,8 @@ import time
 
 import rclpy
 from rclpy.action import GoalResponse
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
+                             SingleThreadedExecutor)
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
@@ -386,7 +387,8 @@ def run_node(factory, name, help_message, args=None, threads=4, errors=(ValueErr
     args : list of str, optional
         Command line (default ``sys.argv[1:]``).
     threads : int
-        Worker threads of the multi-threaded executor.
+        Worker threads of the multi-threaded executor; 1 = a single-threaded executor
+        (callbacks on the spinning thread, no pool hand-off: the recorder).
     errors : tuple of exception types
         Start-up errors reported as ``NAME: error: ...`` with exit code 1.
 
@@ -401,7 +403,8 @@ def run_node(factory, name, help_message, args=None, threads=4, errors=(ValueErr
     faulthandler.enable()   # a crash in the C layers leaves a Python traceback in the log
     rclpy.init(args=args)
     node = None
-    executor = MultiThreadedExecutor(num_threads=threads)
+    executor = (SingleThreadedExecutor() if threads == 1 else
+                MultiThreadedExecutor(num_threads=threads))
     try:
         node = factory()
         executor.add_node(node)

@@ -362,7 +362,7 @@ HELP = help_text('recorder', __doc__, PARAMS)
 
 def main(args=None):
     """Entry point of the ``recorder`` executable; ``--help`` prints usage without ROS."""
-    # One executor thread: the recorder's callbacks share the open bag unlocked.
+    # A single-threaded executor, as rclpy.spin: the callbacks share the open bag unlocked.
     return run_node(Recorder, 'recorder', HELP, args=args, threads=1,
                     errors=(BagError, ValueError))
 
