@@ -51,7 +51,7 @@ from rps_calib.model.bounds import check_magnitude, clip_text, LENGTH_MAX
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.calibration.imperfections import Imperfections
 from rps_calib.calibration.noise import NoiseModel
-from rps_calib.model.parameters import ParameterSet
+from rps_calib.model.parameters import load_yaml, ParameterSet
 
 _TOP_KEYS = ('parameters', 'random', 'geometry', 'limits', 'speeds', 'planes',
              'operator_noise', 'noise_seed', 'probe', 'initial', 'imperfections')
@@ -272,7 +272,10 @@ def machine_from_dict(data, source=''):
             parsed.append((nominal, true))
         fields['planes'] = tuple(parsed)
     if 'operator_noise' in data:
-        fields['operator_noise'] = NoiseModel.parse(data['operator_noise'])
+        try:
+            fields['operator_noise'] = NoiseModel.parse(data['operator_noise'])
+        except ValueError as exc:
+            raise ValueError(f'operator_noise: {exc}') from None
     if 'noise_seed' in data:
         seed = data['noise_seed']
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -301,7 +304,7 @@ def load_machine_file(path):
     """Read a machine file (see the module docstring); ValueError names file and key."""
     with open(path, encoding='utf-8') as stream:
         try:
-            data = yaml.safe_load(stream)
+            data = load_yaml(stream)
         except yaml.YAMLError as exc:
             raise ValueError(f'machine file {path}: not valid YAML: {exc}') from None
     try:

@@ -24,6 +24,7 @@ Examples
 """
 import math
 import numbers
+import re
 
 import numpy as np
 import yaml
@@ -69,6 +70,31 @@ def _number(key, value):
     if not math.isfinite(value):
         raise ValueError(f'parameter {key!r}: expected a finite number, got {value!r}')
     return value
+
+
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader that also reads ``1e-3`` and ``2E5`` as numbers (YAML 1.2).
+
+    PyYAML follows YAML 1.1, where a float needs a dot (``1.0e-3``): ``1e-3`` was read as
+    the text '1e-3' and refused as "expected a number".
+    """
+
+
+_Loader.add_implicit_resolver(
+    'tag:yaml.org,2002:float',
+    re.compile(r'^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$'),
+    list('-+0123456789'))
+
+
+def load_yaml(stream):
+    """Parse one YAML document like ``yaml.safe_load``, reading ``1e-3`` as a number.
+
+    Raises
+    ------
+    yaml.YAMLError
+        For text that is not YAML.
+    """
+    return yaml.load(stream, Loader=_Loader)  # noqa: S506 (a SafeLoader subclass)
 
 
 class ParameterSet:
@@ -158,7 +184,7 @@ class ParameterSet:
         """Load a YAML mapping ``{name: value}`` (mm, deg); an empty file is nominal."""
         with open(path, encoding='utf-8') as stream:
             try:
-                data = yaml.safe_load(stream)
+                data = load_yaml(stream)
             except yaml.YAMLError as exc:
                 raise ValueError(f'parameter file {path}: not valid YAML: {exc}') from exc
         if data is None:
