@@ -11,6 +11,9 @@ import math
 import numpy as np
 
 NOISE_KINDS = ('gauss', 'uniform', 'none')
+#: Largest scale of a noise model, mm: an operator who misses the mark by more than this
+#: (two thirds of the default table travel) is not aligning at all.
+SCALE_MAX = 100.0
 
 
 @dataclass(frozen=True)
@@ -33,6 +36,9 @@ class NoiseModel:
             raise ValueError(f'noise: kind {self.kind!r} is not one of {NOISE_KINDS}')
         if not math.isfinite(self.scale) or self.scale < 0.0:
             raise ValueError(f'noise: scale {self.scale} mm must be finite and >= 0')
+        if self.scale > SCALE_MAX:
+            raise ValueError(f'noise: scale {self.scale:.6g} mm is outside the bound '
+                             f'[0, {SCALE_MAX:g}] mm')
         if self.kind == 'none' and self.scale != 0.0:
             raise ValueError('noise: kind none takes no scale')
 
