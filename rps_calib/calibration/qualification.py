@@ -29,14 +29,16 @@ from dataclasses import dataclass
 import hashlib
 import json
 import math
+import numbers
 
 import numpy as np
 from scipy import stats
 
 from rps_calib.calibration.identification_types import IdentificationOptions
 from rps_calib.calibration.imperfections import ActuatorState, Imperfections
-from rps_calib.calibration.noise import NoiseModel
+from rps_calib.calibration.noise import NoiseModel, SCALE_MAX
 from rps_calib.calibration.simulation import touch_off_home
+from rps_calib.model.bounds import clip_text, LENGTH_MAX
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.jacobians import focus_jacobians
 from rps_calib.model.kinematics import axis_from_tilt_azimuth, inverse
@@ -51,6 +53,9 @@ DEFAULT_REPEATS = 10
 Z_NOISE_FLOOR = 0.002
 #: Distance the table is pre-positioned from its target before each approach, mm.
 PRE_POSITION = 2.0
+#: Largest magnitude of an end of a confidence interval read from a file, mm (ten times
+#: the largest noise scale: the intervals of a short run are wide).
+CI_MAX = 10.0 * SCALE_MAX
 
 
 @dataclass(frozen=True)
@@ -182,6 +187,26 @@ class Qualification:
     pose: tuple
     source: str = ''
 
+    def __post_init__(self):
+        _check_text('id', self.id, 64)
+        _check_text('source', self.source, 500)
+        _check_int('repeats', self.repeats, 4, 10_000)
+        _check_int('dof_z', self.dof_z, self.repeats - 2, self.repeats - 2)
+        _check_int('dof_xy', self.dof_xy, 2 * self.dof_z, 2 * self.dof_z)
+        _check_number('confidence', self.confidence, 0.0, 1.0, open_ends=True)
+        _check_number('alignment_noise_mm', self.alignment_noise, 0.0, SCALE_MAX,
+                      open_ends=True)
+        _check_number('probe_repeatability_mm', self.probe_repeatability, 0.0, SCALE_MAX)
+        _check_interval('alignment_ci_mm', self.alignment_ci, 0.0, CI_MAX)
+        _check_interval('probe_ci_mm', self.probe_ci, 0.0, CI_MAX)
+        _check_vector('reversal_mm', self.reversal, 2, CI_MAX)
+        if not isinstance(self.reversal_ci, tuple) or len(self.reversal_ci) != 2:
+            raise ValueError(f'qualification reversal_ci_mm: {self.reversal_ci!r}, expected '
+                             'two intervals (x, y)')
+        for axis, interval in zip('xy', self.reversal_ci):
+            _check_interval(f'reversal_ci_mm.{axis}', interval, -CI_MAX, CI_MAX)
+        _check_vector('pose', self.pose, 3, LENGTH_MAX)
+
     @property
     def campaign_noise(self):
         """x, y noise of a campaign's records, mm: σ_xy with the reversal error's share."""
@@ -216,22 +241,39 @@ class Qualification:
 
     @classmethod
     def from_dict(cls, data):
-        """Read :meth:`to_dict`'s mapping; ValueError names the missing key."""
+        """Read :meth:`to_dict`'s mapping; ValueError names the missing or bad key.
+
+        The values it derives (``campaign_noise_mm``, ``z_noise_mm``, ``z_weight``) are
+        computed again; where the mapping holds them they must agree, so an edited weight
+        is refused rather than silently replaced.
+        """
+        if not isinstance(data, dict):
+            raise ValueError(f'qualification: expected a mapping, got {type(data).__name__}')
         try:
             pose = data['pose']
-            return cls(id=str(data['id']), repeats=int(data['repeats']),
-                       confidence=float(data['confidence']),
-                       alignment_noise=float(data['alignment_noise_mm']),
-                       alignment_ci=tuple(data['alignment_ci_mm']),
-                       probe_repeatability=float(data['probe_repeatability_mm']),
-                       probe_ci=tuple(data['probe_ci_mm']),
-                       reversal=tuple(data['reversal_mm']),
-                       reversal_ci=tuple(tuple(c) for c in data['reversal_ci_mm']),
-                       dof_xy=int(data['dof_xy']), dof_z=int(data['dof_z']),
-                       pose=(pose['plane_z'], pose['tilt_deg'], pose['azimuth_deg']),
-                       source=str(data.get('source', '')))
+            result = cls(id=data['id'], repeats=data['repeats'],
+                         confidence=data['confidence'],
+                         alignment_noise=data['alignment_noise_mm'],
+                         alignment_ci=tuple(data['alignment_ci_mm']),
+                         probe_repeatability=data['probe_repeatability_mm'],
+                         probe_ci=tuple(data['probe_ci_mm']),
+                         reversal=tuple(data['reversal_mm']),
+                         reversal_ci=tuple(tuple(c) for c in data['reversal_ci_mm']),
+                         dof_xy=data['dof_xy'], dof_z=data['dof_z'],
+                         pose=(pose['plane_z'], pose['tilt_deg'], pose['azimuth_deg']),
+                         source=data.get('source', ''))
         except (KeyError, TypeError) as exc:
             raise ValueError(f'qualification: missing or malformed key {exc}') from None
+        except ValueError as exc:
+            if str(exc).startswith('qualification'):
+                raise
+            raise ValueError(f'qualification: {exc}') from None
+        for key, value in (('campaign_noise_mm', result.campaign_noise),
+                           ('z_noise_mm', result.z_noise), ('z_weight', result.z_weight)):
+            if key in data and not _agrees(data[key], value):
+                raise ValueError(f'qualification {key}: {data[key]!r} does not agree with '
+                                 f'the values it is derived from ({value:.6g})')
+        return result
 
     @classmethod
     def from_json(cls, path):
@@ -241,7 +283,77 @@ class Qualification:
                 data = json.load(stream)
             except json.JSONDecodeError as exc:
                 raise ValueError(f'qualification {path}: not valid JSON: {exc}') from None
-        return cls.from_dict(data.get('qualification', data))
+        records = data.get('records') if isinstance(data, dict) else None
+        if isinstance(data, dict):
+            data = data.get('qualification', data)
+        try:
+            result = cls.from_dict(data)
+            if records is not None:
+                _check_records(result, records)
+        except ValueError as exc:
+            raise ValueError(f'qualification file {path}: {exc}') from None
+        return result
+
+
+def _check_records(result, records):
+    """The records beside a qualification (``rps-calib qualify``) must be the ones it names."""
+    try:
+        data = QualificationData(*result.pose, np.asarray(records['directions'], float),
+                                 np.asarray(records['legs'], float),
+                                 np.asarray(records['table_xy'], float))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f'qualification records: missing or malformed ({exc})') from None
+    if data.digest() != result.id:
+        raise ValueError(f'qualification id {result.id!r} is not the digest of its records '
+                         f'({data.digest()!r}): the file was edited')
+
+
+def _agrees(stored, value):
+    """Whether a stored derived value equals the recomputed one (to 1e-9 relative)."""
+    return (isinstance(stored, numbers.Real) and not isinstance(stored, bool)
+            and math.isclose(float(stored), value, rel_tol=1e-9, abs_tol=1e-12))
+
+
+def _check_text(field, value, length):
+    if not isinstance(value, str) or len(value) > length:
+        raise ValueError(f'qualification {field}: expected a text of at most {length} '
+                         f'characters, got {clip_text(repr(value), 40)}')
+
+
+def _check_int(field, value, low, high):
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) \
+            or not low <= value <= high:
+        limit = f'{low}' if low == high else f'in [{low}, {high}]'
+        raise ValueError(f'qualification {field}: {clip_text(repr(value), 40)}, expected '
+                         f'an integer {limit}')
+
+
+def _check_number(field, value, low, high, open_ends=False):
+    ok = isinstance(value, numbers.Real) and not isinstance(value, bool) \
+        and math.isfinite(value)
+    if ok:
+        ok = low < value < high if open_ends else low <= value <= high
+    if not ok:
+        left, right = ('(', ')') if open_ends else ('[', ']')
+        raise ValueError(f'qualification {field}: {clip_text(repr(value), 40)}, expected a '
+                         f'finite number in {left}{low:g}, {high:g}{right}')
+
+
+def _check_vector(field, values, size, bound):
+    if not isinstance(values, tuple) or len(values) != size:
+        raise ValueError(f'qualification {field}: {clip_text(repr(values), 60)}, expected '
+                         f'{size} numbers')
+    for i, value in enumerate(values):
+        _check_number(f'{field}[{i}]', value, -bound, bound)
+
+
+def _check_interval(field, values, low, high):
+    _check_vector(field, values, 2, max(abs(low), abs(high)))
+    for i, value in enumerate(values):
+        _check_number(f'{field}[{i}]', value, low, high)
+    if values[0] > values[1]:
+        raise ValueError(f'qualification {field}: {list(values)}, the lower end is above '
+                         'the upper')
 
 
 def _sigma_ci(sum_squares, dof, confidence):
