@@ -154,12 +154,12 @@ def test_cli_info_export_and_recover(tmp_path, sample_bag):
     shutil.copytree(sample_bag, copy)
     (copy / 'metadata.yaml').unlink()
     result = runner.invoke(cli, ['bag', 'info', str(copy)])
-    assert result.exit_code == 1 and 'rps-calib bag recover' in result.output
+    assert result.exit_code == 2 and 'rps-calib bag recover' in result.output
     result = runner.invoke(cli, ['bag', 'recover', str(copy), '--json'])
     assert result.exit_code == 0, result.output
     assert json.loads(result.output)['kept'] == info['message_count']
     result = runner.invoke(cli, ['bag', 'info', str(tmp_path / 'absent')])
-    assert result.exit_code == 1 and 'not a bag directory' in result.output
+    assert result.exit_code == 2 and 'not a bag directory' in result.output
 
 
 def test_cli_calibrate_accepts_a_bag_and_gives_the_same_parameters_every_time(

@@ -9,6 +9,19 @@ import importlib
 
 import click
 
+from rps_calib.cli.common import InputError
+
+
+class _Main(click.Group):
+    """The command group; a file that cannot be read or written is bad input (exit 2)."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except OSError as exc:
+            raise InputError(str(exc)) from None
+
+
 #: Modules holding command groups/commands, each exporting ``COMMANDS``
 #: (a list of click commands) to add to :data:`main`.
 _COMMAND_MODULES = (
@@ -22,7 +35,7 @@ _COMMAND_MODULES = (
 )
 
 
-@click.group(context_settings={'help_option_names': ['-h', '--help']})
+@click.group(cls=_Main, context_settings={'help_option_names': ['-h', '--help']})
 def main():
     """Measure, identify and verify the kinematics of a 3-RPS HIFU machine.
 

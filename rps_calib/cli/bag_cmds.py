@@ -8,11 +8,8 @@ import tempfile
 
 import click
 
+from rps_calib.cli.common import fail, FiniteFloatRange
 from rps_calib.io.bag import BagError, bag_info, export_csv, format_info, recover_bag
-
-
-def _fail(exc):
-    raise click.ClickException(str(exc)) from None
 
 
 def _split_topics(values):
@@ -33,7 +30,7 @@ def info_command(bag_dir, as_json):
     try:
         summary = bag_info(bag_dir)
     except (BagError, ValueError) as exc:
-        _fail(exc)
+        fail(exc)
     click.echo(json.dumps(summary, indent=2) if as_json else format_info(summary))
 
 
@@ -51,7 +48,7 @@ def recover_command(bag_dir, output, as_json):
     try:
         report = recover_bag(bag_dir, output)
     except BagError as exc:
-        _fail(exc)
+        fail(exc)
     if as_json:
         click.echo(json.dumps({
             'bag': str(report.bag_dir), 'source': str(report.source), 'kept': report.kept,
@@ -86,21 +83,21 @@ def export_command(bag_dir, as_csv, output, campaign_id):
             click.echo(f'wrote {len(records)} records ({records.n_homes} home, '
                        f'{records.n_poses} pose) to {output}', err=True)
     except (BagError, ValueError) as exc:
-        _fail(exc)
+        fail(exc)
 
 
 @click.command('replay')
 @click.argument('bag_dir', type=click.Path(file_okay=False, path_type=str))
-@click.option('--rate', type=click.FloatRange(min=0.0, min_open=True), default=1.0,
+@click.option('--rate', type=FiniteFloatRange(min=0.0, min_open=True), default=1.0,
               show_default=True, help='Time scale: K times faster than recorded.')
 @click.option('--topics', multiple=True,
               help='Topics to replay (repeat or separate by commas; default: all).')
 @click.option('--wait-subscribers', type=click.IntRange(min=0), default=0, show_default=True,
               help='Before starting, wait until every replayed topic has this many '
                    'subscribers.')
-@click.option('--wait-timeout', type=click.FloatRange(min=0.0), default=10.0,
+@click.option('--wait-timeout', type=FiniteFloatRange(min=0.0), default=10.0,
               show_default=True, help='Seconds to wait for subscribers before giving up.')
-@click.option('--linger', type=click.FloatRange(min=0.0), default=1.0, show_default=True,
+@click.option('--linger', type=FiniteFloatRange(min=0.0), default=1.0, show_default=True,
               help='Seconds to keep publishers (and latched topics) alive after the last '
                    'message.')
 def replay_command(bag_dir, rate, topics, wait_subscribers, wait_timeout, linger):
@@ -111,7 +108,7 @@ def replay_command(bag_dir, rate, topics, wait_subscribers, wait_timeout, linger
                              wait_subscribers=wait_subscribers, wait_timeout=wait_timeout,
                              linger=linger, progress=lambda text: click.echo(text, err=True))
     except (BagError, ValueError, TimeoutError) as exc:
-        _fail(exc)
+        fail(exc)
     click.echo(json.dumps(summary))
 
 

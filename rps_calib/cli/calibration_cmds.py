@@ -3,7 +3,6 @@
 Every command prints one JSON document on standard output (mm, degrees) and
 progress on standard error. Bad input fails with a message naming the field.
 """
-import json
 import sys
 
 import click
@@ -21,36 +20,15 @@ from rps_calib.calibration.noise import NoiseModel
 from rps_calib.calibration.qualification import Qualification
 from rps_calib.calibration.simulation import simulate_campaign
 from rps_calib.calibration.study import StudyConfig, run_study
+from rps_calib.cli.common import echo_json, fail, parse_planes, progress, SEED
 from rps_calib.model.parameters import ParameterSet
-
-
-def _fail(exc):
-    raise click.ClickException(str(exc)) from None
-
-
-def _echo(data):
-    click.echo(json.dumps(data, indent=2))
-
-
-def _progress(text):
-    click.echo(text, err=True)
-
-
-def _planes(text):
-    try:
-        planes = tuple(float(z) for z in text.split(',') if z.strip())
-    except ValueError:
-        raise click.BadParameter(f'{text!r} is not a comma-separated list of heights (mm)')
-    if not planes:
-        raise click.BadParameter('give at least one plane height (mm)')
-    return planes
 
 
 def _load_params(path, what):
     try:
         return ParameterSet.from_yaml(path)
     except (OSError, ValueError) as exc:
-        raise click.ClickException(f'{what}: {exc}') from None
+        fail(exc, what)
 
 
 @click.command('design')
@@ -61,34 +39,34 @@ def _load_params(path, what):
 @click.option('--planes', default='1015', show_default=True,
               help='Comma-separated plane heights, mm (e.g. 1015,1215 with a 200 mm gauge '
                    'block).')
-@click.option('--seed', type=int, default=None, help='Seed of the random design.')
+@click.option('--seed', type=SEED, default=None, help='Seed of the random design.')
 @click.option('--out', 'output', type=click.Path(dir_okay=False), required=True,
               help='Pose-design CSV to write (plane_z,tilt_deg,azimuth_deg).')
 def design(count, method, planes, seed, output):
     """Choose the poses of a calibration campaign."""
     try:
-        result = make_design(count, method, _planes(planes), np.random.default_rng(seed))
+        result = make_design(count, method, parse_planes(planes), np.random.default_rng(seed))
         result.to_csv(output)
     except (OSError, ValueError) as exc:
-        _fail(exc)
+        fail(exc)
     per_plane = {f'{z:g}': int(np.count_nonzero(result.plane_z == z)) for z in result.planes}
-    _echo({'out': output, 'method': method, 'poses': len(result), 'per_plane': per_plane,
-           'tilt_deg': {'min': float(result.tilt_deg.min()),
-                        'max': float(result.tilt_deg.max())},
-           'comments': list(result.comments)})
+    echo_json({'out': output, 'method': method, 'poses': len(result), 'per_plane': per_plane,
+               'tilt_deg': {'min': float(result.tilt_deg.min()),
+                            'max': float(result.tilt_deg.max())},
+               'comments': list(result.comments)})
 
 
 @click.command('simulate')
 @click.option('--truth', type=click.Path(dir_okay=False, exists=True), default=None,
               help='True parameter set (YAML, mm/deg).')
-@click.option('--random-machine', 'machine_seed', type=int, default=None,
+@click.option('--random-machine', 'machine_seed', type=SEED, default=None,
               help='Or: a random machine (uniform in the docs/model.md tolerance bands) of '
                    'this seed.')
 @click.option('--poses', 'poses_path', type=click.Path(dir_okay=False, exists=True),
               required=True, help='Pose-design CSV.')
 @click.option('--noise', default='none', show_default=True,
               help='Table alignment noise per axis: gauss:SIGMA, uniform:A (mm) or none.')
-@click.option('--seed', type=int, default=None, help='Seed of the noise.')
+@click.option('--seed', type=SEED, default=None, help='Seed of the noise.')
 @click.option('--out', 'output', type=click.Path(dir_okay=False), required=True,
               help='Measurement-set CSV to write.')
 @click.option('--save-truth', type=click.Path(dir_okay=False), default=None,
@@ -114,14 +92,14 @@ def simulate(truth, machine_seed, poses_path, noise, seed, output, save_truth):
         if save_truth:
             params.to_yaml(save_truth)
     except (OSError, ValueError) as exc:
-        _fail(exc)
+        fail(exc)
     records = campaign.measurements
     for index, reason in campaign.skipped:
-        _progress(f'skipped pose {index}: {reason}')
-    _echo({'out': output, 'records': len(records), 'poses': records.n_poses,
-           'homes': records.n_homes, 'skipped': [{'pose': i, 'reason': r}
-                                                 for i, r in campaign.skipped],
-           'noise': str(noise_model), 'truth': params.to_dict(), 'truth_out': save_truth})
+        progress(f'skipped pose {index}: {reason}')
+    echo_json({'out': output, 'records': len(records), 'poses': records.n_poses,
+               'homes': records.n_homes, 'skipped': [{'pose': i, 'reason': r}
+                                                     for i, r in campaign.skipped],
+               'noise': str(noise_model), 'truth': params.to_dict(), 'truth_out': save_truth})
 
 
 @click.command('calibrate')
@@ -162,7 +140,7 @@ def calibrate(measurements, output, robust, report_dir, parameters, max_iteratio
                                                               file=qualification))
 
         def callback(iteration, cost, rms):
-            _progress(f'iteration {iteration}: cost {cost:.6g} mm^2, rms xy {rms:.4f} mm')
+            progress(f'iteration {iteration}: cost {cost:.6g} mm^2, rms xy {rms:.4f} mm')
 
         result = identify(records, options, callback=callback)
         result.parameters.to_yaml(output)
@@ -175,9 +153,9 @@ def calibrate(measurements, output, robust, report_dir, parameters, max_iteratio
             from rps_calib.io.report import write_calibration_report
             data['report'] = write_calibration_report(result, records, report_dir)
     except (OSError, ValueError, BagError) as exc:
-        _fail(exc)
+        fail(exc)
     data['out'] = output
-    _echo(data)
+    echo_json(data)
     if not result.success:
         sys.exit(1)
 
@@ -195,18 +173,18 @@ def evaluate(truth, model, planes):
     model_params = ParameterSet.nominal() if model is None else _load_params(model, '--model')
     try:
         scores = score_model(true_params, model_params,
-                             planes=None if planes is None else _planes(planes))
+                             planes=None if planes is None else parse_planes(planes))
     except ValueError as exc:
-        _fail(exc)
-    _echo({'truth': truth, 'model': model or 'nominal',
-           'planes': [s.stats() for s in scores]})
+        fail(exc)
+    echo_json({'truth': truth, 'model': model or 'nominal',
+               'planes': [s.stats() for s in scores]})
 
 
 @click.command('study')
 @click.option('--out', 'output', type=click.Path(file_okay=False), default='out/study',
               show_default=True, help='Directory for study.md, study.json and the plots.')
 @click.option('--quick', is_flag=True, help='A few-second version (fewer repeats).')
-@click.option('--seed', type=int, default=2024, show_default=True)
+@click.option('--seed', type=SEED, default=2024, show_default=True)
 @click.option('--imperfections', is_flag=True,
               help='Instead: calibrated accuracy and the adequacy check against '
                    'imperfection level (imperfections.md).')
@@ -216,17 +194,17 @@ def study(output, quick, seed, imperfections):
         from rps_calib.io.quality_report import write_imperfection_study_report
         config = (ImperfectionStudyConfig.quick(seed) if quick
                   else ImperfectionStudyConfig(seed=seed))
-        result = run_imperfection_study(config, progress=_progress)
+        result = run_imperfection_study(config, progress=progress)
         path = write_imperfection_study_report(result, output)
-        _echo({'report': path, 'targets': result['targets'],
-               'elapsed_s': result['elapsed_s']})
+        echo_json({'report': path, 'targets': result['targets'],
+                   'elapsed_s': result['elapsed_s']})
         return
     from rps_calib.io.report import write_study_report
     config = StudyConfig.quick(seed) if quick else StudyConfig(seed=seed)
-    result = run_study(config, progress=_progress)
+    result = run_study(config, progress=progress)
     path = write_study_report(result, output)
-    _echo({'report': path, 'targets': result['targets'], 'elapsed_s': result['elapsed_s'],
-           'a': {k: v for k, v in result['a'].items() if not isinstance(v, list)}})
+    echo_json({'report': path, 'targets': result['targets'], 'elapsed_s': result['elapsed_s'],
+               'a': {k: v for k, v in result['a'].items() if not isinstance(v, list)}})
 
 
 COMMANDS = [design, simulate, calibrate, evaluate, study]

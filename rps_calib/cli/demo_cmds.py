@@ -5,10 +5,8 @@ import sys
 
 import click
 
+from rps_calib.cli.common import default_machine_file, FiniteFloatRange, SEED
 from rps_calib.suite.names import normalize_namespace
-
-#: The demo's simulated machine, relative to the checkout (``make demo`` runs there).
-DEFAULT_MACHINE = Path('config') / 'machine_demo.yaml'
 
 
 @click.command()
@@ -27,12 +25,13 @@ DEFAULT_MACHINE = Path('config') / 'machine_demo.yaml'
 @click.option('--verify-poses', default=12, show_default=True, type=click.IntRange(2, 200),
               help='Poses of each verification campaign.')
 @click.option('--time-scale', default=20.0, show_default=True,
-              type=click.FloatRange(min=0.1, max=1000.0),
+              type=FiniteFloatRange(min=0.1, max=1000.0),
               help='Speed-up of the simulated actuators.')
 @click.option('--target', 'target_mm', default=0.5, show_default=True,
-              type=click.FloatRange(min=0.0, min_open=True),
+              type=FiniteFloatRange(min=0.0, min_open=True),
               help='Pass mark: calibrated max true focus error on every plane, mm.')
-@click.option('--seed', default=1, show_default=True, help='Seed of the verification poses.')
+@click.option('--seed', default=1, show_default=True, type=SEED,
+              help='Seed of the verification poses.')
 @click.option('--namespace', default='/', show_default=True,
               help='ROS namespace of the suite the demo starts and talks to.')
 def demo(machine, replay, truth, out_dir, poses, verify_poses, time_scale, target_mm, seed,
@@ -52,7 +51,7 @@ def demo(machine, replay, truth, out_dir, poses, verify_poses, time_scale, targe
     if replay is not None:
         summary = flow.run_replay(replay, out_dir, truth, target_mm)
     else:
-        options = flow.DemoOptions(machine=(machine or DEFAULT_MACHINE).resolve(),
+        options = flow.DemoOptions(machine=(machine or default_machine_file()).resolve(),
                                    out_dir=out_dir.resolve(), calibration_poses=poses,
                                    verification_poses=verify_poses, time_scale=time_scale,
                                    target_mm=target_mm, seed=seed, namespace=namespace)

@@ -17,22 +17,16 @@ from rps_calib.calibration.identification import identify
 from rps_calib.calibration.qualification import (identification_options, Qualification,
                                                  qualify as estimate, simulate_qualification)
 from rps_calib.calibration.simulation import simulate_campaign
+from rps_calib.cli.common import default_machine_file, echo_json, fail, FiniteFloatRange, SEED
 from rps_calib.io.machine_file import load_machine_file
 from rps_calib.model.parameters import ParameterSet
-
-#: Default simulated machine, relative to the checkout.
-DEFAULT_MACHINE = Path('config') / 'machine_demo.yaml'
-
-
-def _echo(data):
-    click.echo(json.dumps(data, indent=2))
 
 
 def _machine(path):
     try:
-        return load_machine_file(path or DEFAULT_MACHINE)
+        return load_machine_file(path or default_machine_file())
     except (OSError, ValueError) as exc:
-        raise click.ClickException(str(exc)) from None
+        fail(exc)
 
 
 _MACHINE_OPTION = click.option(
@@ -44,13 +38,15 @@ _MACHINE_OPTION = click.option(
 @_MACHINE_OPTION
 @click.option('--repeats', default=10, show_default=True, type=click.IntRange(4, 1000),
               help='Repeats of the pose (approach directions alternate).')
-@click.option('--plane', default=1015.0, show_default=True, help='Plane height, mm.')
-@click.option('--tilt', default=10.0, show_default=True, type=click.FloatRange(0.0, 20.0),
+@click.option('--plane', default=1015.0, show_default=True,
+              type=FiniteFloatRange(0.0, 10_000.0, min_open=True), help='Plane height, mm.')
+@click.option('--tilt', default=10.0, show_default=True, type=FiniteFloatRange(0.0, 20.0),
               help='Tilt of the pose, deg.')
-@click.option('--azimuth', default=30.0, show_default=True, help='Azimuth of the pose, deg.')
+@click.option('--azimuth', default=30.0, show_default=True,
+              type=FiniteFloatRange(-360.0, 360.0), help='Azimuth of the pose, deg.')
 @click.option('--confidence', default=0.95, show_default=True,
-              type=click.FloatRange(0.5, 0.999), help='Level of the confidence intervals.')
-@click.option('--seed', type=int, default=None,
+              type=FiniteFloatRange(0.5, 0.999), help='Level of the confidence intervals.')
+@click.option('--seed', type=SEED, default=None,
               help="Seed of the simulated errors (default: the machine's noise_seed).")
 @click.option('--out', 'output', type=click.Path(dir_okay=False), default=None,
               help='Write the qualification (JSON) here, for calibrate --qualification.')
@@ -65,7 +61,7 @@ def qualify(machine, repeats, plane, tilt, azimuth, confidence, seed, output):
             limits=m.limits, source=f'simulation {m.source} seed {seed}')
         result = estimate(data, confidence, geometry=m.geometry)
     except ValueError as exc:
-        raise click.ClickException(str(exc)) from None
+        fail(exc)
     out = {'qualification': result.to_dict(),
            'records': {'directions': data.directions.tolist(), 'legs': data.legs.tolist(),
                        'table_xy': data.table_xy.tolist()}}
@@ -73,7 +69,7 @@ def qualify(machine, repeats, plane, tilt, azimuth, confidence, seed, output):
         with open(output, 'w', encoding='utf-8') as stream:
             json.dump(out, stream, indent=2)
         out['out'] = output
-    _echo(out)
+    echo_json(out)
 
 
 def _qualification(m, path, rng):
@@ -81,7 +77,7 @@ def _qualification(m, path, rng):
         try:
             return Qualification.from_json(path)
         except (OSError, ValueError) as exc:
-            raise click.ClickException(f'--qualification: {exc}') from None
+            fail(exc, '--qualification')
     click.echo('qualifying: 10 repeats of the default pose', err=True)
     data = simulate_qualification(m.parameters, noise=m.operator_noise,
                                   imperfections=m.imperfections, rng=rng,
@@ -102,9 +98,9 @@ def _qualification(m, path, rng):
 @click.option('--quick', is_flag=True, help='5 cycles per pose.')
 @click.option('--qualification', type=click.Path(exists=True, dir_okay=False), default=None,
               help='Qualification JSON (default: qualify the simulated machine first).')
-@click.option('--limit', type=click.FloatRange(min=0.0, min_open=True), default=0.5,
+@click.option('--limit', type=FiniteFloatRange(min=0.0, min_open=True), default=0.5,
               show_default=True, help='Requirement: attained focus within this, mm.')
-@click.option('--seed', type=int, default=None,
+@click.option('--seed', type=SEED, default=None,
               help="Seed of the simulated errors (default: the machine's noise_seed).")
 @click.option('--out', 'output', type=click.Path(file_okay=False), default=None,
               help='Write acceptance.md, acceptance.json and acceptance.png here.')
@@ -117,7 +113,7 @@ def acceptance(machine, model, poses, cycles, quick, qualification, limit, seed,
     try:
         start = ParameterSet.from_yaml(model) if model else ParameterSet.nominal()
     except (OSError, ValueError) as exc:
-        raise click.ClickException(f'--model: {exc}') from None
+        fail(exc, '--model')
     planes = (m.geometry.measuring_plane, m.geometry.highest_plane)
 
     def accept(params):
@@ -158,7 +154,7 @@ def acceptance(machine, model, poses, cycles, quick, qualification, limit, seed,
                          f'{out["calibration"]["rank"]}; adequacy: '
                          f'{out["calibration"]["adequacy"]["message"]}')
         out['report'] = write_acceptance_report(tests, output, notes)
-    _echo(out)
+    echo_json(out)
 
 
 COMMANDS = [qualify, acceptance]

@@ -16,23 +16,10 @@ from rps_calib.calibration.sequential import (SequentialOptions, SimulatedCollec
                                               calibrate_to_target)
 from rps_calib.calibration.target_study import (CoverageConfig, TargetConfig, run_coverage,
                                                 run_targets)
+from rps_calib.cli.common import fail, parse_planes, progress, SEED
 from rps_calib.io.machine_file import load_machine_file
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.parameters import ParameterSet
-
-
-def _progress(text):
-    click.echo(text, err=True)
-
-
-def _planes(text):
-    try:
-        planes = tuple(float(z) for z in text.split(',') if z.strip())
-    except ValueError:
-        raise click.BadParameter(f'{text!r} is not a comma-separated list of heights (mm)')
-    if not planes:
-        raise click.BadParameter('give at least one plane height (mm)')
-    return planes
 
 
 def _batch_line(report):
@@ -50,7 +37,7 @@ def _batch_line(report):
 @click.option('--machine', 'machine_path', type=click.Path(dir_okay=False, exists=True),
               default=None, help='Or: a machine file (its parameters, geometry and limits; '
                                  'e.g. config/machine_demo.yaml).')
-@click.option('--random-machine', 'machine_seed', type=int, default=None,
+@click.option('--random-machine', 'machine_seed', type=SEED, default=None,
               help='Or: a random machine (uniform in the tolerances) from this seed.')
 @click.option('--noise', default='gauss:0.2', show_default=True,
               help='Simulated table alignment noise per axis: gauss:SIGMA, uniform:A (mm).')
@@ -64,7 +51,7 @@ def _batch_line(report):
 @click.option('--batch', type=int, default=5, show_default=True, help='Poses per batch.')
 @click.option('--start', type=int, default=12, show_default=True,
               help='Poses of the start design.')
-@click.option('--seed', type=int, default=None, help='Seed of the noise.')
+@click.option('--seed', type=SEED, default=None, help='Seed of the noise.')
 @click.option('--out', 'output', type=click.Path(dir_okay=False), default=None,
               help='Identified parameter set (YAML) to write.')
 @click.option('--records', 'records_path', type=click.Path(dir_okay=False), default=None,
@@ -87,19 +74,19 @@ def calibrate_to_target_cmd(target, truth, machine_path, machine_seed, noise, no
         else:
             params = ParameterSet.random(np.random.default_rng(machine_seed))
         options = SequentialOptions(target=target, confidence=confidence,
-                                    planes=_planes(planes), budget=budget, batch=batch,
+                                    planes=parse_planes(planes), budget=budget, batch=batch,
                                     start=start, noise_std=noise_std)
         collector = SimulatedCollector(params, NoiseModel.parse(noise),
                                        np.random.default_rng(seed), geometry, limits)
         result = calibrate_to_target(collector, options,
-                                     progress=lambda r: _progress(_batch_line(r)),
+                                     progress=lambda r: progress(_batch_line(r)),
                                      geometry=geometry, limits=limits)
         if output and result.fit is not None:
             result.fit.parameters.to_yaml(output)
         if records_path and result.records is not None:
             result.records.to_csv(records_path)
     except (OSError, ValueError) as exc:
-        raise click.ClickException(str(exc)) from None
+        fail(exc)
     data = result.to_dict()
     data.pop('fit', None)
     if result.fit is not None:
@@ -113,7 +100,7 @@ def calibrate_to_target_cmd(target, truth, machine_path, machine_seed, noise, no
         from rps_calib.io.sequential_plot import plot_predicted_bounds
         data['plot'] = plot_predicted_bounds(data['batches'], target, plot_path)
     click.echo(json.dumps(data, indent=2))
-    _progress(result.message)
+    progress(result.message)
 
 
 def _study_markdown(coverage, targets):
@@ -152,7 +139,7 @@ def _study_markdown(coverage, targets):
               show_default=True, help='Directory for target_study.md and target_study.json.')
 @click.option('--quick', is_flag=True, help='A short version (few machines).')
 @click.option('--machines', type=int, default=None, help='Random machines (default 100).')
-@click.option('--seed', type=int, default=2024, show_default=True)
+@click.option('--seed', type=SEED, default=2024, show_default=True)
 def target_study(output, quick, machines, seed):
     """Coverage of the predicted accuracy; sequential campaigns against fixed ones."""
     coverage_config = CoverageConfig.quick(seed) if quick else CoverageConfig(seed=seed)
@@ -162,10 +149,10 @@ def target_study(output, quick, machines, seed):
             raise click.BadParameter(f'{machines}, must be >= 1', param_hint='--machines')
         coverage_config = dataclasses.replace(coverage_config, machines=machines)
         target_config = dataclasses.replace(target_config, machines=machines)
-    _progress('coverage of the predicted accuracy')
-    coverage = run_coverage(coverage_config, progress=_progress)
-    _progress('sequential campaigns against fixed ones')
-    targets = run_targets(target_config, progress=_progress)
+    progress('coverage of the predicted accuracy')
+    coverage = run_coverage(coverage_config, progress=progress)
+    progress('sequential campaigns against fixed ones')
+    targets = run_targets(target_config, progress=progress)
     os.makedirs(output, exist_ok=True)
     data = {'coverage': coverage, 'targets': targets}
     with open(os.path.join(output, 'target_study.json'), 'w') as stream:

@@ -12,6 +12,7 @@ import time
 
 import click
 
+from rps_calib.cli.common import FiniteFloatRange
 from rps_calib import handoff
 from rps_calib.suite import names
 from rps_calib.suite.process_group import ProcessGroup, SYSTEM_NODES, system_specs
@@ -24,7 +25,7 @@ def _say(text, err=False):
 @click.command('up')
 @click.option('--machine', type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="The driver's simulated machine file (YAML; default: the driver's own).")
-@click.option('--time-scale', type=click.FloatRange(min=0.0, min_open=True),
+@click.option('--time-scale', type=FiniteFloatRange(min=0.0, min_open=True),
               help='Speed-up of simulated actuator time in the driver (default: its own, 1).')
 @click.option('--namespace', default='/', show_default=True,
               help='ROS namespace of the whole suite (one per machine): NS puts every '
@@ -42,13 +43,13 @@ def _say(text, err=False):
                    '$RPS_CALIB_HANDOFF_KEY, else STATE_DIR/handoff.key.')
 @click.option('--log-dir', type=click.Path(file_okay=False, path_type=Path),
               help='Node logs (one <node>.log each); default STATE_DIR/logs/up-<UTC time>.')
-@click.option('--stop-timeout', type=click.FloatRange(min=0.0, min_open=True), default=10.0,
+@click.option('--stop-timeout', type=FiniteFloatRange(min=0.0, min_open=True), default=10.0,
               show_default=True, help='Seconds to wait after SIGINT (then SIGTERM, then '
                                       'SIGKILL) when stopping the nodes.')
-@click.option('--probe-interval', type=click.FloatRange(min=0.1), default=5.0,
+@click.option('--probe-interval', type=FiniteFloatRange(min=0.1), default=5.0,
               show_default=True, help='Seconds between readiness probes of every node (its '
                                       'parameter service).')
-@click.option('--probe-timeout', type=click.FloatRange(min=0.1), default=5.0,
+@click.option('--probe-timeout', type=FiniteFloatRange(min=0.1), default=5.0,
               show_default=True, help='Seconds a node has to answer a probe.')
 def up(machine, time_scale, namespace, nodes, state_dir, key_file, log_dir, stop_timeout,
        probe_interval, probe_timeout):
