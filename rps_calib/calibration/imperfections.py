@@ -65,7 +65,11 @@ def _values(where, value, count, minimum=0.0, maximum=MAX_MM):
     return tuple(out)
 
 
-def _mapping(where, value, keys):
+def checked_mapping(where, value, keys):
+    """``value`` as a mapping with only ``keys`` ({} for None); ValueError names ``where``.
+
+    Shared with the machine-file reader (:mod:`rps_calib.io.machine_file`).
+    """
     if value is None:
         return {}
     if not isinstance(value, dict):
@@ -149,10 +153,10 @@ class Imperfections:
         ``table`` (one number or 2); ``leg_scale_ppm`` one number or 3;
         ``probe`` ``repeatability`` and ``pretravel``. Missing keys are 0.
         """
-        data = _mapping(where, data, KEYS)
+        data = checked_mapping(where, data, KEYS)
         fields = {}
         for key in ('repeatability', 'backlash'):
-            part = _mapping(f'{where}.{key}', data.get(key), ('legs', 'table'))
+            part = checked_mapping(f'{where}.{key}', data.get(key), ('legs', 'table'))
             if 'legs' in part:
                 fields[f'leg_{key}'] = _values(f'{where}.{key}.legs', part['legs'], 3)
             if 'table' in part:
@@ -160,7 +164,8 @@ class Imperfections:
         if 'leg_scale_ppm' in data:
             fields['leg_scale_ppm'] = _values(f'{where}.leg_scale_ppm',
                                               data['leg_scale_ppm'], 3, None, MAX_PPM)
-        probe = _mapping(f'{where}.probe', data.get('probe'), ('repeatability', 'pretravel'))
+        probe = checked_mapping(f'{where}.probe', data.get('probe'),
+                                ('repeatability', 'pretravel'))
         for key in ('repeatability', 'pretravel'):
             if key in probe:
                 fields[f'probe_{key}'] = _values(f'{where}.probe.{key}', probe[key], 1)[0]

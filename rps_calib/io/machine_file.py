@@ -49,7 +49,7 @@ import yaml
 
 from rps_calib.model.bounds import check_magnitude, clip_text, LENGTH_MAX
 from rps_calib.model.geometry import Geometry, MachineLimits
-from rps_calib.calibration.imperfections import Imperfections
+from rps_calib.calibration.imperfections import checked_mapping, Imperfections
 from rps_calib.calibration.noise import NoiseModel
 from rps_calib.model.parameters import load_yaml, ParameterSet
 
@@ -77,17 +77,6 @@ def _number(where, value, positive=False):
         raise ValueError(f'{where}: expected a finite number, got {value!r}')
     if positive and value <= 0.0:
         raise ValueError(f'{where}: must be > 0, got {value!r}')
-    return value
-
-
-def _mapping(where, value, keys):
-    if value is None:
-        return {}
-    if not isinstance(value, dict):
-        raise ValueError(f'{where}: expected a mapping, got {type(value).__name__}')
-    unknown = sorted(set(value) - set(keys))
-    if unknown:
-        raise ValueError(f'{where}: unknown key {unknown[0]!r} (known: {", ".join(keys)})')
     return value
 
 
@@ -231,12 +220,12 @@ def random_machine(seed, scale=1.0, **overrides):
 
 def machine_from_dict(data, source=''):
     """Build a :class:`Machine` from a machine-file mapping; ValueError names the key."""
-    data = _mapping('machine file', data, _TOP_KEYS)
+    data = checked_mapping('machine file', data, _TOP_KEYS)
     fields = {'source': source}
     if 'parameters' in data and 'random' in data:
         raise ValueError('machine file: give either parameters or random, not both')
     if 'random' in data:
-        rnd = _mapping('random', data['random'], ('seed', 'scale'))
+        rnd = checked_mapping('random', data['random'], ('seed', 'scale'))
         if 'seed' not in rnd:
             raise ValueError('random: seed is required')
         seed = rnd['seed']
@@ -249,11 +238,11 @@ def machine_from_dict(data, source=''):
     else:
         fields['parameters'] = ParameterSet.from_dict(data.get('parameters') or {})
     if 'geometry' in data:
-        fields['geometry'] = Geometry.from_dict(_mapping('geometry', data['geometry'], (
+        fields['geometry'] = Geometry.from_dict(checked_mapping('geometry', data['geometry'], (
             f.name for f in dataclasses.fields(Geometry))))
     if 'limits' in data:
         fields['limits'] = MachineLimits.from_dict(data['limits'] or {})
-    speeds = _mapping('speeds', data.get('speeds'), ('leg', 'table'))
+    speeds = checked_mapping('speeds', data.get('speeds'), ('leg', 'table'))
     if 'leg' in speeds:
         fields['leg_speed'] = _number('speeds.leg', speeds['leg'], positive=True)
     if 'table' in speeds:
@@ -264,7 +253,7 @@ def machine_from_dict(data, source=''):
             raise ValueError('planes: expected a list of {nominal, true} mappings')
         parsed = []
         for i, plane in enumerate(planes):
-            plane = _mapping(f'planes[{i}]', plane, ('nominal', 'true'))
+            plane = checked_mapping(f'planes[{i}]', plane, ('nominal', 'true'))
             if 'nominal' not in plane:
                 raise ValueError(f'planes[{i}]: nominal is required')
             nominal = _number(f'planes[{i}].nominal', plane['nominal'], positive=True)
@@ -281,13 +270,13 @@ def machine_from_dict(data, source=''):
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ValueError(f'noise_seed: expected an integer >= 0, got {seed!r}')
         fields['noise_seed'] = seed
-    probe = _mapping('probe', data.get('probe'), ('contact_tolerance', 'travel'))
+    probe = checked_mapping('probe', data.get('probe'), ('contact_tolerance', 'travel'))
     if 'contact_tolerance' in probe:
         fields['contact_tolerance'] = _number('probe.contact_tolerance',
                                               probe['contact_tolerance'], positive=True)
     if 'travel' in probe:
         fields['probe_travel'] = _number('probe.travel', probe['travel'], positive=True)
-    initial = _mapping('initial', data.get('initial'), ('legs', 'table'))
+    initial = checked_mapping('initial', data.get('initial'), ('legs', 'table'))
     for key, count in (('legs', 3), ('table', 2)):
         if key in initial:
             value = initial[key]
