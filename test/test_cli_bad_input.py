@@ -62,6 +62,13 @@ def measurements(tmp_path_factory):
     (['study', '--quick', '--seed', -1], "'--seed'"),
     (['replay', '.', '--rate', 'nan'], 'nan is not a finite number'),
     (['up', '--probe-interval', 'inf'], "'--probe-interval'"),
+    (['calibrate-to-target', '--random-machine', 1, '--target', 'nan'], "'--target'"),
+    (['calibrate-to-target', '--random-machine', 1, '--target', 0.1, '--budget', 10 ** 7],
+     '6<=x<=10000'),
+    (['calibrate-to-target', '--random-machine', 1, '--target', 0.1, '--confidence', 1],
+     '0.5<x<1.0'),
+    (['calibrate-to-target', '--random-machine', 1, '--target', 0.1, '--budget', 8],
+     'budget: 8 poses, must be an integer in [start (12), 10000]'),
 ])
 def test_bad_option_values_exit_2_before_any_work(tmp_path, monkeypatch, args, text):
     monkeypatch.chdir(tmp_path)

@@ -58,6 +58,8 @@ SELECTION_SAMPLES = 300
 PRIOR_PRECISION = 3.0
 #: Largest batch a goal may ask for.
 MAX_BATCH = 50
+#: Largest pose budget: an unreachable target stops there (each step refits every record).
+MAX_BUDGET = 10000
 
 
 @dataclass(frozen=True)
@@ -113,9 +115,9 @@ class SequentialOptions:
             if isinstance(value, bool) or int(value) != value or not low <= value <= high:
                 raise ValueError(f'{name}: {value}, must be an integer in [{low}, {high}]')
         if isinstance(self.budget, bool) or int(self.budget) != self.budget \
-                or self.budget < self.start:
-            raise ValueError(f'budget: {self.budget} poses, must be an integer >= start '
-                             f'({self.start})')
+                or not self.start <= self.budget <= MAX_BUDGET:
+            raise ValueError(f'budget: {self.budget} poses, must be an integer in [start '
+                             f'({self.start}), {MAX_BUDGET}]')
         if self.noise_std is not None and not (math.isfinite(self.noise_std)
                                                and self.noise_std > 0):
             raise ValueError(f'noise_std: {self.noise_std} mm, must be finite and > 0')

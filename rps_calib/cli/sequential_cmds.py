@@ -12,11 +12,11 @@ import numpy as np
 
 from rps_calib.calibration.evaluation import score_model
 from rps_calib.calibration.noise import NoiseModel
-from rps_calib.calibration.sequential import (SequentialOptions, SimulatedCollector,
-                                              calibrate_to_target)
+from rps_calib.calibration.sequential import (calibrate_to_target, MAX_BATCH, MAX_BUDGET,
+                                              SequentialOptions, SimulatedCollector)
 from rps_calib.calibration.target_study import (CoverageConfig, TargetConfig, run_coverage,
                                                 run_targets)
-from rps_calib.cli.common import fail, parse_planes, progress, SEED
+from rps_calib.cli.common import fail, FiniteFloatRange, parse_planes, progress, SEED
 from rps_calib.io.machine_file import load_machine_file
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.parameters import ParameterSet
@@ -30,7 +30,7 @@ def _batch_line(report):
 
 
 @click.command('calibrate-to-target')
-@click.option('--target', type=float, required=True,
+@click.option('--target', type=FiniteFloatRange(min=0.0, min_open=True), required=True,
               help='Required grid maximum focus error on every plane, mm.')
 @click.option('--truth', type=click.Path(dir_okay=False, exists=True), default=None,
               help='True parameter set of the simulated machine (YAML, mm/deg).')
@@ -41,15 +41,19 @@ def _batch_line(report):
               help='Or: a random machine (uniform in the tolerances) from this seed.')
 @click.option('--noise', default='gauss:0.2', show_default=True,
               help='Simulated table alignment noise per axis: gauss:SIGMA, uniform:A (mm).')
-@click.option('--noise-std', type=float, default=None,
+@click.option('--noise-std', type=FiniteFloatRange(min=0.0, max=100.0, min_open=True),
+              default=None,
               help='Qualified noise per axis, mm, taken as known (default: estimated).')
-@click.option('--confidence', type=float, default=0.95, show_default=True,
+@click.option('--confidence', type=FiniteFloatRange(0.5, 1.0, min_open=True, max_open=True),
+              default=0.95, show_default=True,
               help='Probability with which the target must be proven.')
 @click.option('--planes', default='1015,1215', show_default=True,
               help='Comma-separated measuring and scoring planes, mm.')
-@click.option('--budget', type=int, default=100, show_default=True, help='Pose budget.')
-@click.option('--batch', type=int, default=5, show_default=True, help='Poses per batch.')
-@click.option('--start', type=int, default=12, show_default=True,
+@click.option('--budget', type=click.IntRange(6, MAX_BUDGET), default=100, show_default=True,
+              help='Pose budget (at least --start).')
+@click.option('--batch', type=click.IntRange(1, MAX_BATCH), default=5, show_default=True,
+              help='Poses per batch.')
+@click.option('--start', type=click.IntRange(6, 10000), default=12, show_default=True,
               help='Poses of the start design.')
 @click.option('--seed', type=SEED, default=None, help='Seed of the noise.')
 @click.option('--out', 'output', type=click.Path(dir_okay=False), default=None,
