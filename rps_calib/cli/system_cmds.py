@@ -12,7 +12,7 @@ import time
 
 import click
 
-from rps_calib.cli.common import FiniteFloatRange
+from rps_calib.cli.common import fail, FiniteFloatRange
 from rps_calib import handoff
 from rps_calib.suite import names
 from rps_calib.suite.process_group import ProcessGroup, SYSTEM_NODES, system_specs
@@ -87,7 +87,7 @@ def up(machine, time_scale, namespace, nodes, state_dir, key_file, log_dir, stop
                              time_scale=time_scale, namespace=namespace)
         specs = [spec for spec in specs if spec.name in chosen]
     except (handoff.KeyFileError, FileNotFoundError) as exc:
-        raise click.ClickException(str(exc)) from None
+        fail(exc)
     (state_dir / 'bags').mkdir(parents=True, exist_ok=True)
     _say(f'state in {state_dir}, hand-off key {key_file}')
     group = ProcessGroup(specs, log_dir, stop_timeout=stop_timeout)
