@@ -76,11 +76,21 @@ def test_bad_option_values_exit_2_before_any_work(tmp_path, monkeypatch, args, t
     assert list(tmp_path.iterdir()) == []
 
 
-def test_an_unwritable_output_folder_is_bad_input_not_a_traceback(tmp_path):
+def test_an_output_that_cannot_be_written_fails_before_any_work(tmp_path, measurements):
     blocker = tmp_path / 'file'
     blocker.write_text('')
     assert_bad(run('acceptance', '--quick', '--cycles', 2, '--out', blocker / 'x'),
-               'Not a directory')
+               "'--out'", 'is not a folder')
+    out = tmp_path / 'params.yaml'
+    assert_bad(run('calibrate', measurements, '--out', out, '--report', blocker / 'r'),
+               "'--report'")
+    assert not out.exists()
+    assert_bad(run('calibrate-to-target', '--random-machine', 3, '--target', 0.3, '--out', out,
+                   '--plot', tmp_path / 'absent' / 'p.png'), "'--plot'", 'no folder')
+    assert not out.exists()
+    assert run('calibrate', measurements, '--out', out, '--report',
+               tmp_path / 'new' / 'report').exit_code == 0
+    assert out.exists() and (tmp_path / 'new' / 'report' / 'report.md').exists()
 
 
 def test_noise_scales_are_bounded():

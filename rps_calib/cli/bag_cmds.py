@@ -8,7 +8,7 @@ import tempfile
 
 import click
 
-from rps_calib.cli.common import fail, FiniteFloatRange
+from rps_calib.cli.common import fail, FiniteFloatRange, OutputPath
 from rps_calib.io.bag import BagError, bag_info, export_csv, format_info, recover_bag
 
 
@@ -65,7 +65,7 @@ def recover_command(bag_dir, output, as_json):
 @click.option('--csv', 'as_csv', is_flag=True, required=True,
               help='Export the measurement records as a measurement-set CSV '
                    '(plane_z,kind,s1,s2,s3,x,y in mm).')
-@click.option('-o', '--out', 'output', type=click.Path(dir_okay=False, path_type=str),
+@click.option('-o', '--out', 'output', type=OutputPath(dir_okay=False, path_type=str),
               default=None, help='CSV file to write (default: standard output).')
 @click.option('--campaign', 'campaign_id', default=None,
               help='Only the records of this campaign id (default: all, in bag order).')

@@ -20,7 +20,7 @@ from rps_calib.calibration.noise import NoiseModel
 from rps_calib.calibration.qualification import Qualification
 from rps_calib.calibration.simulation import simulate_campaign
 from rps_calib.calibration.study import StudyConfig, run_study
-from rps_calib.cli.common import echo_json, fail, parse_planes, progress, SEED
+from rps_calib.cli.common import echo_json, fail, OutputPath, parse_planes, progress, SEED
 from rps_calib.model.parameters import ParameterSet
 
 
@@ -40,7 +40,7 @@ def _load_params(path, what):
               help='Comma-separated plane heights, mm (e.g. 1015,1215 with a 200 mm gauge '
                    'block).')
 @click.option('--seed', type=SEED, default=None, help='Seed of the random design.')
-@click.option('--out', 'output', type=click.Path(dir_okay=False), required=True,
+@click.option('--out', 'output', type=OutputPath(dir_okay=False), required=True,
               help='Pose-design CSV to write (plane_z,tilt_deg,azimuth_deg).')
 def design(count, method, planes, seed, output):
     """Choose the poses of a calibration campaign."""
@@ -67,9 +67,9 @@ def design(count, method, planes, seed, output):
 @click.option('--noise', default='none', show_default=True,
               help='Table alignment noise per axis: gauss:SIGMA, uniform:A (mm) or none.')
 @click.option('--seed', type=SEED, default=None, help='Seed of the noise.')
-@click.option('--out', 'output', type=click.Path(dir_okay=False), required=True,
+@click.option('--out', 'output', type=OutputPath(dir_okay=False), required=True,
               help='Measurement-set CSV to write.')
-@click.option('--save-truth', type=click.Path(dir_okay=False), default=None,
+@click.option('--save-truth', type=OutputPath(dir_okay=False), default=None,
               help='Also write the true parameter set (YAML) here.')
 def simulate(truth, machine_seed, poses_path, noise, seed, output, save_truth):
     """Simulate the paper's measurement campaign on a machine with known parameters."""
@@ -104,11 +104,11 @@ def simulate(truth, machine_seed, poses_path, noise, seed, output, save_truth):
 
 @click.command('calibrate')
 @click.argument('measurements', type=click.Path(exists=True))
-@click.option('--out', 'output', type=click.Path(dir_okay=False), required=True,
+@click.option('--out', 'output', type=OutputPath(dir_okay=False), required=True,
               help='Identified parameter set (YAML) to write.')
 @click.option('--robust', is_flag=True, help='Reject gross operator errors (named in the '
                                              'result).')
-@click.option('--report', 'report_dir', type=click.Path(file_okay=False), default=None,
+@click.option('--report', 'report_dir', type=OutputPath(file_okay=False), default=None,
               help='Write a markdown report with PNG plots into this directory.')
 @click.option('--parameters', default=None,
               help='Comma-separated subset of parameters to fit (default: all 21).')
@@ -181,7 +181,7 @@ def evaluate(truth, model, planes):
 
 
 @click.command('study')
-@click.option('--out', 'output', type=click.Path(file_okay=False), default='out/study',
+@click.option('--out', 'output', type=OutputPath(file_okay=False), default='out/study',
               show_default=True, help='Directory for study.md, study.json and the plots.')
 @click.option('--quick', is_flag=True, help='A few-second version (fewer repeats).')
 @click.option('--seed', type=SEED, default=2024, show_default=True)

@@ -5,6 +5,7 @@ and one line naming the field and the limit, the same status click gives a bad o
 """
 import json
 import math
+import os
 from pathlib import Path
 
 import click
@@ -42,6 +43,35 @@ class FiniteFloatRange(click.FloatRange):
         if not math.isfinite(number):
             self.fail(f'{number} is not a finite number.', param, ctx)
         return number
+
+
+class OutputPath(click.Path):
+    """A file or folder a command will write: checked before any work is done.
+
+    A file's folder must exist and be writable (an existing file is replaced); a folder
+    may be new, and then its nearest existing parent must be a writable folder. So a
+    command that would fail to write its result fails at once and writes nothing.
+    """
+
+    def convert(self, value, param, ctx):
+        converted = super().convert(value, param, ctx)
+        path = Path(converted)
+        if path.exists():
+            target = path
+        elif self.file_okay:
+            target = path.parent if str(path.parent) else Path('.')
+            if not target.is_dir():
+                self.fail(f'no folder {str(target)!r} to write {str(path)!r} in.', param, ctx)
+        else:
+            target = path
+            while not target.exists():
+                target = target.parent
+            if not target.is_dir():
+                self.fail(f'{str(target)!r} is not a folder: cannot create {str(path)!r}.',
+                          param, ctx)
+        if not os.access(target, os.W_OK):
+            self.fail(f'{str(target)!r} is not writable.', param, ctx)
+        return converted
 
 
 #: A random seed: numpy takes only integers >= 0.

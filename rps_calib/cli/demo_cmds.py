@@ -5,7 +5,7 @@ import sys
 
 import click
 
-from rps_calib.cli.common import default_machine_file, FiniteFloatRange, SEED
+from rps_calib.cli.common import default_machine_file, FiniteFloatRange, OutputPath, SEED
 from rps_calib.suite.names import normalize_namespace
 
 
@@ -18,7 +18,7 @@ from rps_calib.suite.names import normalize_namespace
 @click.option('--truth', type=click.Path(exists=True, dir_okay=False, path_type=Path),
               default=None, help='With --replay: true parameters (default: truth.yaml '
               'beside the bag).')
-@click.option('--out', 'out_dir', type=click.Path(file_okay=False, path_type=Path),
+@click.option('--out', 'out_dir', type=OutputPath(file_okay=False, path_type=Path),
               default=None, help='Report folder (default: out/demo-<time>).')
 @click.option('--poses', default=30, show_default=True, type=click.IntRange(5, 200),
               help='Poses of the designed calibration campaign.')

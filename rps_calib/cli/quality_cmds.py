@@ -17,7 +17,8 @@ from rps_calib.calibration.identification import identify
 from rps_calib.calibration.qualification import (identification_options, Qualification,
                                                  qualify as estimate, simulate_qualification)
 from rps_calib.calibration.simulation import simulate_campaign
-from rps_calib.cli.common import default_machine_file, echo_json, fail, FiniteFloatRange, SEED
+from rps_calib.cli.common import (default_machine_file, echo_json, fail, FiniteFloatRange,
+                                  OutputPath, SEED)
 from rps_calib.io.machine_file import load_machine_file
 from rps_calib.model.parameters import ParameterSet
 
@@ -48,7 +49,7 @@ _MACHINE_OPTION = click.option(
               type=FiniteFloatRange(0.5, 0.999), help='Level of the confidence intervals.')
 @click.option('--seed', type=SEED, default=None,
               help="Seed of the simulated errors (default: the machine's noise_seed).")
-@click.option('--out', 'output', type=click.Path(dir_okay=False), default=None,
+@click.option('--out', 'output', type=OutputPath(dir_okay=False), default=None,
               help='Write the qualification (JSON) here, for calibrate --qualification.')
 def qualify(machine, repeats, plane, tilt, azimuth, confidence, seed, output):
     """Qualify the measuring noise: repeat one pose and estimate it with intervals."""
@@ -102,7 +103,7 @@ def _qualification(m, path, rng):
               show_default=True, help='Requirement: attained focus within this, mm.')
 @click.option('--seed', type=SEED, default=None,
               help="Seed of the simulated errors (default: the machine's noise_seed).")
-@click.option('--out', 'output', type=click.Path(file_okay=False), default=None,
+@click.option('--out', 'output', type=OutputPath(file_okay=False), default=None,
               help='Write acceptance.md, acceptance.json and acceptance.png here.')
 def acceptance(machine, model, poses, cycles, quick, qualification, limit, seed, output):
     """ISO 9283-style acceptance test (AP, RP per pose and plane) on the simulated machine."""

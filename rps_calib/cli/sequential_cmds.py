@@ -16,7 +16,7 @@ from rps_calib.calibration.sequential import (calibrate_to_target, MAX_BATCH, MA
                                               SequentialOptions, SimulatedCollector)
 from rps_calib.calibration.target_study import (CoverageConfig, TargetConfig, run_coverage,
                                                 run_targets)
-from rps_calib.cli.common import fail, FiniteFloatRange, parse_planes, progress, SEED
+from rps_calib.cli.common import fail, FiniteFloatRange, OutputPath, parse_planes, progress, SEED
 from rps_calib.io.machine_file import load_machine_file
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.parameters import ParameterSet
@@ -56,11 +56,11 @@ def _batch_line(report):
 @click.option('--start', type=click.IntRange(6, 10000), default=12, show_default=True,
               help='Poses of the start design.')
 @click.option('--seed', type=SEED, default=None, help='Seed of the noise.')
-@click.option('--out', 'output', type=click.Path(dir_okay=False), default=None,
+@click.option('--out', 'output', type=OutputPath(dir_okay=False), default=None,
               help='Identified parameter set (YAML) to write.')
-@click.option('--records', 'records_path', type=click.Path(dir_okay=False), default=None,
+@click.option('--records', 'records_path', type=OutputPath(dir_okay=False), default=None,
               help='Measurement-set CSV of every record to write.')
-@click.option('--plot', 'plot_path', type=click.Path(dir_okay=False), default=None,
+@click.option('--plot', 'plot_path', type=OutputPath(dir_okay=False), default=None,
               help='PNG of the predicted bound per batch.')
 def calibrate_to_target_cmd(target, truth, machine_path, machine_seed, noise, noise_std,
                             confidence, planes, budget, batch, start, seed, output,
@@ -139,7 +139,7 @@ def _study_markdown(coverage, targets):
 
 
 @click.command('target-study')
-@click.option('--out', 'output', type=click.Path(file_okay=False), default='out/target_study',
+@click.option('--out', 'output', type=OutputPath(file_okay=False), default='out/target_study',
               show_default=True, help='Directory for target_study.md and target_study.json.')
 @click.option('--quick', is_flag=True, help='A short version (few machines).')
 @click.option('--machines', type=int, default=None, help='Random machines (default 100).')
