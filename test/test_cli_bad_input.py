@@ -93,6 +93,16 @@ def test_an_output_that_cannot_be_written_fails_before_any_work(tmp_path, measur
     assert out.exists() and (tmp_path / 'new' / 'report' / 'report.md').exists()
 
 
+def test_plane_heights_must_be_positive(tmp_path):
+    truth = tmp_path / 't.yaml'
+    truth.write_text('dl1: 0.5\n')
+    assert_bad(run('evaluate', '--truth', truth, '--planes', '1015,-5'),
+               'plane height -5 mm: heights must be finite and > 0')
+    assert_bad(run('design', '--poses', 5, '--planes', 'nan', '--out', tmp_path / 'd.csv'),
+               'finite and > 0')
+    assert not (tmp_path / 'd.csv').exists()
+
+
 def test_noise_scales_are_bounded():
     with pytest.raises(ValueError, match=r'scale 1e\+300 mm is outside the bound \[0, 100\]'):
         NoiseModel.parse('gauss:1e300')

@@ -101,4 +101,7 @@ def parse_planes(text):
         raise click.BadParameter(f'{text!r} is not a comma-separated list of heights (mm)')
     if not planes:
         raise click.BadParameter('give at least one plane height (mm)')
+    bad = [z for z in planes if not (math.isfinite(z) and z > 0.0)]
+    if bad:
+        raise click.BadParameter(f'plane height {bad[0]:g} mm: heights must be finite and > 0')
     return planes
