@@ -9,7 +9,7 @@ from rps_calib.suite import names
 ROOT = Path(__file__).resolve().parents[1]
 #: Modules that create the suite's publishers, subscriptions, services and actions.
 NODE_MODULES = ('driver', 'controller', 'kinematics_server', 'calibration_server',
-                'recorder')
+                'recorder', 'operator_sim', 'operator_console', 'machine_link')
 
 
 def test_default_namespace_keeps_the_absolute_names():

@@ -57,6 +57,7 @@ def _params(tmp):
     key = handoff.ensure_key(tmp / 'handoff.key')
     return {'driver': {'machine_file': str(tmp.parent / 'machine.yaml'),
                        'time_scale': TIME_SCALE},
+            'operator_sim': {'machine_file': str(tmp.parent / 'machine.yaml')},
             'kinematics': {},
             'controller': {'state_dir': str(tmp / 'state'), 'key_file': str(key)},
             'calibration': {'key_file': str(key)},
@@ -94,11 +95,11 @@ def runs(tmp_path_factory):
     out = {}
     with node_harness.Harness(tmp / 'one', offset=67, timeout=60.0) as h:
         params = _params(tmp / 'one')
-        for name in ('driver', *WORKSTATION):
+        for name in ('driver', 'operator_sim', *WORKSTATION):
             h.start(name, **params[name])
         out['one'] = _client([], h.env, tmp / 'one.json')
         out['one']['bags'] = tmp / 'one' / 'bags'
-        for name in ('driver', *WORKSTATION):
+        for name in ('driver', 'operator_sim', *WORKSTATION):
             h.stop_cleanly(name)
         domain = h.domain_id
         params = _params(tmp / 'two')
@@ -107,6 +108,8 @@ def runs(tmp_path_factory):
             with two_hosts.TwoHosts(domain, tmp / 'two' / 'logs') as hosts:
                 base = dict(os.environ, FASTRTPS_DEFAULT_PROFILES_FILE=str(PROFILE))
                 hosts.start('machine', 'driver', _argv('driver', **params['driver']), env=base)
+                hosts.start('machine', 'operator_sim',
+                            _argv('operator_sim', **params['operator_sim']), env=base)
                 for name in WORKSTATION:
                     hosts.start('workstation', name, _argv(name, **params[name]), env=base)
                 out['two'] = _client(hosts.command('workstation', []),
