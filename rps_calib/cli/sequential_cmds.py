@@ -12,27 +12,14 @@ import numpy as np
 
 from rps_calib.calibration.evaluation import score_model
 from rps_calib.calibration.noise import NoiseModel
-from rps_calib.calibration.sequential import (SequentialOptions, SimulatedCollector,
-                                              calibrate_to_target)
+from rps_calib.calibration.sequential import (calibrate_to_target, MAX_BATCH, MAX_BUDGET,
+                                              SequentialOptions, SimulatedCollector)
 from rps_calib.calibration.target_study import (CoverageConfig, TargetConfig, run_coverage,
                                                 run_targets)
+from rps_calib.cli.common import fail, FiniteFloatRange, OutputPath, parse_planes, progress, SEED
 from rps_calib.io.machine_file import load_machine_file
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.parameters import ParameterSet
-
-
-def _progress(text):
-    click.echo(text, err=True)
-
-
-def _planes(text):
-    try:
-        planes = tuple(float(z) for z in text.split(',') if z.strip())
-    except ValueError:
-        raise click.BadParameter(f'{text!r} is not a comma-separated list of heights (mm)')
-    if not planes:
-        raise click.BadParameter('give at least one plane height (mm)')
-    return planes
 
 
 def _batch_line(report):
@@ -43,33 +30,37 @@ def _batch_line(report):
 
 
 @click.command('calibrate-to-target')
-@click.option('--target', type=float, required=True,
+@click.option('--target', type=FiniteFloatRange(min=0.0, min_open=True), required=True,
               help='Required grid maximum focus error on every plane, mm.')
 @click.option('--truth', type=click.Path(dir_okay=False, exists=True), default=None,
               help='True parameter set of the simulated machine (YAML, mm/deg).')
 @click.option('--machine', 'machine_path', type=click.Path(dir_okay=False, exists=True),
               default=None, help='Or: a machine file (its parameters, geometry and limits; '
                                  'e.g. config/machine_demo.yaml).')
-@click.option('--random-machine', 'machine_seed', type=int, default=None,
+@click.option('--random-machine', 'machine_seed', type=SEED, default=None,
               help='Or: a random machine (uniform in the tolerances) from this seed.')
 @click.option('--noise', default='gauss:0.2', show_default=True,
               help='Simulated table alignment noise per axis: gauss:SIGMA, uniform:A (mm).')
-@click.option('--noise-std', type=float, default=None,
+@click.option('--noise-std', type=FiniteFloatRange(min=0.0, max=100.0, min_open=True),
+              default=None,
               help='Qualified noise per axis, mm, taken as known (default: estimated).')
-@click.option('--confidence', type=float, default=0.95, show_default=True,
+@click.option('--confidence', type=FiniteFloatRange(0.5, 1.0, min_open=True, max_open=True),
+              default=0.95, show_default=True,
               help='Probability with which the target must be proven.')
 @click.option('--planes', default='1015,1215', show_default=True,
               help='Comma-separated measuring and scoring planes, mm.')
-@click.option('--budget', type=int, default=100, show_default=True, help='Pose budget.')
-@click.option('--batch', type=int, default=5, show_default=True, help='Poses per batch.')
-@click.option('--start', type=int, default=12, show_default=True,
+@click.option('--budget', type=click.IntRange(6, MAX_BUDGET), default=100, show_default=True,
+              help='Pose budget (at least --start).')
+@click.option('--batch', type=click.IntRange(1, MAX_BATCH), default=5, show_default=True,
+              help='Poses per batch.')
+@click.option('--start', type=click.IntRange(6, 10000), default=12, show_default=True,
               help='Poses of the start design.')
-@click.option('--seed', type=int, default=None, help='Seed of the noise.')
-@click.option('--out', 'output', type=click.Path(dir_okay=False), default=None,
+@click.option('--seed', type=SEED, default=None, help='Seed of the noise.')
+@click.option('--out', 'output', type=OutputPath(dir_okay=False), default=None,
               help='Identified parameter set (YAML) to write.')
-@click.option('--records', 'records_path', type=click.Path(dir_okay=False), default=None,
+@click.option('--records', 'records_path', type=OutputPath(dir_okay=False), default=None,
               help='Measurement-set CSV of every record to write.')
-@click.option('--plot', 'plot_path', type=click.Path(dir_okay=False), default=None,
+@click.option('--plot', 'plot_path', type=OutputPath(dir_okay=False), default=None,
               help='PNG of the predicted bound per batch.')
 def calibrate_to_target_cmd(target, truth, machine_path, machine_seed, noise, noise_std,
                             confidence, planes, budget, batch, start, seed, output,
@@ -87,19 +78,19 @@ def calibrate_to_target_cmd(target, truth, machine_path, machine_seed, noise, no
         else:
             params = ParameterSet.random(np.random.default_rng(machine_seed))
         options = SequentialOptions(target=target, confidence=confidence,
-                                    planes=_planes(planes), budget=budget, batch=batch,
+                                    planes=parse_planes(planes), budget=budget, batch=batch,
                                     start=start, noise_std=noise_std)
         collector = SimulatedCollector(params, NoiseModel.parse(noise),
                                        np.random.default_rng(seed), geometry, limits)
         result = calibrate_to_target(collector, options,
-                                     progress=lambda r: _progress(_batch_line(r)),
+                                     progress=lambda r: progress(_batch_line(r)),
                                      geometry=geometry, limits=limits)
         if output and result.fit is not None:
             result.fit.parameters.to_yaml(output)
         if records_path and result.records is not None:
             result.records.to_csv(records_path)
     except (OSError, ValueError) as exc:
-        raise click.ClickException(str(exc)) from None
+        fail(exc)
     data = result.to_dict()
     data.pop('fit', None)
     if result.fit is not None:
@@ -113,7 +104,7 @@ def calibrate_to_target_cmd(target, truth, machine_path, machine_seed, noise, no
         from rps_calib.io.sequential_plot import plot_predicted_bounds
         data['plot'] = plot_predicted_bounds(data['batches'], target, plot_path)
     click.echo(json.dumps(data, indent=2))
-    _progress(result.message)
+    progress(result.message)
 
 
 def _study_markdown(coverage, targets):
@@ -148,11 +139,11 @@ def _study_markdown(coverage, targets):
 
 
 @click.command('target-study')
-@click.option('--out', 'output', type=click.Path(file_okay=False), default='out/target_study',
+@click.option('--out', 'output', type=OutputPath(file_okay=False), default='out/target_study',
               show_default=True, help='Directory for target_study.md and target_study.json.')
 @click.option('--quick', is_flag=True, help='A short version (few machines).')
 @click.option('--machines', type=int, default=None, help='Random machines (default 100).')
-@click.option('--seed', type=int, default=2024, show_default=True)
+@click.option('--seed', type=SEED, default=2024, show_default=True)
 def target_study(output, quick, machines, seed):
     """Coverage of the predicted accuracy; sequential campaigns against fixed ones."""
     coverage_config = CoverageConfig.quick(seed) if quick else CoverageConfig(seed=seed)
@@ -162,10 +153,10 @@ def target_study(output, quick, machines, seed):
             raise click.BadParameter(f'{machines}, must be >= 1', param_hint='--machines')
         coverage_config = dataclasses.replace(coverage_config, machines=machines)
         target_config = dataclasses.replace(target_config, machines=machines)
-    _progress('coverage of the predicted accuracy')
-    coverage = run_coverage(coverage_config, progress=_progress)
-    _progress('sequential campaigns against fixed ones')
-    targets = run_targets(target_config, progress=_progress)
+    progress('coverage of the predicted accuracy')
+    coverage = run_coverage(coverage_config, progress=progress)
+    progress('sequential campaigns against fixed ones')
+    targets = run_targets(target_config, progress=progress)
     os.makedirs(output, exist_ok=True)
     data = {'coverage': coverage, 'targets': targets}
     with open(os.path.join(output, 'target_study.json'), 'w') as stream:
