@@ -206,4 +206,4 @@ def test_cli_replay_publishes_the_chosen_topics_and_names_bad_input(peer, sample
     assert got == [True, False] * 21
     bad = _cli('replay', str(sample_bag), '--topics', '/nope')
     out, err = bad.communicate(timeout=TIMEOUT)
-    assert bad.returncode == 1 and "no topic(s) ['/nope']" in err
+    assert bad.returncode == 2 and "no topic(s) ['/nope']" in err
