@@ -12,7 +12,7 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.task import Future
 
 from rps_calib.nodes import compat
-from rps_calib.nodes.common import SingleGoal
+from rps_calib.nodes.common import end_goal, SingleGoal
 
 
 def test_action_client_still_sends_before_it_stores_without_a_lock():
@@ -104,3 +104,30 @@ def test_single_goal_rejects_a_second_goal_with_its_reason_until_released():
     assert logger.lines == ['second rejected: busy']
     policy.release()
     assert policy.accept('third rejected') == GoalResponse.ACCEPT
+
+
+class _Goal:
+    """A goal handle's state calls, recorded (no DDS)."""
+
+    def __init__(self, cancel_requested):
+        self.is_cancel_requested = cancel_requested
+        self.state = None
+
+    def succeed(self):
+        self.state = 'succeeded'
+
+    def canceled(self):
+        self.state = 'canceled'
+
+    def abort(self):
+        self.state = 'aborted'
+
+
+def test_end_goal_sets_the_state_the_code_names_and_never_cancels_an_unasked_goal():
+    SUCCESS, CANCELED, FAILED = 0, -1, -2
+    cases = [(SUCCESS, False, 'succeeded'), (CANCELED, True, 'canceled'),
+             (CANCELED, False, 'aborted'), (FAILED, True, 'aborted'), (FAILED, False, 'aborted')]
+    for code, asked, state in cases:
+        goal = _Goal(asked)
+        end_goal(goal, code, SUCCESS, CANCELED)
+        assert goal.state == state, (code, asked)

@@ -18,6 +18,7 @@ from rclpy.action import ActionServer, CancelResponse
 from rps_calib.calibration.sequential import (Collector, SequentialOptions,
                                               calibrate_to_target)
 from rps_calib.calibration.identification import IdentificationOptions
+from rps_calib.nodes.common import end_goal
 from rps_calib.nodes.compat import LockedActionClient, wait_for_server, wait_future
 from rps_calib.suite import names
 from rps_calib.nodes.conversions import M_PER_MM, measurements_from_msgs, record_to_msg
@@ -138,12 +139,7 @@ class AutoCalibration:
             self.node.single_goal.release()
         if not self.node.context.ok():
             return result
-        if result.error_code == _R.SUCCESS:
-            goal_handle.succeed()
-        elif result.error_code == _R.CANCELED and goal_handle.is_cancel_requested:
-            goal_handle.canceled()
-        else:
-            goal_handle.abort()
+        end_goal(goal_handle, result.error_code, _R.SUCCESS, _R.CANCELED)
         self.node.get_logger().info(f'auto calibration done: {result.error_code} '
                                     f'{result.error_string}')
         return result

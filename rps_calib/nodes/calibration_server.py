@@ -50,8 +50,8 @@ from rps_calib.io.bag import BagError, is_bag_dir, read_measurements
 from rps_calib.calibration.identification import (CalibrationDataError, identify,
                                                   IdentificationOptions)
 from rps_calib.nodes.compat import call_service, wait_for_server
-from rps_calib.nodes.common import (declare_all, help_text, MODEL_PARAMS, model_from_params,
-                                    Param, run_node, SingleGoal)
+from rps_calib.nodes.common import (declare_all, end_goal, help_text, MODEL_PARAMS,
+                                    model_from_params, Param, run_node, SingleGoal)
 from rps_calib.nodes.conversions import (M_PER_MM, measurements_from_msgs, record_to_msg,
                                          sign_msg, vector_to_si)
 from rps_calib.handoff.parameter_store import ParameterRecord
@@ -389,12 +389,7 @@ class CalibrationServer(Node):
             self.get_logger().info(f'shutting down; the goal ended with {result.error_code}: '
                                    f'{result.error_string}')
             return result
-        if result.error_code == _R.SUCCESS:
-            goal_handle.succeed()
-        elif result.error_code == _R.CANCELED and goal_handle.is_cancel_requested:
-            goal_handle.canceled()
-        else:
-            goal_handle.abort()
+        end_goal(goal_handle, result.error_code, _R.SUCCESS, _R.CANCELED)
         if result.error_code == _R.SUCCESS:
             self.get_logger().info(f'goal done: {result.parameters.id}')
         else:

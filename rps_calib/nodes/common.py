@@ -194,6 +194,20 @@ class SingleGoal:
             self._running = False
 
 
+def end_goal(goal_handle, code, success, canceled):
+    """Set an action goal's final state from its result ``code``.
+
+    ``success`` -> succeeded; ``canceled`` while a cancel was requested -> canceled (rclpy
+    refuses ``canceled()`` on a goal nobody asked to cancel); anything else -> aborted.
+    """
+    if code == success:
+        goal_handle.succeed()
+    elif code == canceled and goal_handle.is_cancel_requested:
+        goal_handle.canceled()
+    else:
+        goal_handle.abort()
+
+
 class StartupError(ValueError):
     """A node cannot start: bad parameter, unreadable file (the message says which)."""
 

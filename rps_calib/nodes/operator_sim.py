@@ -31,8 +31,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
 from rps_calib.io.machine_file import load_machine_file, random_machine
-from rps_calib.nodes.common import (declare_all, help_text, Param, quiet_on_shutdown, RELIABLE,
-                                    run_node, StartupError)
+from rps_calib.nodes.common import (declare_all, end_goal, help_text, Param, quiet_on_shutdown,
+                                    RELIABLE, run_node, StartupError)
 from rps_calib.nodes.compat import LockedActionClient, wait_future
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib.suite import names
@@ -201,12 +201,7 @@ def _wait(future, timeout):
 
 def _end(goal_handle, result, code, reason):
     result.error_code, result.error_string = code, reason
-    if code == Align.Result.CONFIRMED:
-        goal_handle.succeed()
-    elif code == Align.Result.CANCELED:
-        goal_handle.canceled()
-    else:
-        goal_handle.abort()
+    end_goal(goal_handle, code, Align.Result.CONFIRMED, Align.Result.CANCELED)
     return result
 
 
