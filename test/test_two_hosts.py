@@ -18,7 +18,6 @@ import subprocess
 import sys
 
 import node_harness
-import numpy as np
 import pytest
 import two_hosts
 
@@ -26,11 +25,6 @@ from rps_calib import handoff
 from rps_calib.io.bag import read_measurements
 from rps_calib.io.machine_file import random_machine
 from rps_calib.suite.process_group import format_parameter
-
-#: Largest difference between the two runs' aligned table positions, m (1 µm, 1/200 of the
-#: operator's alignment noise). Seen: < 2e-8 m, in one or two of 28 records; the cause (the
-#: simulated operator's ground-truth reading depends on message timing) is not yet found.
-TABLE_ATOL = 1e-6
 
 CLIENT = node_harness.ROOT / 'test' / 'suite_client.py'
 MACHINE = random_machine(31)
@@ -142,24 +136,16 @@ def test_two_hosts_give_the_records_of_one_host(runs):
             assert campaign['error_code'] == 0, campaign
             assert campaign['records_reported'] == count + 2
             assert len(campaign['records']) == count + 2
-        # The same records, live and in the recorder's bags: leg inputs bit for bit (the
-        # probe's latch on the encoder grid); the table position of an alignment within
-        # TABLE_ATOL.
-        lives = [np.array(run['campaigns'][name]['records'], dtype=float) for run in (one, two)]
-        assert lives[0].shape == lives[1].shape, name
-        assert (lives[1][:, :-2] == lives[0][:, :-2]).all(), name
-        np.testing.assert_allclose(lives[1][:, -2:], lives[0][:, -2:], rtol=0, atol=TABLE_ATOL)
+        # The same records, bit for bit, live and in the recorder's bags.
+        assert two['campaigns'][name]['records'] == one['campaigns'][name]['records'], name
         bags = [read_measurements(run['bags'] / name, name) for run in (one, two)]
-        assert (bags[1].legs == bags[0].legs).all()
-        np.testing.assert_allclose(bags[1].table_xy, bags[0].table_xy, rtol=0,
-                                   atol=TABLE_ATOL * 1e3)    # mm
+        assert (bags[1].legs == bags[0].legs).all() and (bags[1].table_xy ==
+                                                         bags[0].table_xy).all()
     for run in (one, two):
         assert run['calibrate']['error_code'] == 0, run['calibrate']
         assert run['move_focus']['error_code'] == 0, run['move_focus']
-    np.testing.assert_allclose(two['calibrate']['values'], one['calibrate']['values'],
-                               rtol=0, atol=1e-5)
-    np.testing.assert_allclose(two['move_focus']['true_focus'],
-                               one['move_focus']['true_focus'], rtol=0, atol=1e-5)
+    assert two['calibrate']['values'] == one['calibrate']['values']
+    assert two['move_focus']['true_focus'] == one['move_focus']['true_focus']
     assert set(runs['codes'].values()) == {0}, runs['codes']
     forwarded, dropped = runs['link']
     assert forwarded > 1000 and dropped > 0     # the traffic went over the faulty link

@@ -13,10 +13,15 @@ would, but seeing the simulation's ground truth: the driver's ``/rps/driver/true
 
 Refused (``REFUSED``, reason) when the probe does not touch, no mark was made on the plane
 or the aligned table would be beyond the travel. Cancel stops the jog. The operator looks
-at the first ground-truth message received after the goal arrives that repeats the one
-before it (the machine at rest; the driver also publishes at the end of every motion) with
-the probe touching (waiting up to ``CONTACT_WAIT`` for it: older messages may still be
-queued on a busy host), so no stamps of different processes are compared.
+at the first ground-truth message stamped after the goal arrived that repeats the one
+before it, with the probe touching (waiting up to ``CONTACT_WAIT`` for it), and at the
+table position of the joint states published with it (the same stamp). The stamp check
+matters: the controller sends the goal after the driver's motion ended, but messages the
+driver published during the motion may still be queued behind it, and two of them can
+repeat each other when the motion loop and the publish timer interleave (seen as a
+timing-dependent alignment of up to 0.08 mm). It compares the driver's stamps with this
+node's clock: the simulated operator runs on the driver's host (it needs the simulation's
+ground truth, which a real machine does not have).
 """
 import threading
 import time
@@ -27,6 +32,7 @@ from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
+from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
@@ -70,6 +76,7 @@ class OperatorSimNode(Node):
         self._seen = threading.Condition()
         self._truth_count = 0
         self._truth = None
+        self._truth_stamp = None
         self._at_rest = False
         self._contact = None
         sensors = MutuallyExclusiveCallbackGroup()
@@ -80,6 +87,7 @@ class OperatorSimNode(Node):
         self.create_subscription(JointState, names.JOINT_STATES, self.joints_callback,
                                  qos_profile_sensor_data, callback_group=sensors)
         self._table = None
+        self._table_stamp = None
         group = ReentrantCallbackGroup()
         self._move = LockedActionClient(self, MoveActuators, names.DRIVER_MOVE,
                                         callback_group=group)
@@ -97,6 +105,7 @@ class OperatorSimNode(Node):
         with self._seen:
             self._at_rest = self._truth is not None and np.array_equal(truth, self._truth)
             self._truth = truth
+            self._truth_stamp = Time.from_msg(msg.header.stamp).nanoseconds
             self._truth_count += 1
             self._seen.notify_all()
 
@@ -112,18 +121,22 @@ class OperatorSimNode(Node):
             with self._seen:
                 self._table = np.array([msg.position[names.index('table_x')],
                                         msg.position[names.index('table_y')]]) * MM_PER_M
+                self._table_stamp = Time.from_msg(msg.header.stamp).nanoseconds
+                self._seen.notify_all()
 
     def _look(self):
         """(truth, contact, table) from the first ground-truth message from now that
         repeats its predecessor (the machine at rest) with the probe touching; if the probe
         does not touch within ``CONTACT_WAIT``, the first one at rest (the caller refuses).
         None on timeout."""
+        since = self.get_clock().now().nanoseconds
         with self._seen:
             start = self._truth_count
 
             def at_rest():
                 return (self._truth_count > start and self._at_rest
-                        and self._table is not None)
+                        and self._truth_stamp >= since and self._table is not None
+                        and self._table_stamp == self._truth_stamp)
 
             if not self._seen.wait_for(lambda: at_rest() and self._contact, CONTACT_WAIT):
                 if not self._seen.wait_for(at_rest, self.config['timeout']):
