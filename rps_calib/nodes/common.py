@@ -356,7 +356,7 @@ def help_text(name, summary, params, extra=''):
 
 
 def quiet_further_interrupts():
-    """From now on (a node stopping), SIGINT is ignored: a further Ctrl-C cannot cut in.
+    """From now on (a node stopping), SIGINT and SIGTERM are ignored: nothing can cut in.
 
     A second Ctrl-C while the node shuts down (callbacks ending, the node being destroyed,
     a bag being closed, the interpreter finalising) would otherwise raise
@@ -364,8 +364,14 @@ def quiet_further_interrupts():
     action: a traceback, a half-done shutdown and exit status -2. ``SIG_IGN`` (not a
     Python handler) also survives the interpreter's finalisation. Call from the main
     thread, again after ``rclpy.try_shutdown`` (which restores the handlers it replaced).
+
+    SIGTERM is ignored too from then on: rclpy's own SIGTERM handler, run once the executor
+    is shut down, can crash the process (a driver stopping under ``rps-calib up`` died with
+    SIGSEGV in the pool join, the main thread inside that handler); a node that is already
+    stopping needs no second request, and SIGKILL still ends one that hangs.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
 def help_requested(args=None):
