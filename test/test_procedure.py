@@ -58,6 +58,20 @@ def test_a_plane_is_measured_in_azimuth_order():
     assert azimuths == sorted(azimuths) and len(out.measured) == 6
 
 
+def test_planes_are_visited_nearest_first_from_where_the_legs_are():
+    nominal = MACHINE.parameters.nominal()
+    high = P.home_legs(nominal, 1215.0, MACHINE.geometry)
+    assert P.plane_order(nominal, [1015.0, 1215.0, 1015.0], MACHINE.geometry) == [1015.0, 1215.0]
+    assert P.plane_order(nominal, [1015.0, 1215.0], MACHINE.geometry, high) == [1215.0, 1015.0]
+    # Three planes from the highest: its neighbour next, not the first one listed.
+    assert (P.plane_order(nominal, [1015.0, 1115.0, 1215.0], MACHINE.geometry, high + 1.0)
+            == [1215.0, 1115.0, 1015.0])
+    # The campaign homes on the nearest plane first.
+    out, records = _run(_sim(legs=high), _poses(6), legs=high)
+    assert [h.plane for h in out.homes] == [1215.0, 1015.0]
+    assert records[0][0] == P.HOME_KIND and records[0][2] == 1215.0
+
+
 def test_sample_path_runs_the_leading_leg_at_the_feed():
     wps = np.array([[800.0, 800.0, 800.0], [801.0, 800.5, 800.0], [802.0, 801.0, 800.0]])
     s = sample_path(wps, 2.0, 1e-3)          # 2 um per sample on the leading leg

@@ -14,7 +14,9 @@ measures:
   No stamps are compared: the contact point comes from the probe's own latch.
 * **homing** on a plane: touch-off with equal legs (table at 0), then the operator marks
   the touch point (the plane's table origin).
-* **the campaign**: per plane (order of first appearance) a home, then per pose (in
+* **the campaign**: per plane (starting with the plane nearest to where the legs are, then
+  the nearest of the rest: a change of plane is the longest move of a campaign; without a
+  known position, in order of first appearance) a home, then per pose (in
   azimuth order: short moves between neighbours) a
   touch-off (the table moving during its approach to where the active model puts the mark
   under the ball) and the operator's alignment (who corrects the model's error); each
@@ -366,8 +368,36 @@ class CampaignOutcome:
     servo_period: float = math.nan
 
 
+def plane_order(params, planes, geometry, legs=None):
+    """The planes (mm) in the order a campaign visits them.
+
+    From ``legs`` (3,) mm, where the machine is (None: unknown), the plane whose predicted
+    home legs are nearest (largest leg difference), then the nearest to that one, and so
+    on; planes without a predicted home go last. Without ``legs``: ``planes`` as given
+    (order of first appearance).
+    """
+    planes = list(dict.fromkeys(planes))
+    if legs is None:
+        return planes
+    homes = {}
+    for plane in planes:
+        try:
+            homes[plane] = float(home_legs(params, plane, geometry)[0])
+        except KinematicsError:
+            homes[plane] = math.nan
+    order, here = [], np.asarray(legs, dtype=float)
+    while planes:
+        gap = [abs(homes[p] - here).max() if math.isfinite(homes[p]) else math.inf
+               for p in planes]
+        plane = planes.pop(int(np.argmin(gap)))
+        order.append(plane)
+        if math.isfinite(homes[plane]):
+            here = np.full(3, homes[plane])
+    return order
+
+
 def run_campaign(machine, params, poses, geometry, limits, settings, record, status=None,
-                 todo=None, check_cancel=lambda: None):
+                 todo=None, check_cancel=lambda: None, legs=None):
     """Run the procedure over ``poses`` (list of :class:`PoseSpec`); return the outcome.
 
     Parameters
@@ -383,13 +413,16 @@ def run_campaign(machine, params, poses, geometry, limits, settings, record, sta
         missing ones; each plane with a pose to do gets a fresh home first.
     check_cancel : callable
         Raises :class:`Canceled` when the campaign is to stop.
+    legs : array-like (3,), optional
+        Where the legs are at the start, mm: the planes are visited nearest first
+        (:func:`plane_order`); default: in order of first appearance.
     """
     status = status or (lambda i, text: None)
     n = len(poses)
     todo = sorted(set(range(n) if todo is None else todo))
     out = CampaignOutcome()
     try:
-        for plane in dict.fromkeys(poses[i].plane for i in todo):
+        for plane in plane_order(params, [poses[i].plane for i in todo], geometry, legs):
             # In azimuth order: neighbouring poses need short leg moves between them.
             indices = sorted((i for i in todo if poses[i].plane == plane),
                              key=lambda i: (poses[i].azimuth % (2 * math.pi), i))

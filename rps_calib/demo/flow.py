@@ -117,10 +117,6 @@ def _run_live(options, leased):
     out.mkdir(parents=True, exist_ok=True)
     key_file = ensure_key(out / 'state' / 'handoff.key')
     env = dict(os.environ)
-    rng = np.random.default_rng(options.seed)
-    verify_before = random_design(options.verification_poses, PLANES, rng)
-    verify_after = random_design(options.verification_poses, PLANES, rng)
-    design = make_design(options.calibration_poses, 'doptimal', PLANES)
     wall = {}
     specs = system_specs(key_file, out / 'state', out / 'bags', options.machine,
                          options.time_scale, env, options.namespace)
@@ -129,6 +125,11 @@ def _run_live(options, leased):
          f'node logs in {out / "logs"}')
     with group:
         group.start()
+        # The designs are computed while the nodes start (a D-optimal design takes ~1 s).
+        rng = np.random.default_rng(options.seed)
+        verify_before = random_design(options.verification_poses, PLANES, rng)
+        verify_after = random_design(options.verification_poses, PLANES, rng)
+        design = make_design(options.calibration_poses, 'doptimal', PLANES)
         ros.init()
         client = ros.DemoClient(progress=_say, key=load_key(key_file),
                                 namespace=options.namespace)

@@ -23,7 +23,8 @@ Actions (one motion goal at a time; a goal while another runs ends ``FAILED``, "
   ``table_home + F_xy(s) - F_xy(s_home) - target_xy`` (model focus, touched-off home legs).
   Homes on the measuring plane first if it has not. Feedback: fraction of the motion.
 * ``/rps/collect_measurements`` (CollectMeasurements): the paper's procedure. For each
-  plane (order of first appearance): home by touch-off (equal legs: a fast probing move,
+  plane (the one nearest to where the driver last reported the legs first; before any
+  motion, order of first appearance): home by touch-off (equal legs: a fast probing move,
   then a slow one from ``back_off`` below the first trigger; table at 0; the operator marks
   the touch point: the table origin), publish the home record; then for each pose: touch
   off along the pose's IK path ``plane + d`` (active set) the same way, have the operator
@@ -157,6 +158,7 @@ class ControllerNode(Node):
         self._refusals = LogLimiter()
         self._busy = threading.Lock()
         self._homes = {}
+        self._legs = None       # where the driver last reported the legs, mm (None: unknown)
         self.campaigns = CampaignStore(self.store.state_dir)
         try:
             self.probe_settings = procedure.ProbeSettings(
@@ -313,7 +315,12 @@ class ControllerNode(Node):
     def _machine(self, goal_handle=None):
         """The procedure's machine interface over DDS for one goal."""
         return DdsMachine(self, self._move_client, self._probe_client, self._operator_client,
-                          self.config['move_timeout'], goal_handle)
+                          self.config['move_timeout'], goal_handle, self._track)
+
+    def _track(self, legs):
+        """Remember where the driver last reported the legs (mm): the next campaign starts
+        on the plane nearest to them."""
+        self._legs = legs
 
     def _home(self, machine, plane, params):
         """Home on ``plane`` (mm) through the procedure; remember it for move_focus."""
@@ -401,7 +408,7 @@ class ControllerNode(Node):
 
         out = procedure.run_campaign(machine, active.params, poses, self.geometry,
                                      self.limits, self.probe_settings, record, status, todo,
-                                     machine.check_cancel)
+                                     machine.check_cancel, self._legs)
         for home in out.homes:
             self._homes[home.plane] = home
         result.records = len(made)

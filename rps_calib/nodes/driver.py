@@ -223,7 +223,10 @@ class DriverNode(Node):
                 break
             if not self.context.ok():    # the node is shutting down (Ctrl-C)
                 return 'shutdown', None
-            time.sleep(self._dt)
+            # One integration step, or less when the motion ends sooner (no idle tail).
+            time.sleep(min(self._dt, max(
+                float(np.abs(legs_target - legs).max()) / self._leg_speed,
+                float(np.abs(table_target - table).max()) / self._table_speed)) + 1e-4)
             now = time.monotonic()
             elapsed, last = now - last, now
             legs = _advance(legs, legs_target, self._leg_speed * elapsed)
@@ -369,6 +372,7 @@ class DriverNode(Node):
         ``'done'``, ``'canceled'`` (stopped at the current sample) or ``'shutdown'``."""
         period = self.config['servo_period']
         start = time.monotonic()
+        end = start + (len(samples) - 1) * period / self.config['time_scale']
         last_feedback = -math.inf
         k = 0
         while k < len(samples) - 1:
@@ -376,7 +380,7 @@ class DriverNode(Node):
                 return 'canceled'
             if not self.context.ok():
                 return 'shutdown'
-            time.sleep(self._dt)
+            time.sleep(min(self._dt, max(end - time.monotonic(), 0.0)) + 1e-4)
             now = time.monotonic()
             k = min(len(samples) - 1,
                     int((now - start) * self.config['time_scale'] / period))

@@ -68,16 +68,19 @@ class DdsMachine:
         Longest wait for one motion or alignment, s.
     goal_handle : optional
         The campaign goal whose cancel request stops the running motion.
+    track : callable(ndarray (3,)), optional
+        Receives the leg positions (mm) of every driver move and probe result.
     """
 
     def __init__(self, node, move_client, probe_client, align_action, timeout,
-                 goal_handle=None):
+                 goal_handle=None, track=None):
         self.node = node
         self.move_client, self.probe_client = move_client, probe_client
         self.align_action = align_action
         self.timeout = timeout
         self.goal_handle = goal_handle
         self.goals = 0
+        self.track = track
 
     def check_cancel(self):
         """Raise :class:`Canceled` if the campaign goal is to stop."""
@@ -113,6 +116,7 @@ class DdsMachine:
         goal.legs = [] if legs is None else [float(s) * M_PER_MM for s in legs]
         goal.table = [] if table is None else [float(t) * M_PER_MM for t in table]
         result, canceled = self._run(self.move_client, names.DRIVER_MOVE, goal, feedback)
+        self._moved(result.legs)
         if result.error_code == MoveActuators.Result.CANCELED and canceled:
             raise Canceled()
         if result.error_code != MoveActuators.Result.SUCCESSFUL:
@@ -127,6 +131,7 @@ class DdsMachine:
         goal.feed_rate = float(feed) * M_PER_MM
         goal.edge = Probe.Goal.EDGE_RISING if edge == RISING else Probe.Goal.EDGE_FALLING
         result, _ = self._run(self.probe_client, names.DRIVER_PROBE, goal)
+        self._moved(result.legs)
         code = _PROBE_CODES.get(result.error_code)
         if code is None:
             raise StepFailed(f'driver refused the probing move: {result.error_string}')
@@ -136,6 +141,11 @@ class DdsMachine:
             legs, table_now = result.legs, result.table
         return ProbeResult(code, np.array(legs) * MM_PER_M, np.array(table_now) * MM_PER_M,
                            result.servo_period, result.error_string)
+
+    def _moved(self, legs):
+        """Follow the legs (m) a driver result reports (empty: a refused goal, unknown)."""
+        if len(legs) == 3 and self.track is not None:
+            self.track(np.array(legs, dtype=float) * MM_PER_M)
 
     def align(self, plane, pose_index, pose_count, mark):
         """The operator's alignment; returns the table x, y at the confirmation, mm."""

@@ -29,7 +29,8 @@ import time
 from geometry_msgs.msg import PointStamped
 import numpy as np
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.time import Time
@@ -39,7 +40,7 @@ from std_msgs.msg import Bool
 from rps_calib.io.machine_file import load_machine_file, random_machine
 from rps_calib.nodes.common import (declare_all, end_goal, help_text, Param, quiet_on_shutdown,
                                     RELIABLE, run_node, StartupError)
-from rps_calib.nodes.compat import LockedActionClient, wait_future
+from rps_calib.nodes.compat import LockedActionClient, RCLError, wait_future
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib.suite import names
 from rps_calib_msgs.action import Align, MoveActuators
@@ -79,13 +80,22 @@ class OperatorSimNode(Node):
         self._truth_stamp = None
         self._at_rest = False
         self._contact = None
-        sensors = MutuallyExclusiveCallbackGroup()
-        self.create_subscription(PointStamped, names.TRUE_FOCUS, self.truth_callback,
-                                 RELIABLE, callback_group=sensors)
-        self.create_subscription(Bool, names.PROBE_CONTACT, self.contact_callback,
-                                 RELIABLE, callback_group=sensors)
-        self.create_subscription(JointState, names.JOINT_STATES, self.joints_callback,
-                                 qos_profile_sensor_data, callback_group=sensors)
+        # The driver's three topics (75 messages/s at the default rate, also at rest) on a
+        # node of their own, spun on its own thread by a single-threaded executor: through
+        # the multi-threaded executor (a wait set of every entity and a pool hand-off per
+        # message) they cost this process about 4x the CPU.
+        self._sensors = Node(f'{self.get_name()}_sensors', namespace=self.get_namespace(),
+                             context=self.context, start_parameter_services=False)
+        self._sensors.create_subscription(PointStamped, names.TRUE_FOCUS, self.truth_callback,
+                                          RELIABLE)
+        self._sensors.create_subscription(Bool, names.PROBE_CONTACT, self.contact_callback,
+                                          RELIABLE)
+        self._sensors.create_subscription(JointState, names.JOINT_STATES,
+                                          self.joints_callback, qos_profile_sensor_data)
+        self._sensor_executor = SingleThreadedExecutor(context=self.context)
+        self._sensor_executor.add_node(self._sensors)
+        self._sensor_thread = threading.Thread(target=self._spin_sensors, daemon=True)
+        self._sensor_thread.start()
         self._table = None
         self._table_stamp = None
         group = ReentrantCallbackGroup()
@@ -97,6 +107,19 @@ class OperatorSimNode(Node):
                                     callback_group=group)
         self.get_logger().info(f'simulated operator: noise {self.noise} '
                                f'(seed {machine.noise_seed})')
+
+    def _spin_sensors(self):
+        try:
+            self._sensor_executor.spin()
+        except (ExternalShutdownException, RCLError):
+            pass        # shutting down (Ctrl-C): the main executor ends the node
+
+    def destroy_node(self):
+        """Stop the sensor executor and destroy both nodes."""
+        self._sensor_executor.shutdown(timeout_sec=2.0)
+        self._sensor_thread.join(timeout=2.0)
+        self._sensors.destroy_node()
+        return super().destroy_node()
 
     def truth_callback(self, msg):
         """Latest ground truth: table point under the focus and F_z, mm; and whether it
@@ -113,6 +136,7 @@ class OperatorSimNode(Node):
         """Latest probe signal."""
         with self._seen:
             self._contact = bool(msg.data)
+            self._seen.notify_all()
 
     def joints_callback(self, msg):
         """Latest table position from the encoders, mm."""
@@ -152,13 +176,14 @@ class OperatorSimNode(Node):
         if handle is None or not handle.accepted:
             raise RuntimeError('the driver did not accept the table move')
         future = handle.get_result_async()
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
         deadline = time.monotonic() + self.config['timeout']
-        while not future.done():
+        while not done.wait(0.02):
             if goal_handle.is_cancel_requested:
                 handle.cancel_goal_async()
             if time.monotonic() > deadline:
                 raise RuntimeError('the driver did not finish the table move')
-            time.sleep(0.005)
         return future.result().result
 
     @quiet_on_shutdown(Align.Result)
