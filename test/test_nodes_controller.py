@@ -8,6 +8,7 @@ within 0.2 mm; forged, unsigned, replayed, stale, NaN and absurd sets are refuse
 change nothing; a restart restores the set; rollback works; bad goals are refused with
 reasons; an unsafe key file stops the controller at start.
 """
+from collections import Counter
 import json
 import math
 import os
@@ -15,6 +16,7 @@ import time
 from types import SimpleNamespace
 
 from geometry_msgs.msg import Point, PointStamped, Vector3
+import live_server
 import node_harness
 import numpy as np
 import pytest
@@ -294,14 +296,24 @@ def test_stopped_mid_campaign_then_resumed_calibrates_like_an_uninterrupted_camp
 
     system.goal_under_way(system.collect_action, goal, 'campaign under way',
                           until=lambda fb: any(m.pose_index >= 8 for m in fb), timeout=120.0)
-    # Stopped mid-campaign (SIGINT: a SIGKILLed participant stays discoverable for DDS's
-    # lease time, and the goal would go to the dead server).
-    system.stop_cleanly('controller')
+    # A crash mid-campaign: SIGKILL, no shutdown of any kind. DDS keeps the dead
+    # participant's endpoints for its lease (20 s): the restarted controller's server is
+    # told from the dead one by its GID and an answer (live_server).
+    gone = live_server.server_gids(system.node, '/rps/collect_measurements')
+    assert gone
+    system.processes['controller'].kill()
+    time.sleep(0.3)     # the last record the controller published is on its way
     before = len(records())
     assert 2 <= before < 26
     stored = json.loads((system.state_dir / 'campaigns' / 'ctl-resume.json').read_text())
-    assert stored['next_index'] == before and len(stored['recorded']) == before - 1
+    # The index is stored before the record goes out, the pose after it: a crash between
+    # the two leaves one index unused or one pose recorded but not stored.
+    assert stored['next_index'] in (before, before + 1)
+    assert len(stored['recorded']) in (before - 1, before - 2)
     _start_controller(system)
+    why = live_server.wait_for_live_server(system.node, CollectMeasurements,
+                                           '/rps/collect_measurements', gone, timeout=60.0)
+    assert not why, why
     resume = CollectMeasurements.Goal(campaign_id='ctl-resume', resume=True)
     _, wrapped, _ = system.run_goal(system.collect_action, resume, timeout=300.0)
     result = wrapped.result
@@ -310,9 +322,18 @@ def test_stopped_mid_campaign_then_resumed_calibrates_like_an_uninterrupted_camp
     assert result.touch_resolution == pytest.approx(0.5e-6)     # 0.5 mm/s x 1 ms
     system.wait_for(lambda: len(records()) >= before + result.records, 'the resumed records')
     msgs = sorted(records(), key=lambda m: m.index)
-    assert [m.index for m in msgs] == list(range(len(msgs)))
+    indices = [m.index for m in msgs]
+    assert len(set(indices)) == len(indices) and indices[-1] < len(indices) + 1
     data = measurements_from_msgs(msgs)
-    assert data.n_poses == 24 and data.n_homes >= 3           # a new home on resuming
+
+    def pose(z, tilt, azimuth):
+        return round(z * 1e3, 6), round(tilt, 9), round(azimuth, 9)
+
+    wanted = Counter(pose(*p) for p in zip(goal.plane_z, goal.tilt, goal.azimuth))
+    got = Counter(pose(m.plane_z, m.commanded_tilt, m.commanded_azimuth) for m in msgs
+                  if m.kind == Measurement.KIND_POSE)
+    assert not wanted - got             # every designed pose recorded (one maybe twice)
+    assert data.n_poses in (24, 25) and data.n_homes >= 3     # a new home on resuming
     assert all(m.touch_resolution == pytest.approx(0.5e-6) for m in msgs)
     fit = identify(data, IdentificationOptions())
     assert fit.success, fit.message

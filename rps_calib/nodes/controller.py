@@ -33,9 +33,10 @@ Actions (one motion goal at a time; a goal while another runs ends ``FAILED``, "
   Feedback per pose; a pose that fails (unreachable, no contact, driver refusal) is
   reported in ``failed_poses`` / ``failure_reasons`` and skipped; cancel keeps the records
   made. Each campaign's design and recorded poses are kept in ``state_dir/campaigns``
-  (written atomically after every record); ``resume = true`` continues a stored campaign:
-  a new home on each plane, then only its missing poses (the goal's poses, if any, are
-  appended to its design first).
+  (written atomically with every record: its index before it is published, the pose
+  after, so that a crash loses no record and publishes no index twice); ``resume = true``
+  continues a stored campaign: a new home on each plane, then only its missing poses (the
+  goal's poses, if any, are appended to its design first).
 
 Services:
 
@@ -395,14 +396,20 @@ class ControllerNode(Node):
             goal_handle.publish_feedback(feedback)
 
         def record(kind, pose_index, plane, legs, table, tilt, azimuth, touch_resolution):
-            self._measurements_pub.publish(measurement_to_msg(
-                campaign.id, campaign.next_index, HOME if kind == procedure.HOME_KIND else POSE,
-                plane, legs, table, tilt, azimuth, time.time_ns(), touch_resolution))
+            # Crash-safe order (a SIGKILL can come between any two steps): the index is
+            # stored as used before the record goes out (no index is ever published twice),
+            # the pose as recorded only after (a record that never went out is measured
+            # again on resuming; at worst a pose is recorded twice, never lost).
+            index = campaign.next_index
             campaign.next_index += 1
-            if kind == procedure.POSE_KIND:
-                campaign.recorded.add(pose_index)
             campaign.touch_resolution = touch_resolution
             campaign.save()
+            self._measurements_pub.publish(measurement_to_msg(
+                campaign.id, index, HOME if kind == procedure.HOME_KIND else POSE,
+                plane, legs, table, tilt, azimuth, time.time_ns(), touch_resolution))
+            if kind == procedure.POSE_KIND:
+                campaign.recorded.add(pose_index)
+                campaign.save()
             made.append(kind)
             resolution[:] = [touch_resolution]
 
