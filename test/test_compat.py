@@ -6,6 +6,7 @@ contains the upstream fix, and then the workaround (and the test) should go.
 import inspect
 import threading
 
+import pytest
 import rclpy
 from rclpy.action import ActionClient, GoalResponse
 from rclpy.executors import MultiThreadedExecutor
@@ -104,6 +105,24 @@ def test_single_goal_rejects_a_second_goal_with_its_reason_until_released():
     assert logger.lines == ['second rejected: busy']
     policy.release()
     assert policy.accept('third rejected') == GoalResponse.ACCEPT
+
+
+def test_single_goal_releasing_frees_the_policy_however_the_execute_callback_ends():
+    policy = SingleGoal(_Logger())
+
+    def fails(goal_handle):
+        raise RuntimeError('bug')
+
+    for execute, expected in ((lambda goal_handle: 'result', 'result'), (fails, None)):
+        assert policy.accept('busy') == GoalResponse.ACCEPT
+        run = policy.releasing(execute)
+        if expected is None:
+            with pytest.raises(RuntimeError):
+                run(object())
+        else:
+            assert run(object()) == expected
+        assert policy.accept('busy') == GoalResponse.ACCEPT     # released
+        policy.release()
 
 
 class _Goal:

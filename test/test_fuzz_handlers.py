@@ -93,7 +93,6 @@ class _Controller:
         self.validation = ValidationLimits()
         self._store_lock = threading.Lock()
         self._refusals = LogLimiter()
-        self._busy = threading.Lock()
         self.context = _Context()
         self.limits = LIMITS
         self.published = 0

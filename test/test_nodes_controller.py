@@ -271,6 +271,13 @@ def test_cancel_mid_campaign_keeps_the_records_made(system):
                                     azimuth=[math.radians(a) for a in range(0, 360, 60)])
     handle, _ = system.goal_under_way(system.collect_action, goal, 'pose 2 under way',
                                       until=lambda fb: any(m.pose_index >= 1 for m in fb))
+    # One motion goal at a time: a second campaign and a focus move are rejected meanwhile.
+    assert not system.send_goal(system.collect_action, goal).accepted
+    focus = MoveFocus.Goal(target=Point(x=0.0, y=0.0, z=1.015), axis=Vector3(z=1.0))
+    assert not system.send_goal(system.focus_action, focus).accepted
+    for kind in ('CollectMeasurements', 'MoveFocus'):
+        system.wait_for(lambda: f'rejected a {kind} goal: another motion goal is running' in
+                        system.processes['controller'].output(), f'the {kind} rejection')
     system.wait_future(handle.cancel_goal_async(), 'cancel')
     result = system.wait_future(handle.get_result_async(), 'canceled campaign').result
     assert result.error_code == C.CANCELED, result.error_string

@@ -117,8 +117,34 @@ def slow_system(tmp_path):
         h.start('driver', machine_file=str(tmp_path / 'machine.yaml'),
                 time_scale=SLOW_TIME_SCALE)
         h.move = h.action_client(MoveActuators, '/rps/driver/move')
+        h.probe = h.action_client(Probe, '/rps/driver/probe')
         yield h
         h.check_alive()
+
+
+def test_a_second_goal_is_rejected_while_a_motion_runs_and_the_first_completes(slow_system):
+    system = slow_system
+    start = _latest_state(system)
+    # 100 mm towards the farther end of the stroke: 5 s at 20 mm/s.
+    target = start[:3] + (100.0 if start[:3].mean() < 885.0 else -100.0)
+    handle, _ = system.goal_under_way(
+        system.move, MoveActuators.Goal(legs=[v * 1e-3 for v in target]), 'motion under way',
+        until=lambda fb: len(fb) >= 1)
+    second = system.send_goal(system.move, MoveActuators.Goal(table=[0.01, 0.01]))
+    probe = system.send_goal(system.probe, Probe.Goal(
+        legs=[v * 1e-3 for v in (*start[:3], *(start[:3] + 1.0))], feed_rate=0.005))
+    assert not second.accepted and not probe.accepted
+    wrapped = system.wait_future(handle.get_result_async(), 'the first motion')
+    result = wrapped.result
+    assert result.error_code == R.SUCCESSFUL, result.error_string
+    np.testing.assert_allclose(np.array(result.legs) * 1e3, target, atol=1e-9)
+    np.testing.assert_allclose(np.array(result.table) * 1e3, start[3:], atol=1e-9)
+    for kind in ('move', 'probe'):
+        system.wait_for(lambda: f'{kind} goal rejected: another motion is in progress' in
+                        system.processes['driver'].output(), f'the {kind} rejection logged')
+    after, _ = _move(system)            # the motion ended: the next goal is accepted
+    np.testing.assert_allclose(np.array(after.legs) * 1e3, target, atol=1e-9)
+    np.testing.assert_allclose(np.array(after.table) * 1e3, start[3:], atol=1e-9)
 
 
 def test_cancel_stops_where_it_is(slow_system):
@@ -130,10 +156,7 @@ def test_cancel_stops_where_it_is(slow_system):
     goal = MoveActuators.Goal(legs=[v * 1e-3 for v in target])
     handle, _ = system.goal_under_way(system.move, goal, 'motion under way', until=lambda fb: (
         fb and np.all((np.array(fb[-1].legs) * 1e3 - start) * direction > 1.0)))
-    second = system.send_goal(system.move, MoveActuators.Goal(table=[0.0, 0.0]))
-    second_result = system.wait_future(second.get_result_async(), 'second goal').result
-    assert second_result.error_code == R.ABORTED
-    assert 'another motion is in progress' in second_result.error_string
+    assert not system.send_goal(system.move, MoveActuators.Goal(table=[0.0, 0.0])).accepted
     system.wait_future(handle.cancel_goal_async(), 'cancel')
     result = system.wait_future(handle.get_result_async(), 'canceled result').result
     assert result.error_code == R.CANCELED, result.error_string

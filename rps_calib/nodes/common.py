@@ -158,9 +158,10 @@ class SingleGoal:
     The node's ``goal_callback`` returns :meth:`accept`: ``ACCEPT`` and the goal becomes the
     running one, or ``REJECT`` with the reason in the node log (a goal response carries no
     reason) while another goal runs; the execute callback calls :meth:`release` when its
-    goal ends, however it ends. ros2/examples' ``server_single_goal`` also keeps one goal
-    under a lock, but aborts the running goal in favour of the new one; here the running
-    goal (a calibration, a motion) is never cut short by another client.
+    goal ends, however it ends (or is wrapped by :meth:`releasing`). ros2/examples'
+    ``server_single_goal`` also keeps one goal under a lock, but aborts the running goal in
+    favour of the new one; here the running goal (a calibration, a motion) is never cut
+    short by another client, as a motion controller runs one motion at a time.
 
     Parameters
     ----------
@@ -192,6 +193,20 @@ class SingleGoal:
         """The running goal has ended: the next one may be accepted."""
         with self._lock:
             self._running = False
+
+    def releasing(self, execute):
+        """``execute`` (an action execute callback) that calls :meth:`release` when it ends.
+
+        However the goal ends (result, exception), and before rclpy sends its result: a
+        client that sends its next goal once it has the result finds the policy free.
+        """
+        @functools.wraps(execute)
+        def run(goal_handle):
+            try:
+                return execute(goal_handle)
+            finally:
+                self.release()
+        return run
 
 
 def end_goal(goal_handle, code, success, canceled):

@@ -15,7 +15,8 @@ interface over DDS (:mod:`rps_calib.nodes.machine_link`).
 Every name below is relative to the node's namespace (shown for the default ``/``;
 ``--ros-args -r __ns:=/hifu2`` gives ``/hifu2/rps/...``; see :mod:`rps_calib.suite.names`).
 
-Actions (one motion goal at a time; a goal while another runs ends ``FAILED``, "busy"):
+Actions (one motion goal at a time over both: a goal while another runs is rejected, the
+reason in the node log):
 
 * ``/rps/move_focus`` (MoveFocus): target in table coordinates [m] (x, y from the table
   origin, the mark made at home on the measuring plane; z = focus height) and focus axis.
@@ -55,7 +56,7 @@ import threading
 import time
 
 import numpy as np
-from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 
@@ -69,7 +70,8 @@ from rps_calib.calibration.measurements import HOME, POSE
 from rps_calib.nodes.common import (answer_always, declare_all, help_text, LATCHED,
                                     LockedActionClient, LogLimiter,
                                     MODEL_PARAMS, model_from_params, Param,
-                                    quiet_on_shutdown, RELIABLE, run_node, StartupError)
+                                    quiet_on_shutdown, RELIABLE, run_node, SingleGoal,
+                                    StartupError)
 from rps_calib.nodes.conversions import (M_PER_MM, measurement_to_msg, MM_PER_M, ns_to_time,
                                          record_from_msg, record_to_msg, sign_msg,
                                          time_to_ns, verify_msg, verify_rollback)
@@ -155,7 +157,8 @@ class ControllerNode(Node):
             raise StartupError(str(exc)) from None
         self._store_lock = threading.Lock()
         self._refusals = LogLimiter()
-        self._busy = threading.Lock()
+        #: One motion goal at a time over every action of the node.
+        self.single_goal = SingleGoal(self.get_logger())
         self._homes = {}
         self.campaigns = CampaignStore(self.store.state_dir)
         try:
@@ -179,11 +182,13 @@ class ControllerNode(Node):
                                                    callback_group=clients)
         actions = ReentrantCallbackGroup()
         self._focus_server = ActionServer(
-            self, MoveFocus, names.MOVE_FOCUS, self.move_focus_callback,
+            self, MoveFocus, names.MOVE_FOCUS,
+            self.single_goal.releasing(self.move_focus_callback),
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=actions)
         self._collect_server = ActionServer(
-            self, CollectMeasurements, names.COLLECT_MEASUREMENTS, self.collect_callback,
+            self, CollectMeasurements, names.COLLECT_MEASUREMENTS,
+            self.single_goal.releasing(self.collect_callback),
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=actions)
         services = MutuallyExclusiveCallbackGroup()
@@ -324,8 +329,11 @@ class ControllerNode(Node):
 
     # -- actions -------------------------------------------------------------------------
     def goal_callback(self, goal_request):
-        """Accept every goal; the execute callbacks check it and say why not."""
-        return GoalResponse.ACCEPT
+        """Accept a goal only when no other motion goal runs; the execute callbacks check it
+        and say why not."""
+        return self.single_goal.accept(
+            f'rejected a {type(goal_request).__name__.removesuffix("_Goal")} goal: another '
+            'motion goal is running (one at a time)')
 
     def cancel_callback(self, goal_handle):
         """Cancel is honoured between driver motions."""
@@ -340,13 +348,7 @@ class ControllerNode(Node):
         problem = _check_campaign(goal, self.limits)
         if problem:
             return self._end(goal_handle, result, R.INVALID_GOAL, problem)
-        if not self._busy.acquire(blocking=False):
-            return self._end(goal_handle, result, R.FAILED,
-                             'busy: another motion goal is running (one at a time)')
-        try:
-            return self._collect(goal_handle, goal, result)
-        finally:
-            self._busy.release()
+        return self._collect(goal_handle, goal, result)
 
     def _open_campaign(self, goal, planes):
         """The goal's campaign (created, or loaded and extended); raise CampaignError."""
@@ -448,13 +450,7 @@ class ControllerNode(Node):
             return self._end(goal_handle, result, R.INVALID_GOAL,
                              f'axis {k.tolist()} has norm {np.linalg.norm(k):.9g}, expected '
                              'a unit vector')
-        if not self._busy.acquire(blocking=False):
-            return self._end(goal_handle, result, R.FAILED,
-                             'busy: another motion goal is running (one at a time)')
-        try:
-            return self._move_focus(goal_handle, result, t, k)
-        finally:
-            self._busy.release()
+        return self._move_focus(goal_handle, result, t, k)
 
     def _move_focus(self, goal_handle, result, target, axis):
         R = MoveFocus.Result

@@ -26,9 +26,9 @@ Interfaces (SI units, REP 103):
   feedback with the positions at up to 20 Hz. Goals with wrong lengths or non-finite values
   end ``INVALID_GOAL``; targets outside the stroke or table travel, or leg inputs the true
   machine cannot assemble or that tilt it beyond ``tilt_max``, end ``OUT_OF_RANGE`` with
-  the reason, nothing moved; a goal while another motion runs ends ``ABORTED``; cancel
-  stops the motion where it is (``CANCELED``). The result's ``stamp`` is when the motion
-  ended (information only: no client compares it with other hosts' stamps).
+  the reason, nothing moved; cancel stops the motion where it is (``CANCELED``). The
+  result's ``stamp`` is when the motion ended (information only: no client compares it
+  with other hosts' stamps).
 * action ``/rps/driver/probe`` (rps_calib_msgs/Probe): a probing move (see the action
   file): approach to the first waypoint (and the table target) like a move, then the
   remaining leg-space waypoints at the feed rate, the probe sampled every ``servo_period``
@@ -36,8 +36,11 @@ Interfaces (SI units, REP 103):
   positions latched there on the ``encoder_resolution`` grid (``TRIGGERED``), or
   ``NO_CONTACT`` at the path's end, ``ALREADY_TRIGGERED`` at the approach point,
   ``OUT_OF_RANGE`` (a waypoint outside the envelope, a feed rate above the leg speed;
-  nothing moved), ``CANCELED``, ``INVALID_GOAL``, ``ABORTED`` (another motion runs).
+  nothing moved), ``CANCELED``, ``INVALID_GOAL``.
   Feedback with the positions and the probe signal at up to 20 Hz.
+* One motion at a time, as a motion controller runs them: a move or probe goal sent while
+  another motion runs is rejected (the reason in the driver's log; a goal response carries
+  no reason) and the running motion goes on.
 * ``/rps/driver/statistics`` (std_msgs/String, latched; JSON): goals served per kind and
   the simulated motion time they took, s (updated after every motion).
 """
@@ -48,7 +51,7 @@ import time
 
 from geometry_msgs.msg import PointStamped
 import numpy as np
-from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -60,7 +63,8 @@ from rps_calib.calibration.machine_sim import encoder, plan_probe, probe_contact
 from rps_calib.model.kinematics import forward
 from rps_calib.io.machine_file import load_machine_file, random_machine
 from rps_calib.nodes.common import (declare_all, help_text, LATCHED, Param,
-                                    quiet_on_shutdown, RELIABLE, run_node, StartupError)
+                                    quiet_on_shutdown, RELIABLE, run_node, SingleGoal,
+                                    StartupError)
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib.suite import names
 from rps_calib_msgs.action import MoveActuators, Probe
@@ -115,7 +119,8 @@ class DriverNode(Node):
                                f'{start.messages[0]}')
         self._focus = start.focus[0]
         self._state_lock = threading.Lock()
-        self._motion_lock = threading.Lock()
+        #: One motion (move or probe goal) at a time.
+        self.single_goal = SingleGoal(self.get_logger())
         self._publish_lock = threading.Lock()
         self._leg_speed = m.leg_speed * config['time_scale']
         self._table_speed = m.table_speed * config['time_scale']
@@ -139,11 +144,12 @@ class DriverNode(Node):
                                         callback_group=MutuallyExclusiveCallbackGroup())
         group = ReentrantCallbackGroup()
         self._move_server = ActionServer(
-            self, MoveActuators, names.DRIVER_MOVE, self.execute_callback,
+            self, MoveActuators, names.DRIVER_MOVE,
+            self.single_goal.releasing(self.execute_callback),
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=group, result_timeout=RESULT_TIMEOUT)
         self._probe_server = ActionServer(
-            self, Probe, names.DRIVER_PROBE, self.probe_callback,
+            self, Probe, names.DRIVER_PROBE, self.single_goal.releasing(self.probe_callback),
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=group, result_timeout=RESULT_TIMEOUT)
         self.get_logger().info(
@@ -208,7 +214,8 @@ class DriverNode(Node):
         Returns ``(outcome, ended)``: outcome ``'done'``, ``'canceled'`` or ``'shutdown'``
         (stopped where it was: the node's context is shut down, nothing can be published any
         more; ``ended`` None), ``ended`` the clock time at the stop, taken just before the
-        probe contact there is published. The caller holds ``_motion_lock``."""
+        probe contact there is published. The caller's goal is the running one
+        (:attr:`single_goal`)."""
         last = time.monotonic()
         last_feedback = -math.inf
         feedback = MoveActuators.Feedback() if feedback is None else feedback
@@ -251,8 +258,11 @@ class DriverNode(Node):
                    float(np.abs(table_to - table_from).max()) / m.table_speed)
 
     def goal_callback(self, goal_request):
-        """Accept every goal; :meth:`execute_callback` checks it and reports why not."""
-        return GoalResponse.ACCEPT
+        """Accept a goal only when no motion runs; :meth:`execute_callback` and
+        :meth:`probe_callback` check it and report why not."""
+        kind = 'probe' if isinstance(goal_request, Probe.Goal) else 'move'
+        return self.single_goal.accept(f'{kind} goal rejected: another motion is in progress '
+                                       '(one goal at a time)')
 
     def cancel_callback(self, goal_handle):
         """Cancel is always possible: the motion stops where it is."""
@@ -294,17 +304,12 @@ class DriverNode(Node):
         result = MoveActuators.Result()
         code, reason, legs, table = self._check_goal(goal_handle.request)
         ended = self.get_clock().now()     # refused: nothing moved
-        if code == r.SUCCESSFUL and not self._motion_lock.acquire(blocking=False):
-            code, reason = r.ABORTED, 'another motion is in progress (one goal at a time)'
         if code != r.SUCCESSFUL:
             self.get_logger().warning(f'move refused: {reason}')
             goal_handle.abort()
         else:
             legs_from, table_from, _ = self._state()
-            try:
-                outcome, ended = self._run_motion(legs, table, goal_handle)
-            finally:
-                self._motion_lock.release()
+            outcome, ended = self._run_motion(legs, table, goal_handle)
             legs_now, table_now, _ = self._state()
             self._count('move_goals', self._motion_time(legs_from, table_from, legs_now,
                                                         table_now))
@@ -395,29 +400,24 @@ class DriverNode(Node):
         result.servo_period = self.config['servo_period']
         result.encoder_resolution = self.config['encoder_resolution'] * M_PER_MM
         code, reason, waypoints, table = self._check_probe(goal)
-        if code == r.TRIGGERED and not self._motion_lock.acquire(blocking=False):
-            code, reason = r.ABORTED, 'another motion is in progress (one goal at a time)'
         if code != r.TRIGGERED:
             self.get_logger().warning(f'probe refused: {reason}')
             return self._end_probe(goal_handle, result, code, reason)
         m = self.machine
-        try:
-            legs_from, table_from, _ = self._state()
-            feedback = Probe.Feedback()
-            outcome, _ = self._run_motion(waypoints[0], table, goal_handle, feedback)
-            motion = self._motion_time(legs_from, table_from, *self._state()[:2])
-            plan = None
-            if outcome == 'done':
-                self._actuators.move(waypoints[-1], table)
-                plan = plan_probe(m.parameters, m.geometry, self._true_planes,
-                                  m.contact_tolerance, m.probe_travel, waypoints,
-                                  goal.feed_rate * MM_PER_M, self.config['servo_period'],
-                                  self.config['encoder_resolution'],
-                                  goal.edge == Probe.Goal.EDGE_RISING, self._actuators)
-                outcome = self._play(plan.samples, table, goal_handle, feedback)
-                motion += plan.duration * self.config['servo_period']
-        finally:
-            self._motion_lock.release()
+        legs_from, table_from, _ = self._state()
+        feedback = Probe.Feedback()
+        outcome, _ = self._run_motion(waypoints[0], table, goal_handle, feedback)
+        motion = self._motion_time(legs_from, table_from, *self._state()[:2])
+        plan = None
+        if outcome == 'done':
+            self._actuators.move(waypoints[-1], table)
+            plan = plan_probe(m.parameters, m.geometry, self._true_planes,
+                              m.contact_tolerance, m.probe_travel, waypoints,
+                              goal.feed_rate * MM_PER_M, self.config['servo_period'],
+                              self.config['encoder_resolution'],
+                              goal.edge == Probe.Goal.EDGE_RISING, self._actuators)
+            outcome = self._play(plan.samples, table, goal_handle, feedback)
+            motion += plan.duration * self.config['servo_period']
         self._count('probe_goals', motion)
         if outcome == 'shutdown':
             self.get_logger().info('shutting down: the probing move stopped where it was')
