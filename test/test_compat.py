@@ -89,6 +89,88 @@ def test_call_service_retries_only_when_told_and_within_the_timeout():
     assert 2 <= never.sent <= 6
 
 
+class _Handle:
+    def __init__(self, accepted):
+        self.accepted, self.canceled = accepted, False
+
+    def cancel_goal_async(self):
+        self.canceled = True
+
+
+class _ActionClient:
+    """An action client whose goals get the answers ``answers`` in turn (None: no response;
+    a float: the response after that many s)."""
+
+    def __init__(self, *answers):
+        self.answers, self.sent, self.handles = list(answers), [], []
+
+    def send_goal_async(self, goal, feedback_callback=None):
+        self.sent.append(goal)
+        future = Future()
+        answer = self.answers.pop(0)
+        if answer is not None:
+            accepted, delay = answer
+            handle = _Handle(accepted)
+            self.handles.append(handle)
+            threading.Timer(delay, future.set_result, args=(handle,)).start()
+        return future
+
+
+def test_send_goal_retries_an_unanswered_goal_and_the_first_accepted_wins():
+    client = _ActionClient(None, (True, 0.0))
+    handle = compat.send_goal(client, 'g', timeout=5.0, retry=0.05)
+    assert handle.accepted and client.sent == ['g', 'g']
+    # A late answer to the first goal still counts; the retry, rejected meanwhile, does not.
+    late = _ActionClient((True, 0.15), *[(False, 0.0)] * 5)
+    assert compat.send_goal(late, 'g', timeout=5.0, retry=0.05) is late.handles[0]
+    rejected = _ActionClient((False, 0.0))
+    assert not compat.send_goal(rejected, 'g', timeout=5.0, retry=0.05).accepted
+    assert compat.send_goal(_ActionClient(None), 'g', timeout=0.1) is None
+    never = _ActionClient(*[None] * 100)
+    assert compat.send_goal(never, 'g', timeout=0.2, retry=0.05) is None
+    assert 2 <= len(never.sent) <= 6
+    both = _ActionClient((True, 0.1), (True, 0.0))
+    first = compat.send_goal(both, 'g', timeout=5.0, retry=0.2)
+    assert first.accepted and not first.canceled
+
+
+class _Info:
+    def __init__(self, gid):
+        self.endpoint_gid = [gid] * 16
+
+
+class _Node:
+    """The graph of a node: the publishers of the action's status topic."""
+
+    def __init__(self):
+        self.gids = []
+
+    def resolve_topic_name(self, name):
+        return '/ns/' + name
+
+    def get_publishers_info_by_topic(self, topic):
+        assert topic == '/ns/rps/driver/move/_action/status'
+        return [_Info(g) for g in self.gids]
+
+
+class _Discovered:
+    def wait_for_server(self, timeout_sec):
+        return True
+
+
+def test_server_settle_pauses_once_per_new_server(monkeypatch):
+    pauses = []
+    monkeypatch.setattr(compat.time, 'sleep', pauses.append)
+    node = _Node()
+    settle = compat.ServerSettle(node, _Discovered(), 'rps/driver/move', settle=0.3)
+    node.gids = [1]
+    assert settle.wait(1.0) and settle.wait(1.0) and pauses == [0.3]
+    node.gids = [1, 2]         # the server restarted; the old one not yet gone
+    assert settle.wait(1.0) and settle.wait(1.0) and pauses == [0.3, 0.3]
+    node.gids = [2]
+    assert settle.wait(1.0) and pauses == [0.3, 0.3]
+
+
 class _Logger:
     def __init__(self):
         self.lines = []

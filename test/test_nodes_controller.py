@@ -18,7 +18,7 @@ from geometry_msgs.msg import Point, PointStamped, Vector3
 import node_harness
 import numpy as np
 import pytest
-from rps_calib_msgs.action import CollectMeasurements, MoveFocus
+from rps_calib_msgs.action import CollectMeasurements, MoveActuators, MoveFocus
 from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import (ApplyParameters, ForwardKinematics, GetParameterHistory,
                                 RollbackParameters)
@@ -332,6 +332,20 @@ def test_resuming_an_unknown_campaign_is_refused(system):
     _, wrapped, _ = system.run_goal(system.collect_action, goal)
     assert wrapped.result.error_code == C.INVALID_GOAL
     assert "no stored campaign 'no-such-campaign'" in wrapped.result.error_string
+
+
+def test_after_a_driver_restart_the_next_campaign_pose_is_measured(system):
+    # The controller's first goals to the new driver: a discovery settle and a retry of a
+    # goal whose response was lost, not a wait for move_timeout (120 s).
+    system.stop_cleanly('driver')
+    system.start('driver', machine_file=str(system.tmp_dir / 'machine.yaml'),
+                 time_scale=TIME_SCALE)
+    system.action_client(MoveActuators, '/rps/driver/move')    # the new driver is up
+    goal = CollectMeasurements.Goal(campaign_id='ctl-restart', plane_z=[1.015],
+                                    tilt=[math.radians(10.0)], azimuth=[0.5])
+    _, wrapped, _ = system.run_goal(system.collect_action, goal, timeout=60.0)
+    assert wrapped.result.error_code == C.SUCCESSFUL, wrapped.result.error_string
+    assert wrapped.result.records == 2                          # home and the pose
 
 
 def test_ctrl_c_mid_campaign_then_restart_restores_the_active_set_and_rollback_works(

@@ -7,9 +7,10 @@
   (fixed upstream by ros2/rclpy#1309).
 - :data:`RCLError`: rclpy raises it but exports it only from the private
   ``rclpy._rclpy_pybind11`` module.
-- :func:`wait_future`, :func:`wait_for_server`, :func:`call_service`: the one future wait
-  and client helper of nodes, demo and tests, with the discovery settle
-  (:data:`DISCOVERY_SETTLE`) that Fast DDS needs before a new client's first request.
+- :func:`wait_future`, :func:`wait_for_server`, :class:`ServerSettle`, :func:`call_service`,
+  :func:`send_goal`: the one future wait and client helpers of nodes, demo and tests, with
+  the discovery settle (:data:`DISCOVERY_SETTLE`) that Fast DDS needs before a new client's
+  first request and a bounded retry of idempotent requests.
 
 ``test/test_compat.py`` fails once the pinned rclpy no longer shows a defect, so that the
 workaround can go.
@@ -20,8 +21,9 @@ import time
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.action import ActionClient
 
-__all__ = ['call_service', 'DISCOVERY_SETTLE', 'join_executor_pool', 'LockedActionClient',
-           'RCLError', 'wait_for_server', 'wait_future']
+__all__ = ['call_service', 'DISCOVERY_SETTLE', 'GOAL_RETRY', 'join_executor_pool',
+           'LockedActionClient', 'RCLError', 'send_goal', 'ServerSettle', 'wait_for_server',
+           'wait_future']
 
 #: Poll interval of :func:`wait_future` when it spins or checks, s.
 _POLL = 0.02
@@ -35,11 +37,15 @@ class LockedActionClient(ActionClient):
     on another executor thread in between, it is dropped ("Ignoring unexpected ... response")
     and the future never completes (ros2/rclpy#1123). Here sending and storing, and
     executing responses, hold one lock.
+
+    Its :attr:`discovery` (:class:`ServerSettle`) waits for the server with the discovery
+    settle once per new server.
     """
 
-    def __init__(self, *args, **kwargs):
+    def __init__(self, node, action_type, action_name, **kwargs):
         self._request_lock = threading.RLock()
-        super().__init__(*args, **kwargs)
+        super().__init__(node, action_type, action_name, **kwargs)
+        self.discovery = ServerSettle(node, self, action_name)
 
     async def execute(self, taken_data):
         with self._request_lock:
@@ -122,6 +128,11 @@ def wait_future(future, timeout, spin_once=None, check=None):
 DISCOVERY_SETTLE = 0.3
 
 
+#: An idempotent goal is sent again when its goal response has not come within this, s (a
+#: response sent in the discovery gap is dropped; a goal response normally takes ms).
+GOAL_RETRY = 2.0
+
+
 def wait_for_server(client, timeout, settle=DISCOVERY_SETTLE):
     """Wait up to ``timeout`` s for a service client's or action client's server, then settle.
 
@@ -169,5 +180,101 @@ def call_service(client, request, timeout, retry=None, spin_once=None):
         if wait_future(future, left if retry is None else min(retry, left), spin_once):
             return future.result()
         client.remove_pending_request(future)
+        if retry is None or time.monotonic() >= deadline:
+            return None
+
+
+class ServerSettle:
+    """:func:`wait_for_server` for a long-lived action client: the settle once per server.
+
+    :func:`wait_for_server` pauses before every request, right for a client made for one
+    call. A client that sends many goals (the controller's to the driver: hundreds per
+    campaign) would lose :data:`DISCOVERY_SETTLE` on each; this one pauses only when the
+    server is one it has not waited for yet: the endpoint GID of the server's status
+    publisher is new (the first goal, or the first after the server restarted).
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The client's node.
+    client : rclpy.action.ActionClient
+    name : str
+        The action's name as the client was given it (relative names resolve in ``node``'s
+        namespace).
+    settle : float
+        Pause after a new server is discovered, s.
+    """
+
+    def __init__(self, node, client, name, settle=DISCOVERY_SETTLE):
+        self._node, self._client, self._settle = node, client, settle
+        self._status_topic = node.resolve_topic_name(name) + '/_action/status'
+        self._known = frozenset()
+        self._lock = threading.Lock()
+
+    def wait(self, timeout):
+        """Wait up to ``timeout`` s for the server; settle if it is new. False if absent."""
+        if not self._client.wait_for_server(timeout_sec=timeout):
+            return False
+        servers = frozenset(tuple(info.endpoint_gid) for info in
+                            self._node.get_publishers_info_by_topic(self._status_topic))
+        with self._lock:
+            new = not servers <= self._known
+            self._known = servers
+        if new:
+            time.sleep(self._settle)
+        return True
+
+
+def send_goal(client, goal, timeout, retry=None, feedback=None, check=None):
+    """Send an action goal; wait up to ``timeout`` s for the goal response; None without one.
+
+    Parameters
+    ----------
+    client : rclpy.action.ActionClient
+        Its server already discovered (:func:`wait_for_server` / :class:`ServerSettle`).
+    goal
+        The goal message.
+    timeout : float
+        Longest wait for a goal response in all, s.
+    retry : float, optional
+        For idempotent goals only (a motion to absolute targets, an alignment): send the goal
+        again when no response came within ``retry`` s (a response dropped during
+        discovery). The first goal accepted is the one returned (another one accepted by then
+        is canceled; a server with one goal at a time rejects a late duplicate); rejected
+        only when every goal sent is. Without it the goal is sent once.
+    feedback : callable, optional
+        The feedback callback of the goal.
+    check : callable, optional
+        As in :func:`wait_future`.
+
+    Returns
+    -------
+    rclpy.action.client.ClientGoalHandle or None
+    """
+    deadline = time.monotonic() + timeout
+    futures = []
+    answered = threading.Event()
+    while True:
+        future = client.send_goal_async(goal, feedback_callback=feedback)
+        future.add_done_callback(lambda _: answered.set())
+        futures.append(future)
+        left = deadline - time.monotonic()
+        end = time.monotonic() + (left if retry is None else min(retry, left))
+        while True:
+            answered.clear()
+            handles = [f.result() for f in futures if f.done()]
+            accepted = [h for h in handles if h.accepted]
+            if accepted:
+                for extra in accepted[1:]:
+                    extra.cancel_goal_async()
+                return accepted[0]
+            if len(handles) == len(futures):
+                return handles[-1]
+            wait = end - time.monotonic()
+            if wait <= 0.0:
+                break
+            answered.wait(min(_POLL, wait) if check is not None else wait)
+            if check is not None:
+                check()
         if retry is None or time.monotonic() >= deadline:
             return None

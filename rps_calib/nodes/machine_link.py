@@ -6,18 +6,20 @@ for the ``controller`` node: ``move`` -> ``/rps/driver/move`` (MoveActuators), `
 ``/rps/driver/probe`` (Probe), ``align`` -> ``/rps/operator/align`` (Align: the person
 at ``rps-calib operator`` or the simulated ``operator_sim``). Every wait has a timeout
 (:class:`MachineGone` after it); a cancel of the campaign goal is forwarded to the running
-goal.
+goal. The clients pause for discovery once per new server (the first goal, the first after
+a driver or operator restart: :class:`~rps_calib.nodes.compat.ServerSettle`) and send a
+goal again when its goal response does not come within ``compat.GOAL_RETRY`` (a response
+Fast DDS dropped during discovery), so that the first motion after a restart does not wait
+``move_timeout``: every goal here is idempotent (absolute targets, an alignment).
 
 Units: the procedure's mm and mm/s here, SI in the messages.
 """
-import threading
-import time
-
 import numpy as np
 
 from rps_calib.calibration.procedure import (ALREADY_TRIGGERED, CANCELED, Canceled,
                                              MachineGone, NO_CONTACT, OUT_OF_RANGE,
                                              ProbeResult, RISING, StepFailed, TRIGGERED)
+from rps_calib.nodes import compat
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib.suite import names
 from rps_calib_msgs.action import Align, MoveActuators, Probe
@@ -40,20 +42,22 @@ def wait_future(future, timeout, what, context, poll=None, present=None):
     participant it has not heard from for its lease duration (Fast DDS: 20 s), so a server
     whose host is gone ends the wait then, not after ``timeout``.
     """
-    done = threading.Event()
-    future.add_done_callback(lambda _: done.set())
-    deadline = time.monotonic() + timeout
-    while not done.wait(0.02):
+    if not compat.wait_future(future, timeout, check=_checker(what, context, poll, present)):
+        raise MachineGone(f'{what}: no answer within {timeout:g} s')
+    return future.result()
+
+
+def _checker(what, context, poll=None, present=None):
+    """The ``check`` of :func:`compat.wait_future` for :func:`wait_future`."""
+    def check():
         if not context.ok():
             raise MachineGone(f'{what}: the controller is shutting down')
-        if time.monotonic() > deadline:
-            raise MachineGone(f'{what}: no answer within {timeout:g} s')
         if present is not None and not present():
             raise MachineGone(f'{what}: the server left the ROS graph (no DDS contact with '
                               'its host)')
         if poll is not None:
             poll()
-    return future.result()
+    return check
 
 
 class DdsMachine:
@@ -85,15 +89,17 @@ class DdsMachine:
             raise Canceled()
 
     def _run(self, client, name, goal, feedback=None):
-        if not client.wait_for_server(timeout_sec=DRIVER_DISCOVERY_TIMEOUT):
+        if not client.discovery.wait(DRIVER_DISCOVERY_TIMEOUT):
             raise MachineGone(f'the action {name} is not available '
                               f'(waited {DRIVER_DISCOVERY_TIMEOUT:g} s)')
         context = self.node.context
         present = client.server_is_ready
-        handle = wait_future(client.send_goal_async(goal, feedback_callback=feedback),
-                             self.timeout, f'{name} goal', context, present=present)
+        handle = compat.send_goal(client, goal, self.timeout, compat.GOAL_RETRY, feedback,
+                                  _checker(f'{name} goal', context, present=present))
+        if handle is None:
+            raise MachineGone(f'{name} goal: no answer within {self.timeout:g} s')
         if not handle.accepted:
-            raise StepFailed(f'{name} rejected the goal')
+            raise StepFailed(f'{name} rejected the goal (another goal runs there)')
         self.goals += 1
         canceled = []
 

@@ -28,7 +28,7 @@ import time
 
 from geometry_msgs.msg import PointStamped
 import numpy as np
-from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -38,8 +38,8 @@ from std_msgs.msg import Bool
 
 from rps_calib.io.machine_file import load_machine_file, random_machine
 from rps_calib.nodes.common import (declare_all, end_goal, help_text, Param, quiet_on_shutdown,
-                                    RELIABLE, run_node, StartupError)
-from rps_calib.nodes.compat import LockedActionClient, wait_future
+                                    RELIABLE, run_node, SingleGoal, StartupError)
+from rps_calib.nodes.compat import GOAL_RETRY, LockedActionClient, send_goal
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib.suite import names
 from rps_calib_msgs.action import Align, MoveActuators
@@ -91,8 +91,13 @@ class OperatorSimNode(Node):
         group = ReentrantCallbackGroup()
         self._move = LockedActionClient(self, MoveActuators, names.DRIVER_MOVE,
                                         callback_group=group)
-        self._server = ActionServer(self, Align, names.OPERATOR_ALIGN, self.align_callback,
-                                    goal_callback=lambda _: GoalResponse.ACCEPT,
+        #: One alignment at a time (a person aligns one pose at a time).
+        self.single_goal = SingleGoal(self.get_logger())
+        self._server = ActionServer(self, Align, names.OPERATOR_ALIGN,
+                                    self.single_goal.releasing(self.align_callback),
+                                    goal_callback=lambda _: self.single_goal.accept(
+                                        'align goal rejected: another alignment is running '
+                                        '(one at a time)'),
                                     cancel_callback=lambda _: CancelResponse.ACCEPT,
                                     callback_group=group)
         self.get_logger().info(f'simulated operator: noise {self.noise} '
@@ -145,10 +150,10 @@ class OperatorSimNode(Node):
 
     def _move_table(self, table, goal_handle):
         """Jog the table (mm) through the driver; return the MoveActuators result."""
-        if not self._move.wait_for_server(timeout_sec=5.0):
+        if not self._move.discovery.wait(5.0):
             raise RuntimeError('the driver action /rps/driver/move is not available')
         goal = MoveActuators.Goal(table=[float(v) * M_PER_MM for v in table])
-        handle = _wait(self._move.send_goal_async(goal), self.config['timeout'])
+        handle = send_goal(self._move, goal, self.config['timeout'], GOAL_RETRY)
         if handle is None or not handle.accepted:
             raise RuntimeError('the driver did not accept the table move')
         future = handle.get_result_async()
@@ -205,11 +210,6 @@ class OperatorSimNode(Node):
                         f'the driver refused the jog: {moved.error_string}')
         result.table_x, result.table_y = float(moved.table[0]), float(moved.table[1])
         return _end(goal_handle, result, R.CONFIRMED, '')
-
-
-def _wait(future, timeout):
-    """The future's result, or None after ``timeout`` s."""
-    return future.result() if wait_future(future, timeout) else None
 
 
 def _end(goal_handle, result, code, reason):
