@@ -33,7 +33,6 @@ import numpy as np
 from geometry_msgs.msg import Point, PointStamped, Vector3
 import rclpy
 from rclpy.executors import MultiThreadedExecutor
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -42,6 +41,7 @@ from rps_calib.calibration.design import make_design, random_design  # noqa: E40
 from rps_calib.model.kinematics import axis_from_tilt_azimuth  # noqa: E402
 from rps_calib.nodes.compat import (LockedActionClient, wait_for_server,  # noqa: E402
                                     wait_future)
+from rps_calib.nodes import qos  # noqa: E402
 from rps_calib.suite import names  # noqa: E402
 from rps_calib_msgs.action import Calibrate, CollectMeasurements, MoveFocus  # noqa: E402
 from rps_calib_msgs.msg import Measurement  # noqa: E402
@@ -69,9 +69,9 @@ class Client:
         self.duplicates = {}
         self.truth = []
         node.create_subscription(Measurement, names.MEASUREMENTS, self._record,
-                                 QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+                                 qos.RECORDS)
         node.create_subscription(PointStamped, names.TRUE_FOCUS, self._truth,
-                                 QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+                                 qos.RELIABLE)
         self.executor = MultiThreadedExecutor(num_threads=3)
         self.executor.add_node(node)
         self.spinner = threading.Thread(target=self.executor.spin, daemon=True)

@@ -15,7 +15,6 @@ import node_harness
 import numpy as np
 import pytest
 from rclpy.duration import Duration
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from rps_calib import handoff
 from rps_calib.io.bag import BagWriter, DEFAULT, measurement_messages, read_measurements
@@ -28,6 +27,7 @@ from rps_calib.calibration.noise import NoiseModel
 from rps_calib.nodes import calibration_server as cs
 from rps_calib.nodes.conversions import (measurement_to_msg, record_to_msg, sign_msg,
                                          vector_from_si, verify_msg)
+from rps_calib.nodes.qos import RECORDS
 from rps_calib.handoff.parameter_store import validate_record
 from rps_calib.model.parameters import PARAM_NAMES, ParameterSet
 from rps_calib.calibration.simulation import simulate_campaign
@@ -224,10 +224,7 @@ def test_bag_goal_streams_feedback_and_beats_nominal(calibration, sample_bag, sa
 
 def test_live_campaign_records_are_calibrated(calibration):
     _, campaign = _campaign(seed=9, poses=20, planes=(1015.0,))
-    qos = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
-                     reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.VOLATILE)
-    publisher = calibration.node.create_publisher(Measurement, MEASUREMENT_TOPIC, qos)
+    publisher = calibration.node.create_publisher(Measurement, MEASUREMENT_TOPIC, RECORDS)
     calibration.wait_for(lambda: publisher.get_subscription_count() > 0, 'subscriber')
     for msg in _messages(campaign.measurements, 'live-1'):
         publisher.publish(msg)

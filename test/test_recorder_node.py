@@ -16,7 +16,6 @@ from rclpy.duration import Duration
 from action_msgs.msg import GoalStatus
 from rclpy.action import ActionClient, ActionServer
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.qos import DurabilityPolicy, QoSProfile
 from rosbags.highlevel import AnyReader
 from rps_calib_msgs.action import CollectMeasurements
 from rps_calib_msgs.msg import KinematicParameters, Measurement
@@ -27,13 +26,13 @@ from std_srvs.srv import Trigger
 from node_harness import node_process as _node_process, Peer
 
 from rps_calib.io.bag import BagError, BagReader, read_measurements, recover_bag
+from rps_calib.nodes.qos import LATCHED
 from rps_calib.suite.domain_lease import DomainLease
 
 #: This module's domain, leased for the life of the test process (released at its exit).
 LEASE = DomainLease(offset=37)
 DOMAIN_ID = LEASE.domain_id
 TIMEOUT = 20.0  # s, every wait
-LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 @pytest.fixture(scope='module')

@@ -14,7 +14,6 @@ import time
 import numpy as np
 import pytest
 from rclpy.action import ActionClient
-from rclpy.qos import DurabilityPolicy, QoSProfile
 from rps_calib_msgs.action import Calibrate
 from rps_calib_msgs.msg import KinematicParameters
 from rps_calib_msgs.srv import StartRecording
@@ -27,7 +26,9 @@ from node_harness import node_process as _node_process, Peer
 from rps_calib.io.bag import BagReader, BagWriter, DEFAULT, LATCHED, read_measurements
 from rps_calib.io.bag.codec import encode
 from rps_calib.calibration.identification import identify, IdentificationOptions
-from rps_calib.nodes.replay import replay_profile, schedule, to_rclpy_qos
+from rps_calib.nodes import qos as qos_profiles
+from rps_calib.nodes.qos import to_rclpy_qos
+from rps_calib.nodes.replay import replay_profile, schedule
 from rps_calib.suite.domain_lease import DomainLease
 
 #: This module's domain, leased for the life of the test process (released at its exit).
@@ -99,7 +100,7 @@ def test_replay_sends_the_recorded_bytes_in_order_at_the_scaled_pace(peer, tmp_p
 
 def test_latched_topic_keeps_its_qos_from_recording_to_replay(peer, tmp_path):
     node = peer.node
-    qos = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    qos = qos_profiles.LATCHED
     publisher = node.create_publisher(KinematicParameters, '/rps/kinematic_parameters', qos)
     publisher.publish(KinematicParameters(id='latched-7', source='test', names=['d1x'],
                                           values=[2e-3]))

@@ -16,13 +16,12 @@ import time
 import rclpy
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
 from rps_calib import handoff
 from rps_calib.io.bag.campaign import measurement_set_from_messages
 from rps_calib.model.bounds import clip_text
-from rps_calib.nodes.common import LATCHED
+from rps_calib.nodes.qos import LATCHED, RECORDS
 from rps_calib.nodes.compat import LockedActionClient, wait_for_server, wait_future
 from rps_calib.model.units import M_PER_MM, MM_PER_M
 from rps_calib.nodes.conversions import record_from_msg, verify_active_set
@@ -64,7 +63,7 @@ class DemoClient(Node):
         self._start = self.create_client(StartRecording, names.RECORDER_START)
         self._stop = self.create_client(Trigger, names.RECORDER_STOP)
         self.create_subscription(Measurement, names.MEASUREMENTS, self._measurement_callback,
-                                 QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+                                 RECORDS)
         self.create_subscription(KinematicParameters, names.KINEMATIC_PARAMETERS,
                                  self._parameters_callback, LATCHED)
         self._executor = MultiThreadedExecutor(num_threads=2)

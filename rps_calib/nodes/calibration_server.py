@@ -42,7 +42,6 @@ import time
 from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from rps_calib import handoff
 from rps_calib.nodes.auto_calibration import AutoCalibration
@@ -52,6 +51,7 @@ from rps_calib.calibration.identification import (CalibrationDataError, identify
 from rps_calib.nodes.compat import call_service, wait_for_server
 from rps_calib.nodes.common import (declare_all, end_goal, help_text, MODEL_PARAMS,
                                     model_from_params, Param, run_node, SingleGoal)
+from rps_calib.nodes import qos
 from rps_calib.nodes.conversions import (M_PER_MM, measurements_from_msgs, record_to_msg,
                                          sign_msg, vector_to_si)
 from rps_calib.handoff.parameter_store import ParameterRecord
@@ -340,10 +340,7 @@ class CalibrationServer(Node):
         self.group = ReentrantCallbackGroup()
         self.measurement_subscription = self.create_subscription(
             Measurement, MEASUREMENTS_TOPIC, self.measurement_callback,
-            QoSProfile(history=HistoryPolicy.KEEP_LAST,
-                       depth=self.measurement_depth,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE),
+            qos.reliable(self.measurement_depth),
             callback_group=MutuallyExclusiveCallbackGroup())
         self.apply_client = self.create_client(ApplyParameters, APPLY_SERVICE,
                                                callback_group=self.group)

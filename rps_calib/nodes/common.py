@@ -1,4 +1,4 @@
-"""Plumbing shared by the rps_calib nodes: parameter specs, ``--help``, ``main()``, QoS.
+"""Plumbing shared by the rps_calib nodes: parameter specs, ``--help``, ``main()``, goals.
 
 Each node lists its ROS parameters once, as :class:`Param` specs: :func:`declare_all`
 declares them with a ``ParameterDescriptor`` (description with the unit, range,
@@ -20,23 +20,15 @@ import rclpy
 from rclpy.action import GoalResponse
 from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
                              SingleThreadedExecutor)
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
 
 from rps_calib.model.bounds import clip_text
 from rps_calib.model.geometry import Geometry, MachineLimits
-# LockedActionClient is re-exported for the controller (see compat for the workarounds).
+# LockedActionClient is re-exported for the controller (see compat for the workarounds),
+# LATCHED and RELIABLE for the nodes (defined in rps_calib.nodes.qos with the other profiles).
 from rps_calib.nodes.compat import join_executor_pool, LockedActionClient, RCLError  # noqa: F401
-
-#: The latched state profile (the active parameter set): a late subscriber gets it.
-LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
-                     reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: Reliable event streams (probe contact, measurement records).
-RELIABLE = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+from rps_calib.nodes.qos import LATCHED, RELIABLE  # noqa: F401
 
 #: How long a stopping node waits for its running callbacks, s (they end when they see the
 #: context shut down).

@@ -54,7 +54,6 @@ import numpy as np
 from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, String
 
@@ -66,6 +65,7 @@ from rps_calib.nodes.common import (declare_all, help_text, LATCHED, Param,
                                     quiet_on_shutdown, RELIABLE, run_node, SingleGoal,
                                     StartupError)
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
+from rps_calib.nodes.qos import SENSOR
 from rps_calib.suite import names
 from rps_calib_msgs.action import MoveActuators, Probe
 
@@ -134,7 +134,7 @@ class DriverNode(Node):
         self._stats = {'move_goals': 0, 'probe_goals': 0, 'motion_time_s': 0.0}
 
         self._joint_pub = self.create_publisher(JointState, names.JOINT_STATES,
-                                                qos_profile_sensor_data)
+                                                SENSOR)
         self._contact_pub = self.create_publisher(Bool, names.PROBE_CONTACT, RELIABLE)
         self._truth_pub = self.create_publisher(PointStamped, names.TRUE_FOCUS,
                                                 RELIABLE)

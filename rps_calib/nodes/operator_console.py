@@ -26,11 +26,11 @@ from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 
 from rps_calib.nodes.compat import LockedActionClient, wait_future
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
+from rps_calib.nodes.qos import SENSOR
 from rps_calib.suite import names
 from rps_calib_msgs.action import Align, MoveActuators
 
@@ -133,7 +133,7 @@ class OperatorConsoleNode(Node):
         self._answered = threading.Condition(self._lock)
         group = ReentrantCallbackGroup()
         self.create_subscription(JointState, names.JOINT_STATES, self.joints_callback,
-                                 qos_profile_sensor_data, callback_group=group)
+                                 SENSOR, callback_group=group)
         self.move = LockedActionClient(self, MoveActuators, names.DRIVER_MOVE,
                                        callback_group=group)
         self._server = ActionServer(self, Align, names.OPERATOR_ALIGN, self.align_callback,

@@ -31,7 +31,6 @@ import numpy as np
 from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
@@ -41,6 +40,7 @@ from rps_calib.nodes.common import (declare_all, end_goal, help_text, Param, qui
                                     RELIABLE, run_node, SingleGoal, StartupError)
 from rps_calib.nodes.compat import GOAL_RETRY, LockedActionClient, send_goal
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
+from rps_calib.nodes.qos import SENSOR
 from rps_calib.suite import names
 from rps_calib_msgs.action import Align, MoveActuators
 
@@ -85,7 +85,7 @@ class OperatorSimNode(Node):
         self.create_subscription(Bool, names.PROBE_CONTACT, self.contact_callback,
                                  RELIABLE, callback_group=sensors)
         self.create_subscription(JointState, names.JOINT_STATES, self.joints_callback,
-                                 qos_profile_sensor_data, callback_group=sensors)
+                                 SENSOR, callback_group=sensors)
         self._table = None
         self._table_stamp = None
         group = ReentrantCallbackGroup()

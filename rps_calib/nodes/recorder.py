@@ -38,14 +38,13 @@ from pathlib import Path
 
 from action_msgs.msg import GoalStatus, GoalStatusArray
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, QoSProfile, qos_profile_action_status_default,
-                       ReliabilityPolicy)
 from rclpy.serialization import deserialize_message
 from rclpy.time import Time
 from std_srvs.srv import Trigger
 
 from rps_calib.io.bag import BagError, BagWriter
-from rps_calib.nodes.bag_ros import from_rclpy_qos, message_class
+from rps_calib.nodes import qos
+from rps_calib.nodes.bag_ros import message_class
 from rps_calib.nodes.common import (answer_always, declare_all, failed_response, help_text,
                                     Param, run_node)
 from rps_calib.suite import names
@@ -86,7 +85,7 @@ def _now_text():
 
 
 def _offered_profile(endpoint_qos):
-    profile = from_rclpy_qos(endpoint_qos)
+    profile = qos.from_rclpy_qos(endpoint_qos)
     if profile.history in ('keep_last', 'keep_all') and profile.depth > 0:
         return profile
     depth = 1 if profile.durability == 'transient_local' else 10
@@ -140,7 +139,7 @@ class Recorder(Node):
             self.preroll_period = int(values['preroll'] * 1e9)
             self.status_subscription = self.create_subscription(
                 GoalStatusArray, CAMPAIGN_STATUS_TOPIC, self.campaign_status_callback,
-                qos_profile_action_status_default)
+                qos.ACTION_STATUS)
         bag_name = values['bag_name']
         if bag_name:
             self.start(bag_name, [])
@@ -237,12 +236,7 @@ class Recorder(Node):
             offered = tuple(_offered_profile(e.qos_profile) for e in endpoints)
             reliable = all(p.reliability == 'reliable' for p in offered)
             latched = all(p.durability == 'transient_local' for p in offered)
-            request = QoSProfile(
-                depth=10,
-                reliability=ReliabilityPolicy.RELIABLE if reliable else
-                ReliabilityPolicy.BEST_EFFORT,
-                durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else
-                DurabilityPolicy.VOLATILE)
+            request = qos.request(reliable, latched)
             topic = _Topic(name, type_name, message_type, offered, latched)
             topic.subscription = self.create_subscription(
                 message_type, name, self._make_callback(topic), request, raw=True)

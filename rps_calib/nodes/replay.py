@@ -22,8 +22,8 @@ from rclpy.node import Node
 
 from rps_calib.io.bag import BagError, BagReader
 from rps_calib.io.bag.qos import DEFAULT
-# to_rclpy_qos is imported from here by users of the replay module (tests).
-from rps_calib.nodes.bag_ros import message_class, to_rclpy_qos  # noqa: F401
+from rps_calib.nodes.bag_ros import message_class
+from rps_calib.nodes.qos import to_rclpy_qos
 from rps_calib.nodes.common import (declare_all, help_requested, help_text, Param,
                                     quiet_further_interrupts)
 
