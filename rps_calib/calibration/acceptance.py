@@ -33,6 +33,7 @@ import math
 
 import numpy as np
 
+from rps_calib.calibration import procedure
 from rps_calib.calibration.imperfections import ActuatorState, Imperfections
 from rps_calib.calibration.noise import NoiseModel
 from rps_calib.calibration.simulation import touch_off_home
@@ -46,6 +47,8 @@ DEFAULT_CYCLES = 30
 QUICK_CYCLES = 5
 #: Azimuths of the four tilted poses, deg.
 AZIMUTHS_DEG = (0.0, 90.0, 180.0, 270.0)
+#: How far below its target (each axis) the table is pre-positioned before a cycle, mm.
+PRE_POSITION = 2.0
 #: Monte Carlo draws of the noise-only RP.
 _NOISE_DRAWS = 400
 
@@ -110,10 +113,12 @@ class AcceptanceResult:
     limit: float
     noise: tuple
     qualification_id: str = ''
+    findings: dict = None
 
     def to_dict(self):
         """JSON-able dict (mm, deg)."""
-        return {'verdict': self.verdict, 'cycles': self.cycles, 'limit_mm': self.limit,
+        return {'verdict': self.verdict, 'findings': self.findings,
+                'cycles': self.cycles, 'limit_mm': self.limit,
                 'measurement_noise_mm': list(self.noise),
                 'qualification_id': self.qualification_id,
                 'planes': {f'{k:g}': v for k, v in self.planes.items()},
@@ -164,11 +169,6 @@ def simulate_acceptance(truth, model, qualification, noise=NoiseModel(),
     rng = np.random.default_rng() if rng is None else rng
     planes = ((geometry.measuring_plane, geometry.highest_plane) if planes is None
               else tuple(float(z) for z in planes))
-    sigmas = (qualification.campaign_noise, qualification.campaign_noise,
-              qualification.z_noise)
-    rp_floor = noise_rp(sigmas, int(cycles))
-    ci_low, ci_high = (v / qualification.alignment_noise if qualification.alignment_noise > 0
-                       else 1.0 for v in qualification.alignment_ci)
     model_scale = 1.0 + np.asarray(model_leg_scale, dtype=float)
     state = ActuatorState(imperfections, rng, np.zeros(3), np.zeros(2))
     state.set_directions(np.ones(5))
@@ -179,7 +179,7 @@ def simulate_acceptance(truth, model, qualification, noise=NoiseModel(),
     origin = home_true[:2] - state.actual(s_home, np.zeros(2))[1]
     home_model = np.asarray(forward(model, s_home * model_scale,
                                     geometry=geometry).focus).reshape(3)
-    poses = []
+    attained = []
     for plane, tilt, azimuth in acceptance_poses(planes, tilt_max_deg):
         axis = axis_from_tilt_azimuth(math.radians(tilt), math.radians(azimuth))
         ik = inverse(model, plane, axis, geometry=geometry, limits=None)
@@ -201,8 +201,44 @@ def simulate_acceptance(truth, model, qualification, noise=NoiseModel(),
         if imperfections.probe_repeatability > 0:
             measured_points[:, 2] += rng.normal(0.0, imperfections.probe_repeatability,
                                                 int(cycles))
+        attained.append(((plane, tilt, azimuth), measured_points, true_points))
+    return evaluate_acceptance(attained, qualification, limit)
+
+
+def evaluate_acceptance(attained, qualification, limit=DEFAULT_LIMIT):
+    """AP, RP, uncertainties and verdicts of attained positions (module docstring).
+
+    Parameters
+    ----------
+    attained : list of ((float, float, float), ndarray (n, 3), ndarray (n, 3) or None)
+        Per test pose: (plane mm, tilt deg, azimuth deg), the measured attained positions
+        relative to the target (table coordinates, mm) and the true ones (None when there
+        is no ground truth, i.e. on a real machine). Every pose has the same n >= 2.
+    qualification : Qualification
+        Measurement noise for the uncertainties.
+    limit : float
+        Requirement, mm.
+
+    Returns
+    -------
+    AcceptanceResult
+    """
+    if not attained:
+        raise ValueError('acceptance: no test pose was measured')
+    cycles = len(attained[0][1])
+    if cycles < 2 or any(len(m) != cycles for _, m, _ in attained):
+        raise ValueError('acceptance: every pose needs the same number (>= 2) of cycles')
+    if not (math.isfinite(limit) and limit > 0):
+        raise ValueError(f'limit: {limit} mm, must be > 0')
+    sigmas = (qualification.campaign_noise, qualification.campaign_noise,
+              qualification.z_noise)
+    rp_floor = noise_rp(sigmas, int(cycles))
+    ci_low, ci_high = (v / qualification.alignment_noise if qualification.alignment_noise > 0
+                       else 1.0 for v in qualification.alignment_ci)
+    poses = []
+    for (plane, tilt, azimuth), measured_points, true_points in attained:
         measured = pose_statistics(measured_points)
-        true = pose_statistics(true_points)
+        true = None if true_points is None else pose_statistics(true_points)
         centre = np.asarray(measured['barycentre'])
         weights = centre / measured['ap'] if measured['ap'] > 0 else np.ones(3) / math.sqrt(3)
         u_ap = float(math.sqrt(np.sum((weights * sigmas) ** 2) / cycles))
@@ -211,29 +247,172 @@ def simulate_acceptance(truth, model, qualification, noise=NoiseModel(),
         verdict = ('pass' if measured['ap'] + 2 * u_ap + corrected[2] <= limit
                    else 'fail' if measured['ap'] - 2 * u_ap + corrected[1] > limit
                    else 'inconclusive')
-        rp_corrected = corrected[0]
-        poses.append({'plane_z': plane, 'tilt_deg': tilt, 'azimuth_deg': azimuth,
+        poses.append({'plane_z': float(plane), 'tilt_deg': float(tilt),
+                      'azimuth_deg': float(azimuth),
                       'measured': measured, 'true': true, 'u_ap': u_ap,
-                      'rp_noise': rp_floor, 'rp_corrected': rp_corrected,
+                      'ap_proven_max': measured['ap'] + 2 * u_ap,
+                      'rp_noise': rp_floor, 'rp_corrected': corrected[0],
                       'rp_corrected_interval': [corrected[1], corrected[2]],
                       'measured_worst': measured['ap'] + measured['rp'],
                       'verdict': verdict,
-                      'true_verdict': 'pass' if true['ap'] + true['rp'] <= limit
-                      else 'fail'})
+                      'true_verdict': None if true is None
+                      else 'pass' if true['ap'] + true['rp'] <= limit else 'fail'})
+    planes = list(dict.fromkeys(p['plane_z'] for p in poses))
     summary = {}
     for plane in planes:
         rows = [p for p in poses if p['plane_z'] == plane]
         summary[plane] = {
             'ap_max': max(p['measured']['ap'] for p in rows),
+            'ap_proven_max': max(p['ap_proven_max'] for p in rows),
             'rp_max': max(p['measured']['rp'] for p in rows),
             'rp_corrected_max': max(p['rp_corrected'] for p in rows),
             'measured_worst': max(p['measured_worst'] for p in rows),
-            'true_ap_max': max(p['true']['ap'] for p in rows),
-            'true_rp_max': max(p['true']['rp'] for p in rows),
-            'true_worst': max(p['true']['ap'] + p['true']['rp'] for p in rows),
-            'verdict': _combine([p['verdict'] for p in rows]),
-            'true_verdict': _combine([p['true_verdict'] for p in rows])}
-    return AcceptanceResult(poses=poses, planes=summary,
-                            verdict=_combine([s['verdict'] for s in summary.values()]),
+            'verdict': _combine([p['verdict'] for p in rows])}
+        if rows[0]['true'] is not None:
+            summary[plane].update({
+                'true_ap_max': max(p['true']['ap'] for p in rows),
+                'true_rp_max': max(p['true']['rp'] for p in rows),
+                'true_worst': max(p['true']['ap'] + p['true']['rp'] for p in rows),
+                'true_verdict': _combine([p['true_verdict'] for p in rows])})
+    verdict = _combine([s['verdict'] for s in summary.values()])
+    return AcceptanceResult(poses=poses, planes=summary, verdict=verdict,
                             cycles=int(cycles), limit=float(limit), noise=sigmas,
-                            qualification_id=qualification.id)
+                            qualification_id=qualification.id,
+                            findings=findings(poses, verdict, limit))
+
+
+def findings(poses, verdict, limit):
+    """What the test proves and what its measuring chain cannot resolve, in words (mm).
+
+    Returns
+    -------
+    dict
+        ``proven`` (AP bound at 2 u), ``unresolved`` (empty, or why the repeatability is
+        not decided: the chain's own RP against the room the limit leaves), ``true`` (the
+        simulation's ground truth, empty without one) and ``summary`` (one line).
+    """
+    ap = max(p['ap_proven_max'] for p in poses)
+    proven = (f'accuracy: the AP of every pose is <= {ap:.3f} mm (measured AP + 2 u(AP), '
+              f'{"within" if ap <= limit else "NOT within"} the {limit:g} mm limit)')
+    if verdict == 'fail':
+        proven += '; the attained focus misses the limit (AP + RP beyond it at 2 u)'
+    unresolved = ''
+    if verdict == 'inconclusive':
+        worst = max(poses, key=lambda p: p['rp_noise'] - (limit - p['ap_proven_max']))
+        unresolved = (f'repeatability not resolved: the measuring chain alone shows RP '
+                      f'{worst["rp_noise"]:.3f} mm (qualified alignment noise), the limit '
+                      f'leaves {max(limit - worst["ap_proven_max"], 0.0):.3f} mm beside the '
+                      f'AP; a finer measurement (e.g. a dial gauge or a camera) is needed to '
+                      f'prove RP below that')
+    true = ''
+    if poses[0]['true'] is not None:
+        worst = max(p['true']['ap'] + p['true']['rp'] for p in poses)
+        true = (f'simulation ground truth: AP up to {max(p["true"]["ap"] for p in poses):.3f}'
+                f' mm, RP up to {max(p["true"]["rp"] for p in poses):.3f} mm, AP + RP up to '
+                f'{worst:.3f} mm: {"pass" if worst <= limit else "fail"}')
+    head = {'pass': 'PASS (proven)', 'fail': 'FAIL (proven)',
+            'inconclusive': 'AP proven, RP not resolved by the measuring chain'}[verdict]
+    summary = f'{head}: AP <= {ap:.3f} mm' + (
+        f'; chain RP {max(p["rp_noise"] for p in poses):.3f} mm' if unresolved else '') + (
+        f' | true AP + RP {worst:.3f} mm' if true else '')
+    return {'proven': proven, 'unresolved': unresolved, 'true': true, 'summary': summary}
+
+
+def run_acceptance(machine, params, qualification, planes, cycles, geometry, limits,
+                   settings, limit=DEFAULT_LIMIT, truth=None, check_cancel=lambda: None,
+                   progress=None, tilt_max_deg=None):
+    """Run the acceptance test on a machine (:class:`procedure.MachineInterface`).
+
+    Per plane a home (touch-off, the operator marks the origin); per test pose
+    (:func:`acceptance_poses`) and cycle: pre-position ``approach`` below the pose on the
+    pose's IK path (active model ``params``) with the table :data:`PRE_POSITION` below its
+    target on both axes, then move to the pose (every axis approaching from below: the
+    fixed approach direction), read the ground truth there (``truth``, simulation), touch
+    off along the path from below and let the operator align the table. The measured
+    position relative to the target (table coordinates, mm) is ``(T_a - T̂(s_t), -d_t)``:
+    the aligned table minus where the model puts the mark under the ball at the touched
+    legs s_t, and minus the touch height d_t above the commanded pose along the path (the
+    error at the touch stands for the error at the pose; they differ by second-order
+    terms over d_t).
+
+    Parameters
+    ----------
+    params : ParameterSet
+        The controller's active model.
+    qualification : Qualification
+    planes : sequence of float
+        Plane heights, mm.
+    cycles : int
+        Cycles per pose (>= 2).
+    settings : procedure.ProbeSettings
+    truth : callable(move_result) -> ndarray (3,) or None, optional
+        Ground truth after a move (``machine.move``'s return value): the table point
+        under the true focus (x, y, table coordinates) and the focus height, mm; read
+        after each move to a pose and, for the mark, after an empty move at each home.
+        None (or returning None): no true figures.
+    check_cancel : callable
+        Raises :class:`procedure.Canceled` to stop.
+    progress : callable(cycle_index, cycle_count, text), optional
+
+    Returns
+    -------
+    AcceptanceResult
+        Raises :class:`procedure.StepFailed` (a step failed: the test is void),
+        :class:`procedure.Canceled` or :class:`procedure.MachineGone`.
+    """
+    if int(cycles) < 2:
+        raise ValueError(f'cycles: {cycles}, at least 2 are needed')
+    progress = progress or (lambda i, n, text: None)
+    tilt_max = math.degrees(limits.tilt_max) if tilt_max_deg is None else tilt_max_deg
+    poses = acceptance_poses(planes, tilt_max)
+    total = len(poses) * int(cycles)
+    done = 0
+    attained = []
+    for plane in dict.fromkeys(float(z) for z in planes):
+        progress(done, total, f'homing on plane {plane:g} mm')
+        h = procedure.home(machine, params, plane, geometry, limits, settings, check_cancel)
+        mark = None if truth is None else truth(machine.move())
+        start = h.offset
+        home_focus = forward(params, h.legs, geometry).focus[0]
+        for pose in (p for p in poses if p[0] == plane):
+            _, tilt, azimuth = pose
+            path = procedure.pose_path(params, plane,
+                                       procedure.axis_of(math.radians(tilt),
+                                                         math.radians(azimuth)),
+                                       geometry, limits, settings.waypoint_step)
+            legs = path.legs_at(0.0)
+            below = path.legs_at(-settings.approach)
+            table = model_table(params, geometry, h, home_focus, legs)
+            if (np.abs(table) > limits.table_travel - PRE_POSITION).any():
+                raise procedure.StepFailed(
+                    f'acceptance pose {plane:g} mm, tilt {tilt:g} deg, azimuth {azimuth:g}'
+                    f' deg: the table would need {table.round(3).tolist()} mm, beyond the '
+                    f'travel ±{limits.table_travel:g} mm less the pre-position')
+            measured, true = [], []
+            for cycle in range(int(cycles)):
+                check_cancel()
+                progress(done, total, f'plane {plane:g} mm, tilt {tilt:g} deg, azimuth '
+                                      f'{azimuth:g} deg: cycle {cycle + 1}/{cycles}')
+                machine.move(below, table - PRE_POSITION)
+                moved = machine.move(legs, table)
+                seen = None if mark is None else truth(moved)
+                if seen is not None:
+                    true.append(np.r_[seen[:2] - mark[:2], seen[2] - plane])
+                touch = procedure.touch_off(machine, path, start, settings, check_cancel)
+                aligned = np.asarray(machine.align(plane, done, total, False), float)
+                start = touch.d
+                expected = model_table(params, geometry, h, home_focus, touch.legs)
+                measured.append(np.r_[aligned - expected, -touch.d])
+                done += 1
+            attained.append((pose, np.array(measured),
+                             np.array(true) if len(true) == len(measured) else None))
+    if any(t is None for _, _, t in attained):
+        attained = [(pose, m, None) for pose, m, _ in attained]
+    return evaluate_acceptance(attained, qualification, limit)
+
+
+def model_table(params, geometry, home, home_focus, legs):
+    """Table x, y (mm) that puts the plane's mark under the ball at ``legs`` (3,) mm by the
+    model ``params``: ``T_home + F̂_xy(s) - F̂_xy(s_home)`` (``home_focus``: F̂(s_home))."""
+    focus = forward(params, np.asarray(legs, float), geometry).focus[0]
+    return np.asarray(home.table, float) + focus[:2] - home_focus[:2]

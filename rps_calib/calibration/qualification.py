@@ -34,6 +34,7 @@ import numbers
 import numpy as np
 from scipy import stats
 
+from rps_calib.calibration import procedure
 from rps_calib.calibration.identification_types import IdentificationOptions
 from rps_calib.calibration.imperfections import ActuatorState, Imperfections
 from rps_calib.calibration.noise import NoiseModel, SCALE_MAX
@@ -41,7 +42,7 @@ from rps_calib.calibration.simulation import touch_off_home
 from rps_calib.model.bounds import clip_text, LENGTH_MAX
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.jacobians import focus_jacobians
-from rps_calib.model.kinematics import axis_from_tilt_azimuth, inverse
+from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, inverse
 from rps_calib.model.parameters import ParameterSet
 
 #: Default qualification pose: plane (mm), tilt and azimuth (deg).
@@ -146,6 +147,70 @@ def simulate_qualification(truth, pose=DEFAULT_POSE, repeats=DEFAULT_REPEATS,
         command_legs, command_table = state.commanded_for(ik.legs[0], actual_table)
         legs.append(command_legs)
         table.append(command_table)
+    return QualificationData(plane, tilt, azimuth, directions, np.array(legs),
+                             np.array(table), source=source)
+
+
+def run_qualification(machine, params, pose=DEFAULT_POSE, repeats=DEFAULT_REPEATS,
+                      geometry=Geometry(), limits=MachineLimits(),
+                      settings=procedure.ProbeSettings(), check_cancel=lambda: None,
+                      progress=None, source=''):
+    """Run the qualification procedure (module docstring) on a machine.
+
+    ``machine``: :class:`procedure.MachineInterface` (the controller's, over DDS). A home
+    on the pose's plane (touch-off, the operator marks the origin), then per repeat j
+    with direction d_j (+1, -1, ...): the table to :data:`PRE_POSITION` on the d_j side
+    below where the active model ``params`` puts the mark under the ball, a touch-off
+    along the pose's IK path from below during which the table approaches that target
+    moving d_j, and the operator's alignment. The records are the latched legs and the
+    aligned table offset from the home mark (mm).
+
+    Parameters
+    ----------
+    pose : (float, float, float)
+        Plane height (mm), tilt and azimuth (deg).
+    repeats : int
+        k >= 4.
+    settings : procedure.ProbeSettings
+    check_cancel : callable
+        Raises :class:`procedure.Canceled` to stop.
+    progress : callable(repeat_index, repeats, text), optional
+
+    Returns
+    -------
+    QualificationData
+        Raises :class:`procedure.StepFailed`, :class:`procedure.Canceled` or
+        :class:`procedure.MachineGone` like the campaign's steps.
+    """
+    plane, tilt, azimuth = (float(v) for v in pose)
+    repeats = int(repeats)
+    if repeats < 4:
+        raise ValueError(f'repeats: {repeats}, at least 4 are needed')
+    progress = progress or (lambda i, n, text: None)
+    progress(0, repeats, f'homing on plane {plane:g} mm')
+    h = procedure.home(machine, params, plane, geometry, limits, settings, check_cancel)
+    path = procedure.pose_path(params, plane, procedure.axis_of(math.radians(tilt),
+                                                                math.radians(azimuth)),
+                               geometry, limits, settings.waypoint_step)
+    focus = forward(params, np.stack([h.legs, path.legs_at(0.0)]), geometry).focus
+    target = np.asarray(h.table, float) + focus[1, :2] - focus[0, :2]
+    if (np.abs(target) > limits.table_travel - PRE_POSITION).any():
+        raise procedure.StepFailed(f'qualification pose {pose}: the table would need '
+                                   f'{target.round(3).tolist()} mm, beyond the travel '
+                                   f'±{limits.table_travel:g} mm less the pre-position')
+    directions = np.where(np.arange(repeats) % 2 == 0, 1.0, -1.0)
+    legs, table = [], []
+    start = h.offset
+    for j, d in enumerate(directions):
+        check_cancel()
+        progress(j, repeats, f'repeat {j + 1}/{repeats} (table approaching '
+                             f'{"up" if d > 0 else "down"})')
+        machine.move(table=target - d * PRE_POSITION)
+        touch = procedure.touch_off(machine, path, start, settings, check_cancel, target)
+        aligned = np.asarray(machine.align(plane, j, repeats, False), float)
+        start = touch.d
+        legs.append(touch.legs)
+        table.append(aligned - np.asarray(h.table, float))
     return QualificationData(plane, tilt, azimuth, directions, np.array(legs),
                              np.array(table), source=source)
 
