@@ -16,6 +16,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/InverseKinematics.srv"
   "srv/RollbackParameters.srv"
   "srv/StartRecording.srv"
+  "action/AcceptanceTest.action"
   "action/AutoCalibrate.action"
   "action/Calibrate.action"
   "action/CollectMeasurements.action"
@@ -23,6 +24,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "action/Align.action"
   "action/MoveFocus.action"
   "action/Probe.action"
+  "action/Qualify.action"
   DEPENDENCIES builtin_interfaces geometry_msgs std_msgs
 )
 

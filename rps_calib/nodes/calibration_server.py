@@ -50,16 +50,19 @@ from rps_calib.io.bag import BagError, is_bag_dir, read_measurements
 from rps_calib.calibration.identification import (CalibrationDataError, identify,
                                                   IdentificationOptions)
 from rps_calib.nodes.compat import call_service, wait_for_server
-from rps_calib.nodes.common import (declare_all, end_goal, help_text, MODEL_PARAMS,
+from rps_calib.nodes.common import (declare_all, end_goal, help_text, LATCHED, MODEL_PARAMS,
                                     model_from_params, Param, run_node, SingleGoal)
 from rps_calib.nodes.conversions import (M_PER_MM, measurements_from_msgs, record_to_msg,
                                          sign_msg, vector_to_si)
+from rps_calib.calibration.qualification import Qualification
 from rps_calib.handoff.parameter_store import ParameterRecord
+from rps_calib.model.bounds import clip_text
 from rps_calib.model.parameters import PARAM_INDEX, PARAM_NAMES
 from rps_calib.suite import names
 from rps_calib_msgs.action import Calibrate
 from rps_calib_msgs.msg import Measurement
 from rps_calib_msgs.srv import ApplyParameters
+from std_msgs.msg import String
 
 ACTION = names.CALIBRATE
 MEASUREMENTS_TOPIC = names.MEASUREMENTS
@@ -130,7 +133,7 @@ class CampaignStore:
             return sum(len(c) for c in self._campaigns.values())
 
 
-def options_from_goal(goal, default_max_iterations, z_weight):
+def options_from_goal(goal, default_max_iterations, z_weight, qualification=None):
     """The :class:`IdentificationOptions` a goal asks for.
 
     Parameters
@@ -140,6 +143,9 @@ def options_from_goal(goal, default_max_iterations, z_weight):
         Used when ``goal.max_iterations`` is 0.
     z_weight : float
         Weight of the z residuals (node parameter), dimensionless.
+    qualification : Qualification, optional
+        The controller's qualification (``/rps/qualification``): its z weight replaces
+        ``z_weight`` and the result records it.
 
     Raises
     ------
@@ -159,8 +165,12 @@ def options_from_goal(goal, default_max_iterations, z_weight):
     if iterations > MAX_ITERATIONS:
         raise GoalError(_R.INVALID_GOAL, f'max_iterations: {iterations}, at most '
                         f'{MAX_ITERATIONS}')
-    return IdentificationOptions(robust=bool(goal.robust), parameters=tuple(subset) or None,
-                                 max_iterations=iterations, z_weight=float(z_weight))
+    if qualification is not None:
+        z_weight = qualification.z_weight
+    return IdentificationOptions(
+        robust=bool(goal.robust), parameters=tuple(subset) or None, max_iterations=iterations,
+        z_weight=float(z_weight),
+        qualification=None if qualification is None else qualification.to_dict())
 
 
 def records_from_goal(goal, store):
@@ -345,6 +355,10 @@ class CalibrationServer(Node):
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE),
             callback_group=MutuallyExclusiveCallbackGroup())
+        #: The controller's qualification (/rps/qualification), None until one is published.
+        self.qualification = None
+        self.create_subscription(String, names.QUALIFICATION, self.qualification_callback,
+                                 LATCHED, callback_group=MutuallyExclusiveCallbackGroup())
         self.apply_client = self.create_client(ApplyParameters, APPLY_SERVICE,
                                                callback_group=self.group)
         self.action_server = ActionServer(
@@ -361,6 +375,18 @@ class CalibrationServer(Node):
     def measurement_callback(self, msg):
         """Keep a live record."""
         self.store.add(msg)
+
+    def qualification_callback(self, msg):
+        """Keep the controller's latest qualification; a bad one is logged and ignored."""
+        try:
+            data = json.loads(msg.data)
+            self.qualification = Qualification.from_dict(
+                data.get('qualification') if isinstance(data, dict) else data)
+            self.get_logger().info(f'qualification {self.qualification.id}: z weight '
+                                   f'{self.qualification.z_weight:.4g}')
+        except (ValueError, TypeError) as exc:
+            self.get_logger().error(f'ignored a qualification on /rps/qualification: '
+                                    f'{clip_text(str(exc))}')
 
     def goal_callback(self, goal):
         """Accept a goal only when no other one is running."""
@@ -406,7 +432,8 @@ class CalibrationServer(Node):
                                f'subset={list(goal.parameter_subset) or "all"}, '
                                f'apply={goal.apply}')
         try:
-            options = options_from_goal(goal, self.default_max_iterations, self.z_weight)
+            options = options_from_goal(goal, self.default_max_iterations, self.z_weight,
+                                        self.qualification)
             records = records_from_goal(goal, self.store)
         except (GoalError, ValueError) as exc:
             result.error_code = getattr(exc, 'code', _R.INVALID_GOAL)

@@ -36,6 +36,11 @@ Actions (one motion goal at a time; a goal while another runs ends ``FAILED``, "
   a new home on each plane, then only its missing poses (the goal's poses, if any, are
   appended to its design first).
 
+* ``/rps/qualify`` (Qualify) and ``/rps/acceptance_test`` (AcceptanceTest): qualification
+  of the measuring chain (stored, published latched on ``/rps/qualification`` for
+  ``/rps/calibrate``) and the ISO 9283-style acceptance test of the active set; see
+  :mod:`rps_calib.nodes.quality_actions`.
+
 Services:
 
 * ``/rps/controller/apply_parameters`` (ApplyParameters): the hand-off. Accepted only if
@@ -49,6 +54,7 @@ Services:
   unused nonce, stamp within ``max_age``), like a hand-off.
 * ``/rps/controller/history`` (GetParameterHistory): the sets held, oldest first.
 """
+import contextlib
 import datetime
 import math
 import threading
@@ -74,6 +80,7 @@ from rps_calib.nodes.conversions import (M_PER_MM, measurement_to_msg, MM_PER_M,
                                          record_from_msg, record_to_msg, sign_msg,
                                          time_to_ns, verify_msg, verify_rollback)
 from rps_calib.nodes.machine_link import DdsMachine
+from rps_calib.nodes.quality_actions import QualityActions
 from rps_calib.handoff.parameter_store import (ParameterStore, StoreError, validate_record,
                                                ValidationLimits)
 from rps_calib.suite import names
@@ -186,6 +193,7 @@ class ControllerNode(Node):
             self, CollectMeasurements, names.COLLECT_MEASUREMENTS, self.collect_callback,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=actions)
+        self.quality = QualityActions(self, actions, MutuallyExclusiveCallbackGroup())
         services = MutuallyExclusiveCallbackGroup()
         self.create_service(ApplyParameters, names.APPLY_PARAMETERS,
                             self.apply_callback, callback_group=services)
@@ -314,6 +322,17 @@ class ControllerNode(Node):
         """The procedure's machine interface over DDS for one goal."""
         return DdsMachine(self, self._move_client, self._probe_client, self._operator_client,
                           self.config['move_timeout'], goal_handle)
+
+    @contextlib.contextmanager
+    def motion_slot(self):
+        """Context yielding whether this goal may move the machine (no other motion goal
+        runs); the slot is held until the context ends."""
+        free = self._busy.acquire(blocking=False)
+        try:
+            yield free
+        finally:
+            if free:
+                self._busy.release()
 
     def _home(self, machine, plane, params):
         """Home on ``plane`` (mm) through the procedure; remember it for move_focus."""

@@ -47,6 +47,12 @@ MOVE_FOCUS = 'rps/move_focus'
 COLLECT_MEASUREMENTS = 'rps/collect_measurements'
 #: The status topic of :data:`COLLECT_MEASUREMENTS` (the recorder's campaign mode).
 COLLECT_MEASUREMENTS_STATUS = COLLECT_MEASUREMENTS + '/_action/status'
+#: action rps_calib_msgs/Qualify: qualify the measuring chain.
+QUALIFY = 'rps/qualify'
+#: std_msgs/String, latched (JSON, mm): the controller's current qualification.
+QUALIFICATION = 'rps/qualification'
+#: action rps_calib_msgs/AcceptanceTest: ISO 9283-style acceptance test of the active set.
+ACCEPTANCE_TEST = 'rps/acceptance_test'
 #: service rps_calib_msgs/ApplyParameters (the hand-off).
 APPLY_PARAMETERS = 'rps/controller/apply_parameters'
 #: service rps_calib_msgs/RollbackParameters.
