@@ -5,7 +5,8 @@ INVALID_GOAL naming the field and its limit, an acceptance test before any quali
 ends NOT_QUALIFIED, and nothing is stored; a qualification (4 repeats) estimates the
 operator's noise, is stored and published latched on ``/rps/qualification``; a quick
 acceptance test of the nominal model (one plane, 2 cycles) measures AP per pose within a
-few u(AP) of the driver's ground truth and fails; cancel ends a running test.
+few u(AP) of the driver's ground truth and fails; a second goal is rejected while it runs
+and cancel ends it.
 """
 import json
 import math
@@ -119,10 +120,11 @@ def test_quick_acceptance_of_the_nominal_model_agrees_with_the_ground_truth(syst
     assert report['findings']['true'].startswith('simulation ground truth')
 
 
-def test_cancel_stops_the_acceptance_test(system):
+def test_one_goal_at_a_time_and_cancel_stops_the_acceptance_test(system):
     handle, _ = system.goal_under_way(system.accept, AcceptanceTest.Goal(quick=True),
                                       'acceptance test under way',
                                       until=lambda fb: any(f.cycle >= 1 for f in fb))
+    assert not system.send_goal(system.qualify, Qualify.Goal()).accepted
     system.wait_future(handle.cancel_goal_async(), 'cancel')
     result = system.wait_future(handle.get_result_async(), 'canceled result')
     assert result.result.error_code == A.CANCELED

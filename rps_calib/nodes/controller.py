@@ -55,7 +55,6 @@ Services:
   unused nonce, stamp within ``max_age``), like a hand-off.
 * ``/rps/controller/history`` (GetParameterHistory): the sets held, oldest first.
 """
-import contextlib
 import datetime
 import math
 import threading
@@ -327,17 +326,6 @@ class ControllerNode(Node):
         """The procedure's machine interface over DDS for one goal."""
         return DdsMachine(self, self._move_client, self._probe_client, self._operator_client,
                           self.config['move_timeout'], goal_handle)
-
-    @contextlib.contextmanager
-    def motion_slot(self):
-        """Context yielding whether this goal may move the machine (no other motion goal
-        runs); the slot is held until the context ends."""
-        free = self._busy.acquire(blocking=False)
-        try:
-            yield free
-        finally:
-            if free:
-                self._busy.release()
 
     def _home(self, machine, plane, params):
         """Home on ``plane`` (mm) through the procedure; remember it for move_focus."""

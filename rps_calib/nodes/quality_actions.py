@@ -14,7 +14,8 @@ campaign uses them) and its active parameter set.
   pose and plane, the verdict and in words what it proves; with the driver's ground truth
   (``/rps/driver/true_focus``, simulation only) also the true AP, RP.
 
-Both: feedback per repeat / cycle, cancel between driver motions, bad goals end
+Both: the controller's single-goal policy (a goal while another motion goal runs is
+rejected), feedback per repeat / cycle, cancel between driver motions, bad goals end
 ``INVALID_GOAL`` naming the field and its limit with nothing moved or stored.
 """
 import json
@@ -95,11 +96,13 @@ class QualityActions:
             except (OSError, ValueError) as exc:
                 node.get_logger().error(f'stored qualification ignored: {exc}')
         self._servers = [
-            ActionServer(node, Qualify, names.QUALIFY, self.qualify_callback,
+            ActionServer(node, Qualify, names.QUALIFY,
+                         node.single_goal.releasing(self.qualify_callback),
                          goal_callback=node.goal_callback,
                          cancel_callback=node.cancel_callback, callback_group=callback_group),
             ActionServer(node, AcceptanceTest, names.ACCEPTANCE_TEST,
-                         self.acceptance_callback, goal_callback=node.goal_callback,
+                         node.single_goal.releasing(self.acceptance_callback),
+                         goal_callback=node.goal_callback,
                          cancel_callback=node.cancel_callback,
                          callback_group=callback_group)]
 
@@ -112,11 +115,7 @@ class QualityActions:
         problem = check_qualify(goal, self.node)
         if problem:
             return self.node._end(goal_handle, result, R.INVALID_GOAL, problem)
-        with self.node.motion_slot() as free:
-            if not free:
-                return self.node._end(goal_handle, result, R.FAILED, 'busy: another motion '
-                                      'goal is running (one at a time)')
-            return self._qualify(goal_handle, goal, result)
+        return self._qualify(goal_handle, goal, result)
 
     def _qualify(self, goal_handle, goal, result):
         R = Qualify.Result
@@ -176,11 +175,7 @@ class QualityActions:
         if self.qualification is None:
             return self.node._end(goal_handle, result, R.NOT_QUALIFIED,
                                   'no qualification: run /rps/qualify first')
-        with self.node.motion_slot() as free:
-            if not free:
-                return self.node._end(goal_handle, result, R.FAILED, 'busy: another motion '
-                                      'goal is running (one at a time)')
-            return self._accept(goal_handle, goal, result)
+        return self._accept(goal_handle, goal, result)
 
     def _accept(self, goal_handle, goal, result):
         R = AcceptanceTest.Result
