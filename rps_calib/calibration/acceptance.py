@@ -298,12 +298,19 @@ def findings(poses, verdict, limit):
         proven += '; the attained focus misses the limit (AP + RP beyond it at 2 u)'
     unresolved = ''
     if verdict == 'inconclusive':
-        worst = max(poses, key=lambda p: p['rp_noise'] - (limit - p['ap_proven_max']))
-        unresolved = (f'repeatability not resolved: the measuring chain alone shows RP '
-                      f'{worst["rp_noise"]:.3f} mm (qualified alignment noise), the limit '
-                      f'leaves {max(limit - worst["ap_proven_max"], 0.0):.3f} mm beside the '
-                      f'AP; a finer measurement (e.g. a dial gauge or a camera) is needed to '
-                      f'prove RP below that')
+        open_poses = [p for p in poses if p['verdict'] == 'inconclusive']
+        worst = max(open_poses, key=lambda p: p['ap_proven_max']
+                    + p['rp_corrected_interval'][1])
+        low, high = worst['rp_corrected_interval']
+        unresolved = (
+            f'repeatability not resolved ({len(open_poses)} of {len(poses)} poses): at '
+            f'{worst["plane_z"]:g} mm, tilt {worst["tilt_deg"]:g} deg, azimuth '
+            f'{worst["azimuth_deg"]:g} deg the measured RP is {worst["measured"]["rp"]:.3f} '
+            f'mm, of which the measuring chain alone accounts for about '
+            f'{worst["rp_noise"]:.3f} mm; the machine\'s own RP lies between {low:.3f} and '
+            f'{high:.3f} mm, and AP + RP can be shown neither within nor beyond the limit '
+            f'(up to {worst["ap_proven_max"] + high:.3f} mm); more cycles or a finer '
+            f'measurement than the operator\'s alignment would decide it')
     true = ''
     if poses[0]['true'] is not None:
         worst = max(p['true']['ap'] + p['true']['rp'] for p in poses)

@@ -1,7 +1,8 @@
 """The demo's ROS 2 client: drives the node suite over DDS like an operator's tool would.
 
 One rclpy node (``rps_demo``) with action clients for
-``/rps/collect_measurements`` and ``/rps/calibrate``, clients of the recorder
+``/rps/collect_measurements``, ``/rps/calibrate``, ``/rps/qualify`` and
+``/rps/acceptance_test``, clients of the recorder
 services, and subscriptions to ``/rps/measurements`` and the latched
 ``/rps/kinematic_parameters``. An executor spins it on a background thread;
 every public method blocks with a timeout and raises :class:`DemoError`
@@ -10,6 +11,7 @@ every public method blocks with a timeout and raises :class:`DemoError`
 Units: messages carry SI (m, rad); this module's arguments and results are
 in mm and degrees, like the rest of the CLI.
 """
+import json
 import threading
 import time
 
@@ -27,7 +29,7 @@ from rps_calib.nodes.compat import LockedActionClient, wait_for_server, wait_fut
 from rps_calib.model.units import M_PER_MM, MM_PER_M
 from rps_calib.nodes.conversions import record_from_msg, verify_active_set
 from rps_calib.suite import names
-from rps_calib_msgs.action import Calibrate, CollectMeasurements
+from rps_calib_msgs.action import AcceptanceTest, Calibrate, CollectMeasurements, Qualify
 from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import StartRecording
 
@@ -61,6 +63,8 @@ class DemoClient(Node):
         self._collect = LockedActionClient(self, CollectMeasurements,
                                            names.COLLECT_MEASUREMENTS)
         self._calibrate = LockedActionClient(self, Calibrate, names.CALIBRATE)
+        self._qualify = LockedActionClient(self, Qualify, names.QUALIFY)
+        self._acceptance = LockedActionClient(self, AcceptanceTest, names.ACCEPTANCE_TEST)
         self._start = self.create_client(StartRecording, names.RECORDER_START)
         self._stop = self.create_client(Trigger, names.RECORDER_STOP)
         self.create_subscription(Measurement, names.MEASUREMENTS, self._measurement_callback,
@@ -201,6 +205,35 @@ class DemoClient(Node):
         if result.error_code != Calibrate.Result.SUCCESS:
             raise DemoError(f'calibration: error {result.error_code}: {result.error_string}')
         return result
+
+    # -- quality ------------------------------------------------------------------------------
+    def qualify(self, repeats=10, timeout=300.0):
+        """Run ``/rps/qualify`` (default pose); return the qualification (dict, mm)."""
+        def feedback(msg):
+            self._progress(f'  {msg.feedback.status}')
+
+        result = self._run_goal(self._qualify, Qualify.Goal(repeats=int(repeats)), feedback,
+                                timeout, 'qualification')
+        if result.error_code != Qualify.Result.SUCCESSFUL:
+            raise DemoError(f'qualification: error {result.error_code}: '
+                            f'{result.error_string}')
+        return json.loads(result.qualification_json)['qualification']
+
+    def acceptance_test(self, planes=(), cycles=5, timeout=600.0):
+        """Run ``/rps/acceptance_test`` of the active set on ``planes`` (mm; empty: both)
+        with ``cycles`` per pose; return the result as the report's dict (mm)."""
+        goal = AcceptanceTest.Goal(plane_z=[float(z) * M_PER_MM for z in planes],
+                                   cycles=int(cycles))
+
+        def feedback(msg):
+            fb = msg.feedback
+            self._progress(f'  acceptance {fb.cycle + 1}/{fb.cycle_count}: {fb.status}')
+
+        result = self._run_goal(self._acceptance, goal, feedback, timeout, 'acceptance test')
+        if result.error_code != AcceptanceTest.Result.SUCCESSFUL:
+            raise DemoError(f'acceptance test: error {result.error_code}: '
+                            f'{result.error_string}')
+        return json.loads(result.report_json)
 
     def _run_goal(self, client, goal, feedback, timeout, what):
         handle = self._wait_future(client.send_goal_async(goal, feedback_callback=feedback),

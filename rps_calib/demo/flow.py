@@ -15,9 +15,12 @@
    validates the signed set and activates it;
 5. verifies with a second verification campaign (other fresh poses) and the
    true error on both planes;
-6. prints the before/after table and writes the report folder, with an ISO 9283-style
-   acceptance test of both models (``acceptance/``; offline, simulated on the machine
-   file's truth: there is no ``/rps/acceptance_test`` action yet).
+6. prints the before/after table and writes the report folder, with the ISO 9283-style
+   acceptance test of both models run over DDS (``acceptance/``): the measuring chain is
+   qualified through ``/rps/qualify`` first (:data:`QUALIFY_REPEATS` repeats; the
+   calibration weighs with it), then ``/rps/acceptance_test`` with the nominal model
+   before the calibration and with the calibrated one at the end (quick: the measuring
+   plane, :data:`ACCEPTANCE_CYCLES` cycles per pose, to keep the demo short).
 
 :func:`run_replay` (``rps-calib demo --replay BAG``) is the offline path:
 the recorded bag's records are calibrated by the library, with every fourth
@@ -36,11 +39,9 @@ import time
 
 import numpy as np
 
-from rps_calib.calibration.acceptance import QUICK_CYCLES, simulate_acceptance
 from rps_calib.calibration.design import make_design, random_design
 from rps_calib.calibration.evaluation import score_model
 from rps_calib.calibration.identification import IdentificationOptions, identify
-from rps_calib.calibration.qualification import qualify, simulate_qualification
 from rps_calib.handoff import ensure_key, load_key
 from rps_calib.io.bag.campaign import read_measurements
 from rps_calib.io.machine_file import load_machine_file
@@ -54,6 +55,12 @@ from rps_calib.demo.summary import DemoSummary, Stage, write_report
 
 #: Measuring plane and gauge-block plane used by the campaigns, mm.
 PLANES = (1015.0, 1215.0)
+#: The demo's qualification and acceptance test over DDS: repeats, the plane tested and
+#: cycles per pose (ISO 9283 asks 30, the product's quick mode 5; the demo keeps to the
+#: least that gives an RP, on one plane: 5 poses x 2 cycles per test).
+QUALIFY_REPEATS = 6
+ACCEPTANCE_PLANES = (1015.0,)
+ACCEPTANCE_CYCLES = 2
 
 
 @dataclass(frozen=True)
@@ -139,6 +146,16 @@ def _run_live(options, leased):
             nominal = ros.parameter_set_from_message(nominal_msg)
             wall['start suite'] = time.monotonic() - start
 
+            _say(f'demo: qualifying the measuring chain ({QUALIFY_REPEATS} repeats) and '
+                 f'acceptance test of the active model {nominal_msg.id} over DDS')
+            start = time.monotonic()
+            qualification = client.qualify(QUALIFY_REPEATS)
+            wall['qualification'] = time.monotonic() - start
+            start = time.monotonic()
+            acceptance = {'nominal model (before calibration)': client.acceptance_test(
+                ACCEPTANCE_PLANES, ACCEPTANCE_CYCLES)}
+            wall['acceptance before'] = time.monotonic() - start
+
             _say(f'demo: 1/4 verification campaign with the active model '
                  f'{nominal_msg.id} ({len(verify_before)} poses)')
             start = time.monotonic()
@@ -167,6 +184,12 @@ def _run_live(options, leased):
             start = time.monotonic()
             records_after, _ = client.collect('verify-after', verify_after)
             wall['verification after'] = time.monotonic() - start
+
+            _say(f'demo: acceptance test of the new model {calibrated_msg.id} over DDS')
+            start = time.monotonic()
+            acceptance['calibrated model (after calibration)'] = client.acceptance_test(
+                ACCEPTANCE_PLANES, ACCEPTANCE_CYCLES)
+            wall['acceptance after'] = time.monotonic() - start
             dead = {node.name: node.returncode for node in group.poll()}
         finally:
             client.close()
@@ -176,9 +199,7 @@ def _run_live(options, leased):
                            f'see the logs in {out / "logs"}')
     machine = load_machine_file(options.machine)
     truth = machine.parameters
-    _acceptance(machine, {'nominal model (before calibration)': nominal,
-                          'calibrated model (after calibration)': calibrated},
-                out / 'acceptance', options.seed)
+    _acceptance(machine, qualification, acceptance, out / 'acceptance')
     predicted = [{'plane_z': z, 'expected_max': e * MM_PER_M} for z, e in zip(
         PLANES, (result.predicted_max_error_measuring, result.predicted_max_error_highest))]
     std = record_from_msg(result.parameters).std_devs
@@ -255,30 +276,22 @@ def _find_truth(bag_dir):
     raise FileNotFoundError(f'{bag_dir}: no truth.yaml in or beside the bag; give --truth')
 
 
-def _acceptance(machine, models, directory, seed):
-    """Offline acceptance test of each model on the simulated machine (5 cycles per pose).
+def _acceptance(machine, qualification, tests, directory):
+    """Write the report of the acceptance tests run over DDS and print what each proves.
 
-    Qualifies the machine's measuring chain first (10 repeats); writes the report into
-    ``directory`` and prints each verdict.
+    ``qualification``: the controller's (dict, mm); ``tests``: label -> the
+    ``/rps/acceptance_test`` result's report (mm).
     """
-    rng = np.random.default_rng(seed)
-    q = qualify(simulate_qualification(machine.parameters, noise=machine.operator_noise,
-                                       imperfections=machine.imperfections, rng=rng,
-                                       geometry=machine.geometry, limits=machine.limits,
-                                       source=f'simulation {machine.source}'),
-                geometry=machine.geometry)
-    tests = {label: simulate_acceptance(machine.parameters, model, q, machine.operator_noise,
-                                        machine.imperfections, cycles=QUICK_CYCLES,
-                                        planes=PLANES, rng=rng,
-                                        geometry=machine.geometry).to_dict()
-             for label, model in models.items()}
     path = write_acceptance_report(tests, directory, [
-        f'offline, simulated on {machine.source}', f'qualification {q.id}: alignment σ '
-        f'{q.alignment_noise:.3f} mm ({q.repeats} repeats)'])
+        f'over DDS on the simulated machine {machine.source} (true figures: the driver\'s '
+        f'ground truth)', f'qualification {qualification["id"]} (/rps/qualify): alignment σ '
+        f'{qualification["alignment_noise_mm"]:.3f} mm, probe σ '
+        f'{qualification["probe_repeatability_mm"]:.4f} mm ({qualification["repeats"]} '
+        'repeats)'])
     for label, test in tests.items():
-        true = max(p['true_worst'] for p in test['planes'].values())
-        _say(f'demo: acceptance, {label}: {test["verdict"]} (true AP + RP up to '
-             f'{true:.3f} mm)')
+        _say(f'demo: acceptance, {label}: {test["findings"]["summary"]}')
+        if test['findings']['unresolved']:
+            _say(f'      {test["findings"]["unresolved"]}')
     _say(f'demo: acceptance report {path}')
 
 

@@ -21,6 +21,11 @@ def _label(pose):
     return f'{pose["tilt_deg"]:g}°/{pose["azimuth_deg"]:g}°'
 
 
+def _true(pose, key):
+    """A true figure of a pose (mm) as text; '—' without ground truth."""
+    return '—' if pose['true'] is None else f'{pose["true"][key]:.3f}'
+
+
 def write_acceptance_report(tests, directory, notes=()):
     """Write the report of acceptance tests ``{label: AcceptanceResult.to_dict()}``.
 
@@ -59,9 +64,12 @@ def write_acceptance_report(tests, directory, notes=()):
         for p in test['poses']:
             lines.append(
                 f'| {p["plane_z"]:g} | {_label(p)} | {p["measured"]["ap"]:.3f} | '
-                f'{p["u_ap"]:.3f} | {p["true"]["ap"]:.3f} | {p["measured"]["rp"]:.3f} | '
-                f'{p["rp_noise"]:.3f} | {p["rp_corrected"]:.3f} | {p["true"]["rp"]:.3f} | '
-                f'{p["verdict"]} | {p["true_verdict"]} |')
+                f'{p["u_ap"]:.3f} | {_true(p, "ap")} | {p["measured"]["rp"]:.3f} | '
+                f'{p["rp_noise"]:.3f} | {p["rp_corrected"]:.3f} | {_true(p, "rp")} | '
+                f'{p["verdict"]} | {p["true_verdict"] or "—"} |')
+        lines.append('')
+        found = test.get('findings') or {}
+        lines += [f'- {found[k]}' for k in ('proven', 'unresolved', 'true') if found.get(k)]
         lines.append('')
     lines += ['![AP and RP per pose](acceptance.png)', '']
     _plot(tests, directory)
@@ -82,12 +90,15 @@ def _plot(tests, directory):
         ap = [p['measured']['ap'] for p in poses]
         ax.bar(x - 1.5 * width, ap, width, yerr=[2 * p['u_ap'] for p in poses],
                label='AP measured (±2u)', color='tab:blue')
-        ax.bar(x - 0.5 * width, [p['true']['ap'] for p in poses], width,
-               label='AP true', color='lightsteelblue')
+        truth = poses[0]['true'] is not None
+        if truth:
+            ax.bar(x - 0.5 * width, [p['true']['ap'] for p in poses], width,
+                   label='AP true', color='lightsteelblue')
         ax.bar(x + 0.5 * width, [p['measured']['rp'] for p in poses], width,
                label='RP measured', color='tab:orange')
-        ax.bar(x + 1.5 * width, [p['true']['rp'] for p in poses], width, label='RP true',
-               color='navajowhite')
+        if truth:
+            ax.bar(x + 1.5 * width, [p['true']['rp'] for p in poses], width,
+                   label='RP true', color='navajowhite')
         ax.plot(x, [p['rp_noise'] for p in poses], 'k_', markersize=14,
                 label='RP of the measuring chain alone')
         ax.axhline(test['limit_mm'], color='red', linestyle='--', linewidth=1,
@@ -96,7 +107,8 @@ def _plot(tests, directory):
         ax.set_ylabel('mm')
         top = max(max(ap), test['limit_mm'] * 1.6)
         ax.set_ylim(0, min(top * 1.1, 3.0))
-        ax.set_title(f'{label}: {test["verdict"]}', fontsize=9)
+        ax.set_title(f'{label}: {(test.get("findings") or {}).get("summary", test["verdict"])}',
+                     fontsize=8)
     axes[0, 0].legend(fontsize=7, ncol=3, loc='upper right')
     fig.tight_layout()
     return _save(fig, directory, 'acceptance.png')
