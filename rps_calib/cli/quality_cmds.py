@@ -5,6 +5,7 @@ operator noise and imperfections). Every command prints one JSON document on sta
 output (mm, degrees) and progress on standard error.
 """
 import json
+import math
 from pathlib import Path
 
 import click
@@ -13,7 +14,7 @@ import numpy as np
 from rps_calib.calibration.acceptance import DEFAULT_CYCLES, QUICK_CYCLES, simulate_acceptance
 from rps_calib.calibration.adequacy import check_adequacy
 from rps_calib.calibration.design import optimal_design
-from rps_calib.calibration.identification import identify
+from rps_calib.calibration.identification import CalibrationDataError, identify
 from rps_calib.calibration.qualification import (identification_options, Qualification,
                                                  qualify as estimate, simulate_qualification)
 from rps_calib.calibration.simulation import simulate_campaign
@@ -21,6 +22,10 @@ from rps_calib.cli.common import (default_machine_file, echo_json, fail, FiniteF
                                   OutputPath, SEED)
 from rps_calib.io.machine_file import load_machine_file
 from rps_calib.model.parameters import ParameterSet
+
+
+#: Largest requirement accepted, mm (the table travel's order; larger is no requirement).
+LIMIT_MAX = 100.0
 
 
 def _machine(path):
@@ -55,6 +60,10 @@ def qualify(machine, repeats, plane, tilt, azimuth, confidence, seed, output):
     """Qualify the measuring noise: repeat one pose and estimate it with intervals."""
     m = _machine(machine)
     seed = m.noise_seed if seed is None else seed
+    _check_plane(m, plane)
+    tilt_max = math.degrees(m.limits.tilt_max)
+    if tilt > tilt_max:
+        fail(f'{tilt:g} deg exceeds the machine\'s tilt_max {tilt_max:g} deg', '--tilt')
     try:
         data = simulate_qualification(
             m.parameters, (plane, tilt, azimuth), repeats, m.operator_noise,
@@ -71,6 +80,14 @@ def qualify(machine, repeats, plane, tilt, azimuth, confidence, seed, output):
             json.dump(out, stream, indent=2)
         out['out'] = output
     echo_json(out)
+
+
+def _check_plane(m, plane):
+    """Exit 2 unless ``plane`` (mm) is one of the machine's mounted planes."""
+    mounted = [nominal for nominal, _ in m.planes]
+    if not any(abs(plane - z) < 1e-6 for z in mounted):
+        fail(f'{plane:g} mm is not a plane of the machine (mounted: '
+             f'{", ".join(f"{z:g}" for z in mounted)} mm)', '--plane')
 
 
 def _qualification(m, path, rng):
@@ -99,7 +116,7 @@ def _qualification(m, path, rng):
 @click.option('--quick', is_flag=True, help='5 cycles per pose.')
 @click.option('--qualification', type=click.Path(exists=True, dir_okay=False), default=None,
               help='Qualification JSON (default: qualify the simulated machine first).')
-@click.option('--limit', type=FiniteFloatRange(min=0.0, min_open=True), default=0.5,
+@click.option('--limit', type=FiniteFloatRange(0.0, LIMIT_MAX, min_open=True), default=0.5,
               show_default=True, help='Requirement: attained focus within this, mm.')
 @click.option('--seed', type=SEED, default=None,
               help="Seed of the simulated errors (default: the machine's noise_seed).")
@@ -108,13 +125,15 @@ def _qualification(m, path, rng):
 def acceptance(machine, model, poses, cycles, quick, qualification, limit, seed, output):
     """ISO 9283-style acceptance test (AP, RP per pose and plane) on the simulated machine."""
     m = _machine(machine)
+    if quick and cycles is not None:
+        fail('give --cycles or --quick (5 cycles), not both', '--cycles')
     rng = np.random.default_rng(m.noise_seed if seed is None else seed)
     cycles = cycles or (QUICK_CYCLES if quick else DEFAULT_CYCLES)
-    q = _qualification(m, qualification, rng)
     try:
         start = ParameterSet.from_yaml(model) if model else ParameterSet.nominal()
     except (OSError, ValueError) as exc:
         fail(exc, '--model')
+    q = _qualification(m, qualification, rng)
     planes = (m.geometry.measuring_plane, m.geometry.highest_plane)
 
     def accept(params):
@@ -132,9 +151,12 @@ def acceptance(machine, model, poses, cycles, quick, qualification, limit, seed,
         records = simulate_campaign(m.parameters, design, m.operator_noise, rng,
                                     m.geometry, m.limits,
                                     imperfections=m.imperfections).measurements
-        result = identify(records, identification_options(q, predict_accuracy=False,
-                                                          initial=start),
-                          geometry=m.geometry, limits=m.limits)
+        try:
+            result = identify(records, identification_options(q, predict_accuracy=False,
+                                                              initial=start),
+                              geometry=m.geometry, limits=m.limits)
+        except CalibrationDataError as exc:
+            fail(f'{poses} poses cannot calibrate: {exc}', '--calibrate')
         adequacy = check_adequacy(records, result.parameters, result.rank, q,
                                   geometry=m.geometry)
         out['calibration'] = {'status': result.status, 'rank': result.rank,
