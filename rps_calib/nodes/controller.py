@@ -37,6 +37,11 @@ reason in the node log):
   a new home on each plane, then only its missing poses (the goal's poses, if any, are
   appended to its design first).
 
+* ``/rps/qualify`` (Qualify) and ``/rps/acceptance_test`` (AcceptanceTest): qualification
+  of the measuring chain (stored, published latched on ``/rps/qualification`` for
+  ``/rps/calibrate``) and the ISO 9283-style acceptance test of the active set; see
+  :mod:`rps_calib.nodes.quality_actions`.
+
 Services:
 
 * ``/rps/controller/apply_parameters`` (ApplyParameters): the hand-off. Accepted only if
@@ -76,6 +81,7 @@ from rps_calib.nodes.conversions import (M_PER_MM, measurement_to_msg, MM_PER_M,
                                          record_from_msg, record_to_msg, sign_msg,
                                          time_to_ns, verify_msg, verify_rollback)
 from rps_calib.nodes.machine_link import DdsMachine
+from rps_calib.nodes.quality_actions import QualityActions
 from rps_calib.handoff.parameter_store import (ParameterStore, StoreError, validate_record,
                                                ValidationLimits)
 from rps_calib.suite import names
@@ -191,6 +197,7 @@ class ControllerNode(Node):
             self.single_goal.releasing(self.collect_callback),
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=actions)
+        self.quality = QualityActions(self, actions, MutuallyExclusiveCallbackGroup())
         services = MutuallyExclusiveCallbackGroup()
         self.create_service(ApplyParameters, names.APPLY_PARAMETERS,
                             self.apply_callback, callback_group=services)
