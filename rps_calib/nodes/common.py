@@ -1,4 +1,4 @@
-"""Plumbing shared by the rps_calib nodes: parameter specs, ``--help``, ``main()``, QoS.
+"""Plumbing shared by the rps_calib nodes: parameter specs, ``--help``, ``main()``, goals.
 
 Each node lists its ROS parameters once, as :class:`Param` specs: :func:`declare_all`
 declares them with a ``ParameterDescriptor`` (description with the unit, range,
@@ -20,23 +20,15 @@ import rclpy
 from rclpy.action import GoalResponse
 from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
                              SingleThreadedExecutor)
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
 
 from rps_calib.model.bounds import clip_text
 from rps_calib.model.geometry import Geometry, MachineLimits
-# LockedActionClient is re-exported for the controller (see compat for the workarounds).
+# LockedActionClient is re-exported for the controller (see compat for the workarounds),
+# LATCHED and RELIABLE for the nodes (defined in rps_calib.nodes.qos with the other profiles).
 from rps_calib.nodes.compat import join_executor_pool, LockedActionClient, RCLError  # noqa: F401
-
-#: The latched state profile (the active parameter set): a late subscriber gets it.
-LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
-                     reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: Reliable event streams (probe contact, measurement records).
-RELIABLE = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+from rps_calib.nodes.qos import LATCHED, RELIABLE  # noqa: F401
 
 #: How long a stopping node waits for its running callbacks, s (they end when they see the
 #: context shut down).
@@ -158,9 +150,10 @@ class SingleGoal:
     The node's ``goal_callback`` returns :meth:`accept`: ``ACCEPT`` and the goal becomes the
     running one, or ``REJECT`` with the reason in the node log (a goal response carries no
     reason) while another goal runs; the execute callback calls :meth:`release` when its
-    goal ends, however it ends. ros2/examples' ``server_single_goal`` also keeps one goal
-    under a lock, but aborts the running goal in favour of the new one; here the running
-    goal (a calibration, a motion) is never cut short by another client.
+    goal ends, however it ends (or is wrapped by :meth:`releasing`). ros2/examples'
+    ``server_single_goal`` also keeps one goal under a lock, but aborts the running goal in
+    favour of the new one; here the running goal (a calibration, a motion) is never cut
+    short by another client, as a motion controller runs one motion at a time.
 
     Parameters
     ----------
@@ -192,6 +185,20 @@ class SingleGoal:
         """The running goal has ended: the next one may be accepted."""
         with self._lock:
             self._running = False
+
+    def releasing(self, execute):
+        """``execute`` (an action execute callback) that calls :meth:`release` when it ends.
+
+        However the goal ends (result, exception), and before rclpy sends its result: a
+        client that sends its next goal once it has the result finds the policy free.
+        """
+        @functools.wraps(execute)
+        def run(goal_handle):
+            try:
+                return execute(goal_handle)
+            finally:
+                self.release()
+        return run
 
 
 def end_goal(goal_handle, code, success, canceled):
