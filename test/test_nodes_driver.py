@@ -230,6 +230,32 @@ def test_probing_move_latches_where_the_true_probe_triggers(system):
     np.testing.assert_allclose(np.array(result.legs) * 1e3, low[1], atol=1e-6)
 
 
+def test_a_falling_edge_probe_from_contact_outward_latches_where_the_contact_releases(system):
+    truth = MACHINE.parameters
+    edge = dict(MACHINE.planes)[1015.0] - MACHINE.contact_tolerance
+    s_home = home_legs(truth, 1015.0)
+    first, _ = _probe(system, [s_home - 3.0, s_home + 3.0], 5.0)
+    assert first.error_code == P.TRIGGERED, first.error_string
+    # The procedure's touch: slow rising probe from 0.1 mm below the first trigger.
+    start = np.array(first.latched_legs) * 1e3 - 0.1
+    rising, _ = _probe(system, [start, start + 0.2], 0.5)
+    assert rising.error_code == P.TRIGGERED, rising.error_string
+    touch = np.array(rising.latched_legs) * 1e3
+    # From the touch (in contact) outward at the same feed: stops where the contact releases.
+    falling, _ = _probe(system, [touch, touch - 0.2], 0.5, edge=Probe.Goal.EDGE_FALLING)
+    assert falling.error_code == P.TRIGGERED, falling.error_string
+    release = np.array(falling.latched_legs) * 1e3
+    assert forward(truth, release).focus[0, 2] < edge <= forward(truth, touch).focus[0, 2]
+    # The two edges agree within the touch resolution (0.5 mm/s x 1 ms = 0.5 um of the
+    # leading leg) plus the encoder's 0.1 um.
+    gap = np.abs(touch - release).max()
+    assert 0.0 < gap <= 0.5e-3 + 1e-4 + 1e-9
+    np.testing.assert_allclose(np.array(falling.legs) * 1e3, release, atol=1e-4)
+    # Out of contact at its start, a falling-edge probe is already in its stop state.
+    again, _ = _probe(system, [release, release - 0.2], 0.5, edge=Probe.Goal.EDGE_FALLING)
+    assert again.error_code == P.ALREADY_TRIGGERED and len(again.latched_legs) == 0
+
+
 def test_bad_probing_goals_are_refused_and_nothing_moves(system):
     before = _latest_state(system)
     s = home_legs(MACHINE.parameters, 1015.0)
