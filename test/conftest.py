@@ -3,11 +3,14 @@
 Tests are independent of each other and of their order (``make test-random`` shuffles
 them with pytest-randomly; ``make test`` keeps the file order). A module that drives one
 node system through a scenario builds each step as a module fixture the tests ask for,
-never as state one test leaves on a fixture for the next.
+never as state one test leaves on a fixture for the next. ``harness`` is a module's
+:class:`node_harness.Harness` for tests that start and stop their nodes themselves.
 """
 from pathlib import Path
 
 import pytest
+
+import node_harness
 
 from rps_calib.model.parameters import ParameterSet
 
@@ -31,3 +34,15 @@ def sample_bag():
 def sample_truth(sample_bag):
     """The true parameters of the sample bag's simulated machine (mm, deg)."""
     return ParameterSet.from_yaml(sample_bag.parent / 'sample_campaign.truth.yaml')
+
+
+@pytest.fixture(scope='module')
+def harness(request, tmp_path_factory):
+    """A :class:`node_harness.Harness` for the module: its domain search starts at the
+    module's ``HARNESS_OFFSET``, its waits time out after the module's ``TIMEOUT`` s
+    (default :data:`node_harness.TIMEOUT`)."""
+    module = request.module
+    with node_harness.Harness(tmp_path_factory.mktemp(module.__name__.rpartition('.')[2]),
+                              offset=module.HARNESS_OFFSET,
+                              timeout=getattr(module, 'TIMEOUT', node_harness.TIMEOUT)) as h:
+        yield h

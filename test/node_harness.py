@@ -15,6 +15,9 @@ Usage (one harness per test module)::
         client = system.client(ForwardKinematics, '/rps/forward_kinematics')
         response = system.call(client, ForwardKinematics.Request(legs=[...]))
 
+(``conftest.harness`` is such a fixture, without nodes, for a module with a
+``HARNESS_OFFSET``.)
+
 What it guarantees:
 
 * **A private domain.** Every harness leases a ``ROS_DOMAIN_ID`` from
@@ -34,12 +37,11 @@ What it guarantees:
 The test process's own rclpy node lives in a separate ``rclpy.Context`` on the same
 domain, spun by a multi-threaded executor on a background thread.
 
-The bag-node tests (recorder, replay) use the lighter pair at the end of this module:
-:class:`Peer`, the test's own node in a private context, spun only inside
-:meth:`Peer.spin_until` (every wait bounded), and :func:`node_process`, which runs
-``python -m rps_calib.nodes.<module>`` under a node name of its own (``<module>_<n>``, so
-waits can tell it from endpoints a killed predecessor leaves in discovery) and stops its
-process group on exit (SIGINT, then SIGKILL).
+A node a test starts and stops itself, perhaps several times (the recorder and replay
+tests), runs in :meth:`Harness.running`: under a node name of its own (``<name>_<n>``, so
+waits can tell it from endpoints a killed predecessor leaves in discovery), not watched by
+the other waits (it may exit by design), stopped when the ``with`` block ends.
+:meth:`Harness.wait_ready` waits until a node answers its parameter service.
 """
 import atexit
 from contextlib import contextmanager
@@ -48,7 +50,6 @@ import os
 from pathlib import Path
 import signal
 import subprocess
-import sys
 import threading
 import time
 
@@ -56,11 +57,10 @@ import rclpy
 from rcl_interfaces.srv import GetParameters
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, qos_profile_sensor_data,
-                       ReliabilityPolicy)
 
 from rps_calib.nodes.compat import (call_service, DISCOVERY_SETTLE, LockedActionClient,
                                     wait_future)
+from rps_calib.nodes.qos import RECORDS, SENSOR  # noqa: F401 -- SENSOR for the tests
 from rps_calib.suite.domain_lease import DomainLease
 from rps_calib.suite.process_group import format_parameter
 
@@ -72,13 +72,11 @@ TIMEOUT = 30.0
 #: SIGINT -> SIGKILL grace period when stopping a node, s.
 GRACE = 5.0
 
-#: Reliable, volatile, deep: for record streams such as /rps/measurements.
-RELIABLE = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
-SENSOR = qos_profile_sensor_data
 
 _LIVE = set()
+_NAMES = itertools.count()
+#: Longest wait for one answer of a readiness probe before it is asked again, s.
+PROBE_RETRY = 2.0
 
 
 class Messages(list):
@@ -110,10 +108,16 @@ def executable(name):
 
 
 class NodeProcess:
-    """One node process started by :meth:`Harness.start`."""
+    """One node process started by :meth:`Harness.start`.
 
-    def __init__(self, name, argv, env, log_path):
+    ``node_name`` is its ROS node name if the harness gave it one (else None); ``watched``
+    whether :meth:`Harness.check_alive` raises when it has exited.
+    """
+
+    def __init__(self, name, argv, env, log_path, node_name=None, watched=True):
         self.name = name
+        self.node_name = node_name
+        self.watched = watched
         self.argv = argv
         self.log_path = log_path
         self._log = open(log_path, 'ab')
@@ -127,6 +131,18 @@ class NodeProcess:
 
     def alive(self):
         return self.popen.poll() is None
+
+    def poll(self):
+        """The exit code, or None while it runs."""
+        return self.popen.poll()
+
+    def wait(self, timeout):
+        """Wait up to ``timeout`` s for the process to exit; return its exit code."""
+        return self.popen.wait(timeout=timeout)
+
+    @property
+    def returncode(self):
+        return self.popen.returncode
 
     def signal(self, sig):
         """Send ``sig`` to the node's process group (if it still runs)."""
@@ -215,11 +231,13 @@ class Harness:
         self.close()
 
     # -- processes -------------------------------------------------------------------------
-    def start(self, name, key=None, ros_args=(), **params):
+    def start(self, name, key=None, ros_args=(), node_name=None, watched=True, **params):
         """Start node executable ``name`` with ROS parameters ``params``.
 
         ``key`` names the process in :attr:`processes` (default ``name``; use it to run
-        two of a kind or to restart one). Returns the :class:`NodeProcess`.
+        two of a kind or to restart one); ``node_name`` remaps the ROS node name;
+        ``watched=False``: the process may exit without :meth:`check_alive` raising.
+        Returns the :class:`NodeProcess`.
         """
         key = key or name
         if key in self.processes and self.processes[key].alive():
@@ -227,11 +245,28 @@ class Harness:
         argv = [str(executable(name)), '--ros-args']
         for param, value in params.items():
             argv += ['-p', f'{param}:={format_parameter(value)}']
+        if node_name:
+            argv += ['-r', f'__node:={node_name}']
         argv += list(ros_args)
         log = self.log_dir / f'{key}.log'
-        process = NodeProcess(key, argv, self.env, log)
+        process = NodeProcess(key, argv, self.env, log, node_name, watched)
         self.processes[key] = process
         return process
+
+    @contextmanager
+    def running(self, name, **params):
+        """Run node executable ``name`` for the ``with`` block; yield its :class:`NodeProcess`.
+
+        Under a node name of its own (``<name>_<n>``, also its key), not watched (see the
+        module docstring); stopped on exit (SIGINT, then SIGKILL).
+        """
+        node_name = f'{name}_{next(_NAMES)}'
+        process = self.start(name, key=node_name, node_name=node_name, watched=False,
+                             **params)
+        try:
+            yield process
+        finally:
+            process.stop()
 
     def stop(self, key, grace=GRACE):
         """Stop process ``key`` (SIGINT, then SIGKILL); return its exit code."""
@@ -249,7 +284,8 @@ class Harness:
     def check_alive(self):
         """Raise :class:`HarnessError` (with logs) if a started process has exited."""
         dead = [p for p in self.processes.values()
-                if not p.alive() and p.popen.returncode is not None and p in _LIVE]
+                if p.watched and not p.alive() and p.popen.returncode is not None
+                and p in _LIVE]
         if dead:
             raise HarnessError(f'node(s) exited: '
                                f'{[(p.name, p.popen.returncode) for p in dead]}\n{self.logs()}')
@@ -311,9 +347,33 @@ class Harness:
         return client
 
     def call(self, client, request, timeout=None):
-        """Call a service and return the response."""
+        """Call a service (once it is offered) and return the response."""
+        if not client.service_is_ready():
+            self.wait_for(client.service_is_ready, f'service {client.srv_name}', timeout)
         return self.wait_future(client.call_async(request), f'call {client.srv_name}',
                                 timeout)
+
+    def wait_ready(self, node_name, parameter='use_sim_time', timeout=None):
+        """Wait until node ``node_name`` answers its parameter service; return the answer.
+
+        An answer means the node is up and has matched the endpoints this harness announced
+        before the probe's client. A response sent before the node matched the new
+        client's reader is dropped by Fast DDS ("failed to send response (timeout)"), so
+        the (idempotent) probe is asked again every :data:`PROBE_RETRY` s.
+        """
+        timeout = self.timeout if timeout is None else timeout
+        client = self.node.create_client(GetParameters, f'/{node_name}/get_parameters',
+                                         callback_group=self.group)
+        try:
+            self.wait_for(client.service_is_ready, f'{node_name} up', timeout)
+            response = call_service(client, GetParameters.Request(names=[parameter]),
+                                    timeout, retry=PROBE_RETRY)
+            if response is None:
+                raise HarnessError(f'{node_name} did not answer its parameter service within '
+                                   f'{timeout:g} s\n{self.logs()}')
+            return response
+        finally:
+            self.node.destroy_client(client)
 
     def action_client(self, action_type, name, timeout=None):
         """An action client (thread-safe, see LockedActionClient), once the server is up."""
@@ -356,7 +416,7 @@ class Harness:
                                   f'result from {client._action_name}', timeout)
         return handle, result, feedback
 
-    def collect(self, msg_type, topic, qos=RELIABLE):
+    def collect(self, msg_type, topic, qos=RECORDS):
         """Subscribe to ``topic``; return the :class:`Messages` list they are appended to."""
         messages = Messages()
         # A mutually exclusive group of its own: messages are appended in arrival order.
@@ -387,111 +447,3 @@ class Harness:
                     return msg
             return None
         return self.wait_for(found, what, timeout)
-
-
-# ------------------------------------------------------------------------------------------
-# The bag-node tests' peer and node processes
-# ------------------------------------------------------------------------------------------
-_NAMES = itertools.count()
-#: Longest wait for one answer of a readiness probe before it is asked again, s.
-PROBE_RETRY = 2.0
-
-
-class Peer:
-    """The test's rclpy node on ``domain_id`` (own context), spun on demand.
-
-    Parameters
-    ----------
-    name : str
-        Node name.
-    domain_id : int
-        ROS domain of the module.
-    timeout : float
-        Default of every wait, s.
-    """
-
-    def __init__(self, name, domain_id, timeout):
-        self.timeout = timeout
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node(name, context=self.context)
-        self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
-        self.executor.add_node(self.node)
-
-    def spin_until(self, predicate, timeout=None, what='condition'):
-        """Spin until ``predicate()``; TimeoutError after ``timeout`` s."""
-        timeout = self.timeout if timeout is None else timeout
-        deadline = time.monotonic() + timeout
-        while not predicate():
-            if time.monotonic() > deadline:
-                raise TimeoutError(f'{what} not met within {timeout} s')
-            self.executor.spin_once(timeout_sec=0.01)
-
-    def call(self, client, request):
-        """Call a service once it is offered; return the response."""
-        assert client.wait_for_service(timeout_sec=self.timeout), \
-            f'{client.srv_name} not offered'
-        response = call_service(client, request, self.timeout,
-                                spin_once=self._spin_once)
-        if response is None:
-            raise TimeoutError(f'answer of {client.srv_name} not met within {self.timeout} s')
-        return response
-
-    def _spin_once(self, timeout_sec):
-        self.executor.spin_once(timeout_sec=timeout_sec)
-
-    def wait_ready(self, node_name, parameter='use_sim_time'):
-        """Wait until node ``node_name`` answers its parameter service; return the answer.
-
-        An answer means the node is up and has matched the endpoints this peer announced
-        before the probe's client. A response sent before the node matched the new
-        client's reader is dropped by Fast DDS ("failed to send response (timeout)"), so
-        the (idempotent) probe is asked again every :data:`PROBE_RETRY` s.
-        """
-        client = self.node.create_client(GetParameters, f'/{node_name}/get_parameters')
-        try:
-            assert client.wait_for_service(timeout_sec=self.timeout), f'{node_name} not up'
-            response = call_service(client, GetParameters.Request(names=[parameter]),
-                                    self.timeout, retry=PROBE_RETRY, spin_once=self._spin_once)
-            if response is None:
-                raise TimeoutError(f'{node_name} did not answer its parameter '
-                                   f'service within {self.timeout} s')
-            return response
-        finally:
-            self.node.destroy_client(client)
-
-    def close(self):
-        """Stop the executor, destroy the node, shut the context down."""
-        self.executor.shutdown(timeout_sec=2.0)
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
-
-
-@contextmanager
-def node_process(module, log_dir, domain_id, **params):
-    """Run ``python -m rps_calib.nodes.<module>`` with ROS parameters; stop it on exit.
-
-    Yields the ``subprocess.Popen`` with ``node_name`` set; output goes to
-    ``<log_dir>/<node_name>.log``.
-    """
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    name = f'{module}_{next(_NAMES)}'
-    args = [sys.executable, '-m', f'rps_calib.nodes.{module}', '--ros-args',
-            '-r', f'__node:={name}']
-    for key, value in params.items():
-        args += ['-p', f'{key}:={value}']
-    log = open(Path(log_dir) / f'{name}.log', 'w')
-    process = subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT,
-                               start_new_session=True)
-    process.node_name = name
-    try:
-        yield process
-    finally:
-        if process.poll() is None:
-            os.killpg(process.pid, signal.SIGINT)
-            try:
-                process.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                os.killpg(process.pid, signal.SIGKILL)
-                process.wait(timeout=10)
-        log.close()

@@ -196,10 +196,15 @@ def calibration(tmp_path_factory):
     tmp = tmp_path_factory.mktemp('calibration')
     key = handoff.ensure_key(tmp / 'handoff.key')
     with node_harness.Harness(tmp, offset=41, timeout=TIMEOUT) as harness:
-        harness.start('calibration', key_file=str(key), iteration_pause=0.2,
-                      apply_timeout=1.0)
-        harness.client_ = harness.action_client(Calibrate, '/rps/calibrate')
+        harness.key = key
+        _start_calibration(harness)
         yield harness
+
+
+def _start_calibration(harness):
+    harness.start('calibration', key_file=str(harness.key), iteration_pause=0.2,
+                  apply_timeout=1.0)
+    harness.client_ = harness.action_client(Calibrate, '/rps/calibrate')
 
 
 def test_bag_goal_streams_feedback_and_beats_nominal(calibration, sample_bag, sample_truth):
@@ -335,8 +340,8 @@ def test_bad_parameters_stop_the_node_at_start(calibration, tmp_path, params, te
     assert text in done.stderr
 
 
-# Last in the module: it stops the module's calibration node.
 def test_ctrl_c_mid_goal_stops_the_node_cleanly(calibration, sample_bag):
     calibration.goal_under_way(calibration.client_, _goal(bag_path=str(sample_bag)),
                                'the fit under way')
     assert 'shutting down; the goal ended' in calibration.stop_cleanly('calibration')
+    _start_calibration(calibration)     # the module's node again, for the tests after this

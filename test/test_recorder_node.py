@@ -1,8 +1,8 @@
 """The ``recorder`` node as a real process over DDS: services, campaigns, SIGKILL mid-run.
 
-Each test starts ``python -m rps_calib.nodes.recorder`` on this module's own
-``ROS_DOMAIN_ID`` (a locked lease), loopback discovery only, talks to it
-from an rclpy node in this process (own context) and always kills it at the end.
+Each test starts the ``recorder`` executable (:meth:`node_harness.Harness.running`) on this
+module's own ``ROS_DOMAIN_ID`` (the harness's lease), loopback discovery only, talks to it
+from the harness's rclpy node in this process (own context) and always stops it at the end.
 """
 import os
 import signal
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from rclpy.duration import Duration
 from action_msgs.msg import GoalStatus
-from rclpy.action import ActionClient, ActionServer
+from rclpy.action import ActionServer
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rosbags.highlevel import AnyReader
 from rps_calib_msgs.action import CollectMeasurements
@@ -23,36 +23,21 @@ from rps_calib_msgs.srv import StartRecording
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from node_harness import node_process as _node_process, Peer
-
+from rps_calib.nodes.compat import LockedActionClient
 from rps_calib.io.bag import BagError, BagReader, read_measurements, recover_bag
 from rps_calib.nodes.qos import LATCHED
-from rps_calib.suite.domain_lease import DomainLease
 
-#: This module's domain, leased for the life of the test process (released at its exit).
-LEASE = DomainLease(offset=37)
-DOMAIN_ID = LEASE.domain_id
 TIMEOUT = 20.0  # s, every wait
+#: Start of the domain search of the module's harness (conftest.harness).
+HARNESS_OFFSET = 37
 
 
-@pytest.fixture(scope='module')
-def peer():
-    peer = Peer('recorder_test_peer', DOMAIN_ID, TIMEOUT)
-    yield peer
-    peer.close()
-
-
-def node_process(module, tmp_path, **params):
-    """:func:`node_harness.node_process` on this module's domain."""
-    return _node_process(module, tmp_path, DOMAIN_ID, **params)
-
-
-def recorder(tmp_path, **params):
+def recorder(harness, tmp_path, **params):
     """The recorder node writing its bags into ``tmp_path``."""
-    return node_process('recorder', tmp_path, output_dir=str(tmp_path), **params)
+    return harness.running('recorder', output_dir=str(tmp_path), **params)
 
 
-def wait_subscribed(peer, process, topics):
+def wait_subscribed(harness, process, topics):
     """Wait until this recorder process subscribes to every topic and knows our publishers.
 
     The second part is a parameter-service round trip with a client made after our
@@ -61,10 +46,10 @@ def wait_subscribed(peer, process, topics):
     """
     def subscribed():
         return all(any(info.node_name == process.node_name
-                       for info in peer.node.get_subscriptions_info_by_topic(topic))
+                       for info in harness.node.get_subscriptions_info_by_topic(topic))
                    for topic in topics)
-    peer.spin_until(subscribed, what=f'{process.node_name} subscribed to {topics}')
-    answer = peer.wait_ready(process.node_name, parameter='output_dir')
+    harness.wait_for(subscribed, what=f'{process.node_name} subscribed to {topics}')
+    answer = harness.wait_ready(process.node_name, parameter='output_dir')
     assert answer.values, 'the recorder did not answer its parameter service'
 
 
@@ -82,8 +67,8 @@ def test_help_answers_without_starting_ros():
     assert '/rps/recorder/start' in run.stdout and 'flush_topics' in run.stdout
 
 
-def test_services_start_and_stop_a_bag_of_every_message(peer, tmp_path):
-    node = peer.node
+def test_services_start_and_stop_a_bag_of_every_message(harness, tmp_path):
+    node = harness.node
     measurements = node.create_publisher(Measurement, '/rps/measurements', 10)
     parameters = node.create_publisher(KinematicParameters, '/rps/kinematic_parameters', LATCHED)
     parameters.publish(KinematicParameters(id='set-42', source='test', names=['d1x'],
@@ -91,26 +76,26 @@ def test_services_start_and_stop_a_bag_of_every_message(peer, tmp_path):
     start = node.create_client(StartRecording, '/rps/recorder/start')
     stop = node.create_client(Trigger, '/rps/recorder/stop')
     try:
-        with recorder(tmp_path) as process:
+        with recorder(harness, tmp_path) as process:
             # Up and matched with our clients (made before the probe): a call before that
             # can meet a server a killed recorder left in discovery and go unanswered.
-            peer.wait_ready(process.node_name, parameter='output_dir')
-            answer = peer.call(stop, Trigger.Request())
+            harness.wait_ready(process.node_name, parameter='output_dir')
+            answer = harness.call(stop, Trigger.Request())
             assert not answer.success and 'not recording' in answer.message
-            bad = peer.call(start, StartRecording.Request(bag_name='a/b'))
+            bad = harness.call(start, StartRecording.Request(bag_name='a/b'))
             assert not bad.success and 'plain name' in bad.message
-            started = peer.call(start, StartRecording.Request(bag_name='svc'))
+            started = harness.call(start, StartRecording.Request(bag_name='svc'))
             assert started.success, started.message
             assert started.path == str(tmp_path / 'svc')
-            again = peer.call(start, StartRecording.Request(bag_name='other'))
+            again = harness.call(start, StartRecording.Request(bag_name='other'))
             assert not again.success and 'already recording' in again.message
-            wait_subscribed(peer, process, ['/rps/measurements'])
+            wait_subscribed(harness, process, ['/rps/measurements'])
             sent = [_measurement(i, 'svc') for i in range(8)]
             for message in sent:
                 measurements.publish(message)
             assert measurements.wait_for_all_acked(Duration(seconds=TIMEOUT))
             time.sleep(0.5)
-            stopped = peer.call(stop, Trigger.Request())
+            stopped = harness.call(stop, Trigger.Request())
             assert stopped.success, stopped.message
             assert process.poll() is None
     finally:
@@ -170,22 +155,23 @@ class _FakeCampaign:
         node.destroy_publisher(self.publisher)
 
 
-def test_one_bag_per_campaign_goal(peer, tmp_path):
-    node = peer.node
+def test_one_bag_per_campaign_goal(harness, tmp_path):
+    node = harness.node
     campaign = _FakeCampaign(node)
-    client = ActionClient(node, CollectMeasurements, '/rps/collect_measurements')
+    client = LockedActionClient(node, CollectMeasurements, '/rps/collect_measurements',
+                                callback_group=harness.group)
     try:
-        with recorder(tmp_path, record_campaigns=True) as process:
-            wait_subscribed(peer, process, ['/rps/measurements', STATUS_TOPIC])
+        with recorder(harness, tmp_path, record_campaigns=True) as process:
+            wait_subscribed(harness, process, ['/rps/measurements', STATUS_TOPIC])
             for campaign_id in ('first', 'second'):
                 assert client.wait_for_server(timeout_sec=TIMEOUT)
                 sent = client.send_goal_async(CollectMeasurements.Goal(campaign_id=campaign_id))
-                peer.spin_until(sent.done, what='goal accepted')
+                harness.wait_for(sent.done, what='goal accepted')
                 result = sent.result().get_result_async()
-                peer.spin_until(result.done, what='goal result')
+                harness.wait_for(result.done, what='goal result')
                 assert result.result().status == GoalStatus.STATUS_SUCCEEDED
-                peer.spin_until(lambda: len(list(tmp_path.glob('campaign_*/metadata.yaml'))) ==
-                                (1 if campaign_id == 'first' else 2), what='bag closed')
+                harness.wait_for(lambda: len(list(tmp_path.glob('campaign_*/metadata.yaml'))) ==
+                                 (1 if campaign_id == 'first' else 2), what='bag closed')
     finally:
         client.destroy()
         campaign.destroy(node)
@@ -196,7 +182,7 @@ def test_one_bag_per_campaign_goal(peer, tmp_path):
         assert len(read_measurements(bag)) == 5
 
 
-def test_a_real_campaign_of_the_node_suite_is_recorded_whole(peer, tmp_path):
+def test_a_real_campaign_of_the_node_suite_is_recorded_whole(harness, tmp_path):
     """driver + operator + controller + recorder: the campaign bag holds what the suite
     published."""
     from rps_calib import handoff
@@ -208,40 +194,41 @@ def test_a_real_campaign_of_the_node_suite_is_recorded_whole(peer, tmp_path):
     key = handoff.ensure_key(tmp_path / 'keys' / 'handoff.key')
     design = random_design(5, rng=np.random.default_rng(3))
     live = []
-    subscription = peer.node.create_subscription(Measurement, '/rps/measurements', live.append,
-                                                 100)
-    client = ActionClient(peer.node, CollectMeasurements, '/rps/collect_measurements')
+    subscription = harness.node.create_subscription(Measurement, '/rps/measurements', live.append,
+                                                    100)
+    client = LockedActionClient(harness.node, CollectMeasurements,
+                                '/rps/collect_measurements', callback_group=harness.group)
     bags = tmp_path / 'bags'
     bags.mkdir()
     try:
-        with node_process('driver', tmp_path, machine_file=str(tmp_path / 'machine.yaml'),
-                          time_scale=50.0), \
-                node_process('operator_sim', tmp_path,
-                             machine_file=str(tmp_path / 'machine.yaml')), \
-                node_process('controller', tmp_path, state_dir=str(tmp_path / 'state'),
-                             key_file=str(key)), \
-                recorder(bags, record_campaigns=True) as process:
-            wait_subscribed(peer, process, ['/rps/measurements', STATUS_TOPIC])
-            peer.spin_until(lambda: len(peer.node.get_publishers_info_by_topic(
+        with harness.running('driver', machine_file=str(tmp_path / 'machine.yaml'),
+                             time_scale=50.0), \
+                harness.running('operator_sim',
+                                machine_file=str(tmp_path / 'machine.yaml')), \
+                harness.running('controller', state_dir=str(tmp_path / 'state'),
+                                key_file=str(key)), \
+                recorder(harness, bags, record_campaigns=True) as process:
+            wait_subscribed(harness, process, ['/rps/measurements', STATUS_TOPIC])
+            harness.wait_for(lambda: len(harness.node.get_publishers_info_by_topic(
                 '/joint_states')) > 0, what='driver up')
             assert client.wait_for_server(timeout_sec=TIMEOUT)
             goal = CollectMeasurements.Goal(
                 campaign_id='suite-1', plane_z=[float(z) * 1e-3 for z in design.plane_z],
                 tilt=[float(t) for t in design.tilt], azimuth=[float(a) for a in design.azimuth])
             sent = client.send_goal_async(goal)
-            peer.spin_until(sent.done, what='campaign accepted')
+            harness.wait_for(sent.done, what='campaign accepted')
             assert sent.result().accepted
             result = sent.result().get_result_async()
-            peer.spin_until(result.done, timeout=240.0, what='campaign result')
+            harness.wait_for(result.done, timeout=240.0, what='campaign result')
             outcome = result.result().result
             assert outcome.error_code == CollectMeasurements.Result.SUCCESSFUL, \
                 outcome.error_string
-            peer.spin_until(lambda: list(bags.glob('campaign_*/metadata.yaml')),
-                            what='campaign bag closed')
-            peer.spin_until(lambda: len(live) >= outcome.records, what='live records')
+            harness.wait_for(lambda: list(bags.glob('campaign_*/metadata.yaml')),
+                             what='campaign bag closed')
+            harness.wait_for(lambda: len(live) >= outcome.records, what='live records')
     finally:
         client.destroy()
-        peer.node.destroy_subscription(subscription)
+        harness.node.destroy_subscription(subscription)
     (bag_dir,) = [p.parent for p in bags.glob('campaign_*/metadata.yaml')]
     with BagReader(bag_dir) as reader:
         topics = reader.topics
@@ -263,16 +250,16 @@ def test_a_real_campaign_of_the_node_suite_is_recorded_whole(peer, tmp_path):
                                                         for t in topics.values())
 
 
-# Last in the module: after a participant is SIGKILLed, Fast DDS on this peer can take a
+# Last in the module: after a participant is SIGKILLed, Fast DDS on this harness can take a
 # while (the dead participant's lease) before it matches new nodes' endpoints again.
-def test_sigkill_mid_campaign_loses_at_most_the_last_record(peer, tmp_path):
-    node = peer.node
+def test_sigkill_mid_campaign_loses_at_most_the_last_record(harness, tmp_path):
+    node = harness.node
     measurements = node.create_publisher(Measurement, '/rps/measurements', 10)
     joints = node.create_publisher(JointState, '/joint_states', 10)
     sent = []
     try:
-        with recorder(tmp_path, bag_name='crash', flush_period=0.2) as process:
-            wait_subscribed(peer, process, ['/rps/measurements', '/joint_states'])
+        with recorder(harness, tmp_path, bag_name='crash', flush_period=0.2) as process:
+            wait_subscribed(harness, process, ['/rps/measurements', '/joint_states'])
             for i in range(2 * KILL_AFTER):
                 sent.append(_measurement(i, 'crash'))
                 measurements.publish(sent[-1])

@@ -1,8 +1,8 @@
 """The ``replay`` node as a real process over DDS: bytes, timing, latched QoS, live calibration.
 
-Processes (``python -m rps_calib.nodes.<node>``) run on this module's own
-``ROS_DOMAIN_ID`` (a locked lease), loopback discovery only; every wait
-has a timeout and every process is killed at the end of its test.
+Processes (the installed node executables, in :meth:`node_harness.Harness.running`) run on
+this module's own ``ROS_DOMAIN_ID`` (the harness's lease), loopback discovery only; every
+wait has a timeout and every process is stopped at the end of its test.
 """
 import json
 import os
@@ -13,7 +13,6 @@ import time
 
 import numpy as np
 import pytest
-from rclpy.action import ActionClient
 from rps_calib_msgs.action import Calibrate
 from rps_calib_msgs.msg import KinematicParameters
 from rps_calib_msgs.srv import StartRecording
@@ -21,33 +20,18 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
-from node_harness import node_process as _node_process, Peer
-
 from rps_calib.io.bag import BagReader, BagWriter, DEFAULT, LATCHED, read_measurements
 from rps_calib.io.bag.codec import encode
 from rps_calib.calibration.identification import identify, IdentificationOptions
 from rps_calib.nodes import qos as qos_profiles
+from rps_calib.nodes.compat import LockedActionClient
 from rps_calib.nodes.qos import to_rclpy_qos
 from rps_calib.nodes.replay import replay_profile, schedule
-from rps_calib.suite.domain_lease import DomainLease
 
-#: This module's domain, leased for the life of the test process (released at its exit).
-LEASE = DomainLease(offset=53)
-DOMAIN_ID = LEASE.domain_id
 TIMEOUT = 30.0  # s, every wait
+#: Start of the domain search of the module's harness (conftest.harness).
+HARNESS_OFFSET = 53
 START = 1_767_225_600_000_000_000
-
-
-@pytest.fixture(scope='module')
-def peer():
-    peer = Peer('replay_test_peer', DOMAIN_ID, TIMEOUT)
-    yield peer
-    peer.close()
-
-
-def node_process(module, log_dir, **params):
-    """:func:`node_harness.node_process` on this module's domain."""
-    return _node_process(module, log_dir, DOMAIN_ID, **params)
 
 
 def test_help_answers_without_starting_ros():
@@ -69,7 +53,7 @@ def test_schedule_and_qos_follow_the_recording():
     assert (unknown.history.name, unknown.depth) == ('KEEP_LAST', 10)
 
 
-def test_replay_sends_the_recorded_bytes_in_order_at_the_scaled_pace(peer, tmp_path):
+def test_replay_sends_the_recorded_bytes_in_order_at_the_scaled_pace(harness, tmp_path):
     bag_dir = tmp_path / 'paced'
     period = 100_000_000  # ns between recorded messages
     with BagWriter(bag_dir) as writer:
@@ -80,26 +64,26 @@ def test_replay_sends_the_recorded_bytes_in_order_at_the_scaled_pace(peer, tmp_p
     with BagReader(bag_dir) as reader:
         recorded = [m.data for m in reader.messages()]
     got = []
-    subscription = peer.node.create_subscription(
+    subscription = harness.node.create_subscription(
         JointState, '/joint_states', lambda data: got.append((time.monotonic(), data)), 50,
         raw=True)
     try:
-        with node_process('replay', tmp_path, bag=str(bag_dir), rate=2.0, wait_subscribers=1,
-                          linger=0.5) as process:
-            peer.spin_until(lambda: len(got) == 20 or process.poll() is not None,
-                            what='20 replayed messages')
-            peer.spin_until(lambda: process.poll() is not None, what='replay exit')
+        with harness.running('replay', bag=str(bag_dir), rate=2.0, wait_subscribers=1,
+                             linger=0.5) as process:
+            harness.wait_for(lambda: len(got) == 20 or process.poll() is not None,
+                             what='20 replayed messages')
+            harness.wait_for(lambda: process.poll() is not None, what='replay exit')
             assert process.returncode == 0
     finally:
-        peer.node.destroy_subscription(subscription)
+        harness.node.destroy_subscription(subscription)
     assert [data for _, data in got] == recorded
     span = got[-1][0] - got[0][0]
     expected = 19 * period / 1e9 / 2.0
     assert 0.8 * expected <= span <= expected + 5.0, f'{span:.3f} s for {expected:.3f} s'
 
 
-def test_latched_topic_keeps_its_qos_from_recording_to_replay(peer, tmp_path):
-    node = peer.node
+def test_latched_topic_keeps_its_qos_from_recording_to_replay(harness, tmp_path):
+    node = harness.node
     qos = qos_profiles.LATCHED
     publisher = node.create_publisher(KinematicParameters, '/rps/kinematic_parameters', qos)
     publisher.publish(KinematicParameters(id='latched-7', source='test', names=['d1x'],
@@ -107,15 +91,15 @@ def test_latched_topic_keeps_its_qos_from_recording_to_replay(peer, tmp_path):
     start = node.create_client(StartRecording, '/rps/recorder/start')
     stop = node.create_client(Trigger, '/rps/recorder/stop')
     try:
-        with node_process('recorder', tmp_path, output_dir=str(tmp_path)) as recorder:
-            peer.wait_ready(recorder.node_name)
-            assert peer.call(start, StartRecording.Request(bag_name='latched')).success
-            peer.spin_until(lambda: any(i.node_name == recorder.node_name for i in
-                                        node.get_subscriptions_info_by_topic(
+        with harness.running('recorder', output_dir=str(tmp_path)) as recorder:
+            harness.wait_ready(recorder.node_name)
+            assert harness.call(start, StartRecording.Request(bag_name='latched')).success
+            harness.wait_for(lambda: any(i.node_name == recorder.node_name for i in
+                                         node.get_subscriptions_info_by_topic(
                                             '/rps/kinematic_parameters')),
-                            what='recorder subscribed')
+                             what='recorder subscribed')
             time.sleep(1.0)
-            assert peer.call(stop, Trigger.Request()).success
+            assert harness.call(stop, Trigger.Request()).success
     finally:
         node.destroy_publisher(publisher)
         node.destroy_client(start)
@@ -127,41 +111,42 @@ def test_latched_topic_keeps_its_qos_from_recording_to_replay(peer, tmp_path):
     assert (profile.durability, profile.reliability, profile.depth) == \
         ('transient_local', 'reliable', 1)
     late = []
-    with node_process('replay', tmp_path, bag=str(tmp_path / 'latched'), linger=15.0) as replay:
-        peer.spin_until(lambda: any(i.node_name == replay.node_name for i in
-                                    node.get_publishers_info_by_topic(
+    with harness.running('replay', bag=str(tmp_path / 'latched'), linger=15.0) as replay:
+        harness.wait_for(lambda: any(i.node_name == replay.node_name for i in
+                                     node.get_publishers_info_by_topic(
                                         '/rps/kinematic_parameters')),
-                        what='replay publisher')
+                         what='replay publisher')
         time.sleep(1.0)  # the set is published by now; only a latched topic still delivers it
         subscription = node.create_subscription(
             KinematicParameters, '/rps/kinematic_parameters', late.append, qos)
         try:
-            peer.spin_until(lambda: late, what='latched parameter set from the replay')
+            harness.wait_for(lambda: late, what='latched parameter set from the replay')
         finally:
             node.destroy_subscription(subscription)
     assert late[0].id == 'latched-7' and list(late[0].values) == [2e-3]
 
 
-def test_replay_into_live_calibration_equals_offline_calibration(peer, tmp_path, sample_bag):
-    client = ActionClient(peer.node, Calibrate, '/rps/calibrate')
+def test_replay_into_live_calibration_equals_offline_calibration(harness, tmp_path, sample_bag):
+    client = LockedActionClient(harness.node, Calibrate, '/rps/calibrate',
+                                callback_group=harness.group)
     results = {}
     try:
-        with node_process('calibration_server', tmp_path,
-                          key_file=str(tmp_path / 'absent.key')) as calibration:
-            peer.wait_ready(calibration.node_name)
-            with node_process('replay', tmp_path, bag=str(sample_bag), rate=50.0,
-                              topics='[/rps/measurements]', wait_subscribers=1,
-                              linger=1.0) as replay:
-                peer.spin_until(lambda: replay.poll() is not None, what='replay exit')
+        with harness.running('calibration',
+                             key_file=str(tmp_path / 'absent.key')) as calibration:
+            harness.wait_ready(calibration.node_name)
+            with harness.running('replay', bag=str(sample_bag), rate=50.0,
+                                 topics='[/rps/measurements]', wait_subscribers=1,
+                                 linger=1.0) as replay:
+                harness.wait_for(lambda: replay.poll() is not None, what='replay exit')
                 assert replay.returncode == 0
             assert client.wait_for_server(timeout_sec=TIMEOUT)
             for source, goal in (('live', Calibrate.Goal(campaign_id='sample-0001')),
                                  ('bag', Calibrate.Goal(bag_path=str(sample_bag)))):
                 sent = client.send_goal_async(goal)
-                peer.spin_until(sent.done, what=f'{source} goal accepted')
+                harness.wait_for(sent.done, what=f'{source} goal accepted')
                 assert sent.result().accepted
                 future = sent.result().get_result_async()
-                peer.spin_until(future.done, timeout=120.0, what=f'{source} result')
+                harness.wait_for(future.done, timeout=120.0, what=f'{source} result')
                 results[source] = future.result().result
     finally:
         client.destroy()
@@ -179,32 +164,31 @@ def test_replay_into_live_calibration_equals_offline_calibration(peer, tmp_path,
     np.testing.assert_allclose(np.asarray(live.parameters.values), si, rtol=0, atol=1e-12)
 
 
-def _cli(*args, timeout=TIMEOUT):
-    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+def _cli(harness, *args):
     return subprocess.Popen([sys.executable, '-c', 'import sys; from rps_calib.cli import main; '
-                             'sys.exit(main())', *args], env=env, stdout=subprocess.PIPE,
+                             'sys.exit(main())', *args], env=harness.env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
 
 
-def test_cli_replay_publishes_the_chosen_topics_and_names_bad_input(peer, sample_bag):
+def test_cli_replay_publishes_the_chosen_topics_and_names_bad_input(harness, sample_bag):
     got = []
-    subscription = peer.node.create_subscription(
+    subscription = harness.node.create_subscription(
         Bool, '/rps/probe/contact', lambda message: got.append(message.data), 100)
-    process = _cli('replay', str(sample_bag), '--rate', '100', '--topics', '/rps/probe/contact',
-                   '--wait-subscribers', '1', '--linger', '0.5')
+    process = _cli(harness, 'replay', str(sample_bag), '--rate', '100', '--topics',
+                   '/rps/probe/contact', '--wait-subscribers', '1', '--linger', '0.5')
     try:
-        peer.spin_until(lambda: process.poll() is not None, what='rps-calib replay exit')
+        harness.wait_for(lambda: process.poll() is not None, what='rps-calib replay exit')
         out, err = process.communicate(timeout=TIMEOUT)
-        peer.spin_until(lambda: len(got) == 42, timeout=5.0, what='42 probe contact messages')
+        harness.wait_for(lambda: len(got) == 42, timeout=5.0, what='42 probe contact messages')
     finally:
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)
             process.wait(timeout=10)
-        peer.node.destroy_subscription(subscription)
+        harness.node.destroy_subscription(subscription)
     assert process.returncode == 0, err
     summary = json.loads(out)
     assert summary['per_topic'] == {'/rps/probe/contact': 42}
     assert got == [True, False] * 21
-    bad = _cli('replay', str(sample_bag), '--topics', '/nope')
+    bad = _cli(harness, 'replay', str(sample_bag), '--topics', '/nope')
     out, err = bad.communicate(timeout=TIMEOUT)
     assert bad.returncode == 2 and "no topic(s) ['/nope']" in err
