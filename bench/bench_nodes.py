@@ -171,21 +171,26 @@ def main(argv=None):
         return _run(args)
 
 
+def suite_specs(tmp, key, calibration=True):
+    """Node specs of the suite on the machine MACHINE_SEED (written to ``tmp``/machine.yaml):
+    driver, operator_sim, kinematics, controller and, with ``calibration``, calibration."""
+    random_machine(MACHINE_SEED).to_yaml(tmp / 'machine.yaml')
+    specs = [node_spec('driver', machine_file=str(tmp / 'machine.yaml'),
+                       time_scale=TIME_SCALE),
+             node_spec('operator_sim', machine_file=str(tmp / 'machine.yaml')),
+             node_spec('kinematics', key_file=str(key)),
+             node_spec('controller', state_dir=str(tmp / 'state'), key_file=str(key))]
+    return specs + [node_spec('calibration', key_file=str(key))] if calibration else specs
+
+
 def _run(args):
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     calls_1, calls_1000, poses = (50, 20, 10) if args.quick else (500, 200, 50)
     rng = np.random.default_rng(7)
     with tempfile.TemporaryDirectory(prefix='bench_nodes_') as tmp:
         tmp = Path(tmp)
-        random_machine(MACHINE_SEED).to_yaml(tmp / 'machine.yaml')
         key = handoff.ensure_key(tmp / 'handoff.key')
-        specs = [node_spec('driver', machine_file=str(tmp / 'machine.yaml'),
-                           time_scale=TIME_SCALE),
-                 node_spec('operator_sim', machine_file=str(tmp / 'machine.yaml')),
-                 node_spec('kinematics', key_file=str(key)),
-                 node_spec('controller', state_dir=str(tmp / 'state'), key_file=str(key)),
-                 node_spec('calibration', key_file=str(key))]
-        with ProcessGroup(specs, tmp / 'logs', stop_timeout=5.0) as group:
+        with ProcessGroup(suite_specs(tmp, key), tmp / 'logs', stop_timeout=5.0) as group:
             group.start()
             client = _Client()
             try:

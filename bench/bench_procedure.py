@@ -31,18 +31,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
-from bench_nodes import _Client  # noqa: E402
+from bench_nodes import _Client, suite_specs, TIME_SCALE  # noqa: E402
 from rps_calib import handoff  # noqa: E402
 from rps_calib.calibration.design import random_design  # noqa: E402
-from rps_calib.io.machine_file import random_machine  # noqa: E402
 from rps_calib.nodes.common import LATCHED  # noqa: E402
-from rps_calib.suite.process_group import node_spec, ProcessGroup  # noqa: E402
+from rps_calib.suite.process_group import ProcessGroup  # noqa: E402
 from rps_calib_msgs.action import CollectMeasurements  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / 'results' / 'procedure.json'
 ROOT = Path(__file__).resolve().parents[1]
-TIME_SCALE = 50.0
-MACHINE_SEED = 31
 DEFAULT_DOMAIN = 232
 
 
@@ -61,13 +58,8 @@ def bench_campaign(poses):
     design = random_design(poses, planes=(1015.0, 1215.0), rng=rng)
     with tempfile.TemporaryDirectory(prefix='bench_procedure_') as tmp:
         tmp = Path(tmp)
-        random_machine(MACHINE_SEED).to_yaml(tmp / 'machine.yaml')
         key = handoff.ensure_key(tmp / 'handoff.key')
-        specs = [node_spec('driver', machine_file=str(tmp / 'machine.yaml'),
-                           time_scale=TIME_SCALE),
-                 node_spec('operator_sim', machine_file=str(tmp / 'machine.yaml')),
-                 node_spec('kinematics'),
-                 node_spec('controller', state_dir=str(tmp / 'state'), key_file=str(key))]
+        specs = suite_specs(tmp, key, calibration=False)
         with ProcessGroup(specs, tmp / 'logs', stop_timeout=5.0) as group:
             group.start()
             client = _Client()

@@ -101,6 +101,30 @@ def candidate_pool(planes, params=None, geometry=Geometry(), limits=MachineLimit
     return PoseDesign(np.concatenate(plane_z), np.concatenate(tilt), np.concatenate(azimuth))
 
 
+def candidate_rows(params, pool, z_weight=10.0, geometry=Geometry(), limits=MachineLimits()):
+    """Record-model rows of every candidate and of each plane's home, tolerance-scaled.
+
+    Returns
+    -------
+    blocks : ndarray, shape (C, 3, 21)
+        Rows (x, y, ``z_weight`` z) of each candidate's residual Jacobian at ``params``
+        (its x, y relative to its plane's home), times :data:`TOLERANCES`.
+    home : ndarray, shape (P, 21)
+        ``z_weight`` z row of each plane's home record (``pool.planes`` order), scaled.
+    """
+    ik = inverse(params, pool.plane_z, pool.axes, geometry=geometry, limits=limits)
+    planes = pool.planes
+    s_home = np.array([home_legs(params, z, geometry=geometry) for z in planes])
+    _, _, d_home = focus_jacobians(params, s_home, geometry=geometry)
+    _, _, d_pose = focus_jacobians(params, ik.legs, geometry=geometry)
+    which = np.array([planes.index(z) for z in pool.plane_z])
+    blocks = np.array(d_pose)
+    blocks[:, :2] -= np.asarray(d_home)[which, :2]
+    blocks[:, 2] *= z_weight
+    home = z_weight * np.asarray(d_home)[:, 2]
+    return blocks * TOLERANCES, home * TOLERANCES
+
+
 def information_blocks(pool, params=None, z_weight=10.0, geometry=Geometry(),
                        limits=MachineLimits(), rank_tolerance=1e-8):
     """Per-candidate information rows in the identifiable, tolerance-scaled space.
@@ -115,18 +139,7 @@ def information_blocks(pool, params=None, z_weight=10.0, geometry=Geometry(),
         Orthonormal basis (scaled space) of the identifiable directions.
     """
     params = ParameterSet.nominal() if params is None else params
-    ik = inverse(params, pool.plane_z, pool.axes, geometry=geometry, limits=limits)
-    planes = pool.planes
-    s_home = np.array([home_legs(params, z, geometry=geometry) for z in planes])
-    _, _, d_home = focus_jacobians(params, s_home, geometry=geometry)
-    _, _, d_pose = focus_jacobians(params, ik.legs, geometry=geometry)
-    which = np.array([planes.index(z) for z in pool.plane_z])
-    blocks = np.array(d_pose)
-    blocks[:, :2] -= np.asarray(d_home)[which, :2]
-    blocks[:, 2] *= z_weight
-    home = z_weight * np.asarray(d_home)[:, 2]
-    blocks = blocks * TOLERANCES
-    home = home * TOLERANCES
+    blocks, home = candidate_rows(params, pool, z_weight, geometry, limits)
     stacked = np.vstack([blocks.reshape(-1, TOLERANCES.size), home])
     _, s, vt = np.linalg.svd(stacked, full_matrices=False)
     basis = vt[s > rank_tolerance * s[0]].T

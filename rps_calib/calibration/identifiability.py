@@ -27,7 +27,7 @@ import math
 
 import numpy as np
 
-from rps_calib.calibration.identification_types import CalibrationDataError
+from rps_calib.calibration.identification_types import CalibrationDataError, Identifiability
 from rps_calib.calibration.measurements import MeasurementSet
 from rps_calib.calibration.residual_problem import ResidualProblem
 from rps_calib.model.geometry import BASE_ANGLES
@@ -102,35 +102,6 @@ def informative(problem, basis, sigma, options):
     if np.count_nonzero(keep) >= basis.shape[1]:
         return basis
     return vt[keep].T
-
-
-@dataclass(frozen=True)
-class Identifiability:
-    """What a fit determines, at its solution. Vector units (mm, rad) unless stated.
-
-    Attributes
-    ----------
-    sigma : float, table-alignment noise used, mm.
-    covariance, predictive_covariance : (21, 21); the latter adds the prior spread
-        (uniform in the tolerance bands) along the directions not identified.
-    std : (21,) standard deviations from ``covariance``.
-    rank : int, identified directions.
-    singular_values : scaled Jacobian at the solution, relative to the largest.
-    condition_number : float, largest over smallest kept singular value.
-    unidentifiable, weakest, correlations : tuples of dicts, see
-        :class:`~rps_calib.calibration.identification_types.IdentificationResult`.
-    """
-
-    sigma: float
-    covariance: np.ndarray
-    predictive_covariance: np.ndarray
-    std: np.ndarray
-    rank: int
-    singular_values: np.ndarray
-    condition_number: float
-    unidentifiable: tuple
-    weakest: tuple
-    correlations: tuple
 
 
 def analyse(problem, delta, basis, options, geometry):

@@ -23,7 +23,7 @@ The parts, by concern (this module re-exports their public names):
 * :mod:`~rps_calib.calibration.rejection`: robust rejection of gross errors;
 * :mod:`~rps_calib.calibration.fitting`: the least-squares fits.
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 import time
 
 import numpy as np
@@ -33,6 +33,7 @@ from rps_calib.calibration.fitting import FitRun, NOISE_FIT_ITERATIONS, NOISE_FI
 from rps_calib.calibration.identifiability import (analyse, check_records, informative,
                                                    linearise, noise_sigma, seen_directions)
 from rps_calib.calibration.identification_types import (CalibrationDataError,
+                                                        Identifiability,
                                                         IdentificationOptions,
                                                         IdentificationResult)
 from rps_calib.calibration.rejection import outliers, robust_sigma
@@ -235,14 +236,11 @@ def _result(outcome, run, needed, started):
         message += ', rejected ' + ', '.join(r['label'] for r in rejected)
     r, _ = problem.evaluate(outcome.delta)
     return IdentificationResult(
-        parameters=parameters, std=analysis.std, covariance=analysis.covariance,
-        predictive_covariance=analysis.predictive_covariance, status=outcome.status,
+        **{f.name: getattr(analysis, f.name) for f in fields(Identifiability)},
+        parameters=parameters, status=outcome.status,
         message=message, iterations=run.iterations, evaluations=run.evaluations,
-        cost=float(0.5 * r @ r), sigma=analysis.sigma, residuals=fit.residuals,
-        rms_xy=fit.rms_xy, max_xy=fit.max_xy, rms_z=fit.rms_z, rank=analysis.rank,
-        singular_values=analysis.singular_values,
-        condition_number=analysis.condition_number, unidentifiable=analysis.unidentifiable,
-        weakest=analysis.weakest, correlations=analysis.correlations, rejected=rejected,
+        cost=float(0.5 * r @ r), residuals=fit.residuals,
+        rms_xy=fit.rms_xy, max_xy=fit.max_xy, rms_z=fit.rms_z, rejected=rejected,
         predicted=predicted, fitted=options.fitted, n_records=int(outcome.kept.size),
         structural_rank=needed, elapsed=time.perf_counter() - started,
         qualification=options.qualification)

@@ -124,8 +124,38 @@ class IdentificationOptions:
 
 
 @dataclass(frozen=True)
-class IdentificationResult:
-    """Outcome of :func:`~rps_calib.calibration.identification.identify`.
+class Identifiability:
+    """What a fit determines, at its solution. Vector units (mm, rad) unless stated.
+
+    Attributes
+    ----------
+    sigma : float, table-alignment noise used, mm.
+    covariance, predictive_covariance : (21, 21); the latter adds the prior spread
+        (uniform in the tolerance bands) along the directions not identified.
+    std : (21,) standard deviations from ``covariance``.
+    rank : int, identified directions.
+    singular_values : scaled Jacobian at the solution, relative to the largest.
+    condition_number : float, largest over smallest kept singular value.
+    unidentifiable, weakest, correlations : tuples of dicts, see
+        :class:`IdentificationResult`.
+    """
+
+    sigma: float
+    covariance: np.ndarray
+    predictive_covariance: np.ndarray
+    std: np.ndarray
+    rank: int
+    singular_values: np.ndarray
+    condition_number: float
+    unidentifiable: tuple
+    weakest: tuple
+    correlations: tuple
+
+
+@dataclass(frozen=True)
+class IdentificationResult(Identifiability):
+    """Outcome of :func:`~rps_calib.calibration.identification.identify`: the fit and, as
+    an :class:`Identifiability`, what it determines.
 
     Arrays in vector units (mm, rad); :meth:`to_dict` is the JSON form (mm, deg).
 
@@ -189,25 +219,15 @@ class IdentificationResult:
     """
 
     parameters: ParameterSet
-    std: np.ndarray
-    covariance: np.ndarray
-    predictive_covariance: np.ndarray
     status: str
     message: str
     iterations: int
     evaluations: int
     cost: float
-    sigma: float
     residuals: np.ndarray
     rms_xy: float
     max_xy: float
     rms_z: float
-    rank: int
-    singular_values: np.ndarray
-    condition_number: float
-    unidentifiable: tuple
-    weakest: tuple
-    correlations: tuple
     rejected: tuple
     predicted: list
     fitted: tuple

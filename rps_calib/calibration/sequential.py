@@ -36,7 +36,7 @@ import time
 
 import numpy as np
 
-from rps_calib.calibration.design import candidate_pool, optimal_design
+from rps_calib.calibration.design import candidate_pool, candidate_rows, optimal_design
 from rps_calib.calibration.identification import IdentificationOptions, identify
 from rps_calib.calibration.measurements import HOME, MeasurementSet, PoseDesign
 from rps_calib.calibration.noise import NoiseModel
@@ -46,8 +46,6 @@ from rps_calib.calibration.prediction import (DEFAULT_CONFIDENCE, DEFAULT_SAMPLE
 from rps_calib.calibration.evaluation import GRID_TILTS_DEG
 from rps_calib.calibration.simulation import simulate_campaign
 from rps_calib.model.geometry import Geometry, MachineLimits
-from rps_calib.model.jacobians import focus_jacobians
-from rps_calib.model.kinematics import home_legs, inverse
 from rps_calib.model.parameters import TOLERANCES
 
 #: Azimuth step of the coarse grid used to compare candidate batches, deg.
@@ -269,20 +267,6 @@ class SequentialResult:
         return out
 
 
-def _candidate_blocks(model, pool, z_weight, geometry, limits):
-    """Record-model rows (x, y, z_weight·z) of every candidate at ``model``, scaled: (C, 3, 21)."""
-    ik = inverse(model, pool.plane_z, pool.axes, geometry=geometry, limits=limits)
-    planes = pool.planes
-    s_home = np.array([home_legs(model, z, geometry=geometry) for z in planes])
-    _, _, d_home = focus_jacobians(model, s_home, geometry=geometry)
-    _, _, d_pose = focus_jacobians(model, ik.legs, geometry=geometry)
-    which = np.array([planes.index(z) for z in pool.plane_z])
-    blocks = np.array(d_pose)
-    blocks[:, :2] -= np.asarray(d_home)[which, :2]
-    blocks[:, 2] *= z_weight
-    return blocks * TOLERANCES
-
-
 def _greedy(blocks, information, weight, count):
     """Greedy I-optimal choice of ``count`` distinct candidates.
 
@@ -354,10 +338,9 @@ def next_batch(fit, records, options, count=None, measured=(), geometry=Geometry
     if fresh_index.size < count:
         raise ValueError(f'batch: {count} poses requested, only {fresh_index.size} '
                          'unmeasured candidates are reachable')
-    blocks = _candidate_blocks(model, PoseDesign(pool.plane_z[fresh_index],
-                                                 pool.tilt[fresh_index],
-                                                 pool.azimuth[fresh_index]),
-                               z_weight, geometry, limits) / sigma
+    unmeasured = PoseDesign(pool.plane_z[fresh_index], pool.tilt[fresh_index],
+                            pool.azimuth[fresh_index])
+    blocks = candidate_rows(model, unmeasured, z_weight, geometry, limits)[0] / sigma
     jac = record_jacobian(model, records, z_weight, geometry) * TOLERANCES / sigma
     information = jac.T @ jac + PRIOR_PRECISION * np.eye(TOLERANCES.size)
     tilt, azimuth = _coarse_grid()

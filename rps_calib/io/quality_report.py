@@ -65,9 +65,14 @@ def write_acceptance_report(tests, directory, notes=()):
         lines.append('')
     lines += ['![AP and RP per pose](acceptance.png)', '']
     _plot(tests, directory)
-    with open(os.path.join(directory, 'acceptance.json'), 'w', encoding='utf-8') as stream:
-        json.dump(tests, stream, indent=2)
-    path = os.path.join(directory, 'acceptance.md')
+    return _write(directory, 'acceptance', tests, lines, indent=2)
+
+
+def _write(directory, name, data, lines, indent):
+    """Write ``name``.json (``data``) and ``name``.md (``lines``); return the markdown path."""
+    with open(os.path.join(directory, f'{name}.json'), 'w', encoding='utf-8') as stream:
+        json.dump(data, stream, indent=indent)
+    path = os.path.join(directory, f'{name}.md')
     with open(path, 'w', encoding='utf-8') as stream:
         stream.write('\n'.join(lines))
     return path
@@ -147,12 +152,7 @@ def write_imperfection_study_report(study, directory):
               f'({"met" if t["targeted_met"] else "MISSED"})', '',
               '![accuracy and detection](imperfections.png)', '']
     _plot_study(study, directory)
-    with open(os.path.join(directory, 'imperfections.json'), 'w', encoding='utf-8') as stream:
-        json.dump(study, stream, indent=1)
-    path = os.path.join(directory, 'imperfections.md')
-    with open(path, 'w', encoding='utf-8') as stream:
-        stream.write('\n'.join(lines))
-    return path
+    return _write(directory, 'imperfections', study, lines, indent=1)
 
 
 def _plot_study(study, directory):
