@@ -291,3 +291,53 @@ def assess_fit(records, result, qualification, alpha=DEFAULT_ALPHA, geometry=Geo
         out['leg_scale'][label] = {'fit': fit.to_dict(), 'adequacy': after.message,
                                    'verdict': compare_extended(base, after, alpha)}
     return out
+
+
+def select_leg_scale(records, parameters, rank, qualification, alpha=DEFAULT_ALPHA,
+                     geometry=Geometry()):
+    """The extended model the adequacy check chooses: leg scale factors added one at a time.
+
+    When the 21-parameter fit is flagged, the scale factor of the leg whose addition
+    leaves the smallest residual sum is added if the nested F-test
+    (:func:`compare_extended`) says it helps at ``alpha``, and so on for the remaining
+    legs (forward selection; at most the three factors). A flagged fit with no helpful
+    factor, and an adequate fit, keep the 21 parameters: a factor the data do not ask
+    for only adds variance (three factors cost about a third in accuracy on a clean
+    machine, ``rps-calib study --imperfections``).
+
+    Parameters
+    ----------
+    records : MeasurementSet
+        The records of the fit.
+    parameters : ParameterSet
+        The 21-parameter solution; ``rank`` its identified directions.
+    qualification : Qualification
+
+    Returns
+    -------
+    (ExtendedResult or None, Adequacy)
+        The chosen extension (None: the 21 parameters) and its adequacy.
+    """
+    current = check_adequacy(records, parameters, rank, qualification, alpha=alpha,
+                             geometry=geometry)
+    if not current.flagged:
+        return None, current
+    chosen, fit = [], None
+    while len(chosen) < 3:
+        trials = []
+        for leg in (1, 2, 3):
+            if leg in chosen:
+                continue
+            candidate = identify_leg_scale(records, parameters, qualification.campaign_noise,
+                                           qualification.z_noise, geometry=geometry,
+                                           legs=chosen + [leg])
+            check = check_adequacy(records, candidate.parameters, candidate.rank,
+                                   qualification, leg_scale=candidate.leg_scale_ppm * 1e-6,
+                                   alpha=alpha, geometry=geometry)
+            trials.append((check.statistic, leg, candidate, check))
+        _, leg, candidate, check = min(trials, key=lambda item: item[0])
+        if not compare_extended(current, check, alpha)['helps']:
+            break
+        chosen.append(leg)
+        fit, current = candidate, check
+    return fit, current

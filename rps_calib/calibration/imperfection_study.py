@@ -6,7 +6,10 @@ qualified (10 repeats of one pose), measured with 50 designed poses on two plane
 (I-optimal, as the paper study's headline design), identified with the qualified
 weights, checked for adequacy and refitted with the extended model (leg scale factors)
 and, when the check finds a leg scale pattern, with a *targeted* extension (one scale
-factor: of the leg whose single-leg fit leaves the smallest residual sum); every model
+factor: of the leg whose single-leg fit leaves the smallest residual sum) and with the
+extension the adequacy check *selects* (:func:`~rps_calib.calibration.adequacy.
+select_leg_scale`: factors added one at a time while the nested F-test says they help;
+the product's extended model); every model
 is scored on docs/model.md's grid (:func:`score_imperfect_model`: the legs' scale error
 and backlash are in the true machine). Every cell uses the same machines and random
 streams (common random numbers), so the *effect* of an imperfection is the paired
@@ -21,14 +24,15 @@ The issue's targets, evaluated in :func:`_targets`: the realistic machine calibr
 exceeds 0.1 mm is flagged in >= 90 % of campaigns (and, per campaign, among campaigns
 with an effect > 0.1 mm); the clean machine is flagged in <= 5 %; the extended model
 brings the 2000 ppm machine within 1.2x of the clean machine's mean accuracy (full
-extension and targeted one reported separately).
+extension, targeted one and selected one reported separately).
 """
 from dataclasses import asdict, dataclass
 import time
 
 import numpy as np
 
-from rps_calib.calibration.adequacy import check_adequacy, compare_extended, DEFAULT_ALPHA
+from rps_calib.calibration.adequacy import (check_adequacy, compare_extended, DEFAULT_ALPHA,
+                                            select_leg_scale)
 from rps_calib.calibration.design import optimal_design
 from rps_calib.calibration.evaluation import score_imperfect_model
 from rps_calib.calibration.identification import CalibrationDataError, identify
@@ -138,7 +142,10 @@ def _trial(spec, design, seed):
         targeted_leg = best.legs[0]
         grid_targeted = _grid_max(truth, best.parameters, imperfections,
                                   best.leg_scale_ppm * 1e-6)
+    chosen, _ = select_leg_scale(records, result.parameters, result.rank, q)
     grid21 = _grid_max(truth, result.parameters, imperfections)
+    grid_selected = grid21 if chosen is None else _grid_max(
+        truth, chosen.parameters, imperfections, chosen.leg_scale_ppm * 1e-6)
     grid24 = _grid_max(truth, extended.parameters, imperfections,
                        extended.leg_scale_ppm * 1e-6)
     scaled = [i for i, k in enumerate(imperfections.leg_scale_ppm) if abs(k) > 0]
@@ -146,6 +153,8 @@ def _trial(spec, design, seed):
             'grid_targeted': grid_targeted or grid21,
             'targeted_leg_right': bool(len(scaled) == 1 and targeted_leg == scaled[0] + 1),
             'grid_auto': grid24 if verdict['helps'] else grid21,
+            'grid_selected': grid_selected,
+            'selected_legs': [] if chosen is None else list(chosen.legs),
             'flagged': base.flagged, 'ratio': base.ratio, 'p_value': base.p_value,
             'message': base.message, 'named': named,
             'named_right': bool(len(scaled) == 1 and named
@@ -188,6 +197,8 @@ def run_imperfection_study(config=ImperfectionStudyConfig(), progress=None):
             'grid24': _stats([max(r['grid24']) for r, _ in good]),
             'grid_auto': _stats([max(r['grid_auto']) for r, _ in good]),
             'grid_targeted': _stats([max(r['grid_targeted']) for r, _ in good]),
+            'grid_selected': _stats([max(r['grid_selected']) for r, _ in good]),
+            'selected_factors': _stats([len(r['selected_legs']) for r, _ in good]),
             'effect': _stats(effect),
             'flagged_rate': float(np.mean([r['flagged'] for r, _ in good])),
             'flagged_when_matters': (float(np.mean(mattering)) if mattering else None),
@@ -219,6 +230,8 @@ def _targets(cells):
     clean = cells['clean']['grid21']['mean']
     extended = cells['leg scale 2000 ppm']['grid24']['mean']
     targeted = cells['leg scale 2000 ppm']['grid_targeted']['mean']
+    selected = cells['leg scale 2000 ppm']['grid_selected']['mean']
+    selected_clean = cells['clean']['grid_selected']['mean']
     return {
         'realistic_worst_mm': worst, 'realistic_mean_mm': mean,
         'realistic_met': worst <= 0.2,
@@ -231,4 +244,7 @@ def _targets(cells):
         'extended_met': extended <= 1.2 * clean,
         'targeted_2000_over_clean': targeted / clean,
         'targeted_met': targeted <= 1.2 * clean,
+        'selected_2000_over_clean': selected / clean,
+        'selected_clean_over_clean': selected_clean / clean,
+        'selected_met': selected <= 1.2 * clean,
     }

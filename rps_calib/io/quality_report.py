@@ -126,11 +126,14 @@ def write_imperfection_study_report(study, directory):
              'worst over machines). 21: the 21-parameter model; 24: with 3 leg scale '
              'factors; targeted: one scale factor (the best single leg) where the adequacy '
              'check finds a leg scale pattern; '
-             'auto: 24 where the adequacy check says it helps. Effect: paired increase '
+             'auto: 24 where the adequacy check says it helps; selected: the factors the '
+             'adequacy check adds one at a time while they help (the product\'s extended '
+             'model; mean number of factors in brackets). Effect: paired increase '
              'of the 21-model grid max over the clean machine.', '',
-             '| cell | grid max 21 | grid max 24 | targeted | auto | effect | flagged '
-             '| flagged when effect > 0.1 | leg named right | targeted leg right | ratio |',
-             '|---|---|---|---|---|---|---|---|---|---|---|']
+             '| cell | grid max 21 | grid max 24 | targeted | auto | selected | effect '
+             '| flagged | flagged when effect > 0.1 | leg named right | targeted leg right '
+             '| ratio |',
+             '|---|---|---|---|---|---|---|---|---|---|---|---|']
     for label, c in study['cells'].items():
         when = c['flagged_when_matters']
         lines.append(
@@ -138,6 +141,8 @@ def write_imperfection_study_report(study, directory):
             f'{c["grid24"]["mean"]:.3f} / {c["grid24"]["max"]:.3f} | '
             f'{c["grid_targeted"]["mean"]:.3f} / {c["grid_targeted"]["max"]:.3f} | '
             f'{c["grid_auto"]["mean"]:.3f} / {c["grid_auto"]["max"]:.3f} | '
+            f'{c["grid_selected"]["mean"]:.3f} / {c["grid_selected"]["max"]:.3f} '
+            f'({c["selected_factors"]["mean"]:.2f}) | '
             f'{c["effect"]["mean"]:+.3f} | {100 * c["flagged_rate"]:.0f} % | '
             + (f'{100 * when:.0f} % of {c["campaigns_mattering"]}' if when is not None
                else '—')
@@ -156,7 +161,10 @@ def write_imperfection_study_report(study, directory):
               f'{t["extended_2000_over_clean"]:.2f}x '
               f'({"met" if t["extended_met"] else "MISSED"}); targeted extension '
               f'{t["targeted_2000_over_clean"]:.2f}x '
-              f'({"met" if t["targeted_met"] else "MISSED"})', '',
+              f'({"met" if t["targeted_met"] else "MISSED"}); selected extension (the '
+              f'product\'s) {t["selected_2000_over_clean"]:.2f}x '
+              f'({"met" if t["selected_met"] else "MISSED"}; on the clean machine '
+              f'{t["selected_clean_over_clean"]:.2f}x)', '',
               '![accuracy and detection](imperfections.png)', '']
     _plot_study(study, directory)
     with open(os.path.join(directory, 'imperfections.json'), 'w', encoding='utf-8') as stream:
