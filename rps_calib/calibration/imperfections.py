@@ -234,6 +234,13 @@ class ActuatorState:
         self.set_directions(np.sign(target - self.commanded))
         self.commanded = target
 
+    def stopped_at(self, legs, table):
+        """The motion ended at ``legs`` (3) / ``table`` (2), mm, short of its target (a
+        probing move stops at the trigger, a cancel where it is): the commanded position
+        is where it stopped, so that the next motion's direction is taken from there."""
+        self.commanded = np.concatenate([np.asarray(legs, float).reshape(3),
+                                         np.asarray(table, float).reshape(2)])
+
     def set_directions(self, signs):
         """Record a motion with direction ``signs`` (5; 0 = the axis does not move)."""
         signs = np.asarray(signs, dtype=float).reshape(5)

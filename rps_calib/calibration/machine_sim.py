@@ -21,8 +21,13 @@ import math
 import numpy as np
 
 from rps_calib.calibration import procedure
+from rps_calib.calibration.imperfections import ActuatorState
 from rps_calib.model import forward
 
+#: The simulated operator's jogs per alignment at most, and the miss (mm) under which it
+#: stops, on a table that lands off its command (as ``operator_sim``).
+JOGS = 3
+JOG_TOLERANCE = 1e-4
 #: Largest spacing, in samples, of the first (coarse) pass looking for the trigger.
 _STRIDE = 64
 
@@ -156,22 +161,38 @@ class SimulatedMachine:
         mm.
     legs : sequence of 3 float
         Leg inputs at the start, mm.
+    imperfections : Imperfections, optional
+        The machine's imperfections, applied as the driver node applies them: the same
+        :class:`~rps_calib.calibration.imperfections.ActuatorState` calls per goal (from
+        ``actuator_rng``; the driver's is ``default_rng([noise_seed, 14])``) and an
+        operator who, on a table that lands off its command, looks again and corrects
+        (up to :data:`JOGS` jogs), as ``operator_sim`` does.
+    table : sequence of 2 float
+        Table position at the start, mm.
     """
 
     def __init__(self, parameters, geometry, limits, planes, tolerance, travel, operator_noise,
-                 rng, servo_period=1e-3, encoder_resolution=1e-4, legs=(750.0, 750.0, 750.0)):
+                 rng, servo_period=1e-3, encoder_resolution=1e-4, legs=(750.0, 750.0, 750.0),
+                 imperfections=None, actuator_rng=None, table=(0.0, 0.0)):
         self.parameters, self.geometry, self.limits = parameters, geometry, limits
         self.planes = {float(nom): float(true) for nom, true in planes}
         self.tolerance, self.travel = tolerance, travel
         self.noise, self.rng = operator_noise, rng
         self.servo_period, self.resolution = servo_period, encoder_resolution
         self.legs = np.array(legs, dtype=float)
-        self.table = np.zeros(2)
+        self.table = np.array(table, dtype=float)
+        self.state = (None if imperfections is None else
+                      ActuatorState(imperfections, actuator_rng, self.legs, self.table))
         self.marks = {}
         self.goals = 0
         self.motion_time = 0.0
 
     def _contact(self, legs):
+        if self.state is not None:
+            z = true_focus(self.parameters, legs, self.geometry, self.state)[0, 2]
+            planes = np.asarray(list(self.planes.values())) + self.state.trigger
+            return bool(math.isfinite(z) and probe_contact(z, planes, self.tolerance,
+                                                           self.travel))
         return contact_at(self.parameters, self.geometry, list(self.planes.values()),
                           self.tolerance, self.travel, legs)
 
@@ -186,6 +207,10 @@ class SimulatedMachine:
         if legs is not None:
             legs = np.asarray(legs, dtype=float)
             self._check(legs)
+        if self.state is not None:
+            self.state.move(self.legs if legs is None else legs,
+                            self.table if table is None else table)
+        if legs is not None:
             self.legs = legs
         if table is not None:
             self.table = np.asarray(table, dtype=float)
@@ -198,13 +223,18 @@ class SimulatedMachine:
             if ((wp < self.limits.stroke_min) | (wp > self.limits.stroke_max)).any():
                 return procedure.ProbeResult(procedure.OUT_OF_RANGE, self.legs, self.table,
                                              self.servo_period, 'waypoint outside the stroke')
-        self.legs = waypoints[0]
         if table is not None:
             self.table = np.asarray(table, dtype=float)
+        if self.state is not None:        # the driver: approach, then the probing path
+            self.state.move(waypoints[0], self.table)
+            self.state.move(waypoints[-1], self.table)
+        self.legs = waypoints[0]
         plan = plan_probe(self.parameters, self.geometry, list(self.planes.values()),
                           self.tolerance, self.travel, waypoints, feed, self.servo_period,
-                          self.resolution, edge == procedure.RISING)
+                          self.resolution, edge == procedure.RISING, self.state)
         self.legs = plan.samples[-1]
+        if self.state is not None:
+            self.state.stopped_at(self.legs, self.table)
         self.motion_time += plan.duration * self.servo_period
         code = (procedure.TRIGGERED if plan.triggered else procedure.ALREADY_TRIGGERED
                 if plan.already else procedure.NO_CONTACT)
@@ -213,13 +243,23 @@ class SimulatedMachine:
 
     def true_focus(self):
         """The true focus (3,) now, base frame, mm."""
-        return true_focus(self.parameters, self.legs, self.geometry)[0]
+        return true_focus(self.parameters, self.legs, self.geometry, self.state)[0]
+
+    def ground_truth(self):
+        """The driver's ``true_focus``: the table point under the true focus (x, y; the
+        table where it really is) and F_z, mm."""
+        focus = self.true_focus()
+        table = self.table if self.state is None else self.state.actual(self.legs,
+                                                                        self.table)[1]
+        return np.r_[focus[:2] - table, focus[2]]
 
     def align(self, plane, pose_index, pose_count, mark):
         """The simulated operator: mark the touch point, or put it under the ball with the
         noise model's error (the table moves at once)."""
         if plane not in self.planes or not self._contact(self.legs):
             raise procedure.StepFailed(f'the probe does not touch the plane {plane:g} mm')
+        if self.state is not None:
+            return self._align_imperfect(plane, mark)
         focus = self.true_focus()
         if mark:
             self.marks[plane] = focus[:2] - self.table
@@ -228,3 +268,26 @@ class SimulatedMachine:
                 raise procedure.StepFailed(f'no mark on plane {plane:g} mm')
             self.table = focus[:2] - self.marks[plane] + self.noise.sample(self.rng, 2)
         return encoder(self.table, self.resolution)
+
+    def _align_imperfect(self, plane, mark):
+        """``operator_sim``'s alignment: jog by what it sees, look again, correct."""
+        if mark:
+            self.marks[plane] = self.ground_truth()[:2]
+            return self.table.copy()
+        if plane not in self.marks:
+            raise procedure.StepFailed(f'no mark on plane {plane:g} mm')
+        error = self.noise.sample(self.rng, 2)
+        target = self.ground_truth()[:2] + self.table - self.marks[plane] + error
+        imperfect = self.state.imperfections
+        jogs = JOGS if any(imperfect.table_repeatability + imperfect.table_backlash) else 1
+        for jog in range(jogs):
+            if (np.abs(target) > self.limits.table_travel).any():
+                raise procedure.StepFailed(f'the mark would need the table at '
+                                           f'{target.round(3).tolist()} mm')
+            self.move(table=target)
+            self.goals -= 1                 # the operator's jogs are not the procedure's
+            miss = self.ground_truth()[:2] - self.marks[plane] + error
+            if np.abs(miss).max() <= JOG_TOLERANCE:
+                break
+            target = self.table + miss
+        return self.table.copy()

@@ -20,7 +20,15 @@ Interfaces (SI units, REP 103):
   probe_travel``.
 * ``/rps/driver/true_focus`` (geometry_msgs/PointStamped, frame ``table``; simulation
   only): the true focus in table coordinates [m] (x, y: the point of the table under the
-  focus, ``F_xy - table``; z: F_z). Ground truth for tests and demos.
+  focus, ``F_xy - table`` with the table where it really is; z: F_z). Ground truth for
+  tests and demos.
+
+The machine file's ``imperfections`` (:mod:`rps_calib.calibration.imperfections`, the
+library's :class:`~rps_calib.calibration.imperfections.ActuatorState`) act on every motion:
+the legs and the table land off their commanded positions (repeatability, backlash by the
+direction of the motion, leg scale error) and the probe triggers at its drawn depth; the
+joint states and the latched positions are the commanded (encoder) ones, the ground truth
+the actual ones.
 * action ``/rps/driver/move`` (rps_calib_msgs/MoveActuators): legs and/or table move at
   their speeds x ``time_scale``, independently, all arriving when the slowest does;
   feedback with the positions at up to 20 Hz. Goals with wrong lengths or non-finite values
@@ -126,8 +134,8 @@ class DriverNode(Node):
         self._table_speed = m.table_speed * config['time_scale']
         self._dt = 1.0 / config['sim_rate']
         self._true_planes = [true for _, true in m.planes]
-        # The machine file's imperfections (legs and probe; none by default), drawn from a
-        # generator of their own so that the operator's errors stay as they were.
+        # The machine file's imperfections (legs, table and probe; none by default), drawn
+        # from a generator of their own so that the operator's errors stay as they were.
         self._actuators = ActuatorState(m.imperfections,
                                         np.random.default_rng([m.noise_seed, 14]),
                                         self._legs, self._table)
@@ -199,6 +207,7 @@ class DriverNode(Node):
         truth = PointStamped()
         truth.header.stamp = stamp
         truth.header.frame_id = 'table'
+        table = self._actuators.actual(legs, table)[1]      # where the table really is
         truth.point.x = float(focus[0] - table[0]) * M_PER_MM
         truth.point.y = float(focus[1] - table[1]) * M_PER_MM
         truth.point.z = float(focus[2]) * M_PER_MM
@@ -239,6 +248,8 @@ class DriverNode(Node):
             if goal_handle is not None and now - last_feedback >= FEEDBACK_PERIOD:
                 last_feedback = now
                 self._send_feedback(goal_handle, feedback, legs, table)
+        if outcome == 'canceled':
+            self._actuators.stopped_at(*self._state()[:2])
         with self._publish_lock:      # after any state the timer read before the stop
             ended = self.get_clock().now()
             self._publish_state()
@@ -417,6 +428,7 @@ class DriverNode(Node):
                               self.config['encoder_resolution'],
                               goal.edge == Probe.Goal.EDGE_RISING, self._actuators)
             outcome = self._play(plan.samples, table, goal_handle, feedback)
+            self._actuators.stopped_at(*self._state()[:2])
             motion += plan.duration * self.config['servo_period']
         self._count('probe_goals', motion)
         if outcome == 'shutdown':

@@ -9,7 +9,10 @@ would, but seeing the simulation's ground truth: the driver's ``/rps/driver/true
 * ``mark = false``: jogs the table, through the driver's ``/rps/driver/move`` (table
   only), until the plane's mark lies under the focus up to the operator's error drawn
   from the machine file's noise model (``operator_noise``, ``noise_seed``), and confirms;
-  the result is the table position in the move's result (the driver's encoders).
+  the result is the table position in the move's result (the driver's encoders). On a
+  machine whose table lands off its command (table repeatability or backlash in the
+  machine file) it looks again after the jog and corrects, up to ``JOGS`` jogs, until the
+  mark lies within ``JOG_TOLERANCE`` of where its error puts it.
 
 Refused (``REFUSED``, reason) when the probe does not touch, no mark was made on the plane
 or the aligned table would be beyond the travel. Cancel stops the jog. The operator looks
@@ -36,6 +39,7 @@ from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
+from rps_calib.calibration.machine_sim import JOG_TOLERANCE, JOGS
 from rps_calib.io.machine_file import load_machine_file, random_machine
 from rps_calib.nodes.common import (declare_all, end_goal, help_text, Param, quiet_on_shutdown,
                                     RELIABLE, run_node, StartupError)
@@ -70,6 +74,8 @@ class OperatorSimNode(Node):
         except (OSError, ValueError) as exc:
             raise StartupError(f'machine: {exc}') from None
         self.noise = machine.operator_noise
+        imperfect = machine.imperfections
+        self.table_inexact = any(imperfect.table_repeatability + imperfect.table_backlash)
         self.travel = machine.limits.table_travel
         self._rng = np.random.default_rng(machine.noise_seed)
         self._marks = {}
@@ -196,6 +202,18 @@ class OperatorSimNode(Node):
                                 f'{target.round(3).tolist()} mm, beyond the travel '
                                 f'±{self.travel:g} mm')
                 moved = self._move_table(target, goal_handle)
+                for _ in range(JOGS - 1 if self.table_inexact else 0):
+                    if moved.error_code != MoveActuators.Result.SUCCESSFUL:
+                        break
+                    seen = self._look()
+                    if seen is None:
+                        return _end(goal_handle, result, R.REFUSED,
+                                    'no ground truth from the driver after the jog')
+                    miss = seen[0][:2] - self._marks[plane] + error
+                    if np.abs(miss).max() <= JOG_TOLERANCE:
+                        break
+                    target = np.array(moved.table) * MM_PER_M + miss
+                    moved = self._move_table(target, goal_handle)
         except RuntimeError as exc:
             return _end(goal_handle, result, R.REFUSED, str(exc))
         if moved.error_code == MoveActuators.Result.CANCELED:
