@@ -8,18 +8,24 @@ acceptance test of the nominal model (one plane, 2 cycles) measures AP per pose 
 few u(AP) of the driver's ground truth and fails; a second goal is rejected while it runs
 and cancel ends it.
 """
+import dataclasses
 import json
 import math
 
 import node_harness
 import numpy as np
 import pytest
-from rps_calib_msgs.action import AcceptanceTest, Qualify
+from rps_calib_msgs.action import AcceptanceTest, Calibrate, Qualify
 from std_msgs.msg import String
 
 from rps_calib import handoff
-from rps_calib.calibration.qualification import qualify, QualificationData
+from rps_calib.calibration.design import make_design
+from rps_calib.calibration.identification import identify
+from rps_calib.calibration.qualification import (qualify, QualificationData,
+                                                 simulate_qualification)
+from rps_calib.calibration.simulation import simulate_campaign
 from rps_calib.io.machine_file import random_machine
+from rps_calib.nodes.calibration_server import options_from_goal, si_report
 from rps_calib.nodes.common import LATCHED
 
 TIME_SCALE = 50.0
@@ -131,12 +137,18 @@ def test_one_goal_at_a_time_and_cancel_stops_the_acceptance_test(system):
 
 
 def test_calibrate_weighs_with_the_published_qualification():
-    from rps_calib_msgs.action import Calibrate
-    from rps_calib.calibration.qualification import simulate_qualification
-    from rps_calib.nodes.calibration_server import options_from_goal
     q = qualify(simulate_qualification(MACHINE.parameters, noise=MACHINE.operator_noise,
                                        rng=np.random.default_rng(1)))
     assert options_from_goal(Calibrate.Goal(), 100, 10.0).z_weight == 10.0
     options = options_from_goal(Calibrate.Goal(), 100, 10.0, q)
     assert options.z_weight == q.z_weight != 10.0
     assert options.qualification['id'] == q.id
+    # ... and the result's report records which qualification it weighed with.
+    records = simulate_campaign(MACHINE.parameters, make_design(30, 'doptimal',
+                                                                (1015.0, 1215.0)),
+                                MACHINE.operator_noise, np.random.default_rng(2)).measurements
+    report = si_report(identify(records, dataclasses.replace(options,
+                                                             predict_accuracy=False)),
+                       'set', 'test')
+    assert report['qualification']['id'] == q.id
+    assert report['qualification']['z_weight'] == pytest.approx(q.z_weight)

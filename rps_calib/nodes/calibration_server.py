@@ -24,6 +24,11 @@ The node also serves ``/rps/auto_calibrate`` (rps_calib_msgs/action/AutoCalibrat
 :mod:`rps_calib.nodes.auto_calibration`): measure in batches through the controller's
 ``/rps/collect_measurements`` and fit between them until a target accuracy is proven.
 
+It weighs the z residuals with the controller's qualification, published latched on
+``/rps/qualification`` by ``/rps/qualify`` (z weight = qualified campaign noise / probe
+noise), when there is one, else with the ``z_weight`` parameter; ``report_json`` records
+which (``qualification``: its id and z weight, or null).
+
 The nominal geometry and limits of the machine family (``base_radius`` ... ``tilt_max_deg``)
 are node parameters with the controller's names and defaults; the fit starts from that
 geometry and refuses records whose leg inputs are outside its stroke.
@@ -278,6 +283,11 @@ def si_report(identification, set_id, source):
             {k: (_m(v) if k in ('plane_z', 'rms_max', 'rms_mean', 'expected_max', 'max_p95')
                  else v) for k, v in plane.items()} for plane in (d['predicted_accuracy'] or [])],
         'elapsed_s': d['elapsed_s'],
+        # The qualification the weights came from (/rps/qualification); None: z_weight.
+        'qualification': None if not d.get('qualification') else {
+            'id': d['qualification']['id'], 'z_weight': d['qualification']['z_weight'],
+            'campaign_noise': _m(d['qualification']['campaign_noise_mm']),
+            'z_noise': _m(d['qualification']['z_noise_mm'])},
     }
 
 
