@@ -9,7 +9,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 DEFS = ROOT / 'msg_defs'
 
 S, D, U8, U32, I32, B = 'string', 'double', 'uint8', 'uint32', 'int32', 'boolean'
-SD, SS = 'sequence<double>', 'sequence<string>'
+SD, SS, D2 = 'sequence<double>', 'sequence<string>', 'double[2]'
 POINT, VEC = 'geometry_msgs/Point', 'geometry_msgs/Vector3'
 PARAMS = 'rps_calib_msgs/KinematicParameters'
 
@@ -94,6 +94,21 @@ EXPECTED = {
     (action.AutoCalibrate, 'Feedback'): {
         'batch': U32, 'poses': U32, 'planes': SD, 'predicted_p50': SD, 'predicted_p95': SD,
         'predicted_bound': SD, 'rms_residual': D, 'proven': B},
+    (action.Qualify, 'Goal'): {'plane_z': D, 'tilt': D, 'azimuth': D, 'repeats': U32,
+                               'confidence': D},
+    (action.Qualify, 'Result'): {
+        'error_code': I32, 'error_string': S, 'qualification_id': S, 'repeats': U32,
+        'alignment_noise': D, 'alignment_ci': D2, 'probe_repeatability': D, 'probe_ci': D2,
+        'reversal': D2, 'reversal_ci_x': D2, 'reversal_ci_y': D2, 'z_weight': D,
+        'qualification_json': S},
+    (action.Qualify, 'Feedback'): {'repeat': U32, 'repeats': U32, 'status': S},
+    (action.AcceptanceTest, 'Goal'): {'plane_z': SD, 'cycles': U32, 'quick': B, 'limit': D},
+    (action.AcceptanceTest, 'Result'): {
+        'error_code': I32, 'error_string': S, 'verdict': S, 'summary': S,
+        'parameter_set_id': S, 'qualification_id': S, 'cycles': U32, 'has_truth': B,
+        'plane_z': SD, 'tilt': SD, 'azimuth': SD, 'ap': SD, 'u_ap': SD, 'rp': SD,
+        'rp_noise': SD, 'true_ap': SD, 'true_rp': SD, 'pose_verdicts': SS, 'report_json': S},
+    (action.AcceptanceTest, 'Feedback'): {'cycle': U32, 'cycle_count': U32, 'status': S},
 }
 
 #: Result codes each action defines (value 0 = success, errors negative).
@@ -108,6 +123,8 @@ RESULT_CODES = {
                        'APPLY_REFUSED', 'FAILED'),
     action.AutoCalibrate: ('SUCCESS', 'INVALID_GOAL', 'NOT_PROVEN', 'CANCELED', 'COLLECT_FAILED',
                            'APPLY_REFUSED', 'FAILED'),
+    action.Qualify: ('SUCCESSFUL', 'INVALID_GOAL', 'FAILED', 'CANCELED'),
+    action.AcceptanceTest: ('SUCCESSFUL', 'INVALID_GOAL', 'NOT_QUALIFIED', 'FAILED', 'CANCELED'),
 }
 
 
