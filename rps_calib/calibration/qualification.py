@@ -163,7 +163,11 @@ def run_qualification(machine, params, pose=DEFAULT_POSE, repeats=DEFAULT_REPEAT
     below where the active model ``params`` puts the mark under the ball, a touch-off
     along the pose's IK path from below during which the table approaches that target
     moving d_j, and the operator's alignment. The records are the latched legs and the
-    aligned table offset from the home mark (mm).
+    aligned table offset from the home mark (mm). The operator's alignment jogs the table
+    last, so on a machine the table's final direction is the jog's, not d_j: the reversal
+    error estimated here is the operator's table reversal (about 0 for a jog direction
+    independent of d_j) and table backlash shows in the alignment noise instead; the
+    offline :func:`simulate_qualification` lands the table from d_j exactly.
 
     Parameters
     ----------
