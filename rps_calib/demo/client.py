@@ -24,7 +24,8 @@ from rps_calib import handoff
 from rps_calib.io.bag.campaign import measurement_set_from_messages
 from rps_calib.model.bounds import clip_text
 from rps_calib.nodes.qos import LATCHED, RECORDS
-from rps_calib.nodes.compat import LockedActionClient, wait_for_server, wait_future
+from rps_calib.nodes.compat import (DISCOVERY_SETTLE, LockedActionClient, wait_for_server,
+                                    wait_future)
 from rps_calib.model.units import M_PER_MM, MM_PER_M
 from rps_calib.nodes.conversions import record_from_msg, verify_active_set
 from rps_calib.suite import names
@@ -99,16 +100,15 @@ class DemoClient(Node):
     def wait_ready(self, timeout=60.0):
         """Wait until every server of the suite answers and a parameter set is published."""
         deadline = time.monotonic() + timeout
-        for name, client in ((names.COLLECT_MEASUREMENTS, self._collect),
-                             (names.CALIBRATE, self._calibrate)):
-            if not wait_for_server(client, max(deadline - time.monotonic(), 0.1)):
-                raise DemoError(f'waiting for the suite: action server {name} did not appear '
+        # Discovered one after the other, settled once for all (not 0.3 s per server).
+        for kind, name, client in (('action server', names.COLLECT_MEASUREMENTS, self._collect),
+                                   ('action server', names.CALIBRATE, self._calibrate),
+                                   ('service', names.RECORDER_START, self._start),
+                                   ('service', names.RECORDER_STOP, self._stop)):
+            if not wait_for_server(client, max(deadline - time.monotonic(), 0.1), settle=0.0):
+                raise DemoError(f'waiting for the suite: {kind} {name} did not appear '
                                 f'within {timeout:.0f} s')
-        for name, client in ((names.RECORDER_START, self._start),
-                             (names.RECORDER_STOP, self._stop)):
-            if not wait_for_server(client, max(deadline - time.monotonic(), 0.1)):
-                raise DemoError(f'waiting for the suite: service {name} did not appear '
-                                f'within {timeout:.0f} s')
+        time.sleep(DISCOVERY_SETTLE)
         self.active_parameters(timeout=max(deadline - time.monotonic(), 0.1))
 
     def active_parameters(self, timeout=10.0, not_id=None):
