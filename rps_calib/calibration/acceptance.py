@@ -16,10 +16,12 @@ l_j = |P_j - P̄|; RP = l̄ + 3 S_l (S_l the sample standard deviation of l_j).
 on x, y and the probe's trigger scatter on z (the same chain as calibration). With the
 qualified noise (σ_c, σ_c, σ_z) the standard uncertainty of AP is
 u(AP) = sqrt(Σ_a (P̄_a / AP)² σ_a²) / sqrt(n). The measuring chain alone would show
-RP_noise (the expected RP of a noise cloud of n points, Monte Carlo with a fixed seed;
-RP scales with the noise, so the qualification's confidence interval of σ gives an
-interval of RP_noise), and RP_corrected = sqrt(max(RP² - RP_noise², 0)) estimates the
-machine's own, as an interval [low, high] from the high and low end of RP_noise.
+RP_noise (the expected RP of a noise cloud of n points, Monte Carlo with a fixed seed),
+and RP_corrected = sqrt(max(RP² - RP_noise², 0)) estimates the machine's own. Its
+interval [low, high] allows for both the scatter of a noise cloud's RP (its 2.5 % and
+97.5 % quantiles: with few cycles a noise cloud alone can show a large or a small RP) and
+the qualification's confidence interval of σ (RP scales with the noise): low subtracts
+the largest noise RP, high the smallest.
 
 Verdict against the requirement (every attained focus within ``limit`` = 0.5 mm, i.e.
 AP + RP <= limit): ``pass`` when AP + 2 u(AP) + RP_corrected_high <= limit, ``fail`` when
@@ -77,11 +79,16 @@ def pose_statistics(points):
             'l_std': spread}
 
 
-def noise_rp(sigmas, cycles, rng=None):
-    """Expected RP (mm) of ``cycles`` points of pure measurement noise (σ per axis, mm)."""
+def noise_rp(sigmas, cycles, rng=None, quantiles=None):
+    """Expected RP (mm) of ``cycles`` points of pure measurement noise (σ per axis, mm);
+    with ``quantiles`` (sequence in [0, 1]) also those quantiles of it:
+    ``(mean, [q, ...])``."""
     rng = np.random.default_rng(0) if rng is None else rng
     draws = rng.normal(0.0, 1.0, (_NOISE_DRAWS, cycles, 3)) * np.asarray(sigmas, float)
-    return float(np.mean([pose_statistics(d)['rp'] for d in draws]))
+    rp = np.array([pose_statistics(d)['rp'] for d in draws])
+    if quantiles is None:
+        return float(rp.mean())
+    return float(rp.mean()), [float(q) for q in np.quantile(rp, quantiles)]
 
 
 @dataclass(frozen=True)
@@ -232,7 +239,8 @@ def evaluate_acceptance(attained, qualification, limit=DEFAULT_LIMIT):
         raise ValueError(f'limit: {limit} mm, must be > 0')
     sigmas = (qualification.campaign_noise, qualification.campaign_noise,
               qualification.z_noise)
-    rp_floor = noise_rp(sigmas, int(cycles))
+    rp_floor, (rp_noise_low, rp_noise_high) = noise_rp(
+        sigmas, int(cycles), quantiles=(0.025, 0.975))
     ci_low, ci_high = (v / qualification.alignment_noise if qualification.alignment_noise > 0
                        else 1.0 for v in qualification.alignment_ci)
     poses = []
@@ -242,8 +250,8 @@ def evaluate_acceptance(attained, qualification, limit=DEFAULT_LIMIT):
         centre = np.asarray(measured['barycentre'])
         weights = centre / measured['ap'] if measured['ap'] > 0 else np.ones(3) / math.sqrt(3)
         u_ap = float(math.sqrt(np.sum((weights * sigmas) ** 2) / cycles))
-        corrected = [math.sqrt(max(measured['rp'] ** 2 - (rp_floor * f) ** 2, 0.0))
-                     for f in (1.0, ci_high, ci_low)]
+        corrected = [math.sqrt(max(measured['rp'] ** 2 - noise ** 2, 0.0))
+                     for noise in (rp_floor, rp_noise_high * ci_high, rp_noise_low * ci_low)]
         verdict = ('pass' if measured['ap'] + 2 * u_ap + corrected[2] <= limit
                    else 'fail' if measured['ap'] - 2 * u_ap + corrected[1] > limit
                    else 'inconclusive')
@@ -318,10 +326,15 @@ def findings(poses, verdict, limit):
                 f' mm, RP up to {max(p["true"]["rp"] for p in poses):.3f} mm, AP + RP up to '
                 f'{worst:.3f} mm: {"pass" if worst <= limit else "fail"}')
     head = {'pass': 'PASS (proven)', 'fail': 'FAIL (proven)',
-            'inconclusive': 'AP proven, RP not resolved by the measuring chain'}[verdict]
-    summary = f'{head}: AP <= {ap:.3f} mm' + (
-        f'; chain RP {max(p["rp_noise"] for p in poses):.3f} mm' if unresolved else '') + (
-        f' | true AP + RP {worst:.3f} mm' if true else '')
+            'inconclusive': 'INCONCLUSIVE'}[verdict]
+    summary = f'{head}: AP <= {ap:.3f} mm proven (limit {limit:g} mm)'
+    if unresolved:
+        high = max(p['rp_corrected_interval'][1] for p in poses)
+        summary += (f"; RP not resolved by the measuring chain (the machine's could be up "
+                    f'to {high:.3f} mm; the chain alone shows about '
+                    f'{max(p["rp_noise"] for p in poses):.3f} mm)')
+    if true:
+        summary += f' | simulation truth: AP + RP up to {worst:.3f} mm'
     return {'proven': proven, 'unresolved': unresolved, 'true': true, 'summary': summary}
 
 
