@@ -24,7 +24,8 @@ reason in the node log):
   ``table_home + F_xy(s) - F_xy(s_home) - target_xy`` (model focus, touched-off home legs).
   Homes on the measuring plane first if it has not. Feedback: fraction of the motion.
 * ``/rps/collect_measurements`` (CollectMeasurements): the paper's procedure. For each
-  plane (order of first appearance): home by touch-off (equal legs: a fast probing move,
+  plane (the one nearest to where the driver last reported the legs first; before any
+  motion, order of first appearance): home by touch-off (equal legs: a fast probing move,
   then a slow one from ``back_off`` below the first trigger; table at 0; the operator marks
   the touch point: the table origin), publish the home record; then for each pose: touch
   off along the pose's IK path ``plane + d`` (active set) the same way, have the operator
@@ -33,9 +34,10 @@ reason in the node log):
   Feedback per pose; a pose that fails (unreachable, no contact, driver refusal) is
   reported in ``failed_poses`` / ``failure_reasons`` and skipped; cancel keeps the records
   made. Each campaign's design and recorded poses are kept in ``state_dir/campaigns``
-  (written atomically after every record); ``resume = true`` continues a stored campaign:
-  a new home on each plane, then only its missing poses (the goal's poses, if any, are
-  appended to its design first).
+  (written atomically with every record: its index before it is published, the pose
+  after, so that a crash loses no record and publishes no index twice); ``resume = true``
+  continues a stored campaign: a new home on each plane, then only its missing poses (the
+  goal's poses, if any, are appended to its design first).
 
 * ``/rps/qualify`` (Qualify) and ``/rps/acceptance_test`` (AcceptanceTest): qualification
   of the measuring chain (stored, published latched on ``/rps/qualification`` for
@@ -166,6 +168,7 @@ class ControllerNode(Node):
         #: One motion goal at a time over every action of the node.
         self.single_goal = SingleGoal(self.get_logger())
         self._homes = {}
+        self._legs = None       # where the driver last reported the legs, mm (None: unknown)
         self.campaigns = CampaignStore(self.store.state_dir)
         try:
             self.probe_settings = procedure.ProbeSettings(
@@ -325,7 +328,12 @@ class ControllerNode(Node):
     def _machine(self, goal_handle=None):
         """The procedure's machine interface over DDS for one goal."""
         return DdsMachine(self, self._move_client, self._probe_client, self._operator_client,
-                          self.config['move_timeout'], goal_handle)
+                          self.config['move_timeout'], goal_handle, self._track)
+
+    def _track(self, legs):
+        """Remember where the driver last reported the legs (mm): the next campaign starts
+        on the plane nearest to them."""
+        self._legs = legs
 
     def _home(self, machine, plane, params):
         """Home on ``plane`` (mm) through the procedure; remember it for move_focus."""
@@ -397,20 +405,26 @@ class ControllerNode(Node):
             goal_handle.publish_feedback(feedback)
 
         def record(kind, pose_index, plane, legs, table, tilt, azimuth, touch_resolution):
-            self._measurements_pub.publish(measurement_to_msg(
-                campaign.id, campaign.next_index, HOME if kind == procedure.HOME_KIND else POSE,
-                plane, legs, table, tilt, azimuth, time.time_ns(), touch_resolution))
+            # Crash-safe order (a SIGKILL can come between any two steps): the index is
+            # stored as used before the record goes out (no index is ever published twice),
+            # the pose as recorded only after (a record that never went out is measured
+            # again on resuming; at worst a pose is recorded twice, never lost).
+            index = campaign.next_index
             campaign.next_index += 1
-            if kind == procedure.POSE_KIND:
-                campaign.recorded.add(pose_index)
             campaign.touch_resolution = touch_resolution
             campaign.save()
+            self._measurements_pub.publish(measurement_to_msg(
+                campaign.id, index, HOME if kind == procedure.HOME_KIND else POSE,
+                plane, legs, table, tilt, azimuth, time.time_ns(), touch_resolution))
+            if kind == procedure.POSE_KIND:
+                campaign.recorded.add(pose_index)
+                campaign.save()
             made.append(kind)
             resolution[:] = [touch_resolution]
 
         out = procedure.run_campaign(machine, active.params, poses, self.geometry,
                                      self.limits, self.probe_settings, record, status, todo,
-                                     machine.check_cancel)
+                                     machine.check_cancel, self._legs)
         for home in out.homes:
             self._homes[home.plane] = home
         result.records = len(made)
