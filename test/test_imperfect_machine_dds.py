@@ -39,7 +39,7 @@ def _offline(records, exact_machine=False):
              for z, t, a in zip(POSES.plane_z, POSES.tilt, POSES.azimuth)]
     out = procedure.run_campaign(sim, ParameterSet.nominal(), poses, m.geometry, m.limits,
                                  procedure.ProbeSettings(),
-                                 lambda *row: records.append(row))
+                                 lambda *row: records.append(row), legs=m.initial_legs)
     assert out.status == 'done' and not out.failed, out.reasons
     return sim
 
