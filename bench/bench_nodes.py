@@ -158,7 +158,7 @@ def bench_campaign(client, poses, rng):
     fit = client.run_goal(calibrate, Calibrate.Goal(campaign_id='bench-1'), timeout=600.0)
     calibration = {'wall_s': time.perf_counter() - start, 'error_code': int(fit.error_code),
                    'iterations': int(fit.iterations), 'rms_residual_mm': fit.rms_residual * 1e3,
-                   'predicted_max_error_highest_mm': fit.predicted_max_error_highest * 1e3}
+                   'predicted_p95_mm': [v * 1e3 for v in fit.predicted_p95]}
     return campaign, calibration
 
 

@@ -2,8 +2,11 @@
 
 One small random machine campaign on a private domain (test/node_harness.py): a goal whose
 target cannot be proven within a pose budget of 14 (start design of 12, one batch of 2)
-ends NOT_PROVEN with feedback per batch and changes nothing active; a goal with a loose
-target and ``apply`` is proven on the start design and its set becomes the controller's.
+ends NOT_PROVEN with feedback per batch and changes nothing active, its batches one
+campaign (each plane homed once) that ``/rps/calibrate`` fits by its id; a goal cancelled
+after its first batch keeps every record in the controller's campaign and applies nothing;
+a goal with a loose target and ``apply`` is proven on the start design and its set becomes
+the controller's.
 """
 import json
 
@@ -14,7 +17,7 @@ import pytest
 from rps_calib import handoff
 from rps_calib.io.machine_file import random_machine
 from rps_calib.nodes.auto_calibration import options_from_goal
-from rps_calib_msgs.action import AutoCalibrate
+from rps_calib_msgs.action import AutoCalibrate, Calibrate
 from rps_calib_msgs.srv import GetParameterHistory
 
 TIME_SCALE = 50.0
@@ -37,6 +40,10 @@ def test_goal_becomes_options_in_millimetres():
             options_from_goal(goal, 10.0)
 
 
+def _campaign_file(tmp_path, campaign_id):
+    return json.loads((tmp_path / 'state' / 'campaigns' / f'{campaign_id}.json').read_text())
+
+
 def _history(h):
     response = h.call(h.history, GetParameterHistory.Request())
     return list(response.ids), response.active_id
@@ -53,6 +60,7 @@ def test_auto_calibrate_batches_and_applies_only_when_proven(tmp_path):
         h.start('calibration', key_file=str(key_file))
         h.history = h.client(GetParameterHistory, '/rps/controller/history')
         action = h.action_client(AutoCalibrate, '/rps/auto_calibrate')
+        calibrate = h.action_client(Calibrate, '/rps/calibrate')
 
         bad = AutoCalibrate.Goal(target=-1.0)
         _, wrapped, _ = h.run_goal(action, bad)
@@ -67,10 +75,34 @@ def test_auto_calibrate_batches_and_applies_only_when_proven(tmp_path):
         assert [f.poses for f in feedback] == [12, 14]
         assert [f.batch for f in feedback] == [0, 1]
         assert all(len(f.predicted_p95) == 2 and min(f.predicted_p95) > 1e-6 for f in feedback)
-        assert result.poses == 14 and result.records >= 14 + 3
+        # One campaign, extended by the batch: each plane homed once (2 home records).
+        assert result.poses == 14 and result.records == 14 + 2
         assert 'NOT proven' in result.error_string
         report = json.loads(result.report_json)
-        assert report['campaigns'] == [f'{result.campaign_id}-b0', f'{result.campaign_id}-b1']
+        assert report['campaign_id'] == result.campaign_id
+        assert report['collected_batches'] == 2
+        stored = _campaign_file(tmp_path, result.campaign_id)
+        assert stored['recorded'] == list(range(14)) and stored['next_index'] == 16
+        assert _history(h) == (['nominal'], 'nominal')
+        # /rps/calibrate on that campaign id sees the same records.
+        _, wrapped, _ = h.run_goal(calibrate, Calibrate.Goal(campaign_id=result.campaign_id),
+                                   timeout=120.0)
+        assert wrapped.result.error_code == Calibrate.Result.SUCCESS
+        assert json.loads(wrapped.result.report_json)['records'] == 16
+
+        # Cancel between batches: every record kept, nothing applied.
+        goal = AutoCalibrate.Goal(target=1e-6, pose_budget=40, batch_size=2, apply=True)
+        handle, feedback = h.goal_under_way(action, goal, 'first auto-calibration batch',
+                                            until=len, timeout=400.0)
+        cancel = h.wait_future(handle.cancel_goal_async(), 'cancel response')
+        assert cancel.goals_canceling
+        wrapped = h.wait_future(handle.get_result_async(), 'canceled result', timeout=400.0)
+        result = wrapped.result
+        assert result.error_code == R.CANCELED and wrapped.status == GoalStatus.STATUS_CANCELED
+        assert not result.proven and result.poses in (12, 14) and len(feedback) <= 2
+        stored = _campaign_file(tmp_path, result.campaign_id)
+        assert stored['recorded'] == list(range(result.poses))
+        assert stored['next_index'] == result.records == result.poses + 2
         assert _history(h) == (['nominal'], 'nominal')
 
         goal = AutoCalibrate.Goal(target=5e-3, apply=True)

@@ -25,10 +25,12 @@ from rps_calib.calibration.design import random_design
 from rps_calib.calibration.evaluation import score_model
 from rps_calib.calibration.identification import identify, IdentificationOptions
 from rps_calib.calibration.noise import NoiseModel
+from rps_calib.calibration.prediction import Posterior, predict_max_error
 from rps_calib.nodes import calibration_server as cs
 from rps_calib.nodes.conversions import (measurement_to_msg, record_to_msg, sign_msg,
                                          vector_from_si, verify_msg)
 from rps_calib.handoff.parameter_store import validate_record
+from rps_calib.model.geometry import Geometry
 from rps_calib.model.parameters import PARAM_NAMES, ParameterSet
 from rps_calib.calibration.simulation import simulate_campaign
 from rps_calib_msgs.action import Calibrate
@@ -144,8 +146,10 @@ def test_missing_records_are_no_data_and_bad_paths_invalid(tmp_path, sample_bag)
 def test_result_carries_the_fit_in_si_units_and_passes_the_controller_rules():
     truth, campaign = _campaign()
     fit = identify(campaign.measurements, IdentificationOptions())
-    record = cs.parameter_record(fit, cs.new_set_id(1_767_225_600_000_000_000), 'test', 5)
-    result = cs.fill_result(Calibrate.Result(), fit, record)
+    prediction = cs.predict(fit, campaign.measurements, 10.0, Geometry())
+    record = cs.parameter_record(fit, cs.new_set_id(1_767_225_600_000_000_000), 'test', 5,
+                                 prediction)
+    result = cs.fill_result(Calibrate.Result(), fit, record, prediction)
     assert result.error_code == R.SUCCESS and result.error_string == ''
     assert record.id.startswith('calibration-20260101T000000Z-')
     assert validate_record(record).ok, validate_record(record).reasons
@@ -159,15 +163,20 @@ def test_result_carries_the_fit_in_si_units_and_passes_the_controller_rules():
     assert result.iterations == fit.iterations
     assert result.unidentifiable == [d['expression'] for d in fit.unidentifiable]
     assert 'd1x + d2x + d3x' in result.unidentifiable
-    predicted = {p['plane_z']: p['expected_max'] for p in fit.predicted}
-    assert result.predicted_max_error_measuring == pytest.approx(predicted[1015.0] * 1e-3)
-    assert result.predicted_max_error_highest == pytest.approx(predicted[1215.0] * 1e-3)
-    assert 0 < result.predicted_max_error_highest < 2e-4
+    # The predicted p50/p95 of calibration/prediction.py, per plane, in m.
+    expected = predict_max_error(Posterior.from_fit(fit, campaign.measurements))
+    assert list(result.planes) == pytest.approx([1.015, 1.215])
+    assert list(result.predicted_p50) == pytest.approx([p.p50 * 1e-3 for p in expected.planes])
+    assert list(result.predicted_p95) == pytest.approx([p.p95 * 1e-3 for p in expected.planes])
+    assert all(0 < a < b < 3e-4 for a, b in zip(result.predicted_p50, result.predicted_p95))
+    assert record.predicted_max_error == pytest.approx(max(result.predicted_p95) * 1e3)
+    assert record.summary['predicted_p95'] == pytest.approx(list(result.predicted_p95))
     report = json.loads(result.report_json)
     assert report['id'] == record.id
     assert report['residuals']['rms_xy'] == pytest.approx(result.rms_residual)
     assert report['parameters'] == pytest.approx(values)
-    assert report['predicted_accuracy'][1]['plane_z'] == pytest.approx(1.215)
+    assert report['prediction']['planes'][1]['plane_z'] == pytest.approx(1.215)
+    assert report['prediction']['planes'][1]['p95'] == pytest.approx(result.predicted_p95[1])
     # The identified model really is the machine (the score is independent of the fit).
     assert max(s.stats()['max'] for s in score_model(truth, fit.parameters)) < 0.2
 
@@ -292,7 +301,7 @@ def test_apply_without_a_controller_is_refused_with_the_reason(calibration, samp
                                    'available within 1 s')
     assert result.parameters.id.startswith('calibration-')
     assert time.monotonic() - started < 15
-    assert math.isfinite(result.predicted_max_error_measuring)
+    assert len(result.predicted_p95) == 2 and all(map(math.isfinite, result.predicted_p95))
 
 
 def test_signed_parameters_verify_with_the_shared_key(tmp_path):

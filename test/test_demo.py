@@ -48,7 +48,7 @@ def live(tmp_path_factory):
     out_dir = tmp_path_factory.mktemp('demo') / 'report'
     lease = node_harness.DomainLease(offset=61)
     try:
-        code, out, err = _run_demo(['--out', str(out_dir), '--poses', '14',
+        code, out, err = _run_demo(['--out', str(out_dir), '--auto-target', '0.5',
                                     '--verify-poses', '4', '--time-scale', '100'],
                                    out_dir.parent, lease.domain_id)
     finally:
@@ -77,9 +77,14 @@ def test_live_demo_writes_report_and_bag(live):
     for name in ('report.md', 'error_map.png', 'residuals.png', 'parameters.png'):
         assert (out_dir / name).stat().st_size > 0
     summary = json.loads((out_dir / 'summary.json').read_text())
-    records = read_measurements(summary['bag'], campaign_id='calibration')
-    assert records.n_poses == summary['calibration']['records'] - records.n_homes
-    assert 'LM iteration' in err                # progress while it runs
+    auto = summary['auto']
+    assert auto['proven'] and auto['poses'] == auto['batches'][-1]['poses']
+    records = read_measurements(summary['bag'], campaign_id=auto['campaign_id'])
+    assert records.n_poses == auto['poses'] and len(records) == auto['records']
+    assert records.n_homes == 2                 # one campaign: each plane homed once
+    assert 'batch 0: 12 poses, predicted p50/p95' in err    # progress while it runs
+    assert (out_dir / 'auto_calibration.png').stat().st_size > 0
+    assert 'poses used' in (out_dir / 'report.md').read_text()
     acceptance = json.loads((out_dir / 'acceptance' / 'acceptance.json').read_text())
     before = acceptance['nominal model (before calibration)']
     after = acceptance['calibrated model (after calibration)']

@@ -81,8 +81,7 @@ EXPECTED = {
         'error_code': I32, 'error_string': S, 'parameters': PARAMS, 'iterations': U32,
         'rms_residual': D, 'max_residual': D, 'condition_number': D,
         'unidentifiable': SS, 'rejected_records': SS,
-        'predicted_max_error_measuring': D, 'predicted_max_error_highest': D,
-        'report_json': S},
+        'planes': SD, 'predicted_p50': SD, 'predicted_p95': SD, 'report_json': S},
     (action.Calibrate, 'Feedback'): {'iteration': U32, 'cost': D, 'rms_residual': D},
     (action.AutoCalibrate, 'Goal'): {
         'target': D, 'confidence': D, 'planes': SD, 'pose_budget': U32, 'batch_size': U32,

@@ -352,7 +352,7 @@ class CampaignOutcome:
     failed : list of int
         Indices of the poses that failed, with ``reasons`` one each.
     homes : list of Home
-        The homes made (one per plane measured).
+        The homes used (one per plane measured: made, or given to :func:`run_campaign`).
     servo_period : float
         The latch period reported by the machine, s (nan if nothing was probed).
     """
@@ -367,7 +367,7 @@ class CampaignOutcome:
 
 
 def run_campaign(machine, params, poses, geometry, limits, settings, record, status=None,
-                 todo=None, check_cancel=lambda: None):
+                 todo=None, check_cancel=lambda: None, homes=None):
     """Run the procedure over ``poses`` (list of :class:`PoseSpec`); return the outcome.
 
     Parameters
@@ -383,6 +383,10 @@ def run_campaign(machine, params, poses, geometry, limits, settings, record, sta
         missing ones; each plane with a pose to do gets a fresh home first.
     check_cancel : callable
         Raises :class:`Canceled` when the campaign is to stop.
+    homes : dict, optional
+        ``{plane: Home}`` still valid from an earlier run of the same campaign (a campaign
+        extended by more poses): those planes are not homed again and get no home record;
+        their poses are recorded relative to that home.
     """
     status = status or (lambda i, text: None)
     n = len(poses)
@@ -393,19 +397,22 @@ def run_campaign(machine, params, poses, geometry, limits, settings, record, sta
             # In azimuth order: neighbouring poses need short leg moves between them.
             indices = sorted((i for i in todo if poses[i].plane == plane),
                              key=lambda i: (poses[i].azimuth % (2 * math.pi), i))
-            status(indices[0], f'homing on plane {plane:g} mm')
-            try:
-                h = home(machine, params, plane, geometry, limits, settings, check_cancel,
-                         indices[0], n)
-            except MachineGone:
-                raise
-            except StepFailed as exc:
-                out.failed += indices
-                out.reasons += [f'homing on plane {plane:g} mm failed: {exc}'] * len(indices)
-                continue
+            h = (homes or {}).get(plane)
+            if h is None:
+                status(indices[0], f'homing on plane {plane:g} mm')
+                try:
+                    h = home(machine, params, plane, geometry, limits, settings,
+                             check_cancel, indices[0], n)
+                except MachineGone:
+                    raise
+                except StepFailed as exc:
+                    out.failed += indices
+                    out.reasons += ([f'homing on plane {plane:g} mm failed: {exc}']
+                                    * len(indices))
+                    continue
+                record(HOME_KIND, -1, plane, h.legs, np.zeros(2), 0.0, 0.0,
+                       settings.resolution(h.servo_period))
             out.servo_period = h.servo_period
-            record(HOME_KIND, -1, plane, h.legs, np.zeros(2), 0.0, 0.0,
-                   settings.resolution(h.servo_period))
             out.homes.append(h)
             start = h.offset
             for i in indices:

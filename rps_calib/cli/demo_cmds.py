@@ -20,8 +20,14 @@ from rps_calib.suite.names import normalize_namespace
               'beside the bag).')
 @click.option('--out', 'out_dir', type=OutputPath(file_okay=False, path_type=Path),
               default=None, help='Report folder (default: out/demo-<time>).')
-@click.option('--poses', default=30, show_default=True, type=click.IntRange(5, 200),
-              help='Poses of the designed calibration campaign.')
+@click.option('--auto-target', 'auto_target_mm', default=0.15, show_default=True,
+              type=FiniteFloatRange(min=0.0, min_open=True),
+              help='Accuracy the auto calibration must prove (predicted p95 of the grid '
+                   'maximum focus error on every plane), mm.')
+@click.option('--batch', 'batch_size', default=6, show_default=True,
+              type=click.IntRange(1, 50), help='Poses per auto-calibration batch.')
+@click.option('--budget', 'pose_budget', default=80, show_default=True,
+              type=click.IntRange(13, 10000), help='Most poses of the auto calibration.')
 @click.option('--verify-poses', default=12, show_default=True, type=click.IntRange(2, 200),
               help='Poses of each verification campaign.')
 @click.option('--time-scale', default=20.0, show_default=True,
@@ -34,8 +40,8 @@ from rps_calib.suite.names import normalize_namespace
               help='Seed of the verification poses.')
 @click.option('--namespace', default='/', show_default=True,
               help='ROS namespace of the suite the demo starts and talks to.')
-def demo(machine, replay, truth, out_dir, poses, verify_poses, time_scale, target_mm, seed,
-         namespace):
+def demo(machine, replay, truth, out_dir, auto_target_mm, batch_size, pose_budget,
+         verify_poses, time_scale, target_mm, seed, namespace):
     """Calibrate a simulated machine through the node suite; print before/after.
 
     Exits 1 if the calibrated accuracy misses the target.
@@ -52,7 +58,8 @@ def demo(machine, replay, truth, out_dir, poses, verify_poses, time_scale, targe
         summary = flow.run_replay(replay, out_dir, truth, target_mm)
     else:
         options = flow.DemoOptions(machine=(machine or default_machine_file()).resolve(),
-                                   out_dir=out_dir.resolve(), calibration_poses=poses,
+                                   out_dir=out_dir.resolve(), auto_target_mm=auto_target_mm,
+                                   batch_size=batch_size, pose_budget=pose_budget,
                                    verification_poses=verify_poses, time_scale=time_scale,
                                    target_mm=target_mm, seed=seed, namespace=namespace)
         summary = flow.run_live(options)

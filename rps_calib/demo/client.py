@@ -27,7 +27,7 @@ from rps_calib.nodes.compat import LockedActionClient, wait_for_server, wait_fut
 from rps_calib.model.units import M_PER_MM, MM_PER_M
 from rps_calib.nodes.conversions import record_from_msg, verify_active_set
 from rps_calib.suite import names
-from rps_calib_msgs.action import Calibrate, CollectMeasurements
+from rps_calib_msgs.action import AutoCalibrate, Calibrate, CollectMeasurements
 from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import StartRecording
 
@@ -61,6 +61,7 @@ class DemoClient(Node):
         self._collect = LockedActionClient(self, CollectMeasurements,
                                            names.COLLECT_MEASUREMENTS)
         self._calibrate = LockedActionClient(self, Calibrate, names.CALIBRATE)
+        self._auto = LockedActionClient(self, AutoCalibrate, names.AUTO_CALIBRATE)
         self._start = self.create_client(StartRecording, names.RECORDER_START)
         self._stop = self.create_client(Trigger, names.RECORDER_STOP)
         self.create_subscription(Measurement, names.MEASUREMENTS, self._measurement_callback,
@@ -97,7 +98,8 @@ class DemoClient(Node):
         """Wait until every server of the suite answers and a parameter set is published."""
         deadline = time.monotonic() + timeout
         for name, client in ((names.COLLECT_MEASUREMENTS, self._collect),
-                             (names.CALIBRATE, self._calibrate)):
+                             (names.CALIBRATE, self._calibrate),
+                             (names.AUTO_CALIBRATE, self._auto)):
             if not wait_for_server(client, max(deadline - time.monotonic(), 0.1)):
                 raise DemoError(f'waiting for the suite: action server {name} did not appear '
                                 f'within {timeout:.0f} s')
@@ -201,6 +203,47 @@ class DemoClient(Node):
         if result.error_code != Calibrate.Result.SUCCESS:
             raise DemoError(f'calibration: error {result.error_code}: {result.error_string}')
         return result
+
+    def auto_calibrate(self, target_mm, apply=True, pose_budget=0, batch_size=0,
+                       timeout=900.0):
+        """Run ``/rps/auto_calibrate``; return ``(result, records)``.
+
+        Parameters
+        ----------
+        target_mm : float
+            Required grid maximum focus error on every plane, mm.
+        apply : bool
+            Hand the set to the controller when the target is proven.
+        pose_budget, batch_size : int
+            Most pose records, poses per batch (0 = the node's defaults).
+        timeout : float
+            Seconds for the whole job.
+
+        Returns
+        -------
+        (result, MeasurementSet)
+            The action result (raises unless SUCCESS or NOT_PROVEN) and the records of its
+            campaign as published on ``/rps/measurements`` (mm).
+        """
+        R = AutoCalibrate.Result
+        goal = AutoCalibrate.Goal(target=float(target_mm) * M_PER_MM, apply=bool(apply),
+                                  pose_budget=int(pose_budget), batch_size=int(batch_size))
+
+        def feedback(msg):
+            fb = msg.feedback
+            planes = ', '.join(f'{z * MM_PER_M:g} mm {a * MM_PER_M:.3f}/{b * MM_PER_M:.3f}'
+                               for z, a, b in zip(fb.planes, fb.predicted_p50,
+                                                  fb.predicted_p95))
+            self._progress(f'  batch {fb.batch}: {fb.poses} poses, predicted p50/p95 '
+                           f'{planes}, RMS residual {fb.rms_residual * MM_PER_M:.3f} mm'
+                           + (' -> proven' if fb.proven else ''))
+
+        result = self._run_goal(self._auto, goal, feedback, timeout, 'auto calibration')
+        if result.error_code not in (R.SUCCESS, R.NOT_PROVEN):
+            raise DemoError(f'auto calibration: error {result.error_code}: '
+                            f'{result.error_string}')
+        records = self._campaign_records(result.campaign_id, result.records, timeout=10.0)
+        return result, records
 
     def _run_goal(self, client, goal, feedback, timeout, what):
         handle = self._wait_future(client.send_goal_async(goal, feedback_callback=feedback),

@@ -9,10 +9,11 @@
    poses through ``/rps/collect_measurements`` scored by held-out residuals
    (what a real machine can measure) and, the machine being simulated, the
    true focus error over docs/model.md's grid;
-3. runs a designed (D-optimal, two planes) calibration campaign while the
-   recorder writes a bag;
-4. calibrates through ``/rps/calibrate`` with ``apply``: the controller
-   validates the signed set and activates it;
+3-4. calibrates to a target (0.15 mm) through ``/rps/auto_calibrate`` with ``apply``
+   while the recorder writes a bag: a 12-pose I-optimal start design, then batches
+   chosen to shrink the predicted p95 of the grid maximum, one campaign extended batch
+   by batch, until the target is proven; the controller validates the signed set and
+   activates it (the demo fails if the target is not proven within the budget);
 5. verifies with a second verification campaign (other fresh poses) and the
    true error on both planes;
 6. prints the before/after table and writes the report folder, with an ISO 9283-style
@@ -29,6 +30,7 @@ file (they *are* the machine and its operator); the demo reads
 it a second time, after the fact, solely to score against the truth.
 """
 from dataclasses import dataclass
+import json
 import os
 from pathlib import Path
 import sys
@@ -37,9 +39,10 @@ import time
 import numpy as np
 
 from rps_calib.calibration.acceptance import QUICK_CYCLES, simulate_acceptance
-from rps_calib.calibration.design import make_design, random_design
+from rps_calib.calibration.design import random_design
 from rps_calib.calibration.evaluation import score_model
 from rps_calib.calibration.identification import IdentificationOptions, identify
+from rps_calib.calibration.prediction import Posterior, predict_max_error
 from rps_calib.calibration.qualification import qualify, simulate_qualification
 from rps_calib.handoff import ensure_key, load_key
 from rps_calib.io.bag.campaign import read_measurements
@@ -66,8 +69,11 @@ class DemoOptions:
         Machine file of the simulated machine (the driver's).
     out_dir : Path
         Report folder (created); logs and the bag go beneath it.
-    calibration_poses : int
-        Poses of the designed calibration campaign.
+    auto_target_mm : float
+        Accuracy the auto calibration (``/rps/auto_calibrate``) must prove on every
+        plane, mm (its predicted p95 of the grid maximum).
+    batch_size, pose_budget : int
+        Poses per auto-calibration batch after the 12-pose start design; most poses.
     verification_poses : int
         Poses of each verification campaign.
     time_scale : float
@@ -82,7 +88,9 @@ class DemoOptions:
 
     machine: Path
     out_dir: Path
-    calibration_poses: int = 30
+    auto_target_mm: float = 0.15
+    batch_size: int = 6
+    pose_budget: int = 80
     verification_poses: int = 12
     time_scale: float = 20.0
     target_mm: float = 0.5
@@ -120,7 +128,6 @@ def _run_live(options, leased):
     rng = np.random.default_rng(options.seed)
     verify_before = random_design(options.verification_poses, PLANES, rng)
     verify_after = random_design(options.verification_poses, PLANES, rng)
-    design = make_design(options.calibration_poses, 'doptimal', PLANES)
     wall = {}
     specs = system_specs(key_file, out / 'state', out / 'bags', options.machine,
                          options.time_scale, env, options.namespace)
@@ -145,23 +152,26 @@ def _run_live(options, leased):
             records_before, _ = client.collect('verify-before', verify_before)
             wall['verification before'] = time.monotonic() - start
 
-            _say(f'demo: 2/4 calibration campaign ({len(design)} D-optimal poses on '
-                 f'{len(PLANES)} planes), recording a bag')
+            _say(f'demo: 2-3/4 auto calibration to {options.auto_target_mm:g} mm through '
+                 f'/rps/auto_calibrate (batches of {options.batch_size} poses on '
+                 f'{len(PLANES)} planes, budget {options.pose_budget}), recording a bag')
             start = time.monotonic()
             bag = client.start_recording('calibration')
-            records_cal, collected = client.collect('calibration', design)
+            result, records_cal = client.auto_calibrate(
+                options.auto_target_mm, apply=True, pose_budget=options.pose_budget,
+                batch_size=options.batch_size)
             client.stop_recording()
-            wall['calibration campaign'] = time.monotonic() - start
-            if collected.failed_poses:
-                _say(f'demo: {len(collected.failed_poses)} poses failed: '
-                     f'{list(collected.failure_reasons)}')
-
-            _say(f'demo: 3/4 calibrating {len(records_cal)} records through /rps/calibrate')
-            start = time.monotonic()
-            result = client.calibrate(campaign_id='calibration', apply=True)
+            wall['auto calibration'] = time.monotonic() - start
+            report = json.loads(result.report_json)
+            _say(f'demo: auto calibration {"proven" if result.proven else "NOT proven"} with '
+                 f'{result.poses} poses in {len(report["batches"])} fits, '
+                 f'{wall["auto calibration"]:.1f} s'
+                 + ('' if result.proven else f': {result.error_string}'))
+            if not result.proven:
+                raise RuntimeError(f'demo: the auto calibration did not prove '
+                                   f'{options.auto_target_mm:g} mm: {result.error_string}')
             calibrated_msg = client.active_parameters(not_id=nominal_msg.id, timeout=20.0)
             calibrated = ros.parameter_set_from_message(calibrated_msg)
-            wall['calibration'] = time.monotonic() - start
 
             _say(f'demo: 4/4 verification campaign with the new model {calibrated_msg.id}')
             start = time.monotonic()
@@ -179,9 +189,15 @@ def _run_live(options, leased):
     _acceptance(machine, {'nominal model (before calibration)': nominal,
                           'calibrated model (after calibration)': calibrated},
                 out / 'acceptance', options.seed)
-    predicted = [{'plane_z': z, 'expected_max': e * MM_PER_M} for z, e in zip(
-        PLANES, (result.predicted_max_error_measuring, result.predicted_max_error_highest))]
+    predicted = [{'plane_z': z * MM_PER_M, 'p50': a * MM_PER_M, 'p95': b * MM_PER_M}
+                 for z, a, b in zip(result.planes, result.predicted_p50, result.predicted_p95)]
     std = record_from_msg(result.parameters).std_devs
+    fit = report['fit']
+    auto = {'target_mm': options.auto_target_mm, 'proven': bool(result.proven),
+            'campaign_id': result.campaign_id, 'poses': int(result.poses),
+            'records': int(result.records), 'batch_size': options.batch_size,
+            'pose_budget': options.pose_budget, 'wall_time_s': wall['auto calibration'],
+            'batches': report['batches']}
     summary = DemoSummary(
         before=Stage('nominal', nominal_msg.id, holdout_residuals(nominal, records_before),
                      score_model(truth, nominal)),
@@ -191,9 +207,9 @@ def _run_live(options, leased):
         std={} if std is None else ParameterSet.from_vector(std).to_dict(),
         truth=truth.to_dict(),
         calibration=_calibration_figures(
-            len(records_cal), result.iterations, result.rms_residual * MM_PER_M,
-            result.condition_number, result.unidentifiable, result.rejected_records),
-        bag=str(bag), wall_time=wall)
+            len(records_cal), fit['iterations'], result.rms_residual * MM_PER_M,
+            fit['condition_number'], fit['unidentifiable'], fit['rejected']),
+        bag=str(bag), wall_time=wall, auto=auto)
     return summary
 
 
@@ -229,16 +245,18 @@ def run_replay(bag_dir, out_dir, truth_path=None, target_mm=0.5, holdout_every=4
         _say(f'  LM iteration {iteration}: cost {cost:.6g} mm^2, RMS residual {rms:.4f} mm')
         return True
 
-    result = identify(fit, IdentificationOptions(), callback=progress)
+    result = identify(fit, IdentificationOptions(predict_accuracy=False), callback=progress)
     if not result.success:
         raise RuntimeError(f'calibration of {bag_dir} failed: {result.message}')
+    predicted = [{'plane_z': p.plane_z, 'p50': p.p50, 'p95': p.p95} for p in predict_max_error(
+        Posterior.from_fit(result, fit), PLANES).planes]
     nominal = ParameterSet.nominal()
     return DemoSummary(
         before=Stage('nominal', 'nominal', holdout_residuals(nominal, verify),
                      score_model(truth, nominal)),
         after=Stage('calibrated', f'replay:{bag_dir.name}',
                     holdout_residuals(result.parameters, verify),
-                    score_model(truth, result.parameters), result.predicted),
+                    score_model(truth, result.parameters), predicted),
         target_mm=target_mm, parameters=result.parameters.to_dict(), std=result.std_dict(),
         truth=truth.to_dict(), calibration=_calibration_figures(
             result.n_records, result.iterations, result.rms_xy, result.condition_number,

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from rps_calib.io.plots import figure, plot_parameters, plot_residual_bars, plot_rings, save
+from rps_calib.io.sequential_plot import plot_predicted_bounds
 from rps_calib.model.parameters import ParameterSet
 
 
@@ -30,7 +31,8 @@ class Stage:
     scores : list of PlaneScore
         True focus error over the grid, one per plane (simulation only).
     predicted : list of dict, optional
-        Predicted accuracy per plane (``plane_z``, ``expected_max``, ...), mm.
+        Predicted distribution of the grid maximum focus error per plane (``plane_z``,
+        ``p50``, ``p95``; :func:`rps_calib.calibration.prediction.predict_max_error`), mm.
     """
 
     label: str
@@ -62,6 +64,11 @@ class DemoSummary:
         Path of the recorded calibration bag ('' in replay mode).
     wall_time : dict
         Seconds per step.
+    auto : dict, optional
+        The auto calibration (``/rps/auto_calibrate``): ``target_mm``, ``proven``,
+        ``campaign_id``, ``poses``, ``records``, ``batch_size``, ``pose_budget``,
+        ``wall_time_s`` and ``batches`` (one
+        :meth:`~rps_calib.calibration.sequential.BatchReport.to_dict` per fit, mm).
     """
 
     before: Stage
@@ -73,6 +80,7 @@ class DemoSummary:
     calibration: dict
     bag: str = ''
     wall_time: dict = field(default_factory=dict)
+    auto: dict = None
 
     @property
     def passed(self):
@@ -91,8 +99,9 @@ class DemoSummary:
         rows.append(('held-out residual RMS ‖r_xy‖', hb['xy_rms'], ha['xy_rms']))
         rows.append(('held-out residual max ‖r_xy‖', hb['xy_max'], ha['xy_max']))
         for p in self.after.predicted or []:
-            rows.append((f'predicted expected max, plane {p["plane_z"]:g}', None,
-                         p['expected_max']))
+            for key in ('p50', 'p95'):
+                rows.append((f'predicted {key} of the max, plane {p["plane_z"]:g}', None,
+                             p[key]))
         return rows
 
     def table_text(self):
@@ -110,6 +119,7 @@ class DemoSummary:
             'before_id': self.before.parameter_set_id, 'after_id': self.after.parameter_set_id,
             'parameters': self.parameters, 'std': self.std, 'truth': self.truth,
             'calibration': self.calibration, 'bag': self.bag, 'wall_time_s': self.wall_time,
+            'auto': self.auto,
         }
 
 
@@ -151,6 +161,31 @@ def write_report(summary, out_dir):
             lines.append(f'- {key}: {value:.4g}')
         else:
             lines.append(f'- {key}: {value}')
+    auto = summary.auto
+    if auto:
+        plot_predicted_bounds(auto['batches'], auto['target_mm'], out / 'auto_calibration.png',
+                              title='Auto calibration: predicted accuracy per batch')
+        last = auto['batches'][-1]['planes']
+        lines += ['', '## Auto calibration (/rps/auto_calibrate)', '',
+                  f'- target {auto["target_mm"]:g} mm (predicted p95 of the grid maximum on '
+                  f'every plane): **{"proven" if auto["proven"] else "NOT proven"}**',
+                  f'- poses used: {auto["poses"]} ({auto["records"]} records incl. homes) in '
+                  f'campaign `{auto["campaign_id"]}`; {len(auto["batches"])} fits; start '
+                  f'design 12 poses, then batches of {auto["batch_size"]}, budget '
+                  f'{auto["pose_budget"]}',
+                  f'- wall time: {auto["wall_time_s"]:.1f} s (measuring, fits and pose '
+                  'selection)',
+                  '- final prediction: ' + ', '.join(
+                      f'plane {p["plane_z"]:g} mm p50 {p["p50"]:.4f} / p95 {p["p95"]:.4f} mm'
+                      for p in last),
+                  '', '| fit | poses | ' + ' | '.join(
+                      f'p50 / p95 {p["plane_z"]:g}' for p in last) + ' | RMS xy |',
+                  '|---:|---:|' + '---:|' * (len(last) + 1)]
+        lines += [f'| {b["batch"]} | {b["poses"]} | ' + ' | '.join(
+            f'{p["p50"]:.4f} / {p["p95"]:.4f}' for p in b['planes'])
+            + f' | {b["rms_xy_mm"]:.4f} |' for b in auto['batches']]
+        lines += ['', '![Predicted p50 and p95 of the grid maximum per batch]'
+                  '(auto_calibration.png)']
     if summary.bag:
         lines += ['', f'Calibration bag: `{summary.bag}`']
     if summary.wall_time:

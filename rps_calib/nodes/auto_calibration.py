@@ -2,9 +2,12 @@
 
 Thin plumbing around :func:`rps_calib.calibration.sequential.calibrate_to_target`: the goal
 becomes :class:`~rps_calib.calibration.sequential.SequentialOptions`; :class:`CampaignCollector`
-measures each batch with the controller's ``/rps/collect_measurements`` (campaign
-``<id>-b<k>`` per batch, every plane homed by the controller in each) and returns the live
-records of all batches, in order, from the node's record store. Feedback after every fit;
+measures the batches with the controller's ``/rps/collect_measurements`` as ONE campaign
+``auto-<stamp>``: the first batch creates it, every later batch extends it (``resume`` with
+the batch's poses; the controller keeps the homes of the previous batch, so each plane is
+homed once, as in :class:`~rps_calib.calibration.sequential.SimulatedCollector`), and it
+returns the campaign's live records, in order, from the node's record store; the bag and
+``/rps/calibrate`` on that campaign id see the same records. Feedback after every fit;
 a cancel request is honoured between batches (every record is kept in the store, nothing is
 applied). With ``apply`` the set goes to the controller only when the target is proven.
 """
@@ -52,13 +55,13 @@ def options_from_goal(goal, z_weight):
 class CampaignCollector(Collector):
     """Measures designs through ``/rps/collect_measurements``; records from the node's store."""
 
-    def __init__(self, node, client, prefix, timeout, should_stop):
+    def __init__(self, node, client, campaign, timeout):
         self.node = node
         self.client = client
-        self.prefix = prefix
+        self.campaign = campaign
         self.timeout = timeout
-        self.should_stop = should_stop
-        self.campaigns = []
+        self.batches = 0
+        self.poses = 0
         self.skipped = []
 
     def _wait(self, future, what):
@@ -67,30 +70,39 @@ class CampaignCollector(Collector):
         return future.result()
 
     def measure(self, design):
-        campaign = f'{self.prefix}-b{len(self.campaigns)}'
+        """Measure ``design``: the campaign's first batch creates it, later batches extend it
+        (``resume``); return every record of the campaign (MeasurementSet, mm)."""
         if not wait_for_server(self.client, self.timeout):
             raise CollectError(f'{COLLECT_ACTION} not available within {self.timeout:g} s')
+        before = len(self.node.store.messages(self.campaign))
         goal = CollectMeasurements.Goal(
-            campaign_id=campaign, plane_z=[float(z) * M_PER_MM for z in design.plane_z],
+            campaign_id=self.campaign, resume=self.batches > 0,
+            plane_z=[float(z) * M_PER_MM for z in design.plane_z],
             tilt=[float(t) for t in design.tilt], azimuth=[float(a) for a in design.azimuth])
         handle = self._wait(self.client.send_goal_async(goal), 'goal response')
         if not handle.accepted:
-            raise CollectError(f'{COLLECT_ACTION} rejected campaign {campaign}')
+            raise CollectError(f'{COLLECT_ACTION} rejected campaign {self.campaign}')
         result = self._wait(handle.get_result_async(), 'result').result
         R = CollectMeasurements.Result
         if result.error_code not in (R.SUCCESSFUL, R.PARTIAL):
-            raise CollectError(f'campaign {campaign}: {result.error_string}')
-        self.skipped.extend(zip(result.failed_poses, result.failure_reasons))
-        self.campaigns.append(campaign)
+            raise CollectError(f'campaign {self.campaign} batch {self.batches}: '
+                               f'{result.error_string}')
+        # The controller numbers the poses of the whole campaign; report this batch's.
+        offset = self.poses
+        self.skipped.extend((int(i) - offset, reason) for i, reason in
+                            zip(result.failed_poses, result.failure_reasons))
+        self.batches += 1
+        self.poses += len(design.plane_z)
         deadline = time.monotonic() + self.timeout
-        while len(self.node.store.messages(campaign)) < result.records:
+        expected = before + result.records
+        while len(self.node.store.messages(self.campaign)) < expected:
             if time.monotonic() > deadline:
-                raise CollectError(f'campaign {campaign}: {result.records} records reported, '
-                                   f'{len(self.node.store.messages(campaign))} received on '
-                                   f'{names.MEASUREMENTS}')
+                raise CollectError(f'campaign {self.campaign}: {expected} records expected, '
+                                   f'{len(self.node.store.messages(self.campaign))} received '
+                                   f'on {names.MEASUREMENTS}')
             time.sleep(0.02)
-        messages = [m for c in self.campaigns for m in self.node.store.messages(c)]
-        return measurements_from_msgs(messages, comments=[f'auto calibration {self.prefix}'])
+        return measurements_from_msgs(self.node.store.messages(self.campaign),
+                                      comments=[f'auto calibration {self.campaign}'])
 
 
 def _fill(msg, report):
@@ -109,7 +121,8 @@ class AutoCalibration:
 
     def __init__(self, node, new_set_id, parameter_record, collect_timeout=600.0):
         """``node``: the CalibrationServer; ``new_set_id(now_ns)`` and
-        ``parameter_record(fit, set_id, source, now_ns)``: its set ids and records."""
+        ``parameter_record(fit, set_id, source, now_ns, prediction)``: its set ids and
+        records."""
         self.node = node
         self.new_set_id = new_set_id
         self.parameter_record = parameter_record
@@ -153,8 +166,8 @@ class AutoCalibration:
             return
         now = self.node.get_clock().now().nanoseconds
         set_id = self.new_set_id(now)
-        prefix = set_id.replace('calibration-', 'auto-')
-        result.campaign_id = prefix
+        campaign = set_id.replace('calibration-', 'auto-')
+        result.campaign_id = campaign
 
         def should_stop():
             return goal_handle.is_cancel_requested or not self.node.context.ok()
@@ -164,8 +177,8 @@ class AutoCalibration:
             _fill(feedback, report)
             goal_handle.publish_feedback(feedback)
 
-        collector = CampaignCollector(self.node, self.collect_client, prefix,
-                                      self.collect_timeout, should_stop)
+        collector = CampaignCollector(self.node, self.collect_client, campaign,
+                                      self.collect_timeout)
         try:
             outcome = calibrate_to_target(collector, options, progress, should_stop,
                                           geometry=self.node.geometry, limits=self.node.limits)
@@ -175,22 +188,34 @@ class AutoCalibration:
         except ValueError as exc:
             result.error_code, result.error_string = _R.FAILED, str(exc)
             return
-        if outcome.records is not None:
-            result.poses, result.records = int(outcome.records.n_poses), len(outcome.records)
         report = outcome.to_dict()
-        report.pop('fit', None)
+        fit = report.pop('fit', None)
+        if fit is not None:
+            # The last fit's headline figures (its parameters are in ``parameters``).
+            report['fit'] = {
+                'status': fit['status'], 'iterations': fit['iterations'],
+                'condition_number': fit['identifiability']['condition_number'],
+                'rank': fit['identifiability']['rank'],
+                'unidentifiable': [d['expression']
+                                   for d in fit['identifiability']['unidentifiable']],
+                'rejected': [d['label'] for d in fit['rejected']]}
         if outcome.batches:
             _fill(result, outcome.batches[-1])
+        if outcome.records is not None:
+            # Every record measured (after a cancel, more than the last fit used).
+            result.poses, result.records = int(outcome.records.n_poses), len(outcome.records)
         result.proven = outcome.proven
         record = None
         if outcome.fit is not None:
-            source = f'auto calibration {prefix} ({", ".join(collector.campaigns)})'
-            record = self.parameter_record(outcome.fit, set_id, source, now)
+            source = f'auto calibration, campaign {campaign} ({collector.batches} batches)'
+            record = self.parameter_record(outcome.fit, set_id, source, now,
+                                           outcome.prediction)
+            # The accuracy proven: the bound at the goal's confidence (p95 by default).
             record = dataclasses.replace(
                 record, predicted_max_error=max(p.bound for p in outcome.prediction.planes))
             result.parameters = record_to_msg(record)
-        result.report_json = json.dumps({'units': 'mm', 'campaigns': collector.campaigns,
-                                         **report})
+        result.report_json = json.dumps({'units': 'mm', 'campaign_id': campaign,
+                                         'collected_batches': collector.batches, **report})
         codes = {'proven': _R.SUCCESS, 'budget': _R.NOT_PROVEN, 'cancelled': _R.CANCELED}
         result.error_code = codes.get(outcome.status, _R.FAILED)
         result.error_string = '' if outcome.proven else outcome.message

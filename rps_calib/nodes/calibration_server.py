@@ -18,7 +18,10 @@ With ``apply``, a converged fit is signed with the hand-off key
 (:func:`rps_calib.nodes.conversions.sign_msg`, HMAC-SHA256, fresh nonce) and sent to the
 controller's ``/rps/controller/apply_parameters``; a refusal comes back as
 APPLY_REFUSED with the controller's reason. The identified set is in the result either
-way.
+way, with the predicted distribution of the grid maximum focus error on the measuring and
+highest plane (``predicted_p50``, ``predicted_p95``:
+:func:`rps_calib.calibration.prediction.predict_max_error`); the largest p95 is the set's
+``predicted_max_error``, which the controller checks against its ``max_predicted_error``.
 
 The node also serves ``/rps/auto_calibrate`` (rps_calib_msgs/action/AutoCalibrate; see
 :mod:`rps_calib.nodes.auto_calibration`): measure in batches through the controller's
@@ -49,6 +52,7 @@ from rps_calib.nodes.auto_calibration import AutoCalibration
 from rps_calib.io.bag import BagError, is_bag_dir, read_measurements
 from rps_calib.calibration.identification import (CalibrationDataError, identify,
                                                   IdentificationOptions)
+from rps_calib.calibration.prediction import Posterior, predict_max_error
 from rps_calib.nodes.compat import call_service, wait_for_server
 from rps_calib.nodes.common import (declare_all, end_goal, help_text, MODEL_PARAMS,
                                     model_from_params, Param, run_node, SingleGoal)
@@ -159,8 +163,11 @@ def options_from_goal(goal, default_max_iterations, z_weight):
     if iterations > MAX_ITERATIONS:
         raise GoalError(_R.INVALID_GOAL, f'max_iterations: {iterations}, at most '
                         f'{MAX_ITERATIONS}')
+    # The node reports the predicted p50/p95 of :func:`predict`, not the library's older
+    # expected-maximum figure.
     return IdentificationOptions(robust=bool(goal.robust), parameters=tuple(subset) or None,
-                                 max_iterations=iterations, z_weight=float(z_weight))
+                                 max_iterations=iterations, z_weight=float(z_weight),
+                                 predict_accuracy=False)
 
 
 def records_from_goal(goal, store):
@@ -218,19 +225,30 @@ def _m(value_mm):
     return math.nan if value_mm is None else float(value_mm) * M_PER_MM
 
 
-def predicted_max_errors(identification):
-    """Predicted worst focus error (m) on (measuring, highest) plane; NaN when unknown.
+def predict(identification, records, z_weight, geometry):
+    """Predicted distribution of the grid maximum focus error of a fit, or None.
 
-    The figure is the ``expected_max`` of
-    :func:`rps_calib.calibration.evaluation.predicted_accuracy`: the expected grid maximum of the
-    focus error under the fit's parameter covariance.
+    :func:`rps_calib.calibration.prediction.predict_max_error` (Monte Carlo over the fit
+    posterior, 500 draws, p50 and p95 per plane) on the measuring and highest plane;
+    None when nothing was identified or the fit has no noise estimate.
     """
-    planes = identification.predicted or []
-    out = [_m(p['expected_max']) for p in planes[:2]]
-    return tuple(out + [math.nan] * (2 - len(out)))
+    if identification.rank == 0 or not math.isfinite(identification.sigma):
+        return None
+    posterior = Posterior.from_fit(identification, records, z_weight=z_weight,
+                                   geometry=geometry)
+    return predict_max_error(posterior, geometry=geometry)
 
 
-def si_report(identification, set_id, source):
+def prediction_si(prediction):
+    """``(planes, p50, p95)``, lists in m, of an AccuracyPrediction (NaN for None)."""
+    if prediction is None:
+        return [], [], []
+    planes = prediction.planes
+    return ([_m(p.plane_z) for p in planes], [_m(p.p50) for p in planes],
+            [_m(p.p95) for p in planes])
+
+
+def si_report(identification, set_id, source, prediction=None):
     """The fit as a JSON-able dict in SI units (m, m², rad), for ``report_json``.
 
     :meth:`~rps_calib.calibration.identification_types.IdentificationResult.to_dict` (mm,
@@ -264,32 +282,37 @@ def si_report(identification, set_id, source):
         'correlations': d['correlations'],
         'rejected': [{'label': item['label'], 'residual': [_m(v) for v in item['residual_mm']],
                       'score': item['score']} for item in d['rejected']],
-        'predicted_accuracy': [
-            {k: (_m(v) if k in ('plane_z', 'rms_max', 'rms_mean', 'expected_max', 'max_p95')
-                 else v) for k, v in plane.items()} for plane in (d['predicted_accuracy'] or [])],
+        'prediction': None if prediction is None else {
+            'method': prediction.to_dict()['method'], 'samples': prediction.samples,
+            'planes': [{'plane_z': _m(p.plane_z), 'p50': _m(p.p50), 'p95': _m(p.p95),
+                        'targets': p.targets, 'failed': p.failed}
+                       for p in prediction.planes]},
         'elapsed_s': d['elapsed_s'],
     }
 
 
-def parameter_record(identification, set_id, source, created_ns):
-    """The identified set as a :class:`ParameterRecord` (mm, rad) with its summary (SI)."""
+def parameter_record(identification, set_id, source, created_ns, prediction=None):
+    """The identified set as a :class:`ParameterRecord` (mm, rad) with its summary (SI).
+
+    Its ``predicted_max_error`` is the largest predicted p95 over the planes of
+    ``prediction`` (:func:`predict`), mm; NaN without one.
+    """
     r = identification
-    measuring, highest = predicted_max_errors(r)
+    planes, p50, p95 = prediction_si(prediction)
     summary = {'units': 'SI', 'status': r.status, 'iterations': r.iterations,
                'max_residual': _m(r.max_xy), 'rms_z': _m(r.rms_z), 'rank': r.rank,
                'condition_number': r.condition_number,
                'unidentifiable': [d['expression'] for d in r.unidentifiable],
                'rejected_records': [d['label'] for d in r.rejected],
-               'predicted_max_error_measuring': measuring,
-               'predicted_max_error_highest': highest}
-    worst = max(measuring, highest) if not math.isnan(measuring + highest) else math.nan
+               'planes': planes, 'predicted_p50': p50, 'predicted_p95': p95}
+    worst = max(p95) if p95 else math.nan
     return ParameterRecord(params=r.parameters, id=set_id, source=source,
                            created_ns=int(created_ns), std_devs=r.std,
                            rms_residual=r.rms_xy, predicted_max_error=worst / M_PER_MM,
                            record_count=r.n_records, summary=summary)
 
 
-def fill_result(result, identification, record):
+def fill_result(result, identification, record, prediction=None):
     """Copy a fit into a ``Calibrate.Result`` (SI units); returns ``result``.
 
     The error code is SUCCESS for a converged fit, FAILED when the iteration cap
@@ -303,9 +326,8 @@ def fill_result(result, identification, record):
     result.condition_number = float(r.condition_number)
     result.unidentifiable = [d['expression'] for d in r.unidentifiable]
     result.rejected_records = [d['label'] for d in r.rejected]
-    result.predicted_max_error_measuring, result.predicted_max_error_highest = (
-        predicted_max_errors(r))
-    result.report_json = json.dumps(si_report(r, record.id, record.source))
+    result.planes, result.predicted_p50, result.predicted_p95 = prediction_si(prediction)
+    result.report_json = json.dumps(si_report(r, record.id, record.source, prediction))
     if r.status == 'converged':
         result.error_code, result.error_string = _R.SUCCESS, ''
     elif r.status == 'cancelled':
@@ -435,9 +457,10 @@ class CalibrationServer(Node):
             result.error_code = _R.NOT_IDENTIFIABLE
             result.error_string = str(exc)
             return
+        prediction = predict(identification, records, options.z_weight, self.geometry)
         now = self.get_clock().now().nanoseconds
-        record = parameter_record(identification, new_set_id(now), source, now)
-        fill_result(result, identification, record)
+        record = parameter_record(identification, new_set_id(now), source, now, prediction)
+        fill_result(result, identification, record, prediction)
         if result.error_code == _R.SUCCESS and identification.rank == 0:
             result.error_code = _R.NOT_IDENTIFIABLE
             result.error_string = 'no parameter direction is identifiable from the records'

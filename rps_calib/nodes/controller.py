@@ -34,7 +34,9 @@ Actions (one motion goal at a time; a goal while another runs ends ``FAILED``, "
   made. Each campaign's design and recorded poses are kept in ``state_dir/campaigns``
   (written atomically after every record); ``resume = true`` continues a stored campaign:
   a new home on each plane, then only its missing poses (the goal's poses, if any, are
-  appended to its design first).
+  appended to its design first). A campaign extended right after its previous goal ran to
+  the end (no cancel, failure, other campaign or restart since) keeps that goal's homes:
+  its new poses are recorded relative to them, with no new home record.
 
 Services:
 
@@ -157,6 +159,8 @@ class ControllerNode(Node):
         self._refusals = LogLimiter()
         self._busy = threading.Lock()
         self._homes = {}
+        # (campaign id, {plane: Home}) of the last campaign goal that ran to its end.
+        self._held = (None, {})
         self.campaigns = CampaignStore(self.store.state_dir)
         try:
             self.probe_settings = procedure.ProbeSettings(
@@ -399,11 +403,18 @@ class ControllerNode(Node):
             made.append(kind)
             resolution[:] = [touch_resolution]
 
+        # Extending the campaign its last goal ran to the end: the homes stand (the table
+        # origin is the mark, the legs' reference the driver's); after a cancel, a failure,
+        # another campaign or a restart every plane is homed again.
+        held = self._held[1] if goal.resume and self._held[0] == campaign.id else {}
+        self._held = (None, {})
         out = procedure.run_campaign(machine, active.params, poses, self.geometry,
                                      self.limits, self.probe_settings, record, status, todo,
-                                     machine.check_cancel)
+                                     machine.check_cancel, held)
         for home in out.homes:
             self._homes[home.plane] = home
+        if out.status == 'done':
+            self._held = (campaign.id, {**held, **{h.plane: h for h in out.homes}})
         result.records = len(made)
         result.failed_poses, result.failure_reasons = out.failed, out.reasons
         result.missing_poses = campaign.missing
