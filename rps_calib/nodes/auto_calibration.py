@@ -63,6 +63,7 @@ class CampaignCollector(Collector):
         self.batches = 0
         self.poses = 0
         self.skipped = []
+        self.last_plane = None
 
     def _wait(self, future, what):
         if not wait_future(future, self.timeout):
@@ -75,10 +76,15 @@ class CampaignCollector(Collector):
         if not wait_for_server(self.client, self.timeout):
             raise CollectError(f'{COLLECT_ACTION} not available within {self.timeout:g} s')
         before = len(self.node.store.messages(self.campaign))
+        # The controller measures plane by plane in order of first appearance: start on the
+        # plane where the previous batch ended (one plane change per batch, not two).
+        order = sorted(range(len(design.plane_z)),
+                       key=lambda i: float(design.plane_z[i]) != self.last_plane)
         goal = CollectMeasurements.Goal(
             campaign_id=self.campaign, resume=self.batches > 0,
-            plane_z=[float(z) * M_PER_MM for z in design.plane_z],
-            tilt=[float(t) for t in design.tilt], azimuth=[float(a) for a in design.azimuth])
+            plane_z=[float(design.plane_z[i]) * M_PER_MM for i in order],
+            tilt=[float(design.tilt[i]) for i in order],
+            azimuth=[float(design.azimuth[i]) for i in order])
         handle = self._wait(self.client.send_goal_async(goal), 'goal response')
         if not handle.accepted:
             raise CollectError(f'{COLLECT_ACTION} rejected campaign {self.campaign}')
@@ -87,12 +93,14 @@ class CampaignCollector(Collector):
         if result.error_code not in (R.SUCCESSFUL, R.PARTIAL):
             raise CollectError(f'campaign {self.campaign} batch {self.batches}: '
                                f'{result.error_string}')
-        # The controller numbers the poses of the whole campaign; report this batch's.
+        # The controller numbers the poses of the whole campaign; report the design's.
         offset = self.poses
-        self.skipped.extend((int(i) - offset, reason) for i, reason in
+        self.skipped.extend((order[int(i) - offset], reason) for i, reason in
                             zip(result.failed_poses, result.failure_reasons))
         self.batches += 1
-        self.poses += len(design.plane_z)
+        self.poses += len(order)
+        if order:
+            self.last_plane = list(dict.fromkeys(float(design.plane_z[i]) for i in order))[-1]
         deadline = time.monotonic() + self.timeout
         expected = before + result.records
         while len(self.node.store.messages(self.campaign)) < expected:
