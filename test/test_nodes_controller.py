@@ -18,7 +18,7 @@ from geometry_msgs.msg import Point, PointStamped, Vector3
 import node_harness
 import numpy as np
 import pytest
-from rps_calib_msgs.action import CollectMeasurements, MoveFocus
+from rps_calib_msgs.action import CollectMeasurements, MoveActuators, MoveFocus
 from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import (ApplyParameters, ForwardKinematics, GetParameterHistory,
                                 RollbackParameters)
@@ -271,6 +271,13 @@ def test_cancel_mid_campaign_keeps_the_records_made(system):
                                     azimuth=[math.radians(a) for a in range(0, 360, 60)])
     handle, _ = system.goal_under_way(system.collect_action, goal, 'pose 2 under way',
                                       until=lambda fb: any(m.pose_index >= 1 for m in fb))
+    # One motion goal at a time: a second campaign and a focus move are rejected meanwhile.
+    assert not system.send_goal(system.collect_action, goal).accepted
+    focus = MoveFocus.Goal(target=Point(x=0.0, y=0.0, z=1.015), axis=Vector3(z=1.0))
+    assert not system.send_goal(system.focus_action, focus).accepted
+    for kind in ('CollectMeasurements', 'MoveFocus'):
+        system.wait_for(lambda: f'rejected a {kind} goal: another motion goal is running' in
+                        system.processes['controller'].output(), f'the {kind} rejection')
     system.wait_future(handle.cancel_goal_async(), 'cancel')
     result = system.wait_future(handle.get_result_async(), 'canceled campaign').result
     assert result.error_code == C.CANCELED, result.error_string
@@ -325,6 +332,20 @@ def test_resuming_an_unknown_campaign_is_refused(system):
     _, wrapped, _ = system.run_goal(system.collect_action, goal)
     assert wrapped.result.error_code == C.INVALID_GOAL
     assert "no stored campaign 'no-such-campaign'" in wrapped.result.error_string
+
+
+def test_after_a_driver_restart_the_next_campaign_pose_is_measured(system):
+    # The controller's first goals to the new driver: a discovery settle and a retry of a
+    # goal whose response was lost, not a wait for move_timeout (120 s).
+    system.stop_cleanly('driver')
+    system.start('driver', machine_file=str(system.tmp_dir / 'machine.yaml'),
+                 time_scale=TIME_SCALE)
+    system.action_client(MoveActuators, '/rps/driver/move')    # the new driver is up
+    goal = CollectMeasurements.Goal(campaign_id='ctl-restart', plane_z=[1.015],
+                                    tilt=[math.radians(10.0)], azimuth=[0.5])
+    _, wrapped, _ = system.run_goal(system.collect_action, goal, timeout=60.0)
+    assert wrapped.result.error_code == C.SUCCESSFUL, wrapped.result.error_string
+    assert wrapped.result.records == 2                          # home and the pose
 
 
 def test_ctrl_c_mid_campaign_then_restart_restores_the_active_set_and_rollback_works(

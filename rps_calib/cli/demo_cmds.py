@@ -24,7 +24,7 @@ from rps_calib.suite.names import normalize_namespace
               type=FiniteFloatRange(min=0.0, min_open=True),
               help='Accuracy the auto calibration must prove (predicted p95 of the grid '
                    'maximum focus error on every plane), mm.')
-@click.option('--batch', 'batch_size', default=6, show_default=True,
+@click.option('--batch', 'batch_size', default=10, show_default=True,
               type=click.IntRange(1, 50), help='Poses per auto-calibration batch.')
 @click.option('--budget', 'pose_budget', default=80, show_default=True,
               type=click.IntRange(13, 10000), help='Most poses of the auto calibration.')

@@ -168,7 +168,11 @@ class AutoCalibration:
     def _execute(self, goal_handle, result):
         goal = goal_handle.request
         try:
-            options = options_from_goal(goal, self.node.z_weight)
+            # Like /rps/calibrate: the controller's qualification, when there is one, sets
+            # the z weight (the noise is still estimated from the fit: a qualification of a
+            # few repeats is not a known noise).
+            q = self.node.qualification
+            options = options_from_goal(goal, self.node.z_weight if q is None else q.z_weight)
         except ValueError as exc:
             result.error_code, result.error_string = _R.INVALID_GOAL, str(exc)
             return
