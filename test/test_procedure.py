@@ -253,3 +253,19 @@ def test_probe_plan_latches_on_the_encoder_grid_and_reports_already_triggered():
     again = plan_probe(m.parameters, m.geometry, true, m.contact_tolerance, m.probe_travel,
                        np.array([plan.samples[-1], plan.samples[-1] + 1.0]), 5.0, 1e-3, 1e-4)
     assert again.already and not again.triggered
+
+
+def test_an_extended_campaign_keeps_the_homes_it_is_given():
+    poses = _poses(12)
+    first = list(range(8))
+    sim = _sim()                                      # the same machine, still homed
+    out, records = _run(sim, poses, todo=first)
+    held = {h.plane: h for h in out.homes}
+    again, more = _run(sim, poses, todo=[8, 9, 10, 11], homes=held)
+    assert again.failed == [], again.reasons
+    assert sorted(again.measured) == [8, 9, 10, 11]
+    assert [r for r in more if r[0] == P.HOME_KIND] == []     # no new home, no home record
+    assert {h.plane for h in again.homes} <= set(held)
+    # The whole campaign is one record set: each plane's poses after its one home.
+    records = _measurement_set(records + more)
+    assert records.n_homes == len(held) and records.n_poses == 12
