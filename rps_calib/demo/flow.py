@@ -136,9 +136,6 @@ def _run_live(options, leased):
     out.mkdir(parents=True, exist_ok=True)
     key_file = ensure_key(out / 'state' / 'handoff.key')
     env = dict(os.environ)
-    rng = np.random.default_rng(options.seed)
-    verify_before = random_design(options.verification_poses, PLANES, rng)
-    verify_after = random_design(options.verification_poses, PLANES, rng)
     wall = {}
     specs = system_specs(key_file, out / 'state', out / 'bags', options.machine,
                          options.time_scale, env, options.namespace)
@@ -147,6 +144,10 @@ def _run_live(options, leased):
          f'node logs in {out / "logs"}')
     with group:
         group.start()
+        # The verification designs are computed while the nodes start.
+        rng = np.random.default_rng(options.seed)
+        verify_before = random_design(options.verification_poses, PLANES, rng)
+        verify_after = random_design(options.verification_poses, PLANES, rng)
         ros.init()
         client = ros.DemoClient(progress=_say, key=load_key(key_file),
                                 namespace=options.namespace)

@@ -9,7 +9,10 @@ would, but seeing the simulation's ground truth: the driver's ``/rps/driver/true
 * ``mark = false``: jogs the table, through the driver's ``/rps/driver/move`` (table
   only), until the plane's mark lies under the focus up to the operator's error drawn
   from the machine file's noise model (``operator_noise``, ``noise_seed``), and confirms;
-  the result is the table position in the move's result (the driver's encoders).
+  the result is the table position in the move's result (the driver's encoders). On a
+  machine whose table lands off its command (table repeatability or backlash in the
+  machine file) it looks again after the jog and corrects, up to ``JOGS`` jogs, until the
+  mark lies within ``JOG_TOLERANCE`` of where its error puts it.
 
 Refused (``REFUSED``, reason) when the probe does not touch, no mark was made on the plane
 or the aligned table would be beyond the travel. Cancel stops the jog. The operator looks
@@ -29,16 +32,18 @@ import time
 from geometry_msgs.msg import PointStamped
 import numpy as np
 from rclpy.action import ActionServer, CancelResponse
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
+from rps_calib.calibration.machine_sim import JOG_TOLERANCE, JOGS
 from rps_calib.io.machine_file import load_machine_file, random_machine
 from rps_calib.nodes.common import (declare_all, end_goal, help_text, Param, quiet_on_shutdown,
                                     RELIABLE, run_node, SingleGoal, StartupError)
-from rps_calib.nodes.compat import GOAL_RETRY, LockedActionClient, send_goal
+from rps_calib.nodes.compat import GOAL_RETRY, LockedActionClient, RCLError, send_goal
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib.nodes.qos import SENSOR
 from rps_calib.suite import names
@@ -70,6 +75,8 @@ class OperatorSimNode(Node):
         except (OSError, ValueError) as exc:
             raise StartupError(f'machine: {exc}') from None
         self.noise = machine.operator_noise
+        imperfect = machine.imperfections
+        self.table_inexact = any(imperfect.table_repeatability + imperfect.table_backlash)
         self.travel = machine.limits.table_travel
         self._rng = np.random.default_rng(machine.noise_seed)
         self._marks = {}
@@ -79,13 +86,22 @@ class OperatorSimNode(Node):
         self._truth_stamp = None
         self._at_rest = False
         self._contact = None
-        sensors = MutuallyExclusiveCallbackGroup()
-        self.create_subscription(PointStamped, names.TRUE_FOCUS, self.truth_callback,
-                                 RELIABLE, callback_group=sensors)
-        self.create_subscription(Bool, names.PROBE_CONTACT, self.contact_callback,
-                                 RELIABLE, callback_group=sensors)
-        self.create_subscription(JointState, names.JOINT_STATES, self.joints_callback,
-                                 SENSOR, callback_group=sensors)
+        # The driver's three topics (75 messages/s at the default rate, also at rest) on a
+        # node of their own, spun on its own thread by a single-threaded executor: through
+        # the multi-threaded executor (a wait set of every entity and a pool hand-off per
+        # message) they cost this process about 4x the CPU.
+        self._sensors = Node(f'{self.get_name()}_sensors', namespace=self.get_namespace(),
+                             context=self.context, start_parameter_services=False)
+        self._sensors.create_subscription(PointStamped, names.TRUE_FOCUS, self.truth_callback,
+                                          RELIABLE)
+        self._sensors.create_subscription(Bool, names.PROBE_CONTACT, self.contact_callback,
+                                          RELIABLE)
+        self._sensors.create_subscription(JointState, names.JOINT_STATES,
+                                          self.joints_callback, SENSOR)
+        self._sensor_executor = SingleThreadedExecutor(context=self.context)
+        self._sensor_executor.add_node(self._sensors)
+        self._sensor_thread = threading.Thread(target=self._spin_sensors, daemon=True)
+        self._sensor_thread.start()
         self._table = None
         self._table_stamp = None
         group = ReentrantCallbackGroup()
@@ -103,6 +119,19 @@ class OperatorSimNode(Node):
         self.get_logger().info(f'simulated operator: noise {self.noise} '
                                f'(seed {machine.noise_seed})')
 
+    def _spin_sensors(self):
+        try:
+            self._sensor_executor.spin()
+        except (ExternalShutdownException, RCLError):
+            pass        # shutting down (Ctrl-C): the main executor ends the node
+
+    def destroy_node(self):
+        """Stop the sensor executor and destroy both nodes."""
+        self._sensor_executor.shutdown(timeout_sec=2.0)
+        self._sensor_thread.join(timeout=2.0)
+        self._sensors.destroy_node()
+        return super().destroy_node()
+
     def truth_callback(self, msg):
         """Latest ground truth: table point under the focus and F_z, mm; and whether it
         repeats the one before (the machine at rest)."""
@@ -118,6 +147,7 @@ class OperatorSimNode(Node):
         """Latest probe signal."""
         with self._seen:
             self._contact = bool(msg.data)
+            self._seen.notify_all()
 
     def joints_callback(self, msg):
         """Latest table position from the encoders, mm."""
@@ -157,13 +187,14 @@ class OperatorSimNode(Node):
         if handle is None or not handle.accepted:
             raise RuntimeError('the driver did not accept the table move')
         future = handle.get_result_async()
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
         deadline = time.monotonic() + self.config['timeout']
-        while not future.done():
+        while not done.wait(0.02):
             if goal_handle.is_cancel_requested:
                 handle.cancel_goal_async()
             if time.monotonic() > deadline:
                 raise RuntimeError('the driver did not finish the table move')
-            time.sleep(0.005)
         return future.result().result
 
     @quiet_on_shutdown(Align.Result)
@@ -201,6 +232,18 @@ class OperatorSimNode(Node):
                                 f'{target.round(3).tolist()} mm, beyond the travel '
                                 f'±{self.travel:g} mm')
                 moved = self._move_table(target, goal_handle)
+                for _ in range(JOGS - 1 if self.table_inexact else 0):
+                    if moved.error_code != MoveActuators.Result.SUCCESSFUL:
+                        break
+                    seen = self._look()
+                    if seen is None:
+                        return _end(goal_handle, result, R.REFUSED,
+                                    'no ground truth from the driver after the jog')
+                    miss = seen[0][:2] - self._marks[plane] + error
+                    if np.abs(miss).max() <= JOG_TOLERANCE:
+                        break
+                    target = np.array(moved.table) * MM_PER_M + miss
+                    moved = self._move_table(target, goal_handle)
         except RuntimeError as exc:
             return _end(goal_handle, result, R.REFUSED, str(exc))
         if moved.error_code == MoveActuators.Result.CANCELED:
