@@ -5,7 +5,9 @@ contains the upstream fix, and then the workaround (and the test) should go.
 """
 import inspect
 import threading
+import time
 
+from action_msgs.msg import GoalStatus
 import pytest
 import rclpy
 from rclpy.action import ActionClient, GoalResponse
@@ -132,6 +134,36 @@ def test_send_goal_retries_an_unanswered_goal_and_the_first_accepted_wins():
     both = _ActionClient((True, 0.1), (True, 0.0))
     first = compat.send_goal(both, 'g', timeout=5.0, retry=0.2)
     assert first.accepted and not first.canceled
+
+
+class _Running:
+    """An accepted goal whose status ends ``ended`` s from now; the first ``lost`` result
+    requests get no response."""
+
+    def __init__(self, ended, lost):
+        self.end, self.lost, self.asked = time.monotonic() + ended, lost, 0
+
+    @property
+    def status(self):
+        ended = time.monotonic() >= self.end
+        return GoalStatus.STATUS_SUCCEEDED if ended else GoalStatus.STATUS_EXECUTING
+
+    def get_result_async(self):
+        self.asked += 1
+        future = Future()
+        if self.asked > self.lost:
+            threading.Timer(max(0.0, self.end - time.monotonic()), future.set_result,
+                            args=('result',)).start()
+        return future
+
+
+def test_get_result_asks_again_only_after_the_goal_has_ended():
+    slow = _Running(ended=0.3, lost=0)          # a long goal: asked once, answered at its end
+    assert compat.get_result(slow, timeout=5.0, retry=0.5) == 'result' and slow.asked == 1
+    lost = _Running(ended=0.1, lost=1)          # the first result response lost
+    assert compat.get_result(lost, timeout=5.0, retry=0.05) == 'result' and lost.asked == 2
+    once = _Running(ended=0.0, lost=1)
+    assert compat.get_result(once, timeout=0.2) is None and once.asked == 1
 
 
 class _Info:

@@ -186,7 +186,12 @@ def test_campaign_publishes_one_record_per_pose_as_taken(system, campaign):
     msgs = sorted((m for m in system.measurements if m.campaign_id == 'ctl-1'),
                   key=lambda m: m.index)
     assert [m.index for m in msgs] == list(range(13))
-    assert [m.kind for m in msgs] == [0] + [1] * 7 + [0] + [1] * 4
+    # A home, then that plane's poses, per plane (the plane nearest to the legs first: it
+    # depends on where the tests before left the machine).
+    kinds = [m.kind for m in msgs]
+    assert kinds in ([0] + [1] * 7 + [0] + [1] * 4, [0] + [1] * 4 + [0] + [1] * 7), kinds
+    second = kinds.index(0, 1)
+    assert len({m.plane_z for m in msgs[:second]}) == len({m.plane_z for m in msgs[second:]}) == 1
     records = measurements_from_msgs(msgs)
     assert records.n_homes == 2 and records.n_poses == 11
     # Every record is what the true machine did: focus on the plane, offsets as measured.

@@ -8,9 +8,9 @@
 - :data:`RCLError`: rclpy raises it but exports it only from the private
   ``rclpy._rclpy_pybind11`` module.
 - :func:`wait_future`, :func:`wait_for_server`, :class:`ServerSettle`, :func:`call_service`,
-  :func:`send_goal`: the one future wait and client helpers of nodes, demo and tests, with
-  the discovery settle (:data:`DISCOVERY_SETTLE`) that Fast DDS needs before a new client's
-  first request and a bounded retry of idempotent requests.
+  :func:`send_goal`, :func:`get_result`: the one future wait and client helpers of nodes,
+  demo and tests, with the discovery settle (:data:`DISCOVERY_SETTLE`) that Fast DDS
+  needs before a new client's first request and a bounded retry of idempotent requests.
 
 ``test/test_compat.py`` fails once the pinned rclpy no longer shows a defect, so that the
 workaround can go.
@@ -18,10 +18,11 @@ workaround can go.
 import threading
 import time
 
+from action_msgs.msg import GoalStatus
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.action import ActionClient
 
-__all__ = ['call_service', 'DISCOVERY_SETTLE', 'GOAL_RETRY', 'join_executor_pool',
+__all__ = ['call_service', 'DISCOVERY_SETTLE', 'get_result', 'GOAL_RETRY', 'join_executor_pool',
            'LockedActionClient', 'RCLError', 'send_goal', 'ServerSettle', 'wait_for_server',
            'wait_future']
 
@@ -278,3 +279,56 @@ def send_goal(client, goal, timeout, retry=None, feedback=None, check=None):
                 check()
         if retry is None or time.monotonic() >= deadline:
             return None
+
+
+_ENDED = (GoalStatus.STATUS_SUCCEEDED, GoalStatus.STATUS_CANCELED, GoalStatus.STATUS_ABORTED)
+
+
+def get_result(handle, timeout, retry=None, check=None):
+    """Wait up to ``timeout`` s for an accepted goal's result; None without one.
+
+    Parameters
+    ----------
+    handle : rclpy.action.client.ClientGoalHandle
+        An accepted goal.
+    timeout : float
+        Longest wait, s (the goal's whole run).
+    retry : float, optional
+        Ask for the result again when the goal's status says it has ended and no result
+        came within ``retry`` s since (a result response dropped during discovery; asking
+        for a goal's result is idempotent). Without it the result is asked for once.
+    check : callable, optional
+        As in :func:`wait_future`.
+
+    Returns
+    -------
+    The action's ``GetResult`` response (``.status``, ``.result``) or None.
+    """
+    deadline = time.monotonic() + timeout
+    answered = threading.Event()
+    futures = []
+
+    def ask():
+        future = handle.get_result_async()
+        future.add_done_callback(lambda _: answered.set())
+        futures.append(future)
+
+    ask()
+    ended = None
+    while True:
+        answered.clear()
+        for future in futures:
+            if future.done():
+                return future.result()
+        now = time.monotonic()
+        if now >= deadline:
+            return None
+        if retry is not None and handle.status in _ENDED:
+            if ended is None:
+                ended = now
+            elif now - ended >= retry:
+                ask()
+                ended = now
+        answered.wait(min(_POLL, deadline - now))
+        if check is not None:
+            check()

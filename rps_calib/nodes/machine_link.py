@@ -9,8 +9,9 @@ at ``rps-calib operator`` or the simulated ``operator_sim``). Every wait has a t
 goal. The clients pause for discovery once per new server (the first goal, the first after
 a driver or operator restart: :class:`~rps_calib.nodes.compat.ServerSettle`) and send a
 goal again when its goal response does not come within ``compat.GOAL_RETRY`` (a response
-Fast DDS dropped during discovery), so that the first motion after a restart does not wait
-``move_timeout``: every goal here is idempotent (absolute targets, an alignment).
+Fast DDS dropped during discovery), and ask for its result again when the goal has ended
+and its result has not come within as long, so that the first motion after a restart does
+not wait ``move_timeout``: every goal here is idempotent (absolute targets, an alignment).
 
 Units: the procedure's mm and mm/s here, SI in the messages.
 """
@@ -33,22 +34,15 @@ _PROBE_CODES = {Probe.Result.TRIGGERED: TRIGGERED, Probe.Result.NO_CONTACT: NO_C
                 Probe.Result.OUT_OF_RANGE: OUT_OF_RANGE, Probe.Result.CANCELED: CANCELED}
 
 
-def wait_future(future, timeout, what, context, poll=None, present=None):
-    """Block (in a callback thread) until an rclpy future is done; return its result.
+def _checker(what, context, poll=None, present=None):
+    """The ``check`` of a wait for a goal's answer (:mod:`~rps_calib.nodes.compat`).
 
     ``poll()``, if given, is called every 20 ms while waiting. Raises :class:`MachineGone`
-    after ``timeout`` s, at once when ``context`` is shut down (the node is stopping), or
-    when ``present()`` (the server is in the ROS graph) turns false: DDS drops a
-    participant it has not heard from for its lease duration (Fast DDS: 20 s), so a server
-    whose host is gone ends the wait then, not after ``timeout``.
+    at once when ``context`` is shut down (the node is stopping), or when ``present()``
+    (the server is in the ROS graph) turns false: DDS drops a participant it has not heard
+    from for its lease duration (Fast DDS: 20 s), so a server whose host is gone ends the
+    wait then, not after the timeout.
     """
-    if not compat.wait_future(future, timeout, check=_checker(what, context, poll, present)):
-        raise MachineGone(f'{what}: no answer within {timeout:g} s')
-    return future.result()
-
-
-def _checker(what, context, poll=None, present=None):
-    """The ``check`` of :func:`compat.wait_future` for :func:`wait_future`."""
     def check():
         if not context.ok():
             raise MachineGone(f'{what}: the controller is shutting down')
@@ -112,9 +106,11 @@ class DdsMachine:
                 handle.cancel_goal_async()      # the motion stops where it is
                 canceled.append(True)
 
-        result = wait_future(handle.get_result_async(), self.timeout, name, context,
-                             poll=forward_cancel, present=present).result
-        return result, bool(canceled)
+        response = compat.get_result(handle, self.timeout, compat.GOAL_RETRY,
+                                     _checker(name, context, forward_cancel, present))
+        if response is None:
+            raise MachineGone(f'{name}: no answer within {self.timeout:g} s')
+        return response.result, bool(canceled)
 
     def move(self, legs=None, table=None, feedback=None):
         """A plain motion of the legs / the table (mm); see the MoveActuators action."""
