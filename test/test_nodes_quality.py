@@ -41,6 +41,7 @@ def system(tmp_path_factory):
     key_file = handoff.ensure_key(tmp / 'keys' / 'handoff.key')
     with node_harness.Harness(tmp, offset=53, timeout=60.0) as h:
         h.state_dir = tmp / 'state'
+        h.key_file = key_file
         h.qualifications = h.collect(String, '/rps/qualification', LATCHED)
         h.start('driver', machine_file=str(tmp / 'machine.yaml'), time_scale=TIME_SCALE)
         h.start('operator_sim', machine_file=str(tmp / 'machine.yaml'))
@@ -108,6 +109,10 @@ def test_qualify_estimates_the_operator_noise_and_publishes_it(system):
     system.wait_for(lambda: any(json.loads(m.data)['qualification']['id']
                                 == r.qualification_id for m in system.qualifications),
                     'the qualification on /rps/qualification')
+    # ... signed by the controller: the calibration server's gate adopts it
+    published = [json.loads(m.data) for m in system.qualifications]
+    gate = handoff.DocumentGate(handoff.load_key(system.key_file))
+    assert gate.check(published[-1]).ok
 
 
 def test_quick_acceptance_of_the_nominal_model_agrees_with_the_ground_truth(system):

@@ -7,14 +7,17 @@ its history on disk. The signing names are re-exported here, where callers use t
 """
 
 from rps_calib.handoff.signing import (ACTIVE_SET, ActiveSetGate, DEFAULT_MAX_AGE,
-                                       DEFAULT_MAX_SKEW, HANDOFF, KEY_BYTES, KEY_ENV,
-                                       MIN_KEY_BYTES, KeyFileError, NonceLedger, ROLLBACK,
-                                       rollback_fields, SignedFields, Verification,
+                                       DEFAULT_MAX_SKEW, DocumentGate, HANDOFF, KEY_BYTES, KEY_ENV,
+                                       MIN_KEY_BYTES, KeyFileError, NonceLedger,
+                                       QUALIFICATION, ROLLBACK, rollback_fields,
+                                       SIGNATURE_KEY, sign_document, SignedFields,
+                                       Verification,
                                        canonical_bytes, default_key_path, ensure_key, load_key,
                                        new_nonce, now_ns, sign, verify)
 
-__all__ = ['ACTIVE_SET', 'ActiveSetGate', 'DEFAULT_MAX_AGE', 'DEFAULT_MAX_SKEW', 'HANDOFF',
-           'KEY_BYTES', 'KEY_ENV', 'MIN_KEY_BYTES', 'KeyFileError', 'NonceLedger', 'ROLLBACK',
-           'rollback_fields',
+__all__ = ['ACTIVE_SET', 'ActiveSetGate', 'DEFAULT_MAX_AGE', 'DEFAULT_MAX_SKEW',
+           'DocumentGate', 'HANDOFF', 'KEY_BYTES', 'KEY_ENV', 'MIN_KEY_BYTES', 'KeyFileError',
+           'NonceLedger', 'QUALIFICATION', 'ROLLBACK', 'rollback_fields', 'SIGNATURE_KEY',
+           'sign_document',
            'SignedFields', 'Verification', 'canonical_bytes', 'default_key_path',
            'ensure_key', 'load_key', 'new_nonce', 'now_ns', 'sign', 'verify']

@@ -181,7 +181,7 @@ def validate_record(record, limits=ValidationLimits(), known_ids=()):
     limits. (Values are finite by construction of :class:`ParameterSet`.)
     """
     reasons = []
-    if not ID_PATTERN.match(record.id or ''):
+    if not ID_PATTERN.fullmatch(record.id or ''):
         reasons.append(f'id {clip_text(record.id, 40)!r} is not 1-128 characters of letters, '
                        "digits, '.', '_', ':', '-'")
     elif record.id in known_ids:

@@ -61,8 +61,13 @@ ACTIVE_SET = 'active_set'
 #: A request to reactivate a set of the controller's history (only ``id``, ``stamp_ns``
 #: and ``nonce`` are set; see :func:`rollback_fields`).
 ROLLBACK = 'rollback'
+#: The controller's publication of its qualification (``/rps/qualification``, a JSON
+#: document; see :func:`sign_document`).
+QUALIFICATION = 'qualification'
 _CONTEXTS = {HANDOFF: 'rps_calib.handoff.v1', ACTIVE_SET: 'rps_calib.active_set.v1',
-             ROLLBACK: 'rps_calib.rollback.v1'}
+             ROLLBACK: 'rps_calib.rollback.v1', QUALIFICATION: 'rps_calib.qualification.v1'}
+#: Key of the signature entry of a signed JSON document (:func:`sign_document`).
+SIGNATURE_KEY = 'signature'
 
 
 class KeyFileError(ValueError):
@@ -302,6 +307,72 @@ class ActiveSetGate:
     def adopted(self, fields):
         """Record that the set of ``fields`` (checked ok) was adopted."""
         self.last_stamp_ns = int(fields.stamp_ns)
+
+
+def _document_fields(document, stamp_ns, nonce, purpose):
+    body = {k: v for k, v in document.items() if k != SIGNATURE_KEY}
+    text = json.dumps(body, sort_keys=True, separators=(',', ':'), allow_nan=True)
+    return SignedFields(id='', source='', created_ns=0, stamp_ns=int(stamp_ns), names=(),
+                        values=(), summary_json=text, nonce=str(nonce), purpose=purpose)
+
+
+def sign_document(document, key, purpose=QUALIFICATION, stamp_ns=None):
+    """A copy of the JSON mapping ``document`` with its signature entry added.
+
+    The entry :data:`SIGNATURE_KEY` holds ``stamp_ns`` (signing time, ns since the epoch),
+    a fresh ``nonce`` and ``hmac``, the :func:`sign` of the document's other entries as
+    canonical JSON (sorted keys, no spaces) under ``purpose``'s context.
+    """
+    stamp_ns = now_ns() if stamp_ns is None else int(stamp_ns)
+    nonce = new_nonce()
+    signed = {k: v for k, v in document.items() if k != SIGNATURE_KEY}
+    signed[SIGNATURE_KEY] = {'stamp_ns': stamp_ns, 'nonce': nonce, 'hmac': sign(
+        _document_fields(document, stamp_ns, nonce, purpose), key)}
+    return signed
+
+
+class DocumentGate:
+    """What a consumer of a signed JSON document (:func:`sign_document`) adopts.
+
+    Like :class:`ActiveSetGate`: a document is adopted when its signature for ``purpose``
+    verifies under the shared key and its signing stamp is later than that of the document
+    adopted before (no age limit: the topic is latched).
+
+    Parameters
+    ----------
+    key : bytes
+        The shared key (:func:`load_key`).
+    purpose : str
+        What the document is (default :data:`QUALIFICATION`).
+    """
+
+    def __init__(self, key, purpose=QUALIFICATION):
+        _check_key_bytes(key)
+        self._key, self._purpose = key, purpose
+        self.last_stamp_ns = None
+
+    def check(self, document):
+        """Return the :class:`Verification` of the mapping ``document``."""
+        entry = document.get(SIGNATURE_KEY) if isinstance(document, dict) else None
+        if entry is None:
+            return Verification(False, 'unsigned', f'no {SIGNATURE_KEY!r} entry')
+        if not (isinstance(entry, dict) and isinstance(entry.get('hmac'), str)
+                and isinstance(entry.get('nonce'), str)
+                and type(entry.get('stamp_ns')) is int):
+            return Verification(False, 'malformed_signature', f'{SIGNATURE_KEY!r} must hold '
+                                'stamp_ns (integer), nonce and hmac (text)')
+        fields = _document_fields(document, entry['stamp_ns'], entry['nonce'], self._purpose)
+        verdict = verify(fields, entry['hmac'], self._key)
+        if not verdict.ok:
+            return verdict
+        if self.last_stamp_ns is not None and fields.stamp_ns <= self.last_stamp_ns:
+            return Verification(False, 'replayed', 'signing stamp is not later than that of '
+                                'the document adopted before: an old publication replayed')
+        return verdict
+
+    def adopted(self, document):
+        """Record that ``document`` (checked ok) was adopted."""
+        self.last_stamp_ns = int(document[SIGNATURE_KEY]['stamp_ns'])
 
 
 # ------------------------------------------------------------------------------------------

@@ -30,7 +30,10 @@ The node also serves ``/rps/auto_calibrate`` (rps_calib_msgs/action/AutoCalibrat
 It weighs the z residuals with the controller's qualification, published latched on
 ``/rps/qualification`` by ``/rps/qualify`` (z weight = qualified campaign noise / probe
 noise), when there is one, else with the ``z_weight`` parameter; ``report_json`` records
-which (``qualification``: its id and z weight, or null).
+which (``qualification``: its id and z weight, or null). With the hand-off key it adopts
+only a qualification the controller signed, later than the one adopted before (a foreign
+node could otherwise set every fit's weights); without a key, every readable one,
+UNVERIFIED (logged).
 
 The nominal geometry and limits of the machine family (``base_radius`` ... ``tilt_max_deg``)
 are node parameters with the controller's names and defaults; the fit starts from that
@@ -385,6 +388,7 @@ class CalibrationServer(Node):
             callback_group=MutuallyExclusiveCallbackGroup())
         #: The controller's qualification (/rps/qualification), None until one is published.
         self.qualification = None
+        self.qualification_gate = None
         self.create_subscription(String, names.QUALIFICATION, self.qualification_callback,
                                  LATCHED, callback_group=MutuallyExclusiveCallbackGroup())
         self.apply_client = self.create_client(ApplyParameters, APPLY_SERVICE,
@@ -405,16 +409,38 @@ class CalibrationServer(Node):
         self.store.add(msg)
 
     def qualification_callback(self, msg):
-        """Keep the controller's latest qualification; a bad one is logged and ignored."""
+        """Keep the controller's latest qualification; anything else is logged and ignored.
+
+        With the hand-off key (loaded here if it appeared after the start) only a document
+        the controller signed (:class:`~rps_calib.handoff.DocumentGate`: purpose
+        ``qualification``, a signing stamp later than the adopted one's) is adopted: the
+        qualification sets the z weight of every later fit. Without a key every readable
+        one is adopted, UNVERIFIED (as the kinematics node adopts active sets).
+        """
         try:
             data = json.loads(msg.data)
-            self.qualification = Qualification.from_dict(
+            if self.key is None and os.path.lexists(self.key_path):
+                self.key = handoff.load_key(self.key_path)
+            if self.key is not None:
+                if self.qualification_gate is None:
+                    self.qualification_gate = handoff.DocumentGate(self.key)
+                verdict = self.qualification_gate.check(data)
+                if not verdict.ok:
+                    raise ValueError(f'{verdict.code}: {verdict.message} (only the '
+                                     "controller's signed qualification is adopted)")
+            qualification = Qualification.from_dict(
                 data.get('qualification') if isinstance(data, dict) else data)
-            self.get_logger().info(f'qualification {self.qualification.id}: z weight '
-                                   f'{self.qualification.z_weight:.4g}')
         except (ValueError, TypeError) as exc:
             self.get_logger().error(f'ignored a qualification on /rps/qualification: '
                                     f'{clip_text(str(exc))}')
+            return
+        if self.key is not None:
+            self.qualification_gate.adopted(data)
+        self.qualification = qualification
+        self.get_logger().info(f'qualification {qualification.id}: z weight '
+                               f'{qualification.z_weight:.4g}'
+                               + ('' if self.key is not None else ' UNVERIFIED (no hand-off '
+                                  f'key at {self.key_path})'))
 
     def goal_callback(self, goal):
         """Accept a goal only when no other one is running."""

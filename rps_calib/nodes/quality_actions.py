@@ -8,8 +8,10 @@ campaign uses them) and its active parameter set.
 * ``/rps/qualify`` (Qualify): repeat one pose; the result is the qualified noise with
   confidence intervals. The qualification (with its records, the file of ``rps-calib
   qualify --out``) is written to ``state_dir/qualification.json`` and published, latched,
-  on ``/rps/qualification`` (std_msgs/String, JSON in mm): ``/rps/calibrate`` weighs with
-  it and records its id; a restarted controller publishes the stored one again.
+  on ``/rps/qualification`` (std_msgs/String, JSON in mm; with the hand-off key signed
+  for the purpose ``qualification``, :func:`rps_calib.handoff.sign_document`, as the
+  calibration server adopts only such): ``/rps/calibrate`` weighs with it and records its
+  id; a restarted controller publishes the stored one again (signed anew).
 * ``/rps/acceptance_test`` (AcceptanceTest): needs a qualification; AP, RP and u(AP) per
   pose and plane, the verdict and in words what it proves; with the driver's ground truth
   (``/rps/driver/true_focus``, simulation only) also the true AP, RP.
@@ -29,6 +31,7 @@ from rclpy.action import ActionServer
 from rclpy.time import Time
 from std_msgs.msg import String
 
+from rps_calib import handoff
 from rps_calib.calibration import procedure
 from rps_calib.calibration.acceptance import QUICK_CYCLES, run_acceptance
 from rps_calib.calibration.qualification import Qualification, qualify, run_qualification
@@ -92,7 +95,7 @@ class QualityActions:
                 self.qualification = Qualification.from_json(self._path)
                 with open(self._path, encoding='utf-8') as stream:
                     self._document = stream.read()
-                self._pub.publish(String(data=self._document))
+                self._publish(self._document)
             except (OSError, ValueError) as exc:
                 node.get_logger().error(f'stored qualification ignored: {exc}')
         self._servers = [
@@ -105,6 +108,12 @@ class QualityActions:
                          goal_callback=node.goal_callback,
                          cancel_callback=node.cancel_callback,
                          callback_group=callback_group)]
+
+    def _publish(self, document):
+        """Publish the qualification ``document`` (JSON text), signed with the node's key."""
+        if self.node.key is not None:
+            document = json.dumps(handoff.sign_document(json.loads(document), self.node.key))
+        self._pub.publish(String(data=document))
 
     # -- qualify ---------------------------------------------------------------------------
     @quiet_on_shutdown(Qualify.Result)
@@ -147,7 +156,7 @@ class QualityActions:
             'table_xy': data.table_xy.tolist()}}, indent=2)
         atomic_write_text(self._path, document)
         self.qualification, self._document = q, document
-        self._pub.publish(String(data=document))
+        self._publish(document)
         node.get_logger().info(f'qualification {q.id}: alignment {q.alignment_noise:.4f} mm, '
                                f'probe {q.probe_repeatability:.4f} mm, z weight '
                                f'{q.z_weight:.3g}')
