@@ -33,3 +33,18 @@ def test_unknown_ids_bad_ids_and_broken_files_are_refused_with_the_reason(tmp_pa
          'next_index': 0}))
     with pytest.raises(CampaignError, match='different lengths'):
         store.load('bad')
+
+
+@pytest.mark.parametrize('campaign_id', ['../../x', 'c-1\n', 'c-1/../../x', '', 'a' * 129,
+                                         '.hidden', 'c 1'])
+def test_path_like_and_newline_ids_are_refused_and_nothing_is_written(tmp_path, campaign_id):
+    # A CollectMeasurements goal resuming '../../x' or an id with a trailing newline ('$'
+    # of a regular expression matches before one) must not name a file.
+    store = CampaignStore(tmp_path)
+    store.create('c-1', [1015.0], [0.1], [0.0])
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob('*'))
+    for attempt in (lambda: store.create(campaign_id, [1015.0], [0.1], [0.0]),
+                    lambda: store.load(campaign_id)):
+        with pytest.raises(CampaignError, match='letters, digits'):
+            attempt()
+    assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob('*')) == before

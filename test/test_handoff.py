@@ -9,6 +9,7 @@ import pytest
 
 from rps_calib import handoff
 from rps_calib.handoff import KeyFileError, NonceLedger, SignedFields
+from rps_calib.handoff.parameter_store import ParameterRecord, validate_record
 
 KEY = bytes(range(32))
 NOW = 1_700_000_000 * 10 ** 9
@@ -177,3 +178,10 @@ def test_default_key_path_follows_the_environment(monkeypatch, tmp_path):
     monkeypatch.delenv(handoff.KEY_ENV)
     monkeypatch.setenv('XDG_STATE_HOME', str(tmp_path))
     assert handoff.default_key_path() == str(tmp_path / 'rps_calib' / 'handoff.key')
+
+
+@pytest.mark.parametrize('set_id', ['cal-1\n', 'cal-1\r', '', 'x' * 129, 'a/b'])
+def test_an_id_with_a_trailing_newline_or_a_slash_is_invalid(set_id):
+    record = dataclasses.replace(ParameterRecord.nominal(), id=set_id)
+    validation = validate_record(record)
+    assert not validation.ok and 'id' in validation.message

@@ -27,7 +27,7 @@ class CampaignError(ValueError):
 
 def check_id(campaign_id):
     """Raise :class:`CampaignError` unless ``campaign_id`` can name a campaign file."""
-    if not _ID.match(campaign_id):
+    if not isinstance(campaign_id, str) or not _ID.fullmatch(campaign_id):
         raise CampaignError(f'campaign_id {campaign_id!r}: expected 1 to 128 characters of '
                             'letters, digits, ".", "_" or "-", not starting with "." '
                             '"_" or "-"')
