@@ -8,11 +8,13 @@ reason), never raise; a refused set or goal changes nothing.
 """
 import math
 import threading
+import types
 
 from geometry_msgs.msg import Point, Vector3
 from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
-from rps_calib_msgs.action import CollectMeasurements, MoveFocus
+from rps_calib_msgs.action import (AcceptanceTest, AutoCalibrate, CollectMeasurements,
+                                   MoveFocus, Qualify)
 from rps_calib_msgs.msg import KinematicParameters
 from rps_calib_msgs.srv import ApplyParameters, ForwardKinematics, InverseKinematics
 
@@ -20,9 +22,11 @@ from rps_calib.handoff.parameter_store import (ParameterStore, validate_record,
                                                ValidationLimits)
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.parameters import PARAM_NAMES, ParameterSet, TOLERANCES
+from rps_calib.nodes.auto_calibration import options_from_goal as auto_options
 from rps_calib.nodes.common import LogLimiter
 from rps_calib.nodes.controller import _check_campaign, ControllerNode
 from rps_calib.nodes.conversions import record_from_msg, sign_msg, solve_forward, solve_inverse
+from rps_calib.nodes.quality_actions import check_acceptance, check_qualify
 
 EXAMPLES = 150
 FUZZ = settings(max_examples=EXAMPLES, deadline=None, database=None,
@@ -206,3 +210,55 @@ def test_collect_goal_check(data, n):
         values = np.array([goal.plane_z, goal.tilt, goal.azimuth])
         assert np.isfinite(values).all() and (np.abs(values[2]) <= 2 * math.pi).all()
         assert (values[0] > 0).all() and (values[0] <= 10.0).all()
+
+
+QUALITY_NODE = types.SimpleNamespace(geometry=Geometry(), limits=LIMITS)
+PLANES_M = (0.001 * Geometry().measuring_plane, 0.001 * Geometry().highest_plane)
+PLANE = st.one_of(DOUBLE, st.sampled_from(PLANES_M))
+UINT = st.one_of(st.integers(0, 12), st.sampled_from([1000, 1001, 2 ** 32 - 1]))
+
+
+@FUZZ
+@given(plane_z=PLANE, tilt=DOUBLE, azimuth=DOUBLE, repeats=UINT, confidence=DOUBLE)
+def test_qualify_goal_check(plane_z, tilt, azimuth, repeats, confidence):
+    goal = Qualify.Goal(plane_z=plane_z, tilt=tilt, azimuth=azimuth, repeats=repeats,
+                        confidence=confidence)
+    problem = check_qualify(goal, QUALITY_NODE)
+    assert isinstance(problem, str) and len(problem) < 600
+    if problem:
+        assert problem.split(' ')[0] in ('plane_z', 'tilt', 'azimuth', 'repeats', 'confidence')
+    else:
+        assert plane_z in PLANES_M and 0 <= tilt <= LIMITS.tilt_max and abs(azimuth) < 7
+        assert 4 <= repeats <= 1000 and 0.5 <= confidence <= 0.999
+
+
+@FUZZ
+@given(plane_z=st.lists(PLANE, max_size=4), cycles=UINT, quick=st.booleans(), limit=DOUBLE)
+def test_acceptance_goal_check(plane_z, cycles, quick, limit):
+    goal = AcceptanceTest.Goal(plane_z=plane_z, cycles=cycles, quick=quick, limit=limit)
+    problem = check_acceptance(goal, QUALITY_NODE)
+    assert isinstance(problem, str) and len(problem) < 600
+    if problem:
+        assert problem.split(' ')[0].split('[')[0] in ('plane_z', 'cycles', 'limit')
+    else:
+        assert set(plane_z) <= set(PLANES_M) and len(plane_z) <= 2 and 0 < limit <= 0.1
+        assert quick or 2 <= cycles <= 1000
+
+
+@FUZZ
+@given(target=DOUBLE, confidence=DOUBLE, planes=st.one_of(st.lists(PLANE, max_size=4),
+                                                          st.just([1.015] * 5000)),
+       budget=UINT, batch=UINT)
+def test_auto_calibrate_goal_check(target, confidence, planes, budget, batch):
+    goal = AutoCalibrate.Goal(target=target, confidence=confidence, planes=planes,
+                              pose_budget=budget, batch_size=batch)
+    try:
+        options = auto_options(goal, 1.0)
+    except ValueError as exc:
+        text = str(exc)
+        assert len(text) < 600, text[:300]
+        assert text.split(':')[0] in ('target', 'confidence', 'planes', 'budget', 'batch')
+        assert 'inf mm' not in text, text   # the goal's value, in the goal's unit (m)
+    else:
+        assert math.isfinite(options.target) and options.target > 0
+        assert all(math.isfinite(z) and z > 0 for z in options.planes)

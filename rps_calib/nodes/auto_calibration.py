@@ -21,6 +21,7 @@ from rclpy.action import ActionServer, CancelResponse
 from rps_calib.calibration.sequential import (Collector, SequentialOptions,
                                               calibrate_to_target)
 from rps_calib.calibration.identification import IdentificationOptions
+from rps_calib.model import bounds
 from rps_calib.nodes.common import end_goal
 from rps_calib.nodes.compat import LockedActionClient, wait_for_server, wait_future
 from rps_calib.suite import names
@@ -31,6 +32,10 @@ ACTION = names.AUTO_CALIBRATE
 COLLECT_ACTION = names.COLLECT_MEASUREMENTS
 #: Poses of the start design (I-optimal on the goal's planes).
 START_POSES = 12
+#: Largest goal target, m, and most planes a goal may give (checked before any conversion,
+#: so that the error quotes the goal's value in metres and stays short).
+TARGET_MAX = 1.0
+PLANES_MAX = 16
 _R = AutoCalibrate.Result
 
 
@@ -40,8 +45,14 @@ class CollectError(Exception):
 
 def options_from_goal(goal, z_weight):
     """:class:`SequentialOptions` (mm) of a goal (SI); a ValueError names the bad field."""
-    if not (math.isfinite(goal.target) and goal.target > 0):
-        raise ValueError(f'target: {goal.target} m, must be finite and > 0')
+    if not (math.isfinite(goal.target) and 0 < goal.target <= TARGET_MAX):
+        raise ValueError(f'target: {goal.target:g} m, must be in (0, {TARGET_MAX:g}] m')
+    if len(goal.planes) > PLANES_MAX:
+        raise ValueError(f'planes: {len(goal.planes)} given, at most {PLANES_MAX}')
+    for i, z in enumerate(goal.planes):
+        if not (math.isfinite(z) and 0 < z <= bounds.LENGTH_MAX * M_PER_MM):
+            raise ValueError(f'planes: planes[{i}] = {z:g} m, must be in (0, '
+                             f'{bounds.LENGTH_MAX * M_PER_MM:g}] m')
     planes = tuple(round(float(z) / M_PER_MM, 6) for z in goal.planes) or (1015.0, 1215.0)
     confidence = float(goal.confidence) or 0.95
     return SequentialOptions(
