@@ -14,17 +14,19 @@ from geometry_msgs.msg import Point, Vector3
 from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
 from rps_calib_msgs.action import (AcceptanceTest, AutoCalibrate, CollectMeasurements,
-                                   MoveFocus, Qualify)
+                                   MoveFocus, Probe, Qualify)
 from rps_calib_msgs.msg import KinematicParameters
 from rps_calib_msgs.srv import ApplyParameters, ForwardKinematics, InverseKinematics
 
 from rps_calib.handoff.parameter_store import (ParameterStore, validate_record,
                                                ValidationLimits)
+from rps_calib.io.machine_file import random_machine
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.parameters import PARAM_NAMES, ParameterSet, TOLERANCES
 from rps_calib.nodes.auto_calibration import options_from_goal as auto_options
 from rps_calib.nodes.common import LogLimiter
 from rps_calib.nodes.controller import _check_campaign, ControllerNode
+from rps_calib.nodes.driver import DriverNode
 from rps_calib.nodes.conversions import record_from_msg, sign_msg, solve_forward, solve_inverse
 from rps_calib.nodes.quality_actions import check_acceptance, check_qualify
 
@@ -262,3 +264,35 @@ def test_auto_calibrate_goal_check(target, confidence, planes, budget, batch):
     else:
         assert math.isfinite(options.target) and options.target > 0
         assert all(math.isfinite(z) and z > 0 for z in options.planes)
+
+
+class _Driver:
+    """What DriverNode._check_probe uses: the machine and the state."""
+
+    machine = random_machine(1)
+
+    def _state(self):
+        return np.array(self.machine.initial_legs), np.array(self.machine.initial_table), None
+
+
+@FUZZ
+@given(legs=st.one_of(st.lists(DOUBLE, max_size=12), st.lists(st.floats(0.1, 0.3),
+                                                              min_size=6, max_size=9)),
+       table=st.lists(DOUBLE, max_size=3), feed=DOUBLE, edge=st.integers(0, 255))
+def test_probe_goal_check_names_the_field(legs, table, feed, edge):
+    goal = Probe.Goal(legs=legs, table=table, feed_rate=feed, edge=edge)
+    code, reason, waypoints, _ = DriverNode._check_probe(_Driver(), goal)
+    assert len(reason) < 600
+    if code == Probe.Result.TRIGGERED:
+        assert np.isfinite(waypoints).all() and math.isfinite(feed) and feed > 0
+    else:
+        assert reason.split(' ')[0] in ('legs:', 'legs', 'table', 'feed_rate', 'edge',
+                                        'waypoint'), reason
+
+
+def test_a_probe_goal_with_too_many_waypoints_is_refused_before_any_work():
+    legs = np.tile(_Driver.machine.initial_legs, 100_001) * 1e-3
+    goal = Probe.Goal(legs=legs, feed_rate=1e-3)
+    code, reason, _, _ = DriverNode._check_probe(_Driver(), goal)
+    assert code == Probe.Result.INVALID_GOAL
+    assert reason.startswith('legs: 100001 waypoints') and 'at most' in reason

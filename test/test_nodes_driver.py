@@ -262,7 +262,7 @@ def test_bad_probing_goals_are_refused_and_nothing_moves(system):
     for waypoints, feed, text, code in (
             ([s], 5.0, 'at least 2 waypoints', P.INVALID_GOAL),
             ([s, s + 1.0], 50.0, 'feed_rate 50 mm/s is outside', P.OUT_OF_RANGE),
-            ([s, s + 1.0], math.nan, 'non-finite', P.INVALID_GOAL),
+            ([s, s + 1.0], math.nan, 'feed_rate value nan is not finite', P.INVALID_GOAL),
             ([s, [2000.0, s[1], s[2]]], 5.0, 'waypoint 1 leg 1', P.OUT_OF_RANGE),
             ([s, TILTED], 5.0, 'waypoint 1', P.OUT_OF_RANGE)):
         result, _ = _probe(system, waypoints, feed)

@@ -67,6 +67,7 @@ from std_msgs.msg import Bool, String
 
 from rps_calib.calibration.imperfections import ActuatorState
 from rps_calib.calibration.machine_sim import encoder, plan_probe, probe_contact, true_focus
+from rps_calib.model import bounds
 from rps_calib.model.kinematics import forward
 from rps_calib.io.machine_file import load_machine_file, random_machine
 from rps_calib.nodes.common import (declare_all, help_text, LATCHED, Param,
@@ -82,6 +83,9 @@ JOINT_NAMES = ('leg1', 'leg2', 'leg3', 'table_x', 'table_y')
 #: Shortest interval between two feedback messages of a move, s (wall time): 20 Hz is
 #: plenty to watch a motion, and a faster stream floods Python clients' executors.
 FEEDBACK_PERIOD = 0.05
+#: Most waypoints of a Probe goal (the controller's touch-off uses 2; the servo samples of a
+#: longer path would only cost memory and time before the first motion).
+PROBE_WAYPOINTS_MAX = 1000
 #: How long a finished move goal's result is kept for its client, s. rclpy's default (900 s)
 #: keeps every goal of a campaign (hundreds of touch-off moves) in the goal status array
 #: the server publishes at each goal's state change, which slows every later move.
@@ -347,15 +351,23 @@ class DriverNode(Node):
     def _check_probe(self, goal):
         """Return (error_code, reason, waypoints (n, 3) mm, table mm) for a Probe goal."""
         r = Probe.Result
-        legs = np.asarray(goal.legs, dtype=float) * MM_PER_M
-        table = np.asarray(goal.table, dtype=float) * MM_PER_M
+        legs = np.asarray(goal.legs, dtype=float)
+        table = np.asarray(goal.table, dtype=float)
         if legs.size < 6 or legs.size % 3 or table.size not in (0, 2):
             return (r.INVALID_GOAL, f'legs: {legs.size} values, expected 3 per waypoint and '
                     f'at least 2 waypoints; table: {table.size} values, expected 0 or 2',
                     None, None)
-        if not (np.isfinite(legs).all() and np.isfinite(table).all()
-                and math.isfinite(goal.feed_rate)):
-            return (r.INVALID_GOAL, 'non-finite waypoint, table or feed_rate', None, None)
+        if legs.size // 3 > PROBE_WAYPOINTS_MAX:
+            return (r.INVALID_GOAL, f'legs: {legs.size // 3} waypoints, at most '
+                    f'{PROBE_WAYPOINTS_MAX}', None, None)
+        # Finite and within 10 m before the mm conversion (1e306 m would overflow to inf).
+        for name, values in (('legs', legs), ('table', table),
+                             ('feed_rate', np.array([goal.feed_rate]))):
+            bad = np.flatnonzero(~(np.abs(values) <= bounds.LENGTH_MAX * M_PER_MM))
+            if bad.size:
+                return (r.INVALID_GOAL, f'{name} value {values[bad[0]]:g} is not finite or '
+                        f'beyond {bounds.LENGTH_MAX * M_PER_MM:g} m', None, None)
+        legs, table = legs * MM_PER_M, table * MM_PER_M
         if goal.edge not in (Probe.Goal.EDGE_RISING, Probe.Goal.EDGE_FALLING):
             return (r.INVALID_GOAL, f'edge = {goal.edge}: expected EDGE_RISING (0) or '
                     'EDGE_FALLING (1)', None, None)
