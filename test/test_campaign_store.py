@@ -48,3 +48,9 @@ def test_path_like_and_newline_ids_are_refused_and_nothing_is_written(tmp_path, 
         with pytest.raises(CampaignError, match='letters, digits'):
             attempt()
     assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob('*')) == before
+
+
+def test_the_refusal_of_a_megabyte_id_quotes_it_clipped(tmp_path):
+    with pytest.raises(CampaignError, match='letters, digits') as refused:
+        CampaignStore(tmp_path).load('x' * 1_000_000 + '\n')
+    assert len(str(refused.value)) < 600

@@ -17,6 +17,8 @@ from pathlib import Path
 import re
 import tempfile
 
+from rps_calib.model.bounds import clip_text
+
 #: Characters allowed in a campaign id (it names a file).
 _ID = re.compile(r'^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$')
 
@@ -28,9 +30,9 @@ class CampaignError(ValueError):
 def check_id(campaign_id):
     """Raise :class:`CampaignError` unless ``campaign_id`` can name a campaign file."""
     if not isinstance(campaign_id, str) or not _ID.fullmatch(campaign_id):
-        raise CampaignError(f'campaign_id {campaign_id!r}: expected 1 to 128 characters of '
-                            'letters, digits, ".", "_" or "-", not starting with "." '
-                            '"_" or "-"')
+        raise CampaignError(f'campaign_id {clip_text(repr(campaign_id))}: expected 1 to 128 '
+                            'characters of letters, digits, ".", "_" or "-", not starting '
+                            'with "." "_" or "-"')
 
 
 class Campaign:
