@@ -286,3 +286,49 @@ def test_sigkill_mid_campaign_loses_at_most_the_last_record(harness, tmp_path):
     expected = [[1000.0 * v for v in m.legs] for m in sent[:kept]]
     np.testing.assert_allclose(records.legs, np.reshape(expected, (-1, 3)), rtol=0, atol=1e-9)
     assert report.per_topic['/joint_states'] >= 10 * (kept - 2)
+
+
+def test_the_new_topics_are_recorded_readable_by_rosbags_or_refused_by_name(harness, tmp_path):
+    # /rps/qualification (std_msgs/String, latched) and an action's feedback topic (a type
+    # with no .msg file, which the recorder called "not installed"): the recorder must stay
+    # up, record what it can define and say truly why it cannot record the rest; rosbags
+    # reads the bag.
+    from rps_calib_msgs.action import Qualify
+    from std_msgs.msg import String
+    node = harness.node
+    feedback_type = Qualify.Impl.FeedbackMessage
+    qualification = node.create_publisher(String, '/rps/qualification', LATCHED)
+    feedback = node.create_publisher(feedback_type, '/rps/qualify/_action/feedback', 10)
+    qualification.publish(String(data='{"qualification": {"id": "q-1"}}'))
+    start = node.create_client(StartRecording, '/rps/recorder/start')
+    stop = node.create_client(Trigger, '/rps/recorder/stop')
+    topics = ['/rps/qualification', '/rps/qualify/_action/feedback']
+    try:
+        with recorder(harness, tmp_path) as process:
+            harness.wait_ready(process.node_name, parameter='output_dir')
+            started = harness.call(start, StartRecording.Request(bag_name='new', topics=topics))
+            assert started.success, started.message
+            wait_subscribed(harness, process, ['/rps/qualification'])
+            message = feedback_type()
+            message.feedback.repeat, message.feedback.status = 3, 'repeat 3'
+            for _ in range(3):
+                feedback.publish(message)
+                time.sleep(0.3)
+            stopped = harness.call(stop, Trigger.Request())
+            assert stopped.success, stopped.message
+            assert process.poll() is None, process.output()
+            output = process.output()
+    finally:
+        node.destroy_publisher(qualification)
+        node.destroy_publisher(feedback)
+        node.destroy_client(start)
+        node.destroy_client(stop)
+    with AnyReader([tmp_path / 'new']) as reader:
+        seen = {c.topic: reader.deserialize(raw, c.msgtype)
+                for c, _, raw in reader.messages()}
+    assert seen['/rps/qualification'].data == '{"qualification": {"id": "q-1"}}'
+    assert sorted(seen) == ['/rps/qualification']
+    # the reason is the type's kind, not a missing installation (it is installed)
+    assert ('cannot record /rps/qualify/_action/feedback: message type rps_calib_msgs/action/'
+            'Qualify_FeedbackMessage is an action type' in output), output
+    assert 'not installed' not in output, output

@@ -16,9 +16,16 @@ def message_class(type_name):
     Raises
     ------
     BagError
-        If the interface package is not installed.
+        If the interface package is not installed, or the type is not a ``msg`` type (an
+        action's feedback message, a service request).
     """
     package, namespace, name = split_type_name(type_name)
+    if namespace != 'msg':
+        # An action's or service's internal type (pkg/action/Qualify_FeedbackMessage): it
+        # has no .msg file, so neither its class by this name nor a bag definition exists.
+        raise BagError(f'message type {type_name} is an {namespace} type, not a message with '
+                       'a .msg definition: bags here hold pkg/msg types only (an action\'s '
+                       'status topic is action_msgs/msg/GoalStatusArray)')
     try:
         return getattr(importlib.import_module(f'{package}.{namespace}'), name)
     except (ImportError, AttributeError):
