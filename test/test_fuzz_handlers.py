@@ -8,21 +8,27 @@ reason), never raise; a refused set or goal changes nothing.
 """
 import math
 import threading
+import types
 
 from geometry_msgs.msg import Point, Vector3
 from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
-from rps_calib_msgs.action import CollectMeasurements, MoveFocus
+from rps_calib_msgs.action import (AcceptanceTest, AutoCalibrate, CollectMeasurements,
+                                   MoveFocus, Probe, Qualify)
 from rps_calib_msgs.msg import KinematicParameters
 from rps_calib_msgs.srv import ApplyParameters, ForwardKinematics, InverseKinematics
 
 from rps_calib.handoff.parameter_store import (ParameterStore, validate_record,
                                                ValidationLimits)
+from rps_calib.io.machine_file import random_machine
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.parameters import PARAM_NAMES, ParameterSet, TOLERANCES
+from rps_calib.nodes.auto_calibration import options_from_goal as auto_options
 from rps_calib.nodes.common import LogLimiter
 from rps_calib.nodes.controller import _check_campaign, ControllerNode
+from rps_calib.nodes.driver import DriverNode
 from rps_calib.nodes.conversions import record_from_msg, sign_msg, solve_forward, solve_inverse
+from rps_calib.nodes.quality_actions import check_acceptance, check_qualify
 
 EXAMPLES = 150
 FUZZ = settings(max_examples=EXAMPLES, deadline=None, database=None,
@@ -206,3 +212,87 @@ def test_collect_goal_check(data, n):
         values = np.array([goal.plane_z, goal.tilt, goal.azimuth])
         assert np.isfinite(values).all() and (np.abs(values[2]) <= 2 * math.pi).all()
         assert (values[0] > 0).all() and (values[0] <= 10.0).all()
+
+
+QUALITY_NODE = types.SimpleNamespace(geometry=Geometry(), limits=LIMITS)
+PLANES_M = (0.001 * Geometry().measuring_plane, 0.001 * Geometry().highest_plane)
+PLANE = st.one_of(DOUBLE, st.sampled_from(PLANES_M))
+UINT = st.one_of(st.integers(0, 12), st.sampled_from([1000, 1001, 2 ** 32 - 1]))
+
+
+@FUZZ
+@given(plane_z=PLANE, tilt=DOUBLE, azimuth=DOUBLE, repeats=UINT, confidence=DOUBLE)
+def test_qualify_goal_check(plane_z, tilt, azimuth, repeats, confidence):
+    goal = Qualify.Goal(plane_z=plane_z, tilt=tilt, azimuth=azimuth, repeats=repeats,
+                        confidence=confidence)
+    problem = check_qualify(goal, QUALITY_NODE)
+    assert isinstance(problem, str) and len(problem) < 600
+    if problem:
+        assert problem.split(' ')[0] in ('plane_z', 'tilt', 'azimuth', 'repeats', 'confidence')
+    else:
+        assert plane_z in PLANES_M and 0 <= tilt <= LIMITS.tilt_max and abs(azimuth) < 7
+        assert 4 <= repeats <= 1000 and 0.5 <= confidence <= 0.999
+
+
+@FUZZ
+@given(plane_z=st.lists(PLANE, max_size=4), cycles=UINT, quick=st.booleans(), limit=DOUBLE)
+def test_acceptance_goal_check(plane_z, cycles, quick, limit):
+    goal = AcceptanceTest.Goal(plane_z=plane_z, cycles=cycles, quick=quick, limit=limit)
+    problem = check_acceptance(goal, QUALITY_NODE)
+    assert isinstance(problem, str) and len(problem) < 600
+    if problem:
+        assert problem.split(' ')[0].split('[')[0] in ('plane_z', 'cycles', 'limit')
+    else:
+        assert set(plane_z) <= set(PLANES_M) and len(plane_z) <= 2 and 0 < limit <= 0.1
+        assert quick or 2 <= cycles <= 1000
+
+
+@FUZZ
+@given(target=DOUBLE, confidence=DOUBLE, planes=st.one_of(st.lists(PLANE, max_size=4),
+                                                          st.just([1.015] * 5000)),
+       budget=UINT, batch=UINT)
+def test_auto_calibrate_goal_check(target, confidence, planes, budget, batch):
+    goal = AutoCalibrate.Goal(target=target, confidence=confidence, planes=planes,
+                              pose_budget=budget, batch_size=batch)
+    try:
+        options = auto_options(goal, 1.0)
+    except ValueError as exc:
+        text = str(exc)
+        assert len(text) < 600, text[:300]
+        assert text.split(':')[0] in ('target', 'confidence', 'planes', 'budget', 'batch')
+        assert 'inf mm' not in text, text   # the goal's value, in the goal's unit (m)
+    else:
+        assert math.isfinite(options.target) and options.target > 0
+        assert all(math.isfinite(z) and z > 0 for z in options.planes)
+
+
+class _Driver:
+    """What DriverNode._check_probe uses: the machine and the state."""
+
+    machine = random_machine(1)
+
+    def _state(self):
+        return np.array(self.machine.initial_legs), np.array(self.machine.initial_table), None
+
+
+@FUZZ
+@given(legs=st.one_of(st.lists(DOUBLE, max_size=12), st.lists(st.floats(0.1, 0.3),
+                                                              min_size=6, max_size=9)),
+       table=st.lists(DOUBLE, max_size=3), feed=DOUBLE, edge=st.integers(0, 255))
+def test_probe_goal_check_names_the_field(legs, table, feed, edge):
+    goal = Probe.Goal(legs=legs, table=table, feed_rate=feed, edge=edge)
+    code, reason, waypoints, _ = DriverNode._check_probe(_Driver(), goal)
+    assert len(reason) < 600
+    if code == Probe.Result.TRIGGERED:
+        assert np.isfinite(waypoints).all() and math.isfinite(feed) and feed > 0
+    else:
+        assert reason.split(' ')[0] in ('legs:', 'legs', 'table', 'feed_rate', 'edge',
+                                        'waypoint'), reason
+
+
+def test_a_probe_goal_with_too_many_waypoints_is_refused_before_any_work():
+    legs = np.tile(_Driver.machine.initial_legs, 100_001) * 1e-3
+    goal = Probe.Goal(legs=legs, feed_rate=1e-3)
+    code, reason, _, _ = DriverNode._check_probe(_Driver(), goal)
+    assert code == Probe.Result.INVALID_GOAL
+    assert reason.startswith('legs: 100001 waypoints') and 'at most' in reason
