@@ -28,8 +28,9 @@ from rps_calib.suite.names import normalize_namespace
               type=click.IntRange(1, 50), help='Poses per auto-calibration batch.')
 @click.option('--budget', 'pose_budget', default=80, show_default=True,
               type=click.IntRange(13, 10000), help='Most poses of the auto calibration.')
-@click.option('--verify-poses', default=12, show_default=True, type=click.IntRange(2, 200),
-              help='Poses of each verification campaign.')
+@click.option('--verify-poses', default=0, show_default=True, type=click.IntRange(0, 200),
+              help='Poses of each optional verification campaign before and after the '
+                   'calibration (0: none; else at least 2).')
 @click.option('--time-scale', default=20.0, show_default=True,
               type=FiniteFloatRange(min=0.1, max=1000.0),
               help='Speed-up of the simulated actuators.')
@@ -53,7 +54,14 @@ def demo(machine, replay, truth, out_dir, auto_target_mm, batch_size, pose_budge
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
 
+    if verify_poses == 1:
+        raise click.BadParameter('1: 0 (none) or at least 2 poses', param_hint='--verify-poses')
     out_dir = out_dir or Path('out') / datetime.now().strftime('demo-%Y%m%d-%H%M%S')
+    if replay is None:
+        try:
+            flow.check_out_dir(out_dir)
+        except ValueError as exc:
+            raise click.UsageError(str(exc)) from None
     if replay is not None:
         summary = flow.run_replay(replay, out_dir, truth, target_mm)
     else:

@@ -5,23 +5,25 @@
 1. starts the node suite (driver on a simulated machine, the simulated
    operator, kinematics, controller, calibration server, recorder), each its
    own process, on a ROS domain of its own;
-2. measures the nominal model: a verification campaign of fresh random
-   poses through ``/rps/collect_measurements`` scored by held-out residuals
-   (what a real machine can measure) and, the machine being simulated, the
-   true focus error over docs/model.md's grid;
-3-4. calibrates to a target (0.15 mm) through ``/rps/auto_calibrate`` with ``apply``
+2. qualifies the measuring chain through ``/rps/qualify`` (:data:`QUALIFY_REPEATS`
+   repeats; the calibration weighs with it) and runs the ISO 9283-style acceptance test
+   ``/rps/acceptance_test`` with the nominal model: its measured pose accuracy AP on
+   fixed test poses the calibration never sees is what a real machine can measure (the
+   measuring plane, :data:`ACCEPTANCE_CYCLES` cycles per pose, to keep the demo short);
+3. calibrates to a target (0.15 mm) through ``/rps/auto_calibrate`` with ``apply``
    while the recorder writes a bag: a 12-pose I-optimal start design, then batches
    chosen to shrink the predicted p95 of the grid maximum, one campaign extended batch
    by batch, until the target is proven; the controller validates the signed set and
    activates it (the demo fails if the target is not proven within the budget);
-5. verifies with a second verification campaign (other fresh poses) and the
-   true error on both planes;
-6. prints the before/after table and writes the report folder, with the ISO 9283-style
-   acceptance test of both models run over DDS (``acceptance/``): the measuring chain is
-   qualified through ``/rps/qualify`` first (:data:`QUALIFY_REPEATS` repeats; the
-   calibration weighs with it), then ``/rps/acceptance_test`` with the nominal model
-   before the calibration and with the calibrated one at the end (quick: the measuring
-   plane, :data:`ACCEPTANCE_CYCLES` cycles per pose, to keep the demo short).
+4. runs the acceptance test again with the calibrated model;
+5. prints the before/after table (the machine being simulated, with the true focus
+   error over docs/model.md's grid on both planes) and writes the report folder, with
+   the acceptance report (``acceptance/``).
+
+Optionally (``verification_poses`` > 0) a verification campaign of fresh random poses
+through ``/rps/collect_measurements`` before and after the calibration adds held-out
+residuals to the table (off by default: the acceptance test measures the same thing, on
+fresh poses, and each campaign costs about 0.5 s a pose).
 
 :func:`run_replay` (``rps-calib demo --replay BAG``) is the offline path:
 the recorded bag's records are calibrated by the library, with every fourth
@@ -60,7 +62,7 @@ from rps_calib.demo.summary import DemoSummary, Stage, write_report
 PLANES = (1015.0, 1215.0)
 #: The demo's qualification and acceptance test over DDS: repeats, the plane tested and
 #: cycles per pose (ISO 9283 asks 30, the product's quick mode 5; the demo keeps to the
-#: least that gives an RP, on one plane: 5 poses x 2 cycles per test).
+#: least that gives an RP, on one plane: 5 poses x 2 cycles per test, before and after).
 QUALIFY_REPEATS = 6
 ACCEPTANCE_PLANES = (1015.0,)
 ACCEPTANCE_CYCLES = 2
@@ -86,7 +88,7 @@ class DemoOptions:
         6 (demo machine: 32 poses in 22 s against 36 poses in 28 s) for the few batches
         the demo needs.
     verification_poses : int
-        Poses of each verification campaign.
+        Poses of each of the optional verification campaigns (0: none; else >= 2).
     time_scale : float
         Driver speed-up of simulated time (> 0).
     target_mm : float
@@ -102,11 +104,27 @@ class DemoOptions:
     auto_target_mm: float = 0.15
     batch_size: int = 10
     pose_budget: int = 80
-    verification_poses: int = 12
+    verification_poses: int = 0
     time_scale: float = 20.0
     target_mm: float = 0.5
     seed: int = 1
     namespace: str = '/'
+
+
+def check_out_dir(out_dir):
+    """Refuse a report folder that holds anything (a previous run's bag, state, report).
+
+    Raises
+    ------
+    ValueError
+        Naming ``--out``, before anything is started: the recorder would refuse the
+        bag directory only after the nodes had started and measured, and a previous
+        run's controller state would be taken up again.
+    """
+    out = Path(out_dir)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ValueError(f'--out {out}: exists and is not an empty directory (a previous '
+                         'run?); give a new folder or remove it')
 
 
 def _say(line):
@@ -133,6 +151,7 @@ def _run_live(options, leased):
     from rps_calib.nodes.conversions import record_from_msg
 
     out = Path(options.out_dir)
+    check_out_dir(out)
     out.mkdir(parents=True, exist_ok=True)
     key_file = ensure_key(out / 'state' / 'handoff.key')
     env = dict(os.environ)
@@ -144,10 +163,13 @@ def _run_live(options, leased):
          f'node logs in {out / "logs"}')
     with group:
         group.start()
-        # The verification designs are computed while the nodes start.
-        rng = np.random.default_rng(options.seed)
-        verify_before = random_design(options.verification_poses, PLANES, rng)
-        verify_after = random_design(options.verification_poses, PLANES, rng)
+        # The verification designs (if any) are computed while the nodes start.
+        verify = options.verification_poses > 0
+        if verify:
+            rng = np.random.default_rng(options.seed)
+            verify_before = random_design(options.verification_poses, PLANES, rng)
+            verify_after = random_design(options.verification_poses, PLANES, rng)
+        records_before = records_after = None
         ros.init()
         client = ros.DemoClient(progress=_say, key=load_key(key_file),
                                 namespace=options.namespace)
@@ -168,13 +190,14 @@ def _run_live(options, leased):
                 ACCEPTANCE_PLANES, ACCEPTANCE_CYCLES)}
             wall['acceptance before'] = time.monotonic() - start
 
-            _say(f'demo: 1/4 verification campaign with the active model '
-                 f'{nominal_msg.id} ({len(verify_before)} poses)')
-            start = time.monotonic()
-            records_before, _ = client.collect('verify-before', verify_before)
-            wall['verification before'] = time.monotonic() - start
+            if verify:
+                _say(f'demo: verification campaign with the active model '
+                     f'{nominal_msg.id} ({len(verify_before)} poses)')
+                start = time.monotonic()
+                records_before, _ = client.collect('verify-before', verify_before)
+                wall['verification before'] = time.monotonic() - start
 
-            _say(f'demo: 2-3/4 auto calibration to {options.auto_target_mm:g} mm through '
+            _say(f'demo: auto calibration to {options.auto_target_mm:g} mm through '
                  f'/rps/auto_calibrate (batches of {options.batch_size} poses on '
                  f'{len(PLANES)} planes, budget {options.pose_budget}), recording a bag')
             start = time.monotonic()
@@ -195,10 +218,11 @@ def _run_live(options, leased):
             calibrated_msg = client.active_parameters(not_id=nominal_msg.id, timeout=20.0)
             calibrated = ros.parameter_set_from_message(calibrated_msg)
 
-            _say(f'demo: 4/4 verification campaign with the new model {calibrated_msg.id}')
-            start = time.monotonic()
-            records_after, _ = client.collect('verify-after', verify_after)
-            wall['verification after'] = time.monotonic() - start
+            if verify:
+                _say(f'demo: verification campaign with the new model {calibrated_msg.id}')
+                start = time.monotonic()
+                records_after, _ = client.collect('verify-after', verify_after)
+                wall['verification after'] = time.monotonic() - start
 
             _say(f'demo: acceptance test of the new model {calibrated_msg.id} over DDS')
             start = time.monotonic()
@@ -224,18 +248,35 @@ def _run_live(options, leased):
             'records': int(result.records), 'batch_size': options.batch_size,
             'pose_budget': options.pose_budget, 'wall_time_s': wall['auto calibration'],
             'batches': report['batches']}
+    tests = list(acceptance.values())
+    measured = {
+        'qualification (/rps/qualify)': f'{qualification["repeats"]} repeats of one pose',
+        'acceptance tests (/rps/acceptance_test)': (
+            f'before and after: {len(tests[0]["poses"])} poses on plane(s) '
+            + ', '.join(f'{z:g}' for z in ACCEPTANCE_PLANES) + f' mm x {tests[0]["cycles"]} '
+            'cycles each (ISO 9283 asks 30); AP = measured pose accuracy on those fixed '
+            'poses, which the calibration never saw'),
+        'auto calibration (/rps/auto_calibrate)': f'{int(result.poses)} poses',
+        'verification campaigns': (
+            f'{options.verification_poses} fresh random poses before and after'
+            if verify else 'none (--verify-poses 0)'),
+        'true error': 'simulation only: the driver\'s true parameters over docs/model.md\'s '
+                      'grid, not measured',
+    }
     summary = DemoSummary(
-        before=Stage('nominal', nominal_msg.id, holdout_residuals(nominal, records_before),
-                     score_model(truth, nominal)),
-        after=Stage('calibrated', calibrated_msg.id, holdout_residuals(calibrated, records_after),
-                    score_model(truth, calibrated), predicted),
+        before=Stage('nominal', nominal_msg.id,
+                     holdout_residuals(nominal, records_before) if verify else None,
+                     score_model(truth, nominal), acceptance=tests[0]),
+        after=Stage('calibrated', calibrated_msg.id,
+                    holdout_residuals(calibrated, records_after) if verify else None,
+                    score_model(truth, calibrated), predicted, acceptance=tests[1]),
         target_mm=options.target_mm, parameters=calibrated.to_dict(),
         std={} if std is None else ParameterSet.from_vector(std).to_dict(),
         truth=truth.to_dict(),
         calibration=_calibration_figures(
             len(records_cal), fit['iterations'], result.rms_residual * MM_PER_M,
             fit['condition_number'], fit['unidentifiable'], fit['rejected']),
-        bag=str(bag), wall_time=wall, auto=auto)
+        bag=str(bag), wall_time=wall, auto=auto, measured=measured)
     return summary
 
 

@@ -1,9 +1,10 @@
 """The demo's before/after comparison and its report (ROS-free).
 
-Collects what the demo measured — held-out residuals of the verification
-campaigns, the calibration's prediction, and (the machine being simulated)
-the true focus error over docs/model.md's grid — into a table, a markdown report
-and PNG plots. Millimetres and degrees throughout.
+Collects what the demo measured — the acceptance test's measured pose accuracy before and
+after (live runs), held-out residuals of verification campaigns (optional live, always in
+replay), the calibration's prediction, and (the machine being simulated) the true focus
+error over docs/model.md's grid — into a table, a markdown report and PNG plots.
+Millimetres and degrees throughout.
 """
 from dataclasses import dataclass, field
 import json
@@ -26,10 +27,14 @@ class Stage:
         ``'nominal'`` or ``'calibrated'``.
     parameter_set_id : str
         The controller's id of the model.
-    holdout : HoldoutResiduals
-        Residuals of the model on a verification campaign it was not fitted to.
+    holdout : HoldoutResiduals or None
+        Residuals of the model on a verification campaign it was not fitted to (None: no
+        verification campaign was run).
     scores : list of PlaneScore
         True focus error over the grid, one per plane (simulation only).
+    acceptance : dict, optional
+        The ``/rps/acceptance_test`` report of the model (mm; its ``planes`` give the
+        measured ``ap_max`` per plane), None if none was run.
     predicted : list of dict, optional
         Predicted distribution of the grid maximum focus error per plane (``plane_z``,
         ``p50``, ``p95``; :func:`rps_calib.calibration.prediction.predict_max_error`), mm.
@@ -40,6 +45,7 @@ class Stage:
     holdout: object
     scores: list
     predicted: list = None
+    acceptance: dict = None
 
 
 @dataclass
@@ -64,6 +70,9 @@ class DemoSummary:
         Path of the recorded calibration bag ('' in replay mode).
     wall_time : dict
         Seconds per step.
+    measured : dict
+        What was measured on the machine, in words and counts (``{name: value}``; e.g. the
+        poses and cycles of each step), shown in the report.
     auto : dict, optional
         The auto calibration (``/rps/auto_calibrate``): ``target_mm``, ``proven``,
         ``campaign_id``, ``poses``, ``records``, ``batch_size``, ``pose_budget``,
@@ -81,6 +90,7 @@ class DemoSummary:
     bag: str = ''
     wall_time: dict = field(default_factory=dict)
     auto: dict = None
+    measured: dict = field(default_factory=dict)
 
     @property
     def passed(self):
@@ -95,9 +105,16 @@ class DemoSummary:
             sb, sa = b.stats(), a.stats()
             for key in ('max', 'mean', 'p95'):
                 rows.append((f'true error {key}, plane {b.plane_z:g}', sb[key], sa[key]))
-        hb, ha = self.before.holdout.stats(), self.after.holdout.stats()
-        rows.append(('held-out residual RMS ‖r_xy‖', hb['xy_rms'], ha['xy_rms']))
-        rows.append(('held-out residual max ‖r_xy‖', hb['xy_max'], ha['xy_max']))
+        ab, aa = self.before.acceptance, self.after.acceptance
+        if ab and aa:
+            for plane, figures in ab['planes'].items():
+                after = aa['planes'].get(plane)
+                rows.append((f'acceptance measured AP max, plane {float(plane):g}',
+                             figures['ap_max'], after['ap_max'] if after else None))
+        if self.before.holdout is not None and self.after.holdout is not None:
+            hb, ha = self.before.holdout.stats(), self.after.holdout.stats()
+            rows.append(('held-out residual RMS ‖r_xy‖', hb['xy_rms'], ha['xy_rms']))
+            rows.append(('held-out residual max ‖r_xy‖', hb['xy_max'], ha['xy_max']))
         for p in self.after.predicted or []:
             for key in ('p50', 'p95'):
                 rows.append((f'predicted {key} of the max, plane {p["plane_z"]:g}', None,
@@ -119,7 +136,7 @@ class DemoSummary:
             'before_id': self.before.parameter_set_id, 'after_id': self.after.parameter_set_id,
             'parameters': self.parameters, 'std': self.std, 'truth': self.truth,
             'calibration': self.calibration, 'bag': self.bag, 'wall_time_s': self.wall_time,
-            'auto': self.auto,
+            'auto': self.auto, 'measured': self.measured,
         }
 
 
@@ -138,7 +155,9 @@ def write_report(summary, out_dir):
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     _plot_error_maps(summary, out / 'error_map.png')
-    _plot_residuals(summary, out / 'residuals.png')
+    verified = summary.before.holdout is not None and summary.after.holdout is not None
+    if verified:
+        _plot_residuals(summary, out / 'residuals.png')
     _plot_parameters(summary, out / 'parameters.png')
     (out / 'summary.json').write_text(json.dumps(summary.to_dict(), indent=2) + '\n')
     verdict = 'PASSED' if summary.passed else 'FAILED'
@@ -151,6 +170,9 @@ def write_report(summary, out_dir):
         '| quantity (mm) | before | after |', '|---|---:|---:|',
     ]
     lines += [f'| {n} | {_num(b)} | {_num(a)} |' for n, b, a in summary.rows()]
+    if summary.measured:
+        lines += ['', '## Measured on the machine', '']
+        lines += [f'- {k}: {v}' for k, v in summary.measured.items()]
     cal = summary.calibration
     lines += ['', '## Calibration', '']
     for key, value in cal.items():
@@ -192,9 +214,12 @@ def write_report(summary, out_dir):
         lines += ['', '## Wall time (s)', '']
         lines += [f'- {k}: {v:.1f}' for k, v in summary.wall_time.items()]
     lines += ['', '## Plots', '',
-              '![True focus error over the grid, before and after](error_map.png)', '',
-              '![Held-out residuals per verification record](residuals.png)', '',
-              '![Identified parameters with 2-std error bars, and the truth](parameters.png)',
+              '![True focus error over the grid, before and after](error_map.png)', '']
+    if verified:
+        lines += ['![Held-out residuals per verification record](residuals.png)', '']
+    if summary.before.acceptance:
+        lines += ['![Acceptance test before and after](acceptance/acceptance.png)', '']
+    lines += ['![Identified parameters with 2-std error bars, and the truth](parameters.png)',
               '']
     path = out / 'report.md'
     path.write_text('\n'.join(lines))
