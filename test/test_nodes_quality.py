@@ -1,12 +1,12 @@
 """``/rps/qualify`` and ``/rps/acceptance_test`` over DDS on the simulated machine.
 
-Driver, simulated operator and controller as processes. In order: bad goals end
-INVALID_GOAL naming the field and its limit, an acceptance test before any qualification
-ends NOT_QUALIFIED, and nothing is stored; a qualification (4 repeats) estimates the
-operator's noise, is stored and published latched on ``/rps/qualification``; a quick
-acceptance test of the nominal model (one plane, 2 cycles) measures AP per pose within a
-few u(AP) of the driver's ground truth and fails; a second goal is rejected while it runs
-and cancel ends it.
+Driver, simulated operator and controller as processes (the tests run in any order): bad
+goals end INVALID_GOAL naming the field and its limit and leave the stored qualification as
+it was; an acceptance test before any qualification ends NOT_QUALIFIED; a qualification
+(6 repeats) estimates the operator's noise, is stored and published latched on
+``/rps/qualification``; a quick acceptance test of the nominal model (one plane, 2 cycles)
+measures AP per pose within a few u(AP) of the driver's ground truth and fails; a second
+goal is rejected while it runs and cancel ends it.
 """
 import dataclasses
 import json
@@ -52,6 +52,27 @@ def system(tmp_path_factory):
         h.check_alive()
 
 
+@pytest.fixture(scope='module')
+def qualified(system):
+    """The controller's first qualification (6 repeats): (result, feedback).
+
+    Before it, an acceptance test ends NOT_QUALIFIED and nothing is stored (checked here,
+    so that every test that needs a qualified controller can run in any order).
+    """
+    _, result, _ = system.run_goal(system.accept, AcceptanceTest.Goal(quick=True))
+    assert result.result.error_code == A.NOT_QUALIFIED
+    assert '/rps/qualify' in result.result.error_string
+    assert not (system.state_dir / 'qualification.json').exists()
+    _, result, feedback = system.run_goal(system.qualify, Qualify.Goal(repeats=6),
+                                          timeout=120.0)
+    return result.result, feedback
+
+
+def _stored(system):
+    path = system.state_dir / 'qualification.json'
+    return path.read_bytes() if path.exists() else None
+
+
 @pytest.mark.parametrize('field, value, words', [
     ('repeats', 2, 'repeats = 2 is outside [4, 1000]'),
     ('confidence', 1.0, 'confidence = 1 is outside [0.5, 0.999]'),
@@ -62,16 +83,14 @@ def system(tmp_path_factory):
 def test_bad_qualify_goals_name_the_field_and_store_nothing(system, field, value, words):
     goal = Qualify.Goal()
     setattr(goal, field, value)
+    before = _stored(system)
     _, result, _ = system.run_goal(system.qualify, goal)
     assert result.result.error_code == Q.INVALID_GOAL
     assert words in result.result.error_string
-    assert not (system.state_dir / 'qualification.json').exists()
+    assert _stored(system) == before
 
 
-def test_acceptance_needs_a_qualification_and_checks_its_goal(system):
-    _, result, _ = system.run_goal(system.accept, AcceptanceTest.Goal(quick=True))
-    assert result.result.error_code == A.NOT_QUALIFIED
-    assert '/rps/qualify' in result.result.error_string
+def test_acceptance_checks_its_goal(system):
     for goal, words in ((AcceptanceTest.Goal(cycles=1), 'cycles = 1 is outside [2, 1000]'),
                         (AcceptanceTest.Goal(quick=True, limit=-1e-3), 'limit = -0.001 m'),
                         (AcceptanceTest.Goal(quick=True, plane_z=[1.0]), 'plane_z[0] = 1 m')):
@@ -80,10 +99,8 @@ def test_acceptance_needs_a_qualification_and_checks_its_goal(system):
         assert words in result.result.error_string
 
 
-def test_qualify_estimates_the_operator_noise_and_publishes_it(system):
-    _, result, feedback = system.run_goal(system.qualify, Qualify.Goal(repeats=6),
-                                          timeout=120.0)
-    r = result.result
+def test_qualify_estimates_the_operator_noise_and_publishes_it(system, qualified):
+    r, feedback = qualified
     assert r.error_code == Q.SUCCESSFUL, r.error_string
     assert r.repeats == 6 and {f.repeat for f in feedback} >= set(range(6))
     records = json.loads(r.qualification_json)['records']
@@ -115,7 +132,8 @@ def test_qualify_estimates_the_operator_noise_and_publishes_it(system):
     assert gate.check(published[-1]).ok
 
 
-def test_quick_acceptance_of_the_nominal_model_agrees_with_the_ground_truth(system):
+def test_quick_acceptance_of_the_nominal_model_agrees_with_the_ground_truth(system,
+                                                                            qualified):
     goal = AcceptanceTest.Goal(cycles=2, plane_z=[1.015])
     _, result, feedback = system.run_goal(system.accept, goal, timeout=300.0)
     r = result.result
@@ -131,7 +149,7 @@ def test_quick_acceptance_of_the_nominal_model_agrees_with_the_ground_truth(syst
     assert report['findings']['true'].startswith('simulation ground truth')
 
 
-def test_one_goal_at_a_time_and_cancel_stops_the_acceptance_test(system):
+def test_one_goal_at_a_time_and_cancel_stops_the_acceptance_test(system, qualified):
     handle, _ = system.goal_under_way(system.accept, AcceptanceTest.Goal(quick=True),
                                       'acceptance test under way',
                                       until=lambda fb: any(f.cycle >= 1 for f in fb))
