@@ -53,6 +53,11 @@ class _Terminal:
             frame = self.output.rsplit('\x1b[H\x1b[2J', 1)[-1]
         return ANSI.sub('', frame).replace('\r', '')
 
+    def tail(self, chars=3000):
+        """The end of everything written to the terminal (stderr too), escape codes kept."""
+        with self._lock:
+            return self.output[-chars:]
+
     def type(self, text):
         os.write(self.master, text.encode())
 
@@ -108,4 +113,22 @@ def test_keys_jog_the_table_and_enter_confirms_the_encoder_reading(system):
     system.wait_for(lambda: 'confirmed: table x +3.6000 mm' in term.screen(),
                     'the confirmation on screen')
     term.type('\x03')
-    assert term.process.wait(timeout=10) == 0
+    status = term.process.wait(timeout=10)
+    assert status == 0, f'exit status {status}; the console wrote: {term.tail()!r}'
+
+
+def test_ctrl_c_on_the_idle_console_exits_0_without_an_abort(tmp_path):
+    # Spinning on a daemon thread with executor.shutdown() (which does not wait in rclpy
+    # 7.1.6) left that thread in rclpy at interpreter exit: "terminate called without an
+    # active exception", exit status -6, on every Ctrl-C like this one (10 of 10 runs).
+    with node_harness.Harness(tmp_path, offset=6) as h:
+        term = _Terminal([shutil.which('rps-calib'), 'operator'], h.env)
+        try:
+            h.wait_for(lambda: 'Waiting for an alignment request' in term.screen(),
+                       'the idle console')
+            term.type('\x03')
+            status = term.process.wait(timeout=20)
+            assert status == 0 and 'terminate called' not in term.tail(), (
+                f'exit status {status}; the console wrote: {term.tail()!r}')
+        finally:
+            term.close()

@@ -24,8 +24,8 @@ from rps_calib import handoff
 from rps_calib.io.bag.campaign import measurement_set_from_messages
 from rps_calib.model.bounds import clip_text
 from rps_calib.nodes.qos import LATCHED, RECORDS
-from rps_calib.nodes.compat import (DISCOVERY_SETTLE, LockedActionClient, wait_for_server,
-                                    wait_future)
+from rps_calib.nodes.compat import (DISCOVERY_SETTLE, join_executor_pool, LockedActionClient,
+                                    SpinThread, wait_for_server, wait_future)
 from rps_calib.model.units import M_PER_MM, MM_PER_M
 from rps_calib.nodes.conversions import record_from_msg, verify_active_set
 from rps_calib.suite import names
@@ -75,8 +75,7 @@ class DemoClient(Node):
                                  self._parameters_callback, LATCHED)
         self._executor = MultiThreadedExecutor(num_threads=2)
         self._executor.add_node(self)
-        self._thread = threading.Thread(target=self._executor.spin, daemon=True)
-        self._thread.start()
+        self._spinner = SpinThread(self._executor, 'demo client spin')
 
     def _measurement_callback(self, msg):
         with self._lock:
@@ -94,9 +93,11 @@ class DemoClient(Node):
             self._active = msg
 
     def close(self):
-        """Stop the executor and destroy the node."""
-        self._executor.shutdown(timeout_sec=2.0)
-        self.destroy_node()
+        """Stop the executor (its thread out of rclpy, see SpinThread) and destroy the node."""
+        self._spinner.stop(2.0)
+        self._executor.shutdown()
+        if join_executor_pool(self._executor, 2.0):
+            self.destroy_node()
 
     # -- waiting -------------------------------------------------------------------------------
     def wait_ready(self, timeout=60.0):

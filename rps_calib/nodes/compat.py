@@ -5,6 +5,10 @@
 - :func:`join_executor_pool`: ros2/rclpy#893, destroying a node under a callback that still
   runs can crash, and ``MultiThreadedExecutor.shutdown()`` does not join its thread pool
   (fixed upstream by ros2/rclpy#1309).
+- :class:`SpinThread`: ``Executor.shutdown()`` neither waits for ``spin()`` to return (its
+  wait is skipped: ``if not self._is_shutdown`` right after setting it, still so in rclpy
+  8.0.0), and a spinning thread still in rclpy when the interpreter finalises aborts the
+  process (pybind/pybind11#2215).
 - :data:`RCLError`: rclpy raises it but exports it only from the private
   ``rclpy._rclpy_pybind11`` module.
 - :func:`wait_future`, :func:`wait_for_server`, :class:`ServerSettle`, :func:`call_service`,
@@ -21,10 +25,11 @@ import time
 from action_msgs.msg import GoalStatus
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.action import ActionClient
+from rclpy.executors import ExternalShutdownException
 
 __all__ = ['call_service', 'DISCOVERY_SETTLE', 'get_result', 'GOAL_RETRY', 'join_executor_pool',
-           'LockedActionClient', 'RCLError', 'send_goal', 'ServerSettle', 'wait_for_server',
-           'wait_future']
+           'LockedActionClient', 'RCLError', 'send_goal', 'ServerSettle', 'SpinThread',
+           'wait_for_server', 'wait_future']
 
 #: Poll interval of :func:`wait_future` when it spins or checks, s.
 _POLL = 0.02
@@ -85,6 +90,56 @@ def join_executor_pool(executor, timeout):
     joiner.start()
     joiner.join(timeout)
     return not joiner.is_alive()
+
+
+class SpinThread:
+    """Spin an executor on a background thread until :meth:`stop`, which waits for it.
+
+    Not ``Thread(target=executor.spin, daemon=True)`` with ``executor.shutdown()``: rclpy
+    7.1.6's ``shutdown()`` returns at once and leaves such a thread in its wait set, and
+    at interpreter exit a daemon thread that returns from rclpy's C++ wait and takes the
+    GIL is ended by ``pthread_exit``, whose unwinding through pybind11's
+    ``gil_scoped_release`` destructor calls ``std::terminate`` ("terminate called without
+    an active exception", SIGABRT, exit status -6; pybind/pybind11#2215). Here the thread
+    spins in slices of :attr:`POLL` s and checks a stop flag between them, so :meth:`stop`
+    returns once it has left rclpy; callbacks still running on a multi-threaded executor's pool are
+    :func:`join_executor_pool`'s business.
+
+    Parameters
+    ----------
+    executor : rclpy.executors.Executor
+        With its nodes added.
+    name : str
+        Thread name (in tracebacks).
+    """
+
+    #: Longest single wait of the spinning thread, s (also the longest :meth:`stop` waits
+    #: for an idle executor).
+    POLL = 0.1
+
+    def __init__(self, executor, name='spin'):
+        self.executor = executor
+        self._stop = threading.Event()
+        # A daemon still, so that a callback that never returns (single-threaded executor)
+        # cannot hang the exit; stop() is what keeps it out of rclpy at exit.
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        context = self.executor.context
+        while not self._stop.is_set() and context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=self.POLL)
+            except (ExternalShutdownException, RCLError):
+                if context.ok() and not self._stop.is_set():
+                    raise
+                return      # the context was shut down under the wait (Ctrl-C)
+
+    def stop(self, timeout):
+        """Stop spinning; wait up to ``timeout`` s; return True when the thread has ended."""
+        self._stop.set()
+        self._thread.join(timeout)
+        return not self._thread.is_alive()
 
 
 def wait_future(future, timeout, spin_once=None, check=None):

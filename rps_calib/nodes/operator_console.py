@@ -13,6 +13,7 @@ encoders), and jogs the table through the driver's ``/rps/driver/move``:
 A typed number only ever moves the table; the confirmed measurement is the table position
 the driver reports at the moment of the confirmation, never a typed value.
 """
+import faulthandler
 import os
 import select
 import sys
@@ -28,7 +29,8 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from rps_calib.nodes.compat import LockedActionClient, wait_future
+from rps_calib.nodes.common import CALLBACK_GRACE, quiet_further_interrupts
+from rps_calib.nodes.compat import join_executor_pool, LockedActionClient, SpinThread, wait_future
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib.nodes.qos import SENSOR
 from rps_calib.suite import names
@@ -131,6 +133,7 @@ class OperatorConsoleNode(Node):
         self.table = None
         self._answer = None
         self._answered = threading.Condition(self._lock)
+        self._closing = False
         group = ReentrantCallbackGroup()
         self.create_subscription(JointState, names.JOINT_STATES, self.joints_callback,
                                  SENSOR, callback_group=group)
@@ -159,12 +162,16 @@ class OperatorConsoleNode(Node):
         with self._lock:
             self.request, self._answer = goal_handle.request, None
             while self._answer is None and not goal_handle.is_cancel_requested \
-                    and self.context.ok():
+                    and self.context.ok() and not self._closing:
                 self._answered.wait(0.1)
             answer, self.request = self._answer, None
-        if answer is None:
+        if answer is None and goal_handle.is_cancel_requested:
             result.error_code, result.error_string = Align.Result.CANCELED, 'canceled'
             goal_handle.canceled()
+        elif answer is None:
+            result.error_code = Align.Result.REFUSED
+            result.error_string = 'the operator console was closed'
+            goal_handle.abort()
         elif answer[0] == 'confirm':
             result.error_code = Align.Result.CONFIRMED
             result.table_x, result.table_y = (float(v) * M_PER_MM for v in answer[1])
@@ -174,6 +181,12 @@ class OperatorConsoleNode(Node):
             result.error_string = 'refused by the operator at the console'
             goal_handle.abort()
         return result
+
+    def close(self):
+        """The console is closing: a request still waiting is refused."""
+        with self._lock:
+            self._closing = True
+            self._answered.notify_all()
 
     def answer(self, kind, table=None):
         """The person's answer to the current request."""
@@ -234,17 +247,17 @@ def run_console(stdin=None, stdout=None):
     stdout = stdout or sys.stdout
     fd = stdin.fileno()
     saved = termios.tcgetattr(fd) if os.isatty(fd) else None
+    faulthandler.enable()   # a crash in the C layers leaves a Python traceback
     rclpy.init()
     node = OperatorConsoleNode()
     executor = MultiThreadedExecutor(num_threads=3)
     executor.add_node(node)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
+    spinner = SpinThread(executor, 'operator_console spin')
     console = Console(stdout)
     try:
         if saved is not None:
             tty.setraw(fd)
-        while True:
+        while node.context.ok():
             with node._lock:
                 request, table = node.request, node.table
             console.draw(request, table)
@@ -271,10 +284,18 @@ def run_console(stdin=None, stdout=None):
             else:
                 node.answer('refuse')
                 console.message = 'refused'
+        return 0                                        # SIGINT / SIGTERM: rclpy shut down
     finally:
+        quiet_further_interrupts()
         if saved is not None:
             termios.tcsetattr(fd, termios.TCSADRAIN, saved)
         stdout.write('\r\n')
-        executor.shutdown(timeout_sec=2.0)
-        node.destroy_node()
+        # The spinning thread must be out of rclpy before the interpreter finalises (see
+        # SpinThread), the request's callback ended before the node goes (join_executor_pool).
+        node.close()
+        spinner.stop(CALLBACK_GRACE)
+        executor.shutdown()
+        if join_executor_pool(executor, CALLBACK_GRACE):
+            node.destroy_node()
         rclpy.try_shutdown()
+        quiet_further_interrupts()

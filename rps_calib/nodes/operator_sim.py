@@ -33,7 +33,7 @@ from geometry_msgs.msg import PointStamped
 import numpy as np
 from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
@@ -43,7 +43,7 @@ from rps_calib.calibration.machine_sim import JOG_TOLERANCE, JOGS
 from rps_calib.io.machine_file import load_machine_file, random_machine
 from rps_calib.nodes.common import (declare_all, end_goal, help_text, Param, quiet_on_shutdown,
                                     RELIABLE, run_node, SingleGoal, StartupError)
-from rps_calib.nodes.compat import GOAL_RETRY, LockedActionClient, RCLError, send_goal
+from rps_calib.nodes.compat import GOAL_RETRY, LockedActionClient, send_goal, SpinThread
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib.nodes.qos import SENSOR
 from rps_calib.suite import names
@@ -100,8 +100,7 @@ class OperatorSimNode(Node):
                                           self.joints_callback, SENSOR)
         self._sensor_executor = SingleThreadedExecutor(context=self.context)
         self._sensor_executor.add_node(self._sensors)
-        self._sensor_thread = threading.Thread(target=self._spin_sensors, daemon=True)
-        self._sensor_thread.start()
+        self._sensor_spinner = SpinThread(self._sensor_executor, 'operator_sim sensors')
         self._table = None
         self._table_stamp = None
         group = ReentrantCallbackGroup()
@@ -119,16 +118,10 @@ class OperatorSimNode(Node):
         self.get_logger().info(f'simulated operator: noise {self.noise} '
                                f'(seed {machine.noise_seed})')
 
-    def _spin_sensors(self):
-        try:
-            self._sensor_executor.spin()
-        except (ExternalShutdownException, RCLError):
-            pass        # shutting down (Ctrl-C): the main executor ends the node
-
     def destroy_node(self):
         """Stop the sensor executor and destroy both nodes."""
-        self._sensor_executor.shutdown(timeout_sec=2.0)
-        self._sensor_thread.join(timeout=2.0)
+        self._sensor_spinner.stop(2.0)
+        self._sensor_executor.shutdown()
         self._sensors.destroy_node()
         return super().destroy_node()
 

@@ -12,7 +12,6 @@ late subscribers of latched topics still get their message before it exits.
 """
 import dataclasses
 import sys
-import threading
 import time
 
 import rclpy
@@ -26,6 +25,7 @@ from rps_calib.nodes.bag_ros import message_class
 from rps_calib.nodes.qos import to_rclpy_qos
 from rps_calib.nodes.common import (declare_all, help_requested, help_text, Param,
                                     quiet_further_interrupts)
+from rps_calib.nodes.compat import SpinThread
 
 #: The replay's ROS parameters (all read-only); :class:`BagReplay`'s arguments override
 #: the defaults.
@@ -178,20 +178,12 @@ def replay_bag(bag_dir, rate=1.0, topics=None, wait_subscribers=0, wait_timeout=
 def _run_spinning(node, progress):
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    spinner = threading.Thread(target=_spin_quietly, args=(executor,), daemon=True)
-    spinner.start()
+    spinner = SpinThread(executor, 'replay spin')
     try:
         return node.run(progress)
     finally:
-        executor.shutdown(timeout_sec=1.0)
-        spinner.join(timeout=5.0)
-
-
-def _spin_quietly(executor):
-    try:
-        executor.spin()
-    except (ExternalShutdownException, RuntimeError):
-        pass
+        spinner.stop(5.0)
+        executor.shutdown()
 
 
 HELP = help_text('replay', __doc__, PARAMS)
