@@ -115,6 +115,24 @@ def test_qualify_estimates_the_operator_noise_and_publishes_it(system):
     assert gate.check(published[-1]).ok
 
 
+def test_bad_goals_after_a_qualification_leave_it_stored_and_published_as_it_was(system):
+    stored = (system.state_dir / 'qualification.json').read_bytes()
+    published = len(system.qualifications)
+    for field, value in (('plane_z', math.nan), ('tilt', math.inf), ('repeats', 2 ** 32 - 1),
+                         ('confidence', -1e308), ('azimuth', 1e308)):
+        goal = Qualify.Goal()
+        setattr(goal, field, value)
+        _, result, _ = system.run_goal(system.qualify, goal)
+        assert result.result.error_code == Q.INVALID_GOAL
+        assert result.result.error_string.startswith(field), result.result.error_string
+    for goal in (AcceptanceTest.Goal(quick=True, limit=math.nan),
+                 AcceptanceTest.Goal(quick=True, plane_z=[1.015, 1.215, 1.015])):
+        _, result, _ = system.run_goal(system.accept, goal)
+        assert result.result.error_code == A.INVALID_GOAL, result.result.error_string
+    assert (system.state_dir / 'qualification.json').read_bytes() == stored
+    assert len(system.qualifications) == published
+
+
 def test_quick_acceptance_of_the_nominal_model_agrees_with_the_ground_truth(system):
     goal = AcceptanceTest.Goal(cycles=2, plane_z=[1.015])
     _, result, feedback = system.run_goal(system.accept, goal, timeout=300.0)
