@@ -31,7 +31,7 @@ from rps_calib.suite.names import normalize_namespace
 @click.option('--verify-poses', default=0, show_default=True, type=click.IntRange(0, 200),
               help='Poses of each optional verification campaign before and after the '
                    'calibration (0: none; else at least 2).')
-@click.option('--time-scale', default=20.0, show_default=True,
+@click.option('--time-scale', default=100.0, show_default=True,
               type=FiniteFloatRange(min=0.1, max=1000.0),
               help='Speed-up of the simulated actuators.')
 @click.option('--target', 'target_mm', default=0.5, show_default=True,

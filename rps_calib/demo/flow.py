@@ -105,7 +105,7 @@ class DemoOptions:
     batch_size: int = 10
     pose_budget: int = 80
     verification_poses: int = 0
-    time_scale: float = 20.0
+    time_scale: float = 100.0
     target_mm: float = 0.5
     seed: int = 1
     namespace: str = '/'
@@ -147,9 +147,6 @@ def run_live(options):
 
 
 def _run_live(options, leased):
-    from rps_calib.demo import client as ros
-    from rps_calib.nodes.conversions import record_from_msg
-
     out = Path(options.out_dir)
     check_out_dir(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -163,6 +160,9 @@ def _run_live(options, leased):
          f'node logs in {out / "logs"}')
     with group:
         group.start()
+        # rclpy and the client are imported while the nodes start.
+        from rps_calib.demo import client as ros
+        from rps_calib.nodes.conversions import record_from_msg
         # The verification designs (if any) are computed while the nodes start.
         verify = options.verification_poses > 0
         if verify:
