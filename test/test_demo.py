@@ -3,8 +3,8 @@
 Runs the real command (which starts every node as its own process on a leased
 ROS domain), then checks what it wrote: the before/after figures, the
 activated parameter set, the recorded bag and the report. Also the offline
-``--replay`` path on the sample bag, and the non-zero exit when the target is
-missed.
+``--replay`` path on the sample bag, the non-zero exit when the target is
+missed, and the refusal of a used ``--out`` before anything starts.
 """
 import json
 import os
@@ -48,8 +48,7 @@ def live(tmp_path_factory):
     out_dir = tmp_path_factory.mktemp('demo') / 'report'
     lease = node_harness.DomainLease(offset=61)
     try:
-        code, out, err = _run_demo(['--out', str(out_dir), '--auto-target', '0.5',
-                                    '--verify-poses', '4', '--time-scale', '100'],
+        code, out, err = _run_demo(['--out', str(out_dir), '--auto-target', '0.5'],
                                    out_dir.parent, lease.domain_id)
     finally:
         lease.release()
@@ -66,16 +65,22 @@ def test_live_demo_passes_and_gains_accuracy(live):
         assert row['before'] > 1.0            # the nominal model misses by millimetres
         assert row['after'] < row['before'] / 5
         assert row['after'] <= summary['target_mm']
-    held_out = table['held-out residual RMS ‖r_xy‖']
-    assert held_out['after'] < held_out['before']
+    # what the machine measured: the acceptance test's AP on its fixed poses
+    accuracy = table['acceptance measured AP max, plane 1015']
+    assert accuracy['before'] > 1.0 and accuracy['after'] < accuracy['before'] / 5
+    assert not any(name.startswith('held-out') for name in table)   # no verification run
+    assert 'verification before' not in summary['wall_time_s']
     assert summary['after_id'] != summary['before_id']
     assert 'demo PASSED' in out
 
 
 def test_live_demo_writes_report_and_bag(live):
     _, _, err, out_dir = live
-    for name in ('report.md', 'error_map.png', 'residuals.png', 'parameters.png'):
+    for name in ('report.md', 'error_map.png', 'parameters.png'):
         assert (out_dir / name).stat().st_size > 0
+    assert not (out_dir / 'residuals.png').exists()        # no verification campaign
+    report = (out_dir / 'report.md').read_text()
+    assert 'none (--verify-poses 0)' in report and '5 poses on plane(s) 1015 mm x 2' in report
     summary = json.loads((out_dir / 'summary.json').read_text())
     auto = summary['auto']
     assert auto['proven'] and auto['poses'] == auto['batches'][-1]['poses']
@@ -108,3 +113,19 @@ def test_replay_demo_fails_when_the_target_is_missed(tmp_path, sample_bag):
                                 '--target', '0.001'], tmp_path)
     assert code == 1, f'{out}\n{err}'
     assert 'demo FAILED' in out
+
+
+def test_live_demo_refuses_a_used_out_dir_before_starting(tmp_path):
+    (tmp_path / 'bags' / 'calibration').mkdir(parents=True)
+    (tmp_path / 'bags' / 'calibration' / 'calibration_0.mcap').write_bytes(b'old')
+    code, out, err = _run_demo(['--out', str(tmp_path)], tmp_path)
+    assert code == 2, f'{out}\n{err}'
+    assert '--out' in err and 'not an empty directory' in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['bags']     # nothing started
+
+
+def test_live_demo_refuses_one_verification_pose(tmp_path):
+    code, out, err = _run_demo(['--out', str(tmp_path / 'r'), '--verify-poses', '1'],
+                               tmp_path)
+    assert code == 2 and '--verify-poses' in err, f'{out}\n{err}'
+    assert not (tmp_path / 'r').exists()

@@ -1,0 +1,49 @@
+"""The demo's before/after table and report without ROS: which rows a run without
+verification campaigns shows (the acceptance test's measured AP instead of held-out
+residuals), and that the report then names no residual plot."""
+import json
+
+import numpy as np
+
+from rps_calib.calibration.evaluation import score_model
+from rps_calib.calibration.verification import HoldoutResiduals
+from rps_calib.demo.summary import DemoSummary, Stage, write_report
+from rps_calib.model.parameters import ParameterSet
+
+
+def _acceptance(ap_max):
+    return {'planes': {'1015': {'ap_max': ap_max}}}
+
+
+def _summary(holdout):
+    truth = ParameterSet.nominal()
+    score = score_model(truth, truth)
+    return DemoSummary(
+        before=Stage('nominal', 'nominal', holdout, score, acceptance=_acceptance(6.5)),
+        after=Stage('calibrated', 'cal-1', holdout, score,
+                    [{'plane_z': 1015.0, 'p50': 0.08, 'p95': 0.14}],
+                    acceptance=_acceptance(0.22)),
+        target_mm=0.5, parameters=truth.to_dict(), std={}, truth=truth.to_dict(),
+        calibration={'records': 34}, wall_time={'auto calibration': 9.0},
+        measured={'verification campaigns': 'none (--verify-poses 0)'})
+
+
+def test_without_verification_the_table_shows_the_acceptance_ap(tmp_path):
+    summary = _summary(None)
+    table = {name: (before, after) for name, before, after in summary.rows()}
+    assert table['acceptance measured AP max, plane 1015'] == (6.5, 0.22)
+    assert not any(name.startswith('held-out') for name in table)
+    assert table['predicted p95 of the max, plane 1015'] == (None, 0.14)
+    report = write_report(summary, tmp_path).read_text()
+    assert 'residuals.png' not in report and not (tmp_path / 'residuals.png').exists()
+    assert '- verification campaigns: none (--verify-poses 0)' in report
+    assert json.loads((tmp_path / 'summary.json').read_text())['measured']
+
+
+def test_with_verification_the_held_out_rows_are_kept(tmp_path):
+    holdout = HoldoutResiduals(('a', 'b'), np.array([[0.1, 0.0], [0.0, 0.3]]),
+                               np.zeros(2), np.zeros(2, bool))
+    table = {name for name, _, _ in _summary(holdout).rows()}
+    assert {'held-out residual RMS ‖r_xy‖', 'held-out residual max ‖r_xy‖'} <= table
+    write_report(_summary(holdout), tmp_path)
+    assert (tmp_path / 'residuals.png').stat().st_size > 0
