@@ -57,21 +57,18 @@ def demo(machine, replay, truth, out_dir, auto_target_mm, batch_size, pose_budge
     if verify_poses == 1:
         raise click.BadParameter('1: 0 (none) or at least 2 poses', param_hint='--verify-poses')
     out_dir = out_dir or Path('out') / datetime.now().strftime('demo-%Y%m%d-%H%M%S')
-    if replay is None:
-        try:
-            flow.check_out_dir(out_dir)
-        except ValueError as exc:
-            raise click.UsageError(str(exc)) from None
     if replay is not None:
-        summary = flow.run_replay(replay, out_dir, truth, target_mm)
-    else:
-        options = flow.DemoOptions(machine=(machine or default_machine_file()).resolve(),
-                                   out_dir=out_dir.resolve(), auto_target_mm=auto_target_mm,
-                                   batch_size=batch_size, pose_budget=pose_budget,
-                                   verification_poses=verify_poses, time_scale=time_scale,
-                                   target_mm=target_mm, seed=seed, namespace=namespace)
-        summary = flow.run_live(options)
-    sys.exit(flow.finish(summary, out_dir))
+        sys.exit(flow.finish(flow.run_replay(replay, out_dir, truth, target_mm), out_dir))
+    try:
+        flow.check_out_dir(out_dir)
+    except ValueError as exc:
+        raise click.UsageError(str(exc)) from None
+    options = flow.DemoOptions(machine=(machine or default_machine_file()).resolve(),
+                               out_dir=out_dir.resolve(), auto_target_mm=auto_target_mm,
+                               batch_size=batch_size, pose_budget=pose_budget,
+                               verification_poses=verify_poses, time_scale=time_scale,
+                               target_mm=target_mm, seed=seed, namespace=namespace)
+    sys.exit(flow.finish(flow.run_live(options), out_dir, written=True))
 
 
 COMMANDS = [demo]

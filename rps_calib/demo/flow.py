@@ -39,6 +39,7 @@ import json
 import os
 from pathlib import Path
 import sys
+import threading
 import time
 
 import numpy as np
@@ -132,7 +133,8 @@ def _say(line):
 
 
 def run_live(options):
-    """Run the demo through the node suite; return the :class:`DemoSummary`.
+    """Run the demo through the node suite, write its report into ``options.out_dir``;
+    return the :class:`DemoSummary`.
 
     The suite runs on the user's ``ROS_DOMAIN_ID`` if set, else on one leased for the run
     (:mod:`rps_calib.suite.domain_lease`), so two demos never share a domain.
@@ -233,50 +235,63 @@ def _run_live(options, leased):
         finally:
             client.close()
             ros.shutdown()
-    if dead:
-        raise RuntimeError(f'demo: nodes died during the run (exit codes {dead}); '
-                           f'see the logs in {out / "logs"}')
-    machine = load_machine_file(options.machine)
-    truth = machine.parameters
-    _acceptance(machine, qualification, acceptance, out / 'acceptance')
-    predicted = [{'plane_z': z * MM_PER_M, 'p50': a * MM_PER_M, 'p95': b * MM_PER_M}
-                 for z, a, b in zip(result.planes, result.predicted_p50, result.predicted_p95)]
-    std = record_from_msg(result.parameters).std_devs
-    fit = report['fit']
-    auto = {'target_mm': options.auto_target_mm, 'proven': bool(result.proven),
-            'campaign_id': result.campaign_id, 'poses': int(result.poses),
-            'records': int(result.records), 'batch_size': options.batch_size,
-            'pose_budget': options.pose_budget, 'wall_time_s': wall['auto calibration'],
-            'batches': report['batches']}
-    tests = list(acceptance.values())
-    measured = {
-        'qualification (/rps/qualify)': f'{qualification["repeats"]} repeats of one pose',
-        'acceptance tests (/rps/acceptance_test)': (
-            f'before and after: {len(tests[0]["poses"])} poses on plane(s) '
-            + ', '.join(f'{z:g}' for z in ACCEPTANCE_PLANES) + f' mm x {tests[0]["cycles"]} '
-            'cycles each (ISO 9283 asks 30); AP = measured pose accuracy on those fixed '
-            'poses, which the calibration never saw'),
-        'auto calibration (/rps/auto_calibrate)': f'{int(result.poses)} poses',
-        'verification campaigns': (
-            f'{options.verification_poses} fresh random poses before and after'
-            if verify else 'none (--verify-poses 0)'),
-        'true error': 'simulation only: the driver\'s true parameters over docs/model.md\'s '
-                      'grid, not measured',
-    }
-    summary = DemoSummary(
-        before=Stage('nominal', nominal_msg.id,
-                     holdout_residuals(nominal, records_before) if verify else None,
-                     score_model(truth, nominal), acceptance=tests[0]),
-        after=Stage('calibrated', calibrated_msg.id,
-                    holdout_residuals(calibrated, records_after) if verify else None,
-                    score_model(truth, calibrated), predicted, acceptance=tests[1]),
-        target_mm=options.target_mm, parameters=calibrated.to_dict(),
-        std={} if std is None else ParameterSet.from_vector(std).to_dict(),
-        truth=truth.to_dict(),
-        calibration=_calibration_figures(
-            len(records_cal), fit['iterations'], result.rms_residual * MM_PER_M,
-            fit['condition_number'], fit['unidentifiable'], fit['rejected']),
-        bag=str(bag), wall_time=wall, auto=auto, measured=measured)
+        if dead:
+            raise RuntimeError(f'demo: nodes died during the run (exit codes {dead}); '
+                               f'see the logs in {out / "logs"}')
+        # The nodes stop (SIGINT; their clean shutdown takes about 2 s) while the report is
+        # made; leaving the group stops whatever is left.
+        stopper = threading.Thread(target=group.stop, name='demo-stop-nodes')
+        stopper.start()
+        try:
+            machine = load_machine_file(options.machine)
+            truth = machine.parameters
+            _acceptance(machine, qualification, acceptance, out / 'acceptance')
+            predicted = [{'plane_z': z * MM_PER_M, 'p50': a * MM_PER_M, 'p95': b * MM_PER_M}
+                         for z, a, b in zip(result.planes, result.predicted_p50,
+                                            result.predicted_p95)]
+            std = record_from_msg(result.parameters).std_devs
+            fit = report['fit']
+            auto = {'target_mm': options.auto_target_mm, 'proven': bool(result.proven),
+                    'campaign_id': result.campaign_id, 'poses': int(result.poses),
+                    'records': int(result.records), 'batch_size': options.batch_size,
+                    'pose_budget': options.pose_budget,
+                    'wall_time_s': wall['auto calibration'], 'batches': report['batches']}
+            tests = list(acceptance.values())
+            measured = {
+                'qualification (/rps/qualify)':
+                    f'{qualification["repeats"]} repeats of one pose',
+                'acceptance tests (/rps/acceptance_test)': (
+                    f'before and after: {len(tests[0]["poses"])} poses on plane(s) '
+                    + ', '.join(f'{z:g}' for z in ACCEPTANCE_PLANES)
+                    + f' mm x {tests[0]["cycles"]} cycles each (ISO 9283 asks 30); AP = '
+                    'measured pose accuracy on those fixed poses, which the calibration '
+                    'never saw'),
+                'auto calibration (/rps/auto_calibrate)': f'{int(result.poses)} poses',
+                'verification campaigns': (
+                    f'{options.verification_poses} fresh random poses before and after'
+                    if verify else 'none (--verify-poses 0)'),
+                'true error': 'simulation only: the driver\'s true parameters over '
+                              'docs/model.md\'s grid, not measured',
+                'time scale': f'{options.time_scale:g} (the simulated actuators run that '
+                              'much faster than real time)',
+            }
+            summary = DemoSummary(
+                before=Stage('nominal', nominal_msg.id,
+                             holdout_residuals(nominal, records_before) if verify else None,
+                             score_model(truth, nominal), acceptance=tests[0]),
+                after=Stage('calibrated', calibrated_msg.id,
+                            holdout_residuals(calibrated, records_after) if verify else None,
+                            score_model(truth, calibrated), predicted, acceptance=tests[1]),
+                target_mm=options.target_mm, parameters=calibrated.to_dict(),
+                std={} if std is None else ParameterSet.from_vector(std).to_dict(),
+                truth=truth.to_dict(),
+                calibration=_calibration_figures(
+                    len(records_cal), fit['iterations'], result.rms_residual * MM_PER_M,
+                    fit['condition_number'], fit['unidentifiable'], fit['rejected']),
+                bag=str(bag), wall_time=wall, auto=auto, measured=measured)
+            write_report(summary, out)
+        finally:
+            stopper.join()
     return summary
 
 
@@ -367,9 +382,10 @@ def _calibration_figures(records, iterations, rms_xy, condition_number, unidenti
             'rejected records': list(rejected)}
 
 
-def finish(summary, out_dir):
-    """Print the table, write the report; return the process exit status (0 = passed)."""
-    path = write_report(summary, out_dir)
+def finish(summary, out_dir, written=False):
+    """Print the table, write the report (unless ``written``: :func:`run_live` writes it
+    while the nodes stop); return the process exit status (0 = passed)."""
+    path = Path(out_dir) / 'report.md' if written else write_report(summary, out_dir)
     print(summary.table_text())
     print(f'report: {path}')
     if summary.bag:
