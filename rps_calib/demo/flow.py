@@ -266,6 +266,8 @@ def _run_live(options, leased):
                     + f' mm x {tests[0]["cycles"]} cycles each (ISO 9283 asks 30); AP = '
                     'measured pose accuracy on those fixed poses, which the calibration '
                     'never saw'),
+                'acceptance verdict before': tests[0]['findings']['summary'],
+                'acceptance verdict after': tests[1]['findings']['summary'],
                 'auto calibration (/rps/auto_calibrate)': f'{int(result.poses)} poses',
                 'verification campaigns': (
                     f'{options.verification_poses} fresh random poses before and after'

@@ -171,7 +171,7 @@ def write_report(summary, out_dir):
     ]
     lines += [f'| {n} | {_num(b)} | {_num(a)} |' for n, b, a in summary.rows()]
     if summary.measured:
-        lines += ['', '## Measured on the machine', '']
+        lines += ['', '## What was measured', '']
         lines += [f'- {k}: {v}' for k, v in summary.measured.items()]
     cal = summary.calibration
     lines += ['', '## Calibration', '']
