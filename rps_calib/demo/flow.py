@@ -161,6 +161,7 @@ def _run_live(options, leased):
     _say(f'demo: ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]} ({"leased" if leased else "yours"}), '
          f'node logs in {out / "logs"}')
     with group:
+        launched = time.monotonic()
         group.start()
         # rclpy and the client are imported while the nodes start.
         from rps_calib.demo import client as ros
@@ -176,11 +177,10 @@ def _run_live(options, leased):
         client = ros.DemoClient(progress=_say, key=load_key(key_file),
                                 namespace=options.namespace)
         try:
-            start = time.monotonic()
             client.wait_ready(timeout=60.0)
             nominal_msg = client.active_parameters()
             nominal = ros.parameter_set_from_message(nominal_msg)
-            wall['start suite'] = time.monotonic() - start
+            wall['start suite'] = time.monotonic() - launched
 
             _say(f'demo: qualifying the measuring chain ({QUALIFY_REPEATS} repeats) and '
                  f'acceptance test of the active model {nominal_msg.id} over DDS')
@@ -242,6 +242,7 @@ def _run_live(options, leased):
         # made; leaving the group stops whatever is left.
         stopper = threading.Thread(target=group.stop, name='demo-stop-nodes')
         stopper.start()
+        start = time.monotonic()
         try:
             machine = load_machine_file(options.machine)
             truth = machine.parameters
@@ -291,6 +292,8 @@ def _run_live(options, leased):
                     len(records_cal), fit['iterations'], result.rms_residual * MM_PER_M,
                     fit['condition_number'], fit['unidentifiable'], fit['rejected']),
                 bag=str(bag), wall_time=wall, auto=auto, measured=measured)
+            # (the plots of report.md after this, still while the nodes stop, are not in it)
+            wall['scores and acceptance report (nodes stopping)'] = time.monotonic() - start
             write_report(summary, out)
         finally:
             stopper.join()
