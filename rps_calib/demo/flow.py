@@ -39,6 +39,7 @@ import json
 import os
 from pathlib import Path
 import sys
+import threading
 import time
 
 import numpy as np
@@ -105,7 +106,7 @@ class DemoOptions:
     batch_size: int = 10
     pose_budget: int = 80
     verification_poses: int = 0
-    time_scale: float = 20.0
+    time_scale: float = 100.0
     target_mm: float = 0.5
     seed: int = 1
     namespace: str = '/'
@@ -132,7 +133,8 @@ def _say(line):
 
 
 def run_live(options):
-    """Run the demo through the node suite; return the :class:`DemoSummary`.
+    """Run the demo through the node suite, write its report into ``options.out_dir``;
+    return the :class:`DemoSummary`.
 
     The suite runs on the user's ``ROS_DOMAIN_ID`` if set, else on one leased for the run
     (:mod:`rps_calib.suite.domain_lease`), so two demos never share a domain.
@@ -147,9 +149,6 @@ def run_live(options):
 
 
 def _run_live(options, leased):
-    from rps_calib.demo import client as ros
-    from rps_calib.nodes.conversions import record_from_msg
-
     out = Path(options.out_dir)
     check_out_dir(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -162,7 +161,11 @@ def _run_live(options, leased):
     _say(f'demo: ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]} ({"leased" if leased else "yours"}), '
          f'node logs in {out / "logs"}')
     with group:
+        launched = time.monotonic()
         group.start()
+        # rclpy and the client are imported while the nodes start.
+        from rps_calib.demo import client as ros
+        from rps_calib.nodes.conversions import record_from_msg
         # The verification designs (if any) are computed while the nodes start.
         verify = options.verification_poses > 0
         if verify:
@@ -174,11 +177,10 @@ def _run_live(options, leased):
         client = ros.DemoClient(progress=_say, key=load_key(key_file),
                                 namespace=options.namespace)
         try:
-            start = time.monotonic()
             client.wait_ready(timeout=60.0)
             nominal_msg = client.active_parameters()
             nominal = ros.parameter_set_from_message(nominal_msg)
-            wall['start suite'] = time.monotonic() - start
+            wall['start suite'] = time.monotonic() - launched
 
             _say(f'demo: qualifying the measuring chain ({QUALIFY_REPEATS} repeats) and '
                  f'acceptance test of the active model {nominal_msg.id} over DDS')
@@ -233,50 +235,68 @@ def _run_live(options, leased):
         finally:
             client.close()
             ros.shutdown()
-    if dead:
-        raise RuntimeError(f'demo: nodes died during the run (exit codes {dead}); '
-                           f'see the logs in {out / "logs"}')
-    machine = load_machine_file(options.machine)
-    truth = machine.parameters
-    _acceptance(machine, qualification, acceptance, out / 'acceptance')
-    predicted = [{'plane_z': z * MM_PER_M, 'p50': a * MM_PER_M, 'p95': b * MM_PER_M}
-                 for z, a, b in zip(result.planes, result.predicted_p50, result.predicted_p95)]
-    std = record_from_msg(result.parameters).std_devs
-    fit = report['fit']
-    auto = {'target_mm': options.auto_target_mm, 'proven': bool(result.proven),
-            'campaign_id': result.campaign_id, 'poses': int(result.poses),
-            'records': int(result.records), 'batch_size': options.batch_size,
-            'pose_budget': options.pose_budget, 'wall_time_s': wall['auto calibration'],
-            'batches': report['batches']}
-    tests = list(acceptance.values())
-    measured = {
-        'qualification (/rps/qualify)': f'{qualification["repeats"]} repeats of one pose',
-        'acceptance tests (/rps/acceptance_test)': (
-            f'before and after: {len(tests[0]["poses"])} poses on plane(s) '
-            + ', '.join(f'{z:g}' for z in ACCEPTANCE_PLANES) + f' mm x {tests[0]["cycles"]} '
-            'cycles each (ISO 9283 asks 30); AP = measured pose accuracy on those fixed '
-            'poses, which the calibration never saw'),
-        'auto calibration (/rps/auto_calibrate)': f'{int(result.poses)} poses',
-        'verification campaigns': (
-            f'{options.verification_poses} fresh random poses before and after'
-            if verify else 'none (--verify-poses 0)'),
-        'true error': 'simulation only: the driver\'s true parameters over docs/model.md\'s '
-                      'grid, not measured',
-    }
-    summary = DemoSummary(
-        before=Stage('nominal', nominal_msg.id,
-                     holdout_residuals(nominal, records_before) if verify else None,
-                     score_model(truth, nominal), acceptance=tests[0]),
-        after=Stage('calibrated', calibrated_msg.id,
-                    holdout_residuals(calibrated, records_after) if verify else None,
-                    score_model(truth, calibrated), predicted, acceptance=tests[1]),
-        target_mm=options.target_mm, parameters=calibrated.to_dict(),
-        std={} if std is None else ParameterSet.from_vector(std).to_dict(),
-        truth=truth.to_dict(),
-        calibration=_calibration_figures(
-            len(records_cal), fit['iterations'], result.rms_residual * MM_PER_M,
-            fit['condition_number'], fit['unidentifiable'], fit['rejected']),
-        bag=str(bag), wall_time=wall, auto=auto, measured=measured)
+        if dead:
+            raise RuntimeError(f'demo: nodes died during the run (exit codes {dead}); '
+                               f'see the logs in {out / "logs"}')
+        # The nodes stop (SIGINT; their clean shutdown takes about 2 s) while the report is
+        # made; leaving the group stops whatever is left.
+        stopper = threading.Thread(target=group.stop, name='demo-stop-nodes')
+        stopper.start()
+        start = time.monotonic()
+        try:
+            machine = load_machine_file(options.machine)
+            truth = machine.parameters
+            _acceptance(machine, qualification, acceptance, out / 'acceptance')
+            predicted = [{'plane_z': z * MM_PER_M, 'p50': a * MM_PER_M, 'p95': b * MM_PER_M}
+                         for z, a, b in zip(result.planes, result.predicted_p50,
+                                            result.predicted_p95)]
+            std = record_from_msg(result.parameters).std_devs
+            fit = report['fit']
+            auto = {'target_mm': options.auto_target_mm, 'proven': bool(result.proven),
+                    'campaign_id': result.campaign_id, 'poses': int(result.poses),
+                    'records': int(result.records), 'batch_size': options.batch_size,
+                    'pose_budget': options.pose_budget,
+                    'wall_time_s': wall['auto calibration'], 'batches': report['batches']}
+            tests = list(acceptance.values())
+            measured = {
+                'qualification (/rps/qualify)':
+                    f'{qualification["repeats"]} repeats of one pose',
+                'acceptance tests (/rps/acceptance_test)': (
+                    f'before and after: {len(tests[0]["poses"])} poses on plane(s) '
+                    + ', '.join(f'{z:g}' for z in ACCEPTANCE_PLANES)
+                    + f' mm x {tests[0]["cycles"]} cycles each (ISO 9283 asks 30); AP = '
+                    'measured pose accuracy on those fixed poses, which the calibration '
+                    'never saw'),
+                'acceptance verdict before': tests[0]['findings']['summary'],
+                'acceptance verdict after': tests[1]['findings']['summary'],
+                'auto calibration (/rps/auto_calibrate)': f'{int(result.poses)} poses',
+                'verification campaigns': (
+                    f'{options.verification_poses} fresh random poses before and after'
+                    if verify else 'none (--verify-poses 0)'),
+                'true error': 'simulation only: the driver\'s true parameters over '
+                              'docs/model.md\'s grid, not measured',
+                'time scale': f'{options.time_scale:g} (the simulated actuators run that '
+                              'much faster than real time)',
+            }
+            summary = DemoSummary(
+                before=Stage('nominal', nominal_msg.id,
+                             holdout_residuals(nominal, records_before) if verify else None,
+                             score_model(truth, nominal), acceptance=tests[0]),
+                after=Stage('calibrated', calibrated_msg.id,
+                            holdout_residuals(calibrated, records_after) if verify else None,
+                            score_model(truth, calibrated), predicted, acceptance=tests[1]),
+                target_mm=options.target_mm, parameters=calibrated.to_dict(),
+                std={} if std is None else ParameterSet.from_vector(std).to_dict(),
+                truth=truth.to_dict(),
+                calibration=_calibration_figures(
+                    len(records_cal), fit['iterations'], result.rms_residual * MM_PER_M,
+                    fit['condition_number'], fit['unidentifiable'], fit['rejected']),
+                bag=str(bag), wall_time=wall, auto=auto, measured=measured)
+            # (the plots of report.md after this, still while the nodes stop, are not in it)
+            wall['scores and acceptance report (nodes stopping)'] = time.monotonic() - start
+            write_report(summary, out)
+        finally:
+            stopper.join()
     return summary
 
 
@@ -367,9 +387,10 @@ def _calibration_figures(records, iterations, rms_xy, condition_number, unidenti
             'rejected records': list(rejected)}
 
 
-def finish(summary, out_dir):
-    """Print the table, write the report; return the process exit status (0 = passed)."""
-    path = write_report(summary, out_dir)
+def finish(summary, out_dir, written=False):
+    """Print the table, write the report (unless ``written``: :func:`run_live` writes it
+    while the nodes stop); return the process exit status (0 = passed)."""
+    path = Path(out_dir) / 'report.md' if written else write_report(summary, out_dir)
     print(summary.table_text())
     print(f'report: {path}')
     if summary.bag:
