@@ -3,18 +3,22 @@
 # Jazzy PyPI wheels and Python dependencies, then build both packages with colcon.
 #
 #   scripts/setup.sh              venv + dependencies + colcon build (what `make setup` runs)
-#   scripts/setup.sh --build      colcon build only (the venv must exist)
+#   scripts/setup.sh --build      colcon build only, always (the venv must exist)
 #
 # Idempotent: an existing .venv is reused; pip runs only when requirements.txt,
 # constraints.txt or the interpreter changed (stamp file .venv/.rps-calib-setup-stamp
-# holds their hash); colcon then decides what to rebuild (a changed .msg rebuilds the
-# interface package). PYTHON selects the interpreter for a new venv (default python3.11:
+# holds their hash); colcon runs only when an input of the build changed (stamp file
+# build/.rps-calib-build-stamp: the hash of msg_defs/, the package metadata and the list of
+# installed files; the Python sources are symlink-installed, so an edit needs no build) or
+# with --build, which always builds; colcon then decides what to rebuild (a changed .msg
+# rebuilds the interface package). PYTHON selects the interpreter for a new venv (default python3.11:
 # the wheels are cp311).
 set -euo pipefail
 
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 VENV=$ROOT/.venv
 STAMP=$VENV/.rps-calib-setup-stamp
+BUILD_STAMP=$ROOT/build/.rps-calib-build-stamp
 PYTHON=${PYTHON:-python3.11}
 
 log() { printf 'setup: %s\n' "$*"; }
@@ -83,10 +87,28 @@ SHIM
   fi
 }
 
+build_key() {
+  # What a colcon build depends on: interface definitions and package metadata by content,
+  # the files it installs by name (symlinks follow their content), the interpreter.
+  (
+    cd "$ROOT"
+    find msg_defs setup.py setup.cfg package.xml resource colcon_defaults.yaml -type f \
+      -print0 | sort -z | xargs -0 sha256sum
+    find rps_calib bags config launch -type f -not -name '*.pyc' | sort
+    "$VENV/bin/python" -c 'import sys; print(sys.version)'
+  ) | sha256sum | cut -d' ' -f1
+}
+
 step_build() {
-  local start
+  local start key force=$1
   [ -x "$VENV/bin/python" ] || die "no $VENV: run scripts/setup.sh without --build first"
   cd "$ROOT"
+  key=$(build_key)
+  if [ "$force" = 0 ] && [ -f "$BUILD_STAMP" ] && [ "$(cat "$BUILD_STAMP")" = "$key" ] \
+      && [ -f "$ROOT/install/setup.bash" ]; then
+    log "build up to date (stamp $BUILD_STAMP; scripts/setup.sh --build forces one)"
+    return
+  fi
   # The colcon setup scripts that env.sh sources are not written for `set -eu`.
   set +eu
   # shellcheck disable=SC1091
@@ -95,6 +117,7 @@ step_build() {
   start=$SECONDS
   COLCON_DEFAULTS_FILE=$ROOT/colcon_defaults.yaml colcon build \
     --cmake-args "-DPython3_EXECUTABLE=$VENV/bin/python" -DBUILD_TESTING=OFF
+  echo "$key" > "$BUILD_STAMP"
   log "colcon build done in $((SECONDS - start)) s"
 }
 
@@ -103,7 +126,7 @@ main() {
   case "${1:-}" in
     '') ;;
     --build) build_only=1 ;;
-    -h|--help) sed -n '2,14p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; return ;;
+    -h|--help) sed -n '2,15p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; return ;;
     *) die "unknown argument $1 (see --help)" ;;
   esac
   # One set-up at a time per checkout (several shells may run make at once).
@@ -115,7 +138,7 @@ main() {
     step_deps
     step_shim
   fi
-  step_build
+  step_build "$build_only"
 }
 
 main "$@"
