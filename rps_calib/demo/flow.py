@@ -64,7 +64,10 @@ PLANES = (1015.0, 1215.0)
 #: The demo's qualification and acceptance test over DDS: repeats, the plane tested and
 #: cycles per pose (ISO 9283 asks 30, the product's quick mode 5; the demo keeps to the
 #: least that gives an RP, on one plane: 5 poses x 2 cycles per test, before and after).
-QUALIFY_REPEATS = 6
+#: 12 repeats: the first 6 alignments of the demo machine's noise stream scatter by σ
+#: 0.08 mm (true 0.2 mm), a noise floor under which the acceptance test reported a machine
+#: RP that the simulated machine does not have.
+QUALIFY_REPEATS = 12
 ACCEPTANCE_PLANES = (1015.0,)
 ACCEPTANCE_CYCLES = 2
 
