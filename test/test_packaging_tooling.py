@@ -49,14 +49,14 @@ def test_env_puts_the_venv_first_once():
 
 @pypi_route
 def test_setup_second_run_skips_install():
-    """After one set-up, the next skips pip (stamp) and colcon finds nothing to do."""
+    """After one set-up, the next skips pip and colcon (their stamps)."""
     for _ in range(2):
         run = subprocess.run([str(ROOT / 'scripts' / 'setup.sh')], capture_output=True,
                              text=True, timeout=1800)
         assert run.returncode == 0, run.stdout + run.stderr
     assert 'dependencies up to date' in run.stdout
     assert 'Installing collected packages' not in run.stdout
-    assert 'Summary: 2 packages finished' in run.stdout
+    assert 'build up to date' in run.stdout and 'packages finished' not in run.stdout
 
 
 def _ci_run(pytest_args):
