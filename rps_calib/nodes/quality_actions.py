@@ -86,7 +86,7 @@ class QualityActions:
 
     def __init__(self, node, callback_group, sensors_group):
         self.node = node
-        self.truth = GroundTruth(node, sensors_group)
+        self.truth = GroundTruth(node.machine_node, sensors_group)
         self._path = os.path.join(node.store.state_dir, QUALIFICATION_FILE)
         self._pub = node.create_publisher(String, names.QUALIFICATION, LATCHED)
         self.qualification, self._document = None, None
