@@ -103,9 +103,10 @@ class OperatorSimNode(Node):
         self._sensor_spinner = SpinThread(self._sensor_executor, 'operator_sim sensors')
         self._table = None
         self._table_stamp = None
+        # The table-jog client there too: its goal response and result (and its wait for
+        # the server) take a few ms less than through the main node's executor.
+        self._move = LockedActionClient(self._sensors, MoveActuators, names.DRIVER_MOVE)
         group = ReentrantCallbackGroup()
-        self._move = LockedActionClient(self, MoveActuators, names.DRIVER_MOVE,
-                                        callback_group=group)
         #: One alignment at a time (a person aligns one pose at a time).
         self.single_goal = SingleGoal(self.get_logger())
         self._server = ActionServer(self, Align, names.OPERATOR_ALIGN,
