@@ -2,7 +2,7 @@
 
     python bags/make_sample_bag.py [--out DIR]        (after ``source env.sh``)
 
-The campaign is simulated with the calibration core (``rps_calib.calibration.simulation``)
+The campaign is simulated with the calibration core (``rps_calib.calibration.campaign.simulation``)
 on a random machine drawn from docs/model.md's tolerances with seed ``MACHINE_SEED``:
 its true parameters are written beside the bag as ``sample_campaign.truth.yaml``
 (mm, degrees) and its pose design as ``sample_campaign.poses.csv``.  The
@@ -25,10 +25,10 @@ from rps_calib.io.bag import BagWriter, DEFAULT, LATCHED, measurement_messages
 from rps_calib.io.bag.campaign import (MEASUREMENT_TOPIC, MEASUREMENT_TYPE, PARAMETERS_TOPIC,
                                        PARAMETERS_TYPE)
 from rps_calib.io.bag.codec import encode
-from rps_calib.calibration.design import random_design
-from rps_calib.calibration.noise import NoiseModel
+from rps_calib.calibration.planning.design import random_design
+from rps_calib.calibration.campaign.noise import NoiseModel
 from rps_calib.model.parameters import ANGLE_PARAMS, PARAM_NAMES, ParameterSet
-from rps_calib.calibration.simulation import simulate_campaign
+from rps_calib.calibration.campaign.simulation import simulate_campaign
 
 NAME = 'sample_campaign'
 MACHINE_SEED = 7

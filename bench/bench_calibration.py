@@ -1,7 +1,8 @@
 """Benchmark of the identification: wall time and iterations, analytic vs finite differences.
 
 Prints a table and writes ``bench/results/calibration.json``. Measured in this
-run, on one core (BLAS threads pinned to 1): :func:`rps_calib.calibration.identification.identify`
+run, on one core (BLAS threads pinned to 1):
+:func:`rps_calib.calibration.identification.estimate.identify`
 on simulated campaigns of 20, 50, 500 and 5000 records (random machine, the
 paper's random poses on the measuring plane, gauss:0.2 noise) with the analytic
 Jacobian, and the same fit with scipy's 2-point finite-difference Jacobian.
@@ -33,12 +34,14 @@ import scipy  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rps_calib.calibration.design import random_design  # noqa: E402
-from rps_calib.calibration.evaluation import predicted_accuracy, score_model  # noqa: E402
-from rps_calib.calibration.identification import IdentificationOptions, identify  # noqa: E402
-from rps_calib.calibration.noise import NoiseModel  # noqa: E402
+from rps_calib.calibration.planning.design import random_design  # noqa: E402
+from rps_calib.calibration.accuracy.evaluation import score_model  # noqa: E402
+from rps_calib.calibration.accuracy.prediction import predict_fit  # noqa: E402
+from rps_calib.calibration.identification.estimate import (  # noqa: E402
+    IdentificationOptions, identify)
+from rps_calib.calibration.campaign.noise import NoiseModel  # noqa: E402
 from rps_calib.model.parameters import ParameterSet  # noqa: E402
-from rps_calib.calibration.simulation import simulate_campaign  # noqa: E402
+from rps_calib.calibration.campaign.simulation import simulate_campaign  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / 'results' / 'calibration.json'
 SIZES = (20, 50, 500, 5000)
@@ -94,9 +97,10 @@ def main(argv=None):
     result = identify(records, IdentificationOptions(predict_accuracy=False))
     start = time.perf_counter()
     for _ in range(5):
-        predicted_accuracy(result.parameters, result.predictive_covariance)
+        predict_fit(result, records)
     prediction_s = (time.perf_counter() - start) / 5
-    print(f'predicted accuracy (grid of 2 x 1640 targets, 200 draws): {prediction_s * 1e3:.1f} ms')
+    print(f'predicted accuracy (predict_fit: grid of 2 planes, 500 draws): '
+          f'{prediction_s * 1e3:.1f} ms')
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps({
         'benchmark': 'calibration', 'date': datetime.datetime.now().isoformat(timespec='seconds'),

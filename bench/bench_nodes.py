@@ -37,7 +37,7 @@ import rclpy  # noqa: E402
 from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 
 from rps_calib import handoff  # noqa: E402
-from rps_calib.calibration.design import random_design  # noqa: E402
+from rps_calib.calibration.planning.design import random_design  # noqa: E402
 from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, inverse  # noqa: E402
 from rps_calib.io.machine_file import random_machine  # noqa: E402
 from rps_calib.nodes.common import LockedActionClient  # noqa: E402

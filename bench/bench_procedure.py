@@ -33,7 +33,7 @@ from std_msgs.msg import String  # noqa: E402
 
 from bench_nodes import _Client, suite_specs, TIME_SCALE  # noqa: E402
 from rps_calib import handoff  # noqa: E402
-from rps_calib.calibration.design import random_design  # noqa: E402
+from rps_calib.calibration.planning.design import random_design  # noqa: E402
 from rps_calib.nodes.common import LATCHED  # noqa: E402
 from rps_calib.suite.process_group import ProcessGroup  # noqa: E402
 from rps_calib_msgs.action import CollectMeasurements  # noqa: E402

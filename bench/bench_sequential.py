@@ -4,10 +4,10 @@ Prints a table and writes ``bench/results/sequential.json``. Measured in this
 run, on one core (BLAS threads pinned to 1): for campaigns of 20, 50 and 100
 pose records (random machine, I-optimal two-plane start design of that size,
 gauss:0.2 noise) the wall time of
-:func:`rps_calib.calibration.identification.identify`, of the predicted
+:func:`rps_calib.calibration.identification.estimate.identify`, of the predicted
 distribution of the grid maximum
-(:func:`rps_calib.calibration.prediction.predict_max_error`, 500 draws, full
-grid) and of :func:`rps_calib.calibration.sequential.next_batch` (5 poses).
+(:func:`rps_calib.calibration.accuracy.prediction.predict_max_error`, 500 draws, full
+grid) and of :func:`rps_calib.calibration.planning.sequential.next_batch` (5 poses).
 The median of several runs is reported, with the load average of the machine
 (other processes share the cores).
 
@@ -34,12 +34,12 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rps_calib.calibration.design import optimal_design  # noqa: E402
-from rps_calib.calibration.identification import identify  # noqa: E402
-from rps_calib.calibration.noise import NoiseModel  # noqa: E402
-from rps_calib.calibration.prediction import Posterior, predict_max_error  # noqa: E402
-from rps_calib.calibration.sequential import (SequentialOptions, SimulatedCollector,  # noqa: E402
-                                              next_batch)
+from rps_calib.calibration.planning.design import optimal_design  # noqa: E402
+from rps_calib.calibration.identification.estimate import identify  # noqa: E402
+from rps_calib.calibration.campaign.noise import NoiseModel  # noqa: E402
+from rps_calib.calibration.accuracy.prediction import Posterior, predict_max_error  # noqa: E402
+from rps_calib.calibration.planning.sequential import (  # noqa: E402
+    SequentialOptions, SimulatedCollector, next_batch)
 from rps_calib.model.parameters import ParameterSet  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / 'results' / 'sequential.json'

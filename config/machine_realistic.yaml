@@ -1,6 +1,6 @@
 # rps_calib realistic machine: the demo machine's true parameters
 # (config/machine_demo.yaml, random_machine(29)) plus the imperfections of a real machine
-# outside the 21-parameter model (rps_calib/calibration/imperfections.py). Values:
+# outside the 21-parameter model (rps_calib/calibration/campaign/imperfections.py). Values:
 # - repeatability 0.005 mm (sigma) per leg and table axis: the positioning repeatability
 #   of a ground C5 ball screw with a rotary encoder is about +-0.005 mm (ISO 3408-3 class).
 # - backlash 0.02 mm per axis: a single-nut ball screw with light preload loses about

@@ -37,7 +37,7 @@ from std_srvs.srv import Trigger
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rps_calib.calibration.design import make_design, random_design  # noqa: E402
+from rps_calib.calibration.planning.design import make_design, random_design  # noqa: E402
 from rps_calib.model.kinematics import axis_from_tilt_azimuth  # noqa: E402
 from rps_calib.nodes.compat import (LockedActionClient, wait_for_server,  # noqa: E402
                                     wait_future)

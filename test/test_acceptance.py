@@ -5,11 +5,11 @@ from click.testing import CliRunner
 import numpy as np
 import pytest
 
-from rps_calib.calibration.acceptance import (acceptance_poses, noise_rp, pose_statistics,
-                                              simulate_acceptance)
-from rps_calib.calibration.imperfections import Imperfections
-from rps_calib.calibration.noise import NoiseModel
-from rps_calib.calibration.qualification import qualify, simulate_qualification
+from rps_calib.calibration.quality.acceptance import (acceptance_poses, noise_rp, pose_statistics,
+                                                      simulate_acceptance)
+from rps_calib.calibration.campaign.imperfections import Imperfections
+from rps_calib.calibration.campaign.noise import NoiseModel
+from rps_calib.calibration.quality.qualification import qualify, simulate_qualification
 from rps_calib.cli import main
 from rps_calib.model.parameters import ParameterSet
 

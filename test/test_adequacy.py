@@ -2,16 +2,16 @@
 import numpy as np
 import pytest
 
-from rps_calib.calibration.adequacy import (assess_fit, check_adequacy, compare_extended,
-                                            table_directions)
-from rps_calib.calibration.design import random_design
-from rps_calib.calibration.evaluation import score_imperfect_model
-from rps_calib.calibration.identification import IdentificationOptions, identify
-from rps_calib.calibration.imperfections import Imperfections
-from rps_calib.calibration.leg_scale import identify_leg_scale
-from rps_calib.calibration.noise import NoiseModel
-from rps_calib.calibration.qualification import qualify, simulate_qualification
-from rps_calib.calibration.simulation import simulate_campaign
+from rps_calib.calibration.quality.adequacy import (assess_fit, check_adequacy, compare_extended,
+                                                    table_directions)
+from rps_calib.calibration.planning.design import random_design
+from rps_calib.calibration.accuracy.evaluation import score_imperfect_model
+from rps_calib.calibration.identification.estimate import IdentificationOptions, identify
+from rps_calib.calibration.campaign.imperfections import Imperfections
+from rps_calib.calibration.identification.leg_scale import identify_leg_scale
+from rps_calib.calibration.campaign.noise import NoiseModel
+from rps_calib.calibration.quality.qualification import qualify, simulate_qualification
+from rps_calib.calibration.campaign.simulation import simulate_campaign
 from rps_calib.model.parameters import ParameterSet
 
 NOISE = NoiseModel('gauss', 0.2)

@@ -13,8 +13,8 @@ from rps_calib.io.bag import (BagError, BagReader, BagWriter, DEFAULT, export_cs
 from rps_calib.io.bag.campaign import MEASUREMENT_TOPIC, MEASUREMENT_TYPE
 from rps_calib.io.bag.codec import encode
 from rps_calib.cli import main as cli
-from rps_calib.calibration.identification import identify
-from rps_calib.calibration.measurements import MeasurementSet
+from rps_calib.calibration.identification.estimate import identify
+from rps_calib.calibration.campaign.measurements import MeasurementSet
 from rps_calib.model.parameters import ParameterSet
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -124,7 +124,7 @@ def test_sample_bag_regenerates_from_its_script(tmp_path, sample_bag):
 
 
 def test_calibration_from_the_sample_bag_is_deterministic_and_beats_nominal(sample_bag):
-    from rps_calib.calibration.evaluation import score_model
+    from rps_calib.calibration.accuracy.evaluation import score_model
     first = identify(read_measurements(sample_bag))
     second = identify(read_measurements(sample_bag))
     assert first.success

@@ -6,8 +6,8 @@ import sys
 import numpy as np
 import pytest
 
-from rps_calib.calibration.measurements import MeasurementSet, PoseDesign
-from rps_calib.calibration.design import random_design
+from rps_calib.calibration.campaign.measurements import MeasurementSet, PoseDesign
+from rps_calib.calibration.planning.design import random_design
 from rps_calib.model.bounds import BoundsError, check_magnitude, LENGTH_MAX
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, home_legs, inverse

@@ -20,11 +20,11 @@ from rps_calib import handoff
 from rps_calib.io.bag import BagWriter, DEFAULT, measurement_messages, read_measurements
 from rps_calib.io.bag.campaign import MEASUREMENT_TOPIC, MEASUREMENT_TYPE
 from rps_calib.io.bag.codec import encode
-from rps_calib.calibration.design import random_design
-from rps_calib.calibration.evaluation import score_model
-from rps_calib.calibration.identification import identify, IdentificationOptions
-from rps_calib.calibration.noise import NoiseModel
-from rps_calib.calibration.prediction import Posterior, predict_max_error
+from rps_calib.calibration.planning.design import random_design
+from rps_calib.calibration.accuracy.evaluation import score_model
+from rps_calib.calibration.identification.estimate import identify, IdentificationOptions
+from rps_calib.calibration.campaign.noise import NoiseModel
+from rps_calib.calibration.accuracy.prediction import Posterior, predict_max_error
 from rps_calib.nodes import calibration_server as cs
 from rps_calib.nodes.conversions import (measurement_to_msg, record_to_msg, sign_msg,
                                          vector_from_si, verify_msg)
@@ -32,7 +32,7 @@ from rps_calib.nodes.qos import RECORDS
 from rps_calib.handoff.parameter_store import validate_record
 from rps_calib.model.geometry import Geometry
 from rps_calib.model.parameters import PARAM_NAMES, ParameterSet
-from rps_calib.calibration.simulation import simulate_campaign
+from rps_calib.calibration.campaign.simulation import simulate_campaign
 from rps_calib_msgs.action import Calibrate
 from rps_calib_msgs.msg import Measurement
 
@@ -163,7 +163,7 @@ def test_result_carries_the_fit_in_si_units_and_passes_the_controller_rules():
     assert result.iterations == fit.iterations
     assert result.unidentifiable == [d['expression'] for d in fit.unidentifiable]
     assert 'd1x + d2x + d3x' in result.unidentifiable
-    # The predicted p50/p95 of calibration/prediction.py, per plane, in m.
+    # The predicted p50/p95 of calibration/accuracy/prediction.py, per plane, in m.
     expected = predict_max_error(Posterior.from_fit(fit, campaign.measurements))
     assert list(result.planes) == pytest.approx([1.015, 1.215])
     assert list(result.predicted_p50) == pytest.approx([p.p50 * 1e-3 for p in expected.planes])

@@ -22,8 +22,8 @@ import pytest
 
 from rps_calib.nodes.common import LATCHED
 from rps_calib import handoff
-from rps_calib.calibration.design import make_design
-from rps_calib.calibration.evaluation import score_model
+from rps_calib.calibration.planning.design import make_design
+from rps_calib.calibration.accuracy.evaluation import score_model
 from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward
 from rps_calib.io.machine_file import random_machine
 from rps_calib.nodes.conversions import vector_from_si

@@ -3,7 +3,7 @@ import json
 
 import pytest
 
-from rps_calib.calibration.campaign_store import CampaignError, CampaignStore
+from rps_calib.handoff.campaign_store import CampaignError, CampaignStore
 
 
 def test_a_campaign_survives_a_reload_with_its_progress(tmp_path):

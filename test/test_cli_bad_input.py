@@ -11,8 +11,8 @@ import json
 from click.testing import CliRunner
 import pytest
 
-from rps_calib.calibration.noise import NoiseModel
-from rps_calib.calibration.qualification import Qualification
+from rps_calib.calibration.campaign.noise import NoiseModel
+from rps_calib.calibration.quality.qualification import Qualification
 from rps_calib.cli import main
 from rps_calib.io.machine_file import load_machine_file
 from rps_calib.model.parameters import load_yaml, ParameterSet

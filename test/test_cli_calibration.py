@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rps_calib.cli import main
-from rps_calib.calibration.measurements import MeasurementSet, PoseDesign
+from rps_calib.calibration.campaign.measurements import MeasurementSet, PoseDesign
 from rps_calib.model.parameters import ParameterSet
 
 

@@ -5,8 +5,8 @@ import json
 
 import numpy as np
 
-from rps_calib.calibration.evaluation import score_model
-from rps_calib.calibration.verification import HoldoutResiduals
+from rps_calib.calibration.accuracy.evaluation import score_model
+from rps_calib.calibration.accuracy.verification import HoldoutResiduals
 from rps_calib.demo.summary import DemoSummary, Stage, write_report
 from rps_calib.model.parameters import ParameterSet
 

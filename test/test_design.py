@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from rps_calib.calibration.design import (candidate_pool, information_blocks, make_design,
-                                          optimal_design, random_design)
+from rps_calib.calibration.planning.design import (candidate_pool, information_blocks, make_design,
+                                                   optimal_design, random_design)
 from rps_calib.model.geometry import MachineLimits
 from rps_calib.model.kinematics import inverse
 from rps_calib.model.parameters import ParameterSet

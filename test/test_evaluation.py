@@ -1,9 +1,7 @@
-"""Accuracy scoring over docs/model.md's grid, and the covariance-predicted accuracy."""
+"""Accuracy scoring over docs/model.md's grid."""
 import numpy as np
-import pytest
 
-from rps_calib.calibration.evaluation import (error_sensitivity, grid_angles, predicted_accuracy,
-                                              score_model)
+from rps_calib.calibration.accuracy.evaluation import error_sensitivity, grid_angles, score_model
 from rps_calib.model.parameters import TOLERANCES, ParameterSet
 
 
@@ -60,21 +58,3 @@ def test_sensitivity_is_the_linearised_score():
         predicted = jac @ step
         scale = np.abs(plane.vectors).max()
         np.testing.assert_allclose(plane.vectors, predicted, atol=2e-3 * scale)
-
-
-def test_predicted_accuracy_scales_with_the_covariance():
-    model = ParameterSet.random(np.random.default_rng(10))
-    cov = np.diag((0.01 * TOLERANCES) ** 2)
-    small = predicted_accuracy(model, cov)
-    large = predicted_accuracy(model, 4.0 * cov)
-    for a, b in zip(small, large):
-        assert b['rms_max'] == pytest.approx(2.0 * a['rms_max'], rel=1e-9)
-        assert b['expected_max'] == pytest.approx(2.0 * a['expected_max'], rel=1e-9)
-        assert a['rms_mean'] <= a['rms_max'] < a['expected_max'] < a['max_p95']
-    zero = predicted_accuracy(model, np.zeros((21, 21)))
-    assert all(p['expected_max'] == 0.0 for p in zero)
-    # Unidentifiable base translations carry no predicted error.
-    translation = np.zeros(21)
-    translation[[0, 3, 6]] = 1.0
-    moved = predicted_accuracy(model, 25.0 * np.outer(translation, translation))
-    assert all(p['rms_max'] < 1e-9 for p in moved)

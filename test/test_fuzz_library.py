@@ -13,8 +13,8 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 import numpy as np
 import pytest
 
-from rps_calib.calibration.design import make_design, random_design
-from rps_calib.calibration.measurements import MeasurementSet, PoseDesign
+from rps_calib.calibration.planning.design import make_design, random_design
+from rps_calib.calibration.campaign.measurements import MeasurementSet, PoseDesign
 from rps_calib.io.machine_file import machine_from_dict
 from rps_calib.model.kinematics import forward, home_legs, inverse
 from rps_calib.model.parameters import PARAM_NAMES, ParameterSet

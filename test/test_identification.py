@@ -4,15 +4,15 @@ import json
 import numpy as np
 import pytest
 
-from rps_calib.calibration.design import random_design
-from rps_calib.calibration.evaluation import score_model
-from rps_calib.calibration.identification import (CalibrationDataError, IdentificationOptions,
-                                                  identify)
+from rps_calib.calibration.planning.design import random_design
+from rps_calib.calibration.accuracy.evaluation import score_model
+from rps_calib.calibration.identification.estimate import (CalibrationDataError,
+                                                           IdentificationOptions, identify)
 from rps_calib.model.kinematics import forward
-from rps_calib.calibration.measurements import MeasurementSet
-from rps_calib.calibration.noise import NoiseModel
+from rps_calib.calibration.campaign.measurements import MeasurementSet
+from rps_calib.calibration.campaign.noise import NoiseModel
 from rps_calib.model.parameters import ANGLE_PARAMS, PARAM_NAMES, TOLERANCES, ParameterSet
-from rps_calib.calibration.simulation import simulate_campaign
+from rps_calib.calibration.campaign.simulation import simulate_campaign
 
 FAST = IdentificationOptions(predict_accuracy=False)
 
@@ -164,9 +164,12 @@ def test_result_is_json_able_in_file_units():
     assert set(data['parameters']) == set(PARAM_NAMES) == set(data['std'])
     assert data['std']['a1'] == pytest.approx(np.degrees(result.std[15]))
     assert data['identifiability']['rank'] == result.rank
-    assert len(data['predicted_accuracy']) == 2
-    for plane in data['predicted_accuracy']:
-        assert 0.0 < plane['expected_max'] < 1.0
+    predicted = data['predicted_accuracy']
+    assert len(predicted['planes']) == 2 and predicted['confidence'] == 0.95
+    assert 'grid maximum' in predicted['meaning'] and predicted['samples'] == 500
+    for plane in predicted['planes']:
+        assert 0.0 < plane['p50'] < plane['p95'] <= plane['bound'] + 1e-12 < 1.0
+    assert predicted['worst_bound'] == max(p['bound'] for p in predicted['planes'])
     assert data['residuals']['rms_xy_mm'] == pytest.approx(result.rms_xy)
     assert len(data['correlations']) == 5
     assert all(abs(c['rho']) <= 1.0 + 1e-9 for c in data['correlations'])

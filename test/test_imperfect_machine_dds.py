@@ -2,7 +2,7 @@
 repeatability and backlash on legs and table, leg scale errors, probe scatter) agrees
 record for record with the offline simulation of the same machine and seeds: the
 procedure (:func:`procedure.run_campaign`) on
-:class:`~rps_calib.calibration.machine_sim.SimulatedMachine` with the driver's
+:class:`~rps_calib.calibration.campaign.machine_sim.SimulatedMachine` with the driver's
 imperfection generator (``default_rng([noise_seed, 14])``) and the operator's
 (``default_rng(noise_seed)``).
 
@@ -16,9 +16,9 @@ from rps_calib_msgs.action import CollectMeasurements
 from rps_calib_msgs.msg import Measurement
 
 from rps_calib import handoff
-from rps_calib.calibration import procedure
-from rps_calib.calibration.design import make_design
-from rps_calib.calibration.machine_sim import SimulatedMachine
+from rps_calib.calibration.campaign import procedure
+from rps_calib.calibration.planning.design import make_design
+from rps_calib.calibration.campaign.machine_sim import SimulatedMachine
 from rps_calib.io.machine_file import load_machine_file
 from rps_calib.model.parameters import ParameterSet
 from rps_calib.nodes.conversions import measurements_from_msgs

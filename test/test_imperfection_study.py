@@ -3,7 +3,7 @@ import json
 
 from click.testing import CliRunner
 
-from rps_calib.calibration.imperfection_study import CELLS
+from rps_calib.calibration.studies.imperfection_study import CELLS
 from rps_calib.cli import main
 
 

@@ -5,11 +5,11 @@ import re
 import numpy as np
 import pytest
 
-from rps_calib.calibration.design import random_design
-from rps_calib.calibration.imperfections import ActuatorState, Imperfections
-from rps_calib.calibration.machine_sim import plan_probe, true_focus
-from rps_calib.calibration.noise import NoiseModel
-from rps_calib.calibration.simulation import simulate_campaign
+from rps_calib.calibration.planning.design import random_design
+from rps_calib.calibration.campaign.imperfections import ActuatorState, Imperfections
+from rps_calib.calibration.campaign.machine_sim import plan_probe, true_focus
+from rps_calib.calibration.campaign.noise import NoiseModel
+from rps_calib.calibration.campaign.simulation import simulate_campaign
 from rps_calib.io.machine_file import load_machine_file, machine_from_dict
 from rps_calib.model.geometry import Geometry
 from rps_calib.model.kinematics import forward, home_legs

@@ -1,6 +1,7 @@
 """The layers of the package, read from the source with ``ast`` (no module is imported).
 
 - ``model/`` imports nothing of the rest of ``rps_calib``; ``calibration/`` only ``model/``;
+  inside ``calibration/`` each concept imports only the ones before it (:data:`CONCEPTS`);
   the other library layers (``handoff/``, ``io/``, ``suite/``) nothing of ``nodes/``,
   ``cli/`` or ``demo/``.
 - Only ``nodes/`` and ``demo/`` import ROS (rclpy, the interface packages).
@@ -22,6 +23,15 @@ PACKAGE = ROOT / 'rps_calib'
 ALLOWED = {
     'model': {'model'},
     'calibration': {'model', 'calibration'},
+}
+#: Concept of ``calibration/`` -> the concepts it may import (itself included), in order.
+CONCEPTS = {
+    'campaign': {'campaign'},
+    'accuracy': {'campaign', 'accuracy'},
+    'identification': {'campaign', 'accuracy', 'identification'},
+    'quality': {'campaign', 'accuracy', 'identification', 'quality'},
+    'planning': {'campaign', 'accuracy', 'identification', 'planning'},
+    'studies': {'campaign', 'accuracy', 'identification', 'quality', 'planning', 'studies'},
 }
 #: Subpackages no library layer imports.
 APPLICATION = {'nodes', 'cli', 'demo'}
@@ -127,6 +137,25 @@ def test_library_layers_import_only_the_layers_below():
     assert _violations(check) == []
 
 
+def _concept(module):
+    """``'campaign'`` for ``rps_calib.calibration.campaign.noise``; else None."""
+    parts = module.split('.')
+    return parts[2] if len(parts) > 2 and parts[:2] == ['rps_calib', 'calibration'] else None
+
+
+def test_calibration_concepts_import_only_the_concepts_before_them():
+    assert {p.name for p in (PACKAGE / 'calibration').iterdir()
+            if (p / '__init__.py').exists()} == set(CONCEPTS)
+
+    def check(module, name):
+        concept, target = _concept(module), _concept(_own(name) or '')
+        if concept is None or target is None or target in CONCEPTS[concept]:
+            return None
+        return f'calibration/{concept}/ may import only {sorted(CONCEPTS[concept])}'
+
+    assert _violations(check) == []
+
+
 def test_only_nodes_and_demo_import_ros():
     def check(module, name):
         if name.split('.')[0] in ROS and _subpackage(module) not in ROS_LAYERS:
@@ -158,5 +187,8 @@ def test_the_checks_see_what_they_check():
     assert 'rps_calib.model.forward_kinematics' in [name for name, _ in top]
     assert 'rclpy' in _heavy('rps_calib.nodes.replay')
     assert 'matplotlib' in _heavy('rps_calib.io.report')
-    assert not _heavy('rps_calib.calibration.identification')
+    assert not _heavy('rps_calib.calibration.identification.estimate')
     assert _subpackage('rps_calib.model.kinematics') == 'model'
+    assert _concept('rps_calib.calibration.quality.acceptance') == 'quality'
+    assert 'rps_calib.calibration.campaign.procedure' in [
+        name for name, _ in _imports(MODULES['rps_calib.calibration.quality.acceptance'])[0]]

@@ -4,9 +4,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rps_calib.calibration.evaluation import score_model
+from rps_calib.calibration.accuracy.evaluation import score_model
 from rps_calib.io.machine_file import load_machine_file, Machine, machine_from_dict, random_machine
-from rps_calib.calibration.noise import NoiseModel
+from rps_calib.calibration.campaign.noise import NoiseModel
 from rps_calib.model.parameters import ParameterSet, TOLERANCES
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from rps_calib.calibration.measurements import MeasurementSet, PoseDesign
-from rps_calib.calibration.noise import NoiseModel
+from rps_calib.calibration.campaign.measurements import MeasurementSet, PoseDesign
+from rps_calib.calibration.campaign.noise import NoiseModel
 
 
 def _sample_set():

@@ -6,9 +6,10 @@ import re
 import numpy as np
 import pytest
 
-from rps_calib.calibration.evaluation import GRID_AZIMUTH_STEP_DEG, GRID_TILTS_DEG, grid_angles
-from rps_calib.calibration.identification import IdentificationOptions
-from rps_calib.calibration.study import PAPER
+from rps_calib.calibration.accuracy.evaluation import (GRID_AZIMUTH_STEP_DEG, GRID_TILTS_DEG,
+                                                       grid_angles)
+from rps_calib.calibration.identification.estimate import IdentificationOptions
+from rps_calib.calibration.studies.paper_study import PAPER
 from rps_calib.io.machine_file import load_machine_file
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, home_legs, inverse

@@ -22,8 +22,8 @@ from rps_calib_msgs.srv import GetParameterHistory, StartRecording
 from std_srvs.srv import Trigger
 
 from rps_calib import handoff
-from rps_calib.calibration.design import make_design
-from rps_calib.calibration.evaluation import score_model
+from rps_calib.calibration.planning.design import make_design
+from rps_calib.calibration.accuracy.evaluation import score_model
 from rps_calib.io.bag import BagReader, read_measurements
 from rps_calib.io.machine_file import random_machine
 from rps_calib.model.parameters import ParameterSet

@@ -25,9 +25,9 @@ from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import (ApplyParameters, ForwardKinematics, GetParameterHistory,
                                 RollbackParameters)
 
-from rps_calib.calibration.design import make_design
-from rps_calib.calibration.evaluation import score_model
-from rps_calib.calibration.identification import IdentificationOptions, identify
+from rps_calib.calibration.planning.design import make_design
+from rps_calib.calibration.accuracy.evaluation import score_model
+from rps_calib.calibration.identification.estimate import IdentificationOptions, identify
 from rps_calib.nodes.common import LATCHED
 from rps_calib import handoff
 from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward

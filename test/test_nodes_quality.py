@@ -19,11 +19,11 @@ from rps_calib_msgs.action import AcceptanceTest, Calibrate, Qualify
 from std_msgs.msg import String
 
 from rps_calib import handoff
-from rps_calib.calibration.design import make_design
-from rps_calib.calibration.identification import identify
-from rps_calib.calibration.qualification import (qualify, QualificationData,
-                                                 simulate_qualification)
-from rps_calib.calibration.simulation import simulate_campaign
+from rps_calib.calibration.planning.design import make_design
+from rps_calib.calibration.identification.estimate import identify
+from rps_calib.calibration.quality.qualification import (qualify, QualificationData,
+                                                         simulate_qualification)
+from rps_calib.calibration.campaign.simulation import simulate_campaign
 from rps_calib.io.machine_file import random_machine
 from rps_calib.nodes.calibration_server import options_from_goal, si_report
 from rps_calib.nodes.common import LATCHED

@@ -1,15 +1,18 @@
 """Predicted distribution of the grid-maximum focus error (prediction module), no DDS."""
+import dataclasses
+
 import numpy as np
 import pytest
 
-from rps_calib.calibration.design import optimal_design
-from rps_calib.calibration.evaluation import score_model
-from rps_calib.calibration.identification import IdentificationOptions, identify
-from rps_calib.calibration.noise import NoiseModel
-from rps_calib.calibration.prediction import (Posterior, exact_max_errors, linear_max_errors,
-                                              predict_max_error, sensitivity)
-from rps_calib.calibration.simulation import simulate_campaign
-from rps_calib.calibration.target_study import CoverageConfig, run_coverage
+from rps_calib.calibration.planning.design import optimal_design
+from rps_calib.calibration.accuracy.evaluation import score_model
+from rps_calib.calibration.identification.estimate import IdentificationOptions, identify
+from rps_calib.calibration.campaign.noise import NoiseModel
+from rps_calib.calibration.accuracy.prediction import (Posterior, exact_max_errors,
+                                                       linear_max_errors, predict_fit,
+                                                       predict_max_error, sensitivity)
+from rps_calib.calibration.campaign.simulation import simulate_campaign
+from rps_calib.calibration.studies.target_study import CoverageConfig, run_coverage
 from rps_calib.model.parameters import TOLERANCES, ParameterSet
 
 PLANES = (1015.0, 1215.0)
@@ -57,6 +60,28 @@ def test_quantiles_are_ordered_and_scale_with_the_noise(campaign):
     # An estimated noise with few degrees of freedom widens the tail.
     estimated = Posterior.from_fit(fit, records)
     assert estimated.dof == 2 * records.n_poses - fit.rank
+
+
+def test_identify_predicts_with_the_one_prediction(campaign):
+    """identify()'s predicted accuracy is predict_fit's, the numbers the nodes report."""
+    _, records, _ = campaign
+    with_prediction = identify(records, IdentificationOptions(z_weight=7.0))
+    fit = identify(records, IdentificationOptions(z_weight=7.0, predict_accuracy=False))
+    direct = predict_fit(fit, records, z_weight=7.0, planes=PLANES)
+    assert with_prediction.predicted is not None
+    for got, want in zip(with_prediction.predicted.planes, direct.planes):
+        assert (got.p50, got.p95, got.bound) == pytest.approx((want.p50, want.p95, want.bound))
+    same = predict_max_error(Posterior.from_fit(fit, records, z_weight=7.0), PLANES)
+    assert direct.worst == pytest.approx(same.worst) == max(p.bound for p in same.planes)
+    data = with_prediction.to_dict()['predicted_accuracy']
+    assert data['worst_bound'] == pytest.approx(direct.worst)
+    assert data['confidence'] == 0.95 and data['samples'] == 500
+
+
+def test_nothing_identified_has_no_prediction(campaign):
+    _, records, fit = campaign
+    assert predict_fit(dataclasses.replace(fit, sigma=float('nan')), records) is None
+    assert predict_fit(dataclasses.replace(fit, rank=0), records) is None
 
 
 def test_prediction_tracks_the_truth(campaign):

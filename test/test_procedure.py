@@ -1,6 +1,6 @@
 """The ROS-free measurement procedure against machines without time or DDS.
 
-A simulated machine (:class:`~rps_calib.calibration.machine_sim.SimulatedMachine`, the
+A simulated machine (:class:`~rps_calib.calibration.campaign.machine_sim.SimulatedMachine`, the
 driver's physics, moving instantly) and fakes built on it: contact found and the record
 on the true plane; the probe touch agrees with the old bisection over move + contact to
 within its 0.002 mm; no contact within the search; already touching at the start; lost
@@ -12,12 +12,12 @@ import math
 import numpy as np
 import pytest
 
-from rps_calib.calibration import procedure as P
-from rps_calib.calibration.identification import identify, IdentificationOptions
-from rps_calib.calibration.design import make_design, random_design
-from rps_calib.calibration.evaluation import score_model
-from rps_calib.calibration.machine_sim import plan_probe, sample_path, SimulatedMachine
-from rps_calib.calibration.measurements import MeasurementSet
+from rps_calib.calibration.campaign import procedure as P
+from rps_calib.calibration.identification.estimate import identify, IdentificationOptions
+from rps_calib.calibration.planning.design import make_design, random_design
+from rps_calib.calibration.accuracy.evaluation import score_model
+from rps_calib.calibration.campaign.machine_sim import plan_probe, sample_path, SimulatedMachine
+from rps_calib.calibration.campaign.measurements import MeasurementSet
 from rps_calib.io.machine_file import random_machine
 from rps_calib.model import forward
 

@@ -5,14 +5,14 @@ from click.testing import CliRunner
 import numpy as np
 import pytest
 
-from rps_calib.calibration.imperfections import Imperfections
-from rps_calib.calibration.noise import NoiseModel
-from rps_calib.calibration.design import random_design
-from rps_calib.calibration.identification import identify
-from rps_calib.calibration.qualification import (identification_options, Qualification,
-                                                 QualificationData, qualify,
-                                                 simulate_qualification, Z_NOISE_FLOOR)
-from rps_calib.calibration.simulation import simulate_campaign
+from rps_calib.calibration.campaign.imperfections import Imperfections
+from rps_calib.calibration.campaign.noise import NoiseModel
+from rps_calib.calibration.planning.design import random_design
+from rps_calib.calibration.identification.estimate import identify
+from rps_calib.calibration.quality.qualification import (identification_options, Qualification,
+                                                         QualificationData, qualify,
+                                                         simulate_qualification, Z_NOISE_FLOOR)
+from rps_calib.calibration.campaign.simulation import simulate_campaign
 from rps_calib.cli import main
 from rps_calib.model.parameters import ParameterSet
 

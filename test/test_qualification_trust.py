@@ -13,8 +13,8 @@ import numpy as np
 from std_msgs.msg import String
 
 from rps_calib import handoff
-from rps_calib.calibration.noise import NoiseModel
-from rps_calib.calibration.qualification import qualify, simulate_qualification
+from rps_calib.calibration.campaign.noise import NoiseModel
+from rps_calib.calibration.quality.qualification import qualify, simulate_qualification
 from rps_calib.model.parameters import ParameterSet
 from rps_calib.nodes.calibration_server import CalibrationServer
 

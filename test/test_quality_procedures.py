@@ -3,11 +3,11 @@ here the ROS-free simulated machine; the DDS runs are in test_nodes_quality.py."
 import numpy as np
 import pytest
 
-from rps_calib.calibration.acceptance import run_acceptance
-from rps_calib.calibration.machine_sim import SimulatedMachine, true_focus
-from rps_calib.calibration.noise import NoiseModel
-from rps_calib.calibration.procedure import ProbeSettings
-from rps_calib.calibration.qualification import qualify, run_qualification
+from rps_calib.calibration.quality.acceptance import run_acceptance
+from rps_calib.calibration.campaign.machine_sim import SimulatedMachine, true_focus
+from rps_calib.calibration.campaign.noise import NoiseModel
+from rps_calib.calibration.campaign.procedure import ProbeSettings
+from rps_calib.calibration.quality.qualification import qualify, run_qualification
 from rps_calib.io.machine_file import load_machine_file
 from rps_calib.model.parameters import ParameterSet
 
@@ -69,9 +69,9 @@ def test_procedure_and_batch_simulation_of_an_imperfect_machine_agree_in_distrib
     heights the same mean within 5 µm."""
     from scipy import stats
 
-    from rps_calib.calibration import procedure
-    from rps_calib.calibration.design import make_design
-    from rps_calib.calibration.simulation import simulate_campaign
+    from rps_calib.calibration.campaign import procedure
+    from rps_calib.calibration.planning.design import make_design
+    from rps_calib.calibration.campaign.simulation import simulate_campaign
     from rps_calib.model import forward
     m = load_machine_file('config/machine_realistic.yaml')
     design = make_design(40, 'doptimal', (1015.0, 1215.0))

@@ -187,7 +187,7 @@ def test_a_real_campaign_of_the_node_suite_is_recorded_whole(harness, tmp_path):
     published."""
     from rps_calib import handoff
     from rps_calib.io.bag import measurement_set_from_messages
-    from rps_calib.calibration.design import random_design
+    from rps_calib.calibration.planning.design import random_design
     from rps_calib.io.machine_file import random_machine
 
     random_machine(5).to_yaml(tmp_path / 'machine.yaml')

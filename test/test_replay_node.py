@@ -22,7 +22,7 @@ from std_srvs.srv import Trigger
 
 from rps_calib.io.bag import BagReader, BagWriter, DEFAULT, LATCHED, read_measurements
 from rps_calib.io.bag.codec import encode
-from rps_calib.calibration.identification import identify, IdentificationOptions
+from rps_calib.calibration.identification.estimate import identify, IdentificationOptions
 from rps_calib.nodes import qos as qos_profiles
 from rps_calib.nodes.compat import LockedActionClient
 from rps_calib.nodes.qos import to_rclpy_qos

@@ -5,12 +5,12 @@ from click.testing import CliRunner
 import numpy as np
 import pytest
 
-from rps_calib.calibration.design import candidate_pool
-from rps_calib.calibration.evaluation import score_model
-from rps_calib.calibration.identification import identify
-from rps_calib.calibration.noise import NoiseModel
-from rps_calib.calibration.sequential import (SequentialOptions, SimulatedCollector,
-                                              calibrate_to_target, next_batch)
+from rps_calib.calibration.planning.design import candidate_pool
+from rps_calib.calibration.accuracy.evaluation import score_model
+from rps_calib.calibration.identification.estimate import identify
+from rps_calib.calibration.campaign.noise import NoiseModel
+from rps_calib.calibration.planning.sequential import (SequentialOptions, SimulatedCollector,
+                                                       calibrate_to_target, next_batch)
 from rps_calib.cli import main
 from rps_calib.model.parameters import ParameterSet
 
@@ -66,7 +66,7 @@ def test_cancel_keeps_every_record():
 def test_next_batch_picks_fresh_reachable_poses_that_help():
     _, collector = _collector(14)
     options = SequentialOptions(target=0.1)
-    from rps_calib.calibration.design import optimal_design
+    from rps_calib.calibration.planning.design import optimal_design
     start = optimal_design(12, options.planes, 'ioptimal')
     records = collector.measure(start)
     fit = identify(records, options.identification)

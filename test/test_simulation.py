@@ -2,12 +2,12 @@
 import numpy as np
 import pytest
 
-from rps_calib.calibration.design import random_design
+from rps_calib.calibration.planning.design import random_design
 from rps_calib.model.kinematics import forward
-from rps_calib.calibration.measurements import PoseDesign
-from rps_calib.calibration.noise import NoiseModel
+from rps_calib.calibration.campaign.measurements import PoseDesign
+from rps_calib.calibration.campaign.noise import NoiseModel
 from rps_calib.model.parameters import ParameterSet
-from rps_calib.calibration.simulation import simulate_campaign
+from rps_calib.calibration.campaign.simulation import simulate_campaign
 
 
 @pytest.fixture(scope='module')

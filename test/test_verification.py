@@ -2,12 +2,12 @@
 import numpy as np
 import pytest
 
-from rps_calib.calibration.design import random_design
-from rps_calib.calibration.measurements import MeasurementSet
-from rps_calib.calibration.noise import NoiseModel
+from rps_calib.calibration.planning.design import random_design
+from rps_calib.calibration.campaign.measurements import MeasurementSet
+from rps_calib.calibration.campaign.noise import NoiseModel
 from rps_calib.model.parameters import ParameterSet
-from rps_calib.calibration.simulation import simulate_campaign
-from rps_calib.calibration.verification import holdout_residuals
+from rps_calib.calibration.campaign.simulation import simulate_campaign
+from rps_calib.calibration.accuracy.verification import holdout_residuals
 
 
 @pytest.fixture(scope='module')

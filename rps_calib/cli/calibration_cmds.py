@@ -9,17 +9,17 @@ import click
 import numpy as np
 
 from rps_calib.io.bag import BagError, is_bag_dir, read_measurements
-from rps_calib.calibration.adequacy import assess_fit
-from rps_calib.calibration.design import METHODS, make_design
-from rps_calib.calibration.evaluation import score_model
-from rps_calib.calibration.identification import IdentificationOptions, identify
-from rps_calib.calibration.measurements import MeasurementSet, PoseDesign
-from rps_calib.calibration.imperfection_study import (ImperfectionStudyConfig,
-                                                      run_imperfection_study)
-from rps_calib.calibration.noise import NoiseModel
-from rps_calib.calibration.qualification import Qualification
-from rps_calib.calibration.simulation import simulate_campaign
-from rps_calib.calibration.study import StudyConfig, run_study
+from rps_calib.calibration.quality.adequacy import assess_fit
+from rps_calib.calibration.planning.design import METHODS, make_design
+from rps_calib.calibration.accuracy.evaluation import score_model
+from rps_calib.calibration.identification.estimate import IdentificationOptions, identify
+from rps_calib.calibration.campaign.measurements import MeasurementSet, PoseDesign
+from rps_calib.calibration.studies.imperfection_study import (ImperfectionStudyConfig,
+                                                              run_imperfection_study)
+from rps_calib.calibration.campaign.noise import NoiseModel
+from rps_calib.calibration.quality.qualification import Qualification
+from rps_calib.calibration.campaign.simulation import simulate_campaign
+from rps_calib.calibration.studies.paper_study import StudyConfig, run_study
 from rps_calib.cli.common import echo_json, fail, OutputPath, parse_planes, progress, SEED
 from rps_calib.model.parameters import ParameterSet
 

@@ -17,7 +17,7 @@ import sys
 import click
 import numpy as np
 
-from rps_calib.calibration.measurements import read_csv_rows
+from rps_calib.calibration.campaign.measurements import read_csv_rows
 from rps_calib.model.geometry import MachineLimits
 from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, inverse, status_name
 from rps_calib.model.parameters import ParameterSet

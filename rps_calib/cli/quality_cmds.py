@@ -11,13 +11,15 @@ from pathlib import Path
 import click
 import numpy as np
 
-from rps_calib.calibration.acceptance import DEFAULT_CYCLES, QUICK_CYCLES, simulate_acceptance
-from rps_calib.calibration.adequacy import check_adequacy
-from rps_calib.calibration.design import optimal_design
-from rps_calib.calibration.identification import CalibrationDataError, identify
-from rps_calib.calibration.qualification import (identification_options, Qualification,
-                                                 qualify as estimate, simulate_qualification)
-from rps_calib.calibration.simulation import simulate_campaign
+from rps_calib.calibration.quality.acceptance import (DEFAULT_CYCLES, QUICK_CYCLES,
+                                                      simulate_acceptance)
+from rps_calib.calibration.quality.adequacy import check_adequacy
+from rps_calib.calibration.planning.design import optimal_design
+from rps_calib.calibration.identification.estimate import CalibrationDataError, identify
+from rps_calib.calibration.quality.qualification import (identification_options, Qualification,
+                                                         qualify as estimate,
+                                                         simulate_qualification)
+from rps_calib.calibration.campaign.simulation import simulate_campaign
 from rps_calib.cli.common import (default_machine_file, echo_json, fail, FiniteFloatRange,
                                   OutputPath, SEED)
 from rps_calib.io.machine_file import load_machine_file

@@ -10,12 +10,12 @@ import os
 import click
 import numpy as np
 
-from rps_calib.calibration.evaluation import score_model
-from rps_calib.calibration.noise import NoiseModel
-from rps_calib.calibration.sequential import (calibrate_to_target, MAX_BATCH, MAX_BUDGET,
-                                              SequentialOptions, SimulatedCollector)
-from rps_calib.calibration.target_study import (CoverageConfig, TargetConfig, run_coverage,
-                                                run_targets)
+from rps_calib.calibration.accuracy.evaluation import score_model
+from rps_calib.calibration.campaign.noise import NoiseModel
+from rps_calib.calibration.planning.sequential import (calibrate_to_target, MAX_BATCH, MAX_BUDGET,
+                                                       SequentialOptions, SimulatedCollector)
+from rps_calib.calibration.studies.target_study import (CoverageConfig, TargetConfig, run_coverage,
+                                                        run_targets)
 from rps_calib.cli.common import fail, FiniteFloatRange, OutputPath, parse_planes, progress, SEED
 from rps_calib.io.machine_file import load_machine_file
 from rps_calib.model.geometry import Geometry, MachineLimits

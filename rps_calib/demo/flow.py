@@ -44,10 +44,10 @@ import time
 
 import numpy as np
 
-from rps_calib.calibration.design import random_design
-from rps_calib.calibration.evaluation import score_model
-from rps_calib.calibration.identification import IdentificationOptions, identify
-from rps_calib.calibration.prediction import Posterior, predict_max_error
+from rps_calib.calibration.planning.design import random_design
+from rps_calib.calibration.accuracy.evaluation import score_model
+from rps_calib.calibration.identification.estimate import IdentificationOptions, identify
+from rps_calib.calibration.accuracy.prediction import predict_fit
 from rps_calib.handoff import ensure_key, load_key
 from rps_calib.io.bag.campaign import read_measurements
 from rps_calib.io.machine_file import load_machine_file
@@ -56,7 +56,7 @@ from rps_calib.model.parameters import ParameterSet
 from rps_calib.model.units import MM_PER_M
 from rps_calib.suite.domain_lease import domain_for
 from rps_calib.suite.process_group import ProcessGroup, system_specs
-from rps_calib.calibration.verification import holdout_residuals
+from rps_calib.calibration.accuracy.verification import holdout_residuals
 from rps_calib.demo.summary import DemoSummary, Stage, write_report
 
 #: Measuring plane and gauge-block plane used by the campaigns, mm.
@@ -338,8 +338,8 @@ def run_replay(bag_dir, out_dir, truth_path=None, target_mm=0.5, holdout_every=4
     result = identify(fit, IdentificationOptions(predict_accuracy=False), callback=progress)
     if not result.success:
         raise RuntimeError(f'calibration of {bag_dir} failed: {result.message}')
-    predicted = [{'plane_z': p.plane_z, 'p50': p.p50, 'p95': p.p95} for p in predict_max_error(
-        Posterior.from_fit(result, fit), PLANES).planes]
+    predicted = [{'plane_z': p.plane_z, 'p50': p.p50, 'p95': p.p95}
+                 for p in predict_fit(result, fit, planes=PLANES).planes]
     nominal = ParameterSet.nominal()
     return DemoSummary(
         before=Stage('nominal', 'nominal', holdout_residuals(nominal, verify),

@@ -37,7 +37,7 @@ class Stage:
         measured ``ap_max`` per plane), None if none was run.
     predicted : list of dict, optional
         Predicted distribution of the grid maximum focus error per plane (``plane_z``,
-        ``p50``, ``p95``; :func:`rps_calib.calibration.prediction.predict_max_error`), mm.
+        ``p50``, ``p95``; :func:`rps_calib.calibration.accuracy.prediction.predict_max_error`), mm.
     """
 
     label: str
@@ -77,7 +77,7 @@ class DemoSummary:
         The auto calibration (``/rps/auto_calibrate``): ``target_mm``, ``proven``,
         ``campaign_id``, ``poses``, ``records``, ``batch_size``, ``pose_budget``,
         ``wall_time_s`` and ``batches`` (one
-        :meth:`~rps_calib.calibration.sequential.BatchReport.to_dict` per fit, mm).
+        :meth:`~rps_calib.calibration.planning.sequential.BatchReport.to_dict` per fit, mm).
     """
 
     before: Stage

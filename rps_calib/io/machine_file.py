@@ -16,11 +16,11 @@ A machine file is a YAML mapping (mm, degrees, seconds)::
     planes:                  # the measuring planes mounted: nominal height -> true height
       - {nominal: 1015.0, true: 1015.0}     #   (mm, base frame z); the gauge-block plane
       - {nominal: 1215.0, true: 1215.0}     #   is the second one
-    operator_noise: gauss:0.2               # table-alignment error (rps_calib.calibration.noise)
+    operator_noise: gauss:0.2               # table-alignment error (calibration.campaign.noise)
     noise_seed: 0                           # seed of the operator's errors
     probe: {contact_tolerance: 0.005, travel: 10.0}   # mm
     initial: {legs: [750.0, 750.0, 750.0], table: [0.0, 0.0]}   # mm
-    imperfections:           # outside the 21-parameter model (rps_calib.calibration.imperfections)
+    imperfections:           # outside the 21-parameter model (calibration.campaign.imperfections)
       repeatability: {legs: 0.0, table: 0.0}   # σ per axis, mm (one number or 3 / 2)
       backlash: {legs: 0.0, table: 0.0}        # reversal error per axis, mm
       leg_scale_ppm: 0.0                       # leg scale error, ppm (one number or 3)
@@ -49,8 +49,8 @@ import yaml
 
 from rps_calib.model.bounds import check_magnitude, clip_text, LENGTH_MAX
 from rps_calib.model.geometry import Geometry, MachineLimits
-from rps_calib.calibration.imperfections import checked_mapping, Imperfections
-from rps_calib.calibration.noise import NoiseModel
+from rps_calib.calibration.campaign.imperfections import checked_mapping, Imperfections
+from rps_calib.calibration.campaign.noise import NoiseModel
 from rps_calib.model.parameters import load_yaml, ParameterSet
 
 _TOP_KEYS = ('parameters', 'random', 'geometry', 'limits', 'speeds', 'planes',
@@ -170,7 +170,7 @@ class Machine:
         """True when a focus at height ``focus_z`` (mm) touches a plane (see module doc).
 
         ``trigger``: the probe's trigger depth of this approach, mm
-        (:attr:`rps_calib.calibration.imperfections.ActuatorState.trigger`).
+        (:attr:`rps_calib.calibration.campaign.imperfections.ActuatorState.trigger`).
         """
         return any(true + trigger - self.contact_tolerance <= focus_z
                    <= true + self.probe_travel for _, true in self.planes)

@@ -2,9 +2,9 @@
 
 :func:`write_acceptance_report` writes ``acceptance.md``, ``acceptance.json`` and
 ``acceptance.png`` for one or more acceptance tests (e.g. before and after calibration)
-of :func:`rps_calib.calibration.acceptance.simulate_acceptance`;
+of :func:`rps_calib.calibration.quality.acceptance.simulate_acceptance`;
 :func:`write_imperfection_study_report` writes ``imperfections.md``, ``.json`` and
-``.png`` for :func:`rps_calib.calibration.imperfection_study.run_imperfection_study`.
+``.png`` for :func:`rps_calib.calibration.studies.imperfection_study.run_imperfection_study`.
 """
 import json
 import os

@@ -9,8 +9,8 @@ import os
 
 import numpy as np
 
-from rps_calib.calibration.evaluation import predicted_error_map
-from rps_calib.calibration.study import DESIGNS, PAPER
+from rps_calib.calibration.accuracy.evaluation import predicted_error_map
+from rps_calib.calibration.studies.paper_study import DESIGNS, PAPER
 from rps_calib.io.plots import figure, plot_parameters, plot_residual_bars, plot_rings, save
 from rps_calib.model.parameters import ANGLE_PARAMS
 
@@ -34,7 +34,7 @@ def write_calibration_report(result, records, directory, title='Calibration repo
     ----------
     result : IdentificationResult
     records : MeasurementSet
-        The records given to :func:`rps_calib.calibration.identification.identify`.
+        The records given to :func:`rps_calib.calibration.identification.estimate.identify`.
     directory : str or path
         Created if missing.
 
@@ -58,12 +58,17 @@ def write_calibration_report(result, records, directory, title='Calibration repo
              f'RMS z {result.rms_z:.4f} mm; noise sigma {result.sigma:.4f} mm',
              f'- identified directions: {result.rank} of {len(result.fitted)} '
              f'(condition number {result.condition_number:.3g}, tolerance-scaled)', '']
-    if result.predicted:
-        lines += ['## Predicted accuracy (from the covariance)', '',
-                  '| plane (mm) | RMS max | expected grid max | 95 % grid max |',
-                  '|---|---|---|---|']
-        lines += [f'| {p["plane_z"]:g} | {p["rms_max"]:.3f} | {p["expected_max"]:.3f} | '
-                  f'{p["max_p95"]:.3f} |' for p in result.predicted]
+    if result.predicted is not None:
+        pred = result.predicted
+        lines += ['## Predicted accuracy', '',
+                  f'Quantiles of the grid maximum |focus error| per plane, over '
+                  f'{pred.samples} draws of where the true parameters may be given the fit '
+                  f'(`rps-calib target-study` measures how often the p95 covers the truth). '
+                  f'The bound is the quantile at {pred.confidence:.0%} confidence; the '
+                  f'largest, {pred.worst:.3f} mm, is the figure the parameter set carries.',
+                  '', '| plane (mm) | p50 (mm) | p95 (mm) | bound (mm) |', '|---|---|---|---|']
+        lines += [f'| {p.plane_z:g} | {p.p50:.3f} | {p.p95:.3f} | {p.bound:.3f} |'
+                  for p in pred.planes]
         lines.append('')
     lines += ['## Parameters', '', '| name | value | std | unit |', '|---|---|---|---|']
     std = result.std_dict()

@@ -10,7 +10,7 @@ def plot_predicted_bounds(batches, target, path, title='Calibrating to a target'
     Parameters
     ----------
     batches : list of dict
-        :meth:`rps_calib.calibration.sequential.BatchReport.to_dict` of every batch.
+        :meth:`rps_calib.calibration.planning.sequential.BatchReport.to_dict` of every batch.
     target : float
         Required grid maximum, mm (a horizontal line).
     path : str

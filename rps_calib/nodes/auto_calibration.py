@@ -1,26 +1,26 @@
 """``/rps/auto_calibrate`` (rps_calib_msgs/action/AutoCalibrate) on the calibration node.
 
-Thin plumbing around :func:`rps_calib.calibration.sequential.calibrate_to_target`: the goal
-becomes :class:`~rps_calib.calibration.sequential.SequentialOptions`; :class:`CampaignCollector`
+Thin plumbing around :func:`rps_calib.calibration.planning.sequential.calibrate_to_target`:
+the goal becomes :class:`~rps_calib.calibration.planning.sequential.SequentialOptions`;
+:class:`CampaignCollector`
 measures the batches with the controller's ``/rps/collect_measurements`` as ONE campaign
 ``auto-<stamp>``: the first batch creates it, every later batch extends it (``resume`` with
 the batch's poses; the controller keeps the homes of the previous batch, so each plane is
-homed once, as in :class:`~rps_calib.calibration.sequential.SimulatedCollector`), and it
+homed once, as in :class:`~rps_calib.calibration.planning.sequential.SimulatedCollector`), and it
 returns the campaign's live records, in order, from the node's record store; the bag and
 ``/rps/calibrate`` on that campaign id see the same records. Feedback after every fit;
 a cancel request is honoured between batches (every record is kept in the store, nothing is
 applied). With ``apply`` the set goes to the controller only when the target is proven.
 """
-import dataclasses
 import json
 import math
 import time
 
 from rclpy.action import ActionServer, CancelResponse
 
-from rps_calib.calibration.sequential import (Collector, SequentialOptions,
-                                              calibrate_to_target)
-from rps_calib.calibration.identification import IdentificationOptions
+from rps_calib.calibration.planning.sequential import (Collector, SequentialOptions,
+                                                       calibrate_to_target)
+from rps_calib.calibration.identification.estimate import IdentificationOptions
 from rps_calib.model import bounds
 from rps_calib.nodes.common import end_goal
 from rps_calib.nodes.compat import LockedActionClient, wait_for_server, wait_future
@@ -224,11 +224,10 @@ class AutoCalibration:
         record = None
         if outcome.fit is not None:
             source = f'auto calibration, campaign {campaign} ({collector.batches} batches)'
+            # Its predicted_max_error is the accuracy proven: the largest bound at the
+            # goal's confidence (AccuracyPrediction.worst; p95 by default).
             record = self.parameter_record(outcome.fit, set_id, source, now,
                                            outcome.prediction)
-            # The accuracy proven: the bound at the goal's confidence (p95 by default).
-            record = dataclasses.replace(
-                record, predicted_max_error=max(p.bound for p in outcome.prediction.planes))
             result.parameters = record_to_msg(record)
         result.report_json = json.dumps({'units': 'mm', 'campaign_id': campaign,
                                          'collected_batches': collector.batches, **report})

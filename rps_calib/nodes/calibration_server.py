@@ -7,7 +7,8 @@ Every name below is relative to the node's namespace (shown for the default ``/`
 
 It keeps every record published on ``/rps/measurements`` (RELIABLE, per campaign id, a
 re-sent index replacing the earlier record) and identifies the machine's parameters
-(:func:`rps_calib.calibration.identification.identify`) from either a bag directory (``bag_path``,
+(:func:`rps_calib.calibration.identification.estimate.identify`) from either a bag directory
+(``bag_path``,
 read with :func:`rps_calib.io.bag.read_measurements`) or the live records of a campaign
 (``campaign_id``; empty = every campaign received, each in index order). Feedback after
 every Levenberg-Marquardt iteration (iteration, cost in m², RMS x/y residual in m); a
@@ -20,8 +21,9 @@ controller's ``/rps/controller/apply_parameters``; a refusal comes back as
 APPLY_REFUSED with the controller's reason. The identified set is in the result either
 way, with the predicted distribution of the grid maximum focus error on the measuring and
 highest plane (``predicted_p50``, ``predicted_p95``:
-:func:`rps_calib.calibration.prediction.predict_max_error`); the largest p95 is the set's
-``predicted_max_error``, which the controller checks against its ``max_predicted_error``.
+:func:`rps_calib.calibration.accuracy.prediction.predict_fit`); the largest bound (p95) is
+the set's ``predicted_max_error``, which the controller checks against its
+``max_predicted_error``.
 
 The node also serves ``/rps/auto_calibrate`` (rps_calib_msgs/action/AutoCalibrate; see
 :mod:`rps_calib.nodes.auto_calibration`): measure in batches through the controller's
@@ -57,16 +59,16 @@ from rclpy.node import Node
 from rps_calib import handoff
 from rps_calib.nodes.auto_calibration import AutoCalibration
 from rps_calib.io.bag import BagError, is_bag_dir, read_measurements
-from rps_calib.calibration.identification import (CalibrationDataError, identify,
-                                                  IdentificationOptions)
-from rps_calib.calibration.prediction import Posterior, predict_max_error
+from rps_calib.calibration.identification.estimate import (CalibrationDataError, identify,
+                                                           IdentificationOptions)
+from rps_calib.calibration.accuracy.prediction import MEANING, predict_fit
 from rps_calib.nodes.compat import call_service, wait_for_server
 from rps_calib.nodes.common import (declare_all, end_goal, help_text, LATCHED, MODEL_PARAMS,
                                     model_from_params, Param, run_node, SingleGoal)
 from rps_calib.nodes import qos
 from rps_calib.nodes.conversions import (M_PER_MM, measurements_from_msgs, record_to_msg,
                                          sign_msg, vector_to_si)
-from rps_calib.calibration.qualification import Qualification
+from rps_calib.calibration.quality.qualification import Qualification
 from rps_calib.handoff.parameter_store import ParameterRecord
 from rps_calib.model.bounds import clip_text
 from rps_calib.model.parameters import PARAM_INDEX, PARAM_NAMES
@@ -179,8 +181,7 @@ def options_from_goal(goal, default_max_iterations, z_weight, qualification=None
                         f'{MAX_ITERATIONS}')
     if qualification is not None:
         z_weight = qualification.z_weight
-    # The node reports the predicted p50/p95 of :func:`predict`, not the library's older
-    # expected-maximum figure.
+    # The node predicts the accuracy itself (predict_fit, with the node's geometry).
     return IdentificationOptions(
         robust=bool(goal.robust), parameters=tuple(subset) or None, max_iterations=iterations,
         z_weight=float(z_weight), predict_accuracy=False,
@@ -242,20 +243,6 @@ def _m(value_mm):
     return math.nan if value_mm is None else float(value_mm) * M_PER_MM
 
 
-def predict(identification, records, z_weight, geometry):
-    """Predicted distribution of the grid maximum focus error of a fit, or None.
-
-    :func:`rps_calib.calibration.prediction.predict_max_error` (Monte Carlo over the fit
-    posterior, 500 draws, p50 and p95 per plane) on the measuring and highest plane;
-    None when nothing was identified or the fit has no noise estimate.
-    """
-    if identification.rank == 0 or not math.isfinite(identification.sigma):
-        return None
-    posterior = Posterior.from_fit(identification, records, z_weight=z_weight,
-                                   geometry=geometry)
-    return predict_max_error(posterior, geometry=geometry)
-
-
 def prediction_si(prediction):
     """``(planes, p50, p95)``, lists in m, of an AccuracyPrediction (NaN for None)."""
     if prediction is None:
@@ -268,7 +255,7 @@ def prediction_si(prediction):
 def si_report(identification, set_id, source, prediction=None):
     """The fit as a JSON-able dict in SI units (m, m², rad), for ``report_json``.
 
-    :meth:`~rps_calib.calibration.identification_types.IdentificationResult.to_dict` (mm,
+    :meth:`~rps_calib.calibration.identification.types.IdentificationResult.to_dict` (mm,
     deg) is the result's one serialization; this is it with the lengths in metres and
     the parameters in message units. Directions (``unidentifiable``, ``weakest``) keep
     the library's expressions and coefficients, which are dimensionless ratios of file
@@ -300,9 +287,11 @@ def si_report(identification, set_id, source, prediction=None):
         'rejected': [{'label': item['label'], 'residual': [_m(v) for v in item['residual_mm']],
                       'score': item['score']} for item in d['rejected']],
         'prediction': None if prediction is None else {
-            'method': prediction.to_dict()['method'], 'samples': prediction.samples,
+            'method': prediction.to_dict()['method'], 'meaning': MEANING,
+            'confidence': prediction.confidence, 'samples': prediction.samples,
+            'worst_bound': _m(prediction.worst),
             'planes': [{'plane_z': _m(p.plane_z), 'p50': _m(p.p50), 'p95': _m(p.p95),
-                        'targets': p.targets, 'failed': p.failed}
+                        'bound': _m(p.bound), 'targets': p.targets, 'failed': p.failed}
                        for p in prediction.planes]},
         'elapsed_s': d['elapsed_s'],
         # The qualification the weights came from (/rps/qualification); None: z_weight.
@@ -316,8 +305,10 @@ def si_report(identification, set_id, source, prediction=None):
 def parameter_record(identification, set_id, source, created_ns, prediction=None):
     """The identified set as a :class:`ParameterRecord` (mm, rad) with its summary (SI).
 
-    Its ``predicted_max_error`` is the largest predicted p95 over the planes of
-    ``prediction`` (:func:`predict`), mm; NaN without one.
+    Its ``predicted_max_error`` is ``prediction.worst`` (the largest bound at the
+    prediction's confidence over its planes,
+    :attr:`~rps_calib.calibration.accuracy.prediction.AccuracyPrediction.worst`), mm; NaN
+    without a prediction.
     """
     r = identification
     planes, p50, p95 = prediction_si(prediction)
@@ -327,10 +318,10 @@ def parameter_record(identification, set_id, source, created_ns, prediction=None
                'unidentifiable': [d['expression'] for d in r.unidentifiable],
                'rejected_records': [d['label'] for d in r.rejected],
                'planes': planes, 'predicted_p50': p50, 'predicted_p95': p95}
-    worst = max(p95) if p95 else math.nan
+    worst = math.nan if prediction is None else prediction.worst
     return ParameterRecord(params=r.parameters, id=set_id, source=source,
                            created_ns=int(created_ns), std_devs=r.std,
-                           rms_residual=r.rms_xy, predicted_max_error=worst / M_PER_MM,
+                           rms_residual=r.rms_xy, predicted_max_error=worst,
                            record_count=r.n_records, summary=summary)
 
 
@@ -516,7 +507,8 @@ class CalibrationServer(Node):
             result.error_code = _R.NOT_IDENTIFIABLE
             result.error_string = str(exc)
             return
-        prediction = predict(identification, records, options.z_weight, self.geometry)
+        prediction = predict_fit(identification, records, z_weight=options.z_weight,
+                                 geometry=self.geometry)
         now = self.get_clock().now().nanoseconds
         record = parameter_record(identification, new_set_id(now), source, now, prediction)
         fill_result(result, identification, record, prediction)

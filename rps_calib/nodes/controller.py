@@ -9,7 +9,7 @@ It moves the machine through the ``driver`` node (actions ``/rps/driver/move`` a
 ``/rps/driver/probe``) and the operator (action ``/rps/operator/align``: a person at
 ``rps-calib operator`` or the simulated ``operator_sim``), and uses the
 library's IK with the active set. The procedure itself is
-:mod:`rps_calib.calibration.procedure` (ROS-free); this node implements its machine
+:mod:`rps_calib.calibration.campaign.procedure` (ROS-free); this node implements its machine
 interface over DDS (:mod:`rps_calib.nodes.machine_link`).
 
 Every name below is relative to the node's namespace (shown for the default ``/``;
@@ -72,12 +72,12 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from rps_calib import handoff
-from rps_calib.calibration import procedure
-from rps_calib.calibration.campaign_store import CampaignError, CampaignStore
+from rps_calib.calibration.campaign import procedure
+from rps_calib.handoff.campaign_store import CampaignError, CampaignStore
 from rps_calib.model import bounds
 from rps_calib.model.bounds import clip_text
 from rps_calib.model.kinematics import AXIS_NORM_TOL, forward, inverse
-from rps_calib.calibration.measurements import HOME, POSE
+from rps_calib.calibration.campaign.measurements import HOME, POSE
 from rps_calib.nodes.common import (answer_always, declare_all, help_text, LATCHED,
                                     LockedActionClient, LogLimiter,
                                     MODEL_PARAMS, model_from_params, Param,

@@ -28,7 +28,7 @@ from rps_calib import handoff
 from rps_calib.io.bag.campaign import measurement_set_from_messages
 from rps_calib.model import bounds
 from rps_calib.model.kinematics import AXIS_NORM_TOL, forward, inverse, Status
-from rps_calib.calibration.measurements import HOME
+from rps_calib.calibration.campaign.measurements import HOME
 from rps_calib.handoff.parameter_store import ParameterRecord
 from rps_calib.model.parameters import PARAM_NAMES, ParameterSet
 from rps_calib.model.units import M_PER_MM, MM_PER_M, vector_from_si, vector_to_si
@@ -217,7 +217,7 @@ def measurement_to_msg(campaign_id, index, kind, plane_z, legs, table_xy, tilt=0
     index : int
         Position of the record in its campaign.
     kind : str
-        ``'home'`` or ``'pose'`` (:mod:`rps_calib.calibration.measurements`).
+        ``'home'`` or ``'pose'`` (:mod:`rps_calib.calibration.campaign.measurements`).
     plane_z : float
         Nominal measuring plane height, mm.
     legs : array (3,)

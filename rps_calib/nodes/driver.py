@@ -2,7 +2,7 @@
 
 It *is* the true machine: it loads a machine file (:mod:`rps_calib.io.machine_file`) or
 draws a random machine from a seed, and computes everything it reports from the true
-parameters through :mod:`rps_calib.calibration.machine_sim` (the simulated physics). A
+parameters through :mod:`rps_calib.calibration.campaign.machine_sim` (the simulated physics). A
 real machine replaces this node (and the simulated operator, ``operator_sim``, by a person
 at ``rps-calib operator``); the README's "The measurement procedure, and what a real
 machine must serve" lists what it must serve.
@@ -23,8 +23,9 @@ Interfaces (SI units, REP 103):
   focus, ``F_xy - table`` with the table where it really is; z: F_z). Ground truth for
   tests and demos.
 
-The machine file's ``imperfections`` (:mod:`rps_calib.calibration.imperfections`, the
-library's :class:`~rps_calib.calibration.imperfections.ActuatorState`) act on every motion:
+The machine file's ``imperfections`` (:mod:`rps_calib.calibration.campaign.imperfections`, the
+library's :class:`~rps_calib.calibration.campaign.imperfections.ActuatorState`) act on every
+motion:
 the legs and the table land off their commanded positions (repeatability, backlash by the
 direction of the motion, leg scale error) and the probe triggers at its drawn depth; the
 joint states and the latched positions are the commanded (encoder) ones, the ground truth
@@ -65,8 +66,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, String
 
-from rps_calib.calibration.imperfections import ActuatorState
-from rps_calib.calibration.machine_sim import encoder, plan_probe, probe_contact, true_focus
+from rps_calib.calibration.campaign.imperfections import ActuatorState
+from rps_calib.calibration.campaign.machine_sim import (encoder, plan_probe, probe_contact,
+                                                        true_focus)
 from rps_calib.model import bounds
 from rps_calib.model.kinematics import forward
 from rps_calib.io.machine_file import load_machine_file, random_machine

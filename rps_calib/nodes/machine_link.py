@@ -1,7 +1,7 @@
 """The procedure's machine interface over DDS: the driver's move and probe actions and the
 operator's alignment.
 
-:class:`DdsMachine` implements :class:`rps_calib.calibration.procedure.MachineInterface`
+:class:`DdsMachine` implements :class:`rps_calib.calibration.campaign.procedure.MachineInterface`
 for the ``controller`` node: ``move`` -> ``/rps/driver/move`` (MoveActuators), ``probe`` ->
 ``/rps/driver/probe`` (Probe), ``align`` -> ``/rps/operator/align`` (Align: the person
 at ``rps-calib operator`` or the simulated ``operator_sim``). Every wait has a timeout
@@ -17,9 +17,9 @@ Units: the procedure's mm and mm/s here, SI in the messages.
 """
 import numpy as np
 
-from rps_calib.calibration.procedure import (ALREADY_TRIGGERED, CANCELED, Canceled,
-                                             MachineGone, NO_CONTACT, OUT_OF_RANGE,
-                                             ProbeResult, RISING, StepFailed, TRIGGERED)
+from rps_calib.calibration.campaign.procedure import (ALREADY_TRIGGERED, CANCELED, Canceled,
+                                                      MachineGone, NO_CONTACT, OUT_OF_RANGE,
+                                                      ProbeResult, RISING, StepFailed, TRIGGERED)
 from rps_calib.nodes import compat
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib.suite import names

@@ -39,7 +39,7 @@ from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
-from rps_calib.calibration.machine_sim import JOG_TOLERANCE, JOGS
+from rps_calib.calibration.campaign.machine_sim import JOG_TOLERANCE, JOGS
 from rps_calib.io.machine_file import load_machine_file, random_machine
 from rps_calib.nodes.common import (declare_all, end_goal, help_text, Param, quiet_on_shutdown,
                                     RELIABLE, run_node, SingleGoal, StartupError)

@@ -1,7 +1,7 @@
 """The controller's quality actions: ``/rps/qualify`` and ``/rps/acceptance_test``.
 
-Thin plumbing over :func:`rps_calib.calibration.qualification.run_qualification` and
-:func:`rps_calib.calibration.acceptance.run_acceptance`, on the controller's machine
+Thin plumbing over :func:`rps_calib.calibration.quality.qualification.run_qualification` and
+:func:`rps_calib.calibration.quality.acceptance.run_acceptance`, on the controller's machine
 interface over DDS (the driver's move / probe and the operator's alignment, as the
 campaign uses them) and its active parameter set.
 
@@ -32,9 +32,9 @@ from rclpy.time import Time
 from std_msgs.msg import String
 
 from rps_calib import handoff
-from rps_calib.calibration import procedure
-from rps_calib.calibration.acceptance import QUICK_CYCLES, run_acceptance
-from rps_calib.calibration.qualification import Qualification, qualify, run_qualification
+from rps_calib.calibration.campaign import procedure
+from rps_calib.calibration.quality.acceptance import QUICK_CYCLES, run_acceptance
+from rps_calib.calibration.quality.qualification import Qualification, qualify, run_qualification
 from rps_calib.handoff.parameter_store import atomic_write_text
 from rps_calib.nodes.common import LATCHED, quiet_on_shutdown, RELIABLE
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M

@@ -3,7 +3,8 @@
 - :class:`BagWriter` writes a bag directory ``NAME/`` (``NAME_0.mcap`` and a
   version-9 ``metadata.yaml``) from serialized CDR messages.
 - :class:`BagReader` reads and checks one; :func:`read_measurements` returns
-  its measurement records as a :class:`~rps_calib.calibration.measurements.MeasurementSet`.
+  its measurement records as a
+  :class:`~rps_calib.calibration.campaign.measurements.MeasurementSet`.
 - :func:`recover_bag` rebuilds a bag from a recording killed before it closed.
 - :func:`bag_info` / :func:`format_info` summarise a bag; :func:`export_csv`
   writes its records as a measurement-set CSV.

@@ -13,7 +13,7 @@ import numpy as np
 
 from rps_calib.io.bag.errors import BagError
 from rps_calib.io.bag.reader import BagReader
-from rps_calib.calibration.measurements import HOME, POSE, MeasurementSet
+from rps_calib.calibration.campaign.measurements import HOME, POSE, MeasurementSet
 from rps_calib.model.units import MM_PER_M
 
 MEASUREMENT_TOPIC = '/rps/measurements'

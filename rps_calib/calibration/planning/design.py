@@ -10,11 +10,11 @@
 ``ioptimal``
     Selection that minimises the *predicted focus error* instead: the mean
     over docs/model.md's scoring grid (both planes) of trace(G M⁻¹ Gᵀ), where G
-    is the linearised score of :func:`rps_calib.calibration.evaluation.error_sensitivity`
+    is the linearised score of :func:`rps_calib.calibration.accuracy.evaluation.error_sensitivity`
     (an I-optimal design for the accuracy the product is judged by).
 
 Both designed methods use the nominal model (the truth is unknown when the
-poses are planned) and the record model of :mod:`rps_calib.calibration.identification`
+poses are planned) and the record model of :mod:`rps_calib.calibration.identification.estimate`
 (x, y relative to each plane's home, z weighted by ``z_weight``); the
 information matrix lives in the tolerance-scaled parameter space restricted
 to its identifiable subspace. A second plane (a gauge block of known height
@@ -26,12 +26,12 @@ import numbers
 
 import numpy as np
 
-from rps_calib.calibration.evaluation import error_sensitivity
+from rps_calib.calibration.accuracy.evaluation import error_sensitivity
 from rps_calib.model.bounds import check_count, check_magnitude, fmt, LENGTH_MAX
 from rps_calib.model.geometry import Geometry, MachineLimits, WORKING_TILT_DEG
 from rps_calib.model.jacobians import focus_jacobians
 from rps_calib.model.kinematics import axis_from_tilt_azimuth, home_legs, inverse
-from rps_calib.calibration.measurements import PoseDesign
+from rps_calib.calibration.campaign.measurements import PoseDesign
 from rps_calib.model.parameters import TOLERANCES, ParameterSet
 
 METHODS = ('random', 'doptimal', 'ioptimal')

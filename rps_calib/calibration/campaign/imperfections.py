@@ -27,7 +27,7 @@ is the exact machine of the 21-parameter model: then no random number is drawn
 and every result is bit-identical to a machine without this module.
 
 :class:`ActuatorState` is the one implementation of these physics: the library
-simulation (:mod:`rps_calib.calibration.simulation`) and the driver node both
+simulation (:mod:`rps_calib.calibration.campaign.simulation`) and the driver node both
 call it.
 """
 from dataclasses import dataclass

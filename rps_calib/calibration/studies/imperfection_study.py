@@ -7,7 +7,7 @@ qualified (10 repeats of one pose), measured with 50 designed poses on two plane
 weights, checked for adequacy and refitted with the extended model (leg scale factors)
 and, when the check finds a leg scale pattern, with a *targeted* extension (one scale
 factor: of the leg whose single-leg fit leaves the smallest residual sum) and with the
-extension the adequacy check *selects* (:func:`~rps_calib.calibration.adequacy.
+extension the adequacy check *selects* (:func:`~rps_calib.calibration.quality.adequacy.
 select_leg_scale`: factors added one at a time while the nested F-test says they help;
 the product's extended model); every model
 is scored on docs/model.md's grid (:func:`score_imperfect_model`: the legs' scale error
@@ -31,17 +31,17 @@ import time
 
 import numpy as np
 
-from rps_calib.calibration.adequacy import (check_adequacy, compare_extended, DEFAULT_ALPHA,
-                                            select_leg_scale)
-from rps_calib.calibration.design import optimal_design
-from rps_calib.calibration.evaluation import score_imperfect_model
-from rps_calib.calibration.identification import CalibrationDataError, identify
-from rps_calib.calibration.imperfections import Imperfections
-from rps_calib.calibration.leg_scale import identify_leg_scale
-from rps_calib.calibration.noise import NoiseModel
-from rps_calib.calibration.qualification import (identification_options, qualify,
-                                                 simulate_qualification)
-from rps_calib.calibration.simulation import simulate_campaign
+from rps_calib.calibration.quality.adequacy import (check_adequacy, compare_extended,
+                                                    DEFAULT_ALPHA, select_leg_scale)
+from rps_calib.calibration.planning.design import optimal_design
+from rps_calib.calibration.accuracy.evaluation import score_imperfect_model
+from rps_calib.calibration.identification.estimate import CalibrationDataError, identify
+from rps_calib.calibration.campaign.imperfections import Imperfections
+from rps_calib.calibration.identification.leg_scale import identify_leg_scale
+from rps_calib.calibration.campaign.noise import NoiseModel
+from rps_calib.calibration.quality.qualification import (identification_options, qualify,
+                                                         simulate_qualification)
+from rps_calib.calibration.campaign.simulation import simulate_campaign
 from rps_calib.model.kinematics import KinematicsError
 from rps_calib.model.parameters import ParameterSet
 

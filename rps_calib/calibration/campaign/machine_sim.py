@@ -20,8 +20,8 @@ import math
 
 import numpy as np
 
-from rps_calib.calibration import procedure
-from rps_calib.calibration.imperfections import ActuatorState
+from rps_calib.calibration.campaign import procedure
+from rps_calib.calibration.campaign.imperfections import ActuatorState
 from rps_calib.model import forward
 
 #: The simulated operator's jogs per alignment at most, and the miss (mm) under which it
@@ -35,7 +35,7 @@ _STRIDE = 64
 def true_focus(parameters, legs, geometry, actuators=None):
     """True focus (n, 3), base frame, mm, of leg inputs ``legs`` (n, 3) mm.
 
-    ``actuators``: an :class:`rps_calib.calibration.imperfections.ActuatorState`; the legs
+    ``actuators``: an :class:`rps_calib.calibration.campaign.imperfections.ActuatorState`; the legs
     then move to its actual lengths (scale error, backlash, repeatability). Rows whose legs
     do not assemble are nan."""
     if actuators is not None:
@@ -98,7 +98,7 @@ def plan_probe(parameters, geometry, planes, tolerance, travel, waypoints, feed,
     latching at ``servo_period`` s; see the module docstring. Returns :class:`ProbePlan`.
 
     ``rising``: stop when contact appears (else when it disappears). ``actuators``: an
-    :class:`~rps_calib.calibration.imperfections.ActuatorState` (actual leg lengths; the
+    :class:`~rps_calib.calibration.campaign.imperfections.ActuatorState` (actual leg lengths; the
     probe triggers its ``trigger`` depth into the plane)."""
     samples = sample_path(waypoints, feed, servo_period)
     if actuators is not None:
@@ -163,7 +163,7 @@ class SimulatedMachine:
         Leg inputs at the start, mm.
     imperfections : Imperfections, optional
         The machine's imperfections, applied as the driver node applies them: the same
-        :class:`~rps_calib.calibration.imperfections.ActuatorState` calls per goal (from
+        :class:`~rps_calib.calibration.campaign.imperfections.ActuatorState` calls per goal (from
         ``actuator_rng``; the driver's is ``default_rng([noise_seed, 14])``) and an
         operator who, on a table that lands off its command, looks again and corrects
         (up to :data:`JOGS` jogs), as ``operator_sim`` does.

@@ -1,4 +1,4 @@
-"""Accuracy of a kinematic model: scored against a known truth, or predicted.
+"""Accuracy of a kinematic model scored against a known truth, and its linearisation.
 
 The score is the one of ``docs/model.md`` ("The accuracy score"). For a model p̂ of a
 machine whose true parameters are p and a target (focus height z*, tilt θ,
@@ -13,16 +13,16 @@ origin of the procedure). The grid: θ ∈ {0, 5, 10, 15, 20}°, φ from 0° in
 1.1° steps below 360° (328 azimuths), on the measuring plane (1015 mm) and
 the highest plane (1215 mm): 1640 targets per plane.
 
-:func:`predicted_accuracy` gives the same statistics where the truth is not
-known: the model's parameter covariance propagated to e by the linearised
-score, e ≈ G δp with δp = p - p̂ ~ N(0, C).
+:func:`error_sensitivity` is the linearised score, e ≈ G δp with δp = p - p̂, that
+:mod:`rps_calib.calibration.accuracy.prediction` pushes the fit's posterior through where
+the truth is not known; :func:`predicted_error_map` is its RMS per target for plots.
 """
 from dataclasses import dataclass
 
 import numpy as np
 
-from rps_calib.calibration.imperfections import ActuatorState, Imperfections
-from rps_calib.calibration.simulation import touch_off_home
+from rps_calib.calibration.campaign.imperfections import ActuatorState, Imperfections
+from rps_calib.calibration.campaign.simulation import touch_off_home
 from rps_calib.model.geometry import Geometry
 from rps_calib.model.jacobians import focus_jacobians
 from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, home_legs, inverse
@@ -161,53 +161,6 @@ def error_sensitivity(model, planes=None, geometry=Geometry(), limits=None, angl
         jac[:, :2, :] -= home_jac[:, :2, :]
         out.append((tilt, azimuth, jac, ik.ok))
     return out
-
-
-def predicted_accuracy(model, covariance, planes=None, geometry=Geometry(), samples=200,
-                       rng=None):
-    """Expected focus errors over the grid from the parameter covariance.
-
-    Parameters
-    ----------
-    model : ParameterSet or array_like (21,)
-        Identified parameters p̂.
-    covariance : array_like, shape (21, 21)
-        Covariance of p̂ in vector units (mm², mm·rad, rad²).
-    planes : sequence of float, optional
-        Target heights, mm (default: measuring and highest plane).
-    samples : int
-        Monte Carlo draws of δp ~ N(0, C) for the distribution of the grid
-        maximum.
-    rng : numpy.random.Generator, optional
-        Source of the draws (default: seeded with 0, so the numbers repeat).
-
-    Returns
-    -------
-    list of dict
-        Per plane (mm): ``rms_max`` (largest RMS |e| over the grid: the
-        square root of the trace of G C Gᵀ), ``rms_mean`` (its mean),
-        ``expected_max`` (mean over draws of the grid maximum of |e|) and
-        ``max_p95`` (95th percentile of that maximum).
-    """
-    rng = np.random.default_rng(0) if rng is None else rng
-    covariance = np.asarray(covariance, dtype=float)
-    values, vectors = np.linalg.eigh(0.5 * (covariance + covariance.T))
-    root = vectors * np.sqrt(np.clip(values, 0.0, None))
-    draws = rng.standard_normal((samples, root.shape[1])) @ root.T
-    result = []
-    for plane, (_, _, jac, ok) in zip(
-            default_planes(geometry) if planes is None else planes,
-            error_sensitivity(model, planes, geometry=geometry)):
-        rows = jac[ok].reshape(-1, covariance.shape[0])
-        rms = np.sqrt(np.sum((rows @ covariance) * rows, axis=1).reshape(-1, 3).sum(axis=1)
-                      .clip(0.0))
-        errors = rows @ draws.T
-        worst = np.sqrt((errors ** 2).reshape(-1, 3, samples).sum(axis=1)).max(axis=0)
-        result.append({'plane_z': float(plane), 'rms_max': float(rms.max()),
-                       'rms_mean': float(rms.mean()), 'expected_max': float(worst.mean()),
-                       'max_p95': float(np.percentile(worst, 95)),
-                       'targets': int(ok.size), 'failed': int((~ok).sum())})
-    return result
 
 
 def predicted_error_map(model, covariance, planes=None, geometry=Geometry()):

@@ -15,29 +15,31 @@ directions the data determine worse than ``std_limit`` tolerance bands.
 
 The parts, by concern (this module re-exports their public names):
 
-* :mod:`~rps_calib.calibration.identification_types`: options, result, JSON form;
-* :mod:`~rps_calib.calibration.residual_problem`: the record model's residuals
+* :mod:`~rps_calib.calibration.identification.types`: options, result, JSON form;
+* :mod:`~rps_calib.calibration.identification.residual_problem`: the record model's residuals
   and analytic Jacobian (``docs/model.md``);
-* :mod:`~rps_calib.calibration.identifiability`: which directions the records
+* :mod:`~rps_calib.calibration.identification.identifiability`: which directions the records
   determine, covariance, data checks;
-* :mod:`~rps_calib.calibration.rejection`: robust rejection of gross errors;
-* :mod:`~rps_calib.calibration.fitting`: the least-squares fits.
+* :mod:`~rps_calib.calibration.identification.rejection`: robust rejection of gross errors;
+* :mod:`~rps_calib.calibration.identification.fitting`: the least-squares fits.
 """
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 import time
 
 import numpy as np
 
-from rps_calib.calibration.evaluation import predicted_accuracy
-from rps_calib.calibration.fitting import FitRun, NOISE_FIT_ITERATIONS, NOISE_FIT_SETTLE
-from rps_calib.calibration.identifiability import (analyse, check_records, informative,
-                                                   linearise, noise_sigma, seen_directions)
-from rps_calib.calibration.identification_types import (CalibrationDataError,
+from rps_calib.calibration.accuracy.prediction import predict_fit
+from rps_calib.calibration.identification.fitting import (FitRun, NOISE_FIT_ITERATIONS,
+                                                          NOISE_FIT_SETTLE)
+from rps_calib.calibration.identification.identifiability import (analyse, check_records,
+                                                                  informative, linearise,
+                                                                  noise_sigma, seen_directions)
+from rps_calib.calibration.identification.types import (CalibrationDataError,
                                                         Identifiability,
                                                         IdentificationOptions,
                                                         IdentificationResult)
-from rps_calib.calibration.rejection import outliers, robust_sigma
-from rps_calib.calibration.residual_problem import ResidualProblem
+from rps_calib.calibration.identification.rejection import outliers, robust_sigma
+from rps_calib.calibration.identification.residual_problem import ResidualProblem
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.kinematics import forward
 from rps_calib.model.parameters import PARAM_INDEX, TOLERANCES, ParameterSet
@@ -223,10 +225,6 @@ def _result(outcome, run, needed, started):
     rejected = tuple(
         dict(outcome.records.record(i), residual_mm=[float(v) for v in res], score=score)
         for i, (score, res) in sorted(outcome.rejected.items()))
-    predicted = None
-    if options.predict_accuracy and np.isfinite(analysis.sigma):
-        predicted = predicted_accuracy(parameters, analysis.predictive_covariance,
-                                       geometry=problem.geometry)
     outcome_text = _OUTCOMES.get(
         outcome.status, f'stopped after max_iterations = {options.max_iterations}')
     message = (f'{outcome_text}: {run.iterations} iterations, rms xy {fit.rms_xy:.4g} mm, '
@@ -235,12 +233,17 @@ def _result(outcome, run, needed, started):
     if rejected:
         message += ', rejected ' + ', '.join(r['label'] for r in rejected)
     r, _ = problem.evaluate(outcome.delta)
-    return IdentificationResult(
+    result = IdentificationResult(
         **{f.name: getattr(analysis, f.name) for f in fields(Identifiability)},
         parameters=parameters, status=outcome.status,
         message=message, iterations=run.iterations, evaluations=run.evaluations,
         cost=float(0.5 * r @ r), residuals=fit.residuals,
         rms_xy=fit.rms_xy, max_xy=fit.max_xy, rms_z=fit.rms_z, rejected=rejected,
-        predicted=predicted, fitted=options.fitted, n_records=int(outcome.kept.size),
+        predicted=None, fitted=options.fitted, n_records=int(outcome.kept.size),
         structural_rank=needed, elapsed=time.perf_counter() - started,
         qualification=options.qualification)
+    if not options.predict_accuracy:
+        return result
+    predicted = predict_fit(result, outcome.records, options.noise_std, options.z_weight,
+                            geometry=problem.geometry)
+    return replace(result, predicted=predicted, elapsed=time.perf_counter() - started)

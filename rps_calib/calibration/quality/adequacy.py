@@ -1,7 +1,7 @@
 """Model adequacy: are the residuals of a fit the qualified noise, or an unmodelled error?
 
 After a fit, every residual is normalised by the qualified noise
-(:mod:`rps_calib.calibration.qualification`): x, y of the pose records by the campaign
+(:mod:`rps_calib.calibration.quality.qualification`): x, y of the pose records by the campaign
 noise σ_c, z of every record by σ_z. Two tests, each at level ``alpha``:
 
 1. *Global*: the weighted residual sum S = Σ r² against its degrees of freedom
@@ -29,7 +29,7 @@ import math
 import numpy as np
 from scipy import stats
 
-from rps_calib.calibration.leg_scale import identify_leg_scale, record_model, stack
+from rps_calib.calibration.identification.leg_scale import identify_leg_scale, record_model, stack
 from rps_calib.model.geometry import BASE_ANGLES, Geometry
 
 #: Default level of both tests.

@@ -3,11 +3,11 @@
 The loop (:func:`calibrate_to_target`):
 
 1. Measure a small I-optimal start design on every configured plane
-   (:func:`rps_calib.calibration.design.optimal_design`; default 12 poses, enough
+   (:func:`rps_calib.calibration.planning.design.optimal_design`; default 12 poses, enough
    for every direction the records can identify).
-2. Fit (:func:`rps_calib.calibration.identification.identify`) and predict the
+2. Fit (:func:`rps_calib.calibration.identification.estimate.identify`) and predict the
    distribution of the grid maximum focus error of every plane
-   (:func:`rps_calib.calibration.prediction.predict_max_error`).
+   (:func:`rps_calib.calibration.accuracy.prediction.predict_fit`).
 3. Stop when the predicted bound (the quantile at ``confidence``, p95 by
    default) is at most the target on every plane: *proven*. Stop at the pose
    budget: *not proven*, with the predicted bound.
@@ -36,15 +36,15 @@ import time
 
 import numpy as np
 
-from rps_calib.calibration.design import candidate_pool, candidate_rows, optimal_design
-from rps_calib.calibration.identification import IdentificationOptions, identify
-from rps_calib.calibration.measurements import HOME, MeasurementSet, PoseDesign
-from rps_calib.calibration.noise import NoiseModel
-from rps_calib.calibration.prediction import (DEFAULT_CONFIDENCE, DEFAULT_SAMPLES, Posterior,
-                                              linear_max_errors, predict_max_error,
-                                              record_jacobian, sensitivity)
-from rps_calib.calibration.evaluation import GRID_TILTS_DEG
-from rps_calib.calibration.simulation import simulate_campaign
+from rps_calib.calibration.planning.design import candidate_pool, candidate_rows, optimal_design
+from rps_calib.calibration.identification.estimate import IdentificationOptions, identify
+from rps_calib.calibration.campaign.measurements import HOME, MeasurementSet, PoseDesign
+from rps_calib.calibration.campaign.noise import NoiseModel
+from rps_calib.calibration.accuracy.prediction import (DEFAULT_CONFIDENCE, DEFAULT_SAMPLES,
+                                                       linear_max_errors, predict_fit,
+                                                       record_jacobian, sensitivity)
+from rps_calib.calibration.accuracy.evaluation import GRID_TILTS_DEG
+from rps_calib.calibration.campaign.simulation import simulate_campaign
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.parameters import TOLERANCES
 
@@ -441,10 +441,12 @@ def calibrate_to_target(collector, options, progress=None, should_stop=None,
         if not fit.success:
             return finish('failed', f'the fit of {records.n_poses} poses did not converge: '
                           f'{fit.message}')
-        posterior = Posterior.from_fit(fit, records, options.noise_std,
-                                       options.identification.z_weight, geometry)
-        prediction = predict_max_error(posterior, options.planes, options.confidence,
-                                       options.samples, geometry=geometry)
+        prediction = predict_fit(fit, records, options.noise_std,
+                                 options.identification.z_weight, options.planes,
+                                 options.confidence, options.samples, geometry=geometry)
+        if prediction is None:
+            return finish('failed', f'the fit of {records.n_poses} poses identified nothing '
+                          f'or has no noise estimate (sigma {fit.sigma} mm)')
         proven = prediction.meets(options.target)
         report = BatchReport(len(batches), int(records.n_poses), len(records), prediction,
                              fit.rms_xy, fit.sigma, proven, time.perf_counter() - started)

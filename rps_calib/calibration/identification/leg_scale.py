@@ -1,12 +1,12 @@
 """The extended model: the 21 parameters plus a scale factor per leg (24 in all).
 
 A leg whose screw lead is off by k (or that expanded thermally) travels s (1 + k) for
-an input s (:mod:`rps_calib.calibration.imperfections`). The 21-parameter model absorbs
+an input s (:mod:`rps_calib.calibration.campaign.imperfections`). The 21-parameter model absorbs
 the mean of k s in dl_i but not its variation over the stroke. The extended model
 assembles the machine with leg lengths s_i (1 + k_i) + dl_i and fits k_1..k_3 (reported
 in ppm) with the 21 parameters, from the 21-parameter solution.
 
-The fit follows :mod:`rps_calib.calibration.identification`: columns scaled by the
+The fit follows :mod:`rps_calib.calibration.identification.estimate`: columns scaled by the
 tolerance bands (:data:`LEG_SCALE_BAND` for k), directions no residual sees or that the
 records determine worse than ``std_limit`` bands are dropped (they keep the starting
 value) and the rest is fitted by scipy's ``least_squares``. The identifiability analysis

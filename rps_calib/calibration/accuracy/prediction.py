@@ -16,18 +16,27 @@ it through the record Jacobian J), and c the noise
 uncertainty: c = 1 for a known (qualified) noise, else c² = ν / χ²_ν with
 ν the degrees of freedom of the σ estimate (the posterior of σ² under the
 Jeffreys prior). Each draw is pushed through the *linearised* score
-e_t = G_t δp (G_t from :func:`rps_calib.calibration.evaluation.error_sensitivity`
+e_t = G_t δp (G_t from :func:`rps_calib.calibration.accuracy.evaluation.error_sensitivity`
 at the model, every grid target t) and the grid maximum max_t |e_t| is kept;
 the quantiles of those maxima over the draws are the predicted p50, p95 (and
 any other confidence) per plane. :func:`exact_max_errors` scores the same
 draws with full forward/inverse kinematics to check the linearisation.
+
+This is the suite's one predicted accuracy: :func:`predict_fit` runs it on a fit, and
+``identify()``, the CLI and its reports, the studies, the calibration node and the auto
+calibration all go through it. Its coverage (how often the p95 covers the true grid
+maximum) is measured by ``rps-calib target-study`` (``bench/results/target_study.md``:
+95.1 % / 97.6 % on the measuring / highest plane over 1600 random machines at 50 poses).
+A parameter set carries one figure of it, :attr:`AccuracyPrediction.worst`: the largest
+``bound`` over the planes.
 """
 from dataclasses import dataclass
 import math
 
 import numpy as np
 
-from rps_calib.calibration.evaluation import default_planes, error_sensitivity, score_model
+from rps_calib.calibration.accuracy.evaluation import (default_planes, error_sensitivity,
+                                                       score_model)
 from rps_calib.model.geometry import Geometry
 from rps_calib.model.jacobians import focus_jacobians
 from rps_calib.model.parameters import TOLERANCES, ParameterSet
@@ -36,6 +45,12 @@ from rps_calib.model.parameters import TOLERANCES, ParameterSet
 DEFAULT_SAMPLES = 500
 #: Default confidence of the accuracy bound (the p95 of the grid maximum).
 DEFAULT_CONFIDENCE = 0.95
+#: What the predicted numbers are, for JSON and reports.
+MEANING = ('per plane, quantiles of the grid maximum |focus error| (docs/model.md score) '
+           'over draws of where the true parameters may be given the fit: p50 the median, '
+           'p95 the 95th percentile, bound the quantile at the stated confidence (the '
+           'accuracy proven at that confidence); worst_bound, the largest bound, is the '
+           "figure of the parameter set")
 #: Draws pushed through the score at once (bounds the memory to ~40 MB per plane).
 _CHUNK = 250
 
@@ -72,7 +87,10 @@ class Posterior:
     @classmethod
     def from_fit(cls, result, records=None, noise_std=None, z_weight=10.0,
                  geometry=Geometry()):
-        """The posterior of an :class:`~rps_calib.calibration.identification.IdentificationResult`.
+        """The posterior of an identification result.
+
+        The result is an
+        :class:`~rps_calib.calibration.identification.types.IdentificationResult`.
 
         Parameters
         ----------
@@ -184,14 +202,28 @@ class AccuracyPrediction:
     planes: tuple
     samples: int
 
+    @property
+    def confidence(self):
+        """Probability level of every plane's ``bound``."""
+        return self.planes[0].confidence if self.planes else DEFAULT_CONFIDENCE
+
+    @property
+    def worst(self):
+        """The figure a parameter set carries: the largest ``bound`` over the planes, mm.
+
+        The accuracy proven at :attr:`confidence` on every plane (NaN without a plane).
+        """
+        return max((p.bound for p in self.planes), default=math.nan)
+
     def meets(self, target):
         """True when every plane's bound is at most ``target`` mm (and some target scored)."""
         return all(p.bound <= target and p.failed < p.targets for p in self.planes)
 
     def to_dict(self):
-        """JSON-able dict (mm)."""
+        """JSON-able dict (mm), with what the numbers mean."""
         return {'method': 'Monte Carlo over the fit posterior through the linearised score',
-                'samples': self.samples, 'planes': [p.to_dict() for p in self.planes]}
+                'meaning': MEANING, 'confidence': self.confidence, 'samples': self.samples,
+                'worst_bound': self.worst, 'planes': [p.to_dict() for p in self.planes]}
 
 
 def sensitivity(model, planes=None, geometry=Geometry(), angles=None):
@@ -297,3 +329,36 @@ def predict_max_error(posterior, planes=None, confidence=DEFAULT_CONFIDENCE,
         out.append(PlanePrediction(plane, float(p50), float(p95), float(bound),
                                    float(confidence), targets, failed))
     return AccuracyPrediction(tuple(out), int(samples))
+
+
+def predict_fit(result, records=None, noise_std=None, z_weight=10.0, planes=None,
+                confidence=DEFAULT_CONFIDENCE, samples=DEFAULT_SAMPLES, rng=None,
+                geometry=Geometry()):
+    """The predicted accuracy of an identification result, or None if it has none.
+
+    :meth:`Posterior.from_fit` then :func:`predict_max_error`: the one way the suite
+    predicts a fit's accuracy.
+
+    Parameters
+    ----------
+    result : IdentificationResult
+        The fit.
+    records : MeasurementSet, optional
+        The records fitted (for the noise degrees of freedom and the absorbed prior).
+    noise_std : float, optional
+        Qualified (known) table-alignment noise per axis, mm; default the fit's estimate.
+    z_weight : float
+        Weight of the z residuals in the fit (for the absorbed prior).
+    planes, confidence, samples, rng
+        As :func:`predict_max_error`.
+
+    Returns
+    -------
+    AccuracyPrediction or None
+        None when nothing was identified or the fit has no noise estimate.
+    """
+    if result.rank == 0 or not math.isfinite(result.sigma):
+        return None
+    posterior = Posterior.from_fit(result, records, noise_std=noise_std, z_weight=z_weight,
+                                   geometry=geometry)
+    return predict_max_error(posterior, planes, confidence, samples, rng, geometry)

@@ -1,6 +1,7 @@
 """Types of the identification: its options, its result and the result's serialization.
 
-:class:`IdentificationOptions` says how :func:`~rps_calib.calibration.identification.identify`
+:class:`IdentificationOptions` says how
+:func:`~rps_calib.calibration.identification.estimate.identify`
 fits; :class:`IdentificationResult` holds what it found, in vector units (mm,
 rad), and :meth:`IdentificationResult.to_dict` is its one JSON form (mm and
 degrees), the form the CLI, the reports and the calibration node's report
@@ -57,7 +58,8 @@ class IdentificationOptions:
     max_rejected_fraction : float
         The robust option rejects at most this fraction of the pose records.
     predict_accuracy : bool
-        Compute the predicted grid accuracy from the covariance.
+        Predict the grid accuracy of the fit
+        (:func:`rps_calib.calibration.accuracy.prediction.predict_fit`).
     jacobian : str
         ``'analytic'`` (default) or a scipy finite-difference scheme
         (``'2-point'``, ``'3-point'``), for benchmarks.
@@ -65,8 +67,8 @@ class IdentificationOptions:
         Starting model (default nominal).
     qualification : dict or None
         The noise qualification the weights come from
-        (:meth:`rps_calib.calibration.qualification.Qualification.to_dict`); recorded in
-        the result. :func:`rps_calib.calibration.qualification.identification_options`
+        (:meth:`rps_calib.calibration.quality.qualification.Qualification.to_dict`); recorded in
+        the result. :func:`rps_calib.calibration.quality.qualification.identification_options`
         sets it with ``z_weight``.
     """
 
@@ -154,7 +156,7 @@ class Identifiability:
 
 @dataclass(frozen=True)
 class IdentificationResult(Identifiability):
-    """Outcome of :func:`~rps_calib.calibration.identification.identify`: the fit and, as
+    """Outcome of :func:`~rps_calib.calibration.identification.estimate.identify`: the fit and, as
     an :class:`Identifiability`, what it determines.
 
     Arrays in vector units (mm, rad); :meth:`to_dict` is the JSON form (mm, deg).
@@ -208,8 +210,9 @@ class IdentificationResult(Identifiability):
     rejected : tuple of dict
         Records the robust option rejected (``index``, ``label``, the record,
         ``residual_mm`` and ``score`` in robust standard deviations).
-    predicted : list of dict or None
-        :func:`rps_calib.calibration.evaluation.predicted_accuracy` of the model.
+    predicted : AccuracyPrediction or None
+        :func:`rps_calib.calibration.accuracy.prediction.predict_fit` of the fit (None
+        when ``options.predict_accuracy`` is off or nothing was identified).
     fitted : tuple of str
         Fitted parameter names.
     elapsed : float
@@ -229,7 +232,7 @@ class IdentificationResult(Identifiability):
     max_xy: float
     rms_z: float
     rejected: tuple
-    predicted: list
+    predicted: object
     fitted: tuple
     n_records: int
     structural_rank: int
@@ -263,6 +266,8 @@ class IdentificationResult(Identifiability):
                 'solution': 'minimum-norm: no component along unidentifiable directions '
                             '(they keep their initial values)'},
             'correlations': list(self.correlations), 'rejected': list(self.rejected),
-            'predicted_accuracy': self.predicted, 'elapsed_s': self.elapsed,
+            'predicted_accuracy': (None if self.predicted is None
+                                   else self.predicted.to_dict()),
+            'elapsed_s': self.elapsed,
             'qualification': self.qualification,
         }

@@ -27,9 +27,9 @@ import math
 
 import numpy as np
 
-from rps_calib.calibration.identification_types import CalibrationDataError, Identifiability
-from rps_calib.calibration.measurements import MeasurementSet
-from rps_calib.calibration.residual_problem import ResidualProblem
+from rps_calib.calibration.identification.types import CalibrationDataError, Identifiability
+from rps_calib.calibration.campaign.measurements import MeasurementSet
+from rps_calib.calibration.identification.residual_problem import ResidualProblem
 from rps_calib.model.geometry import BASE_ANGLES
 from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, home_legs, inverse
 from rps_calib.model.parameters import (PARAM_INDEX, PARAM_NAMES, ParameterSet, TOLERANCES,

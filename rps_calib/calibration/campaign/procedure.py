@@ -43,7 +43,7 @@ CANCELED = 'canceled'
 #: Trigger edges: stop when the contact appears (rising) or disappears (falling).
 RISING = 'rising'
 FALLING = 'falling'
-#: Record kinds (as :mod:`rps_calib.calibration.measurements`).
+#: Record kinds (as :mod:`rps_calib.calibration.campaign.measurements`).
 HOME_KIND = 0
 POSE_KIND = 1
 

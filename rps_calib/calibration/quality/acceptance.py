@@ -35,10 +35,10 @@ import math
 
 import numpy as np
 
-from rps_calib.calibration import procedure
-from rps_calib.calibration.imperfections import ActuatorState, Imperfections
-from rps_calib.calibration.noise import NoiseModel
-from rps_calib.calibration.simulation import touch_off_home
+from rps_calib.calibration.campaign import procedure
+from rps_calib.calibration.campaign.imperfections import ActuatorState, Imperfections
+from rps_calib.calibration.campaign.noise import NoiseModel
+from rps_calib.calibration.campaign.simulation import touch_off_home
 from rps_calib.model.geometry import Geometry
 from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, inverse
 

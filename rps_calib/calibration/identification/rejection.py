@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from rps_calib.calibration.residual_problem import ResidualProblem
+from rps_calib.calibration.identification.residual_problem import ResidualProblem
 from rps_calib.model.kinematics import forward
 
 
@@ -26,7 +26,7 @@ def outliers(records, kept, problem, delta, lin, options, sigma=None):
     Residuals of the used records (``kept``, the rows of ``records`` that
     ``problem`` holds) are divided by sqrt(1 - h), h the leverage of the row in
     the fit linearised at ``delta`` (``lin``, see
-    :func:`~rps_calib.calibration.identifiability.linearise`), so that
+    :func:`~rps_calib.calibration.identification.identifiability.linearise`), so that
     well-fitted high-leverage records do not hide; the noise is ``sigma`` or,
     if None, 1.4826 * MAD of those (robust, for the first screening). Returns
     ``{index: (score, residual (3,) mm)}``, worst first, at most

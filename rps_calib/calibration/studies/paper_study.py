@@ -29,15 +29,15 @@ import time
 
 import numpy as np
 
-from rps_calib.calibration.design import optimal_design, random_design
-from rps_calib.calibration.evaluation import default_planes, grid_angles, score_model
+from rps_calib.calibration.planning.design import optimal_design, random_design
+from rps_calib.calibration.accuracy.evaluation import default_planes, grid_angles, score_model
 from rps_calib.model.geometry import Geometry
-from rps_calib.calibration.identification import (CalibrationDataError, IdentificationOptions,
-                                                  identify)
+from rps_calib.calibration.identification.estimate import (CalibrationDataError,
+                                                           IdentificationOptions, identify)
 from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, inverse
-from rps_calib.calibration.noise import NoiseModel
+from rps_calib.calibration.campaign.noise import NoiseModel
 from rps_calib.model.parameters import ParameterSet
-from rps_calib.calibration.simulation import simulate_campaign
+from rps_calib.calibration.campaign.simulation import simulate_campaign
 
 #: The paper's Table 1 "practical" machine (mm, deg; others 0).
 PRACTICAL_MACHINE = {
@@ -133,9 +133,10 @@ def _trial(truth, design, noise, rng, options, rings=False):
     out = {'measuring': scores[0]['max'], 'highest': scores[1]['max'],
            'rank': result.rank, 'iterations': result.iterations, 'time_s': result.elapsed,
            'skipped': len(campaign.skipped)}
-    if result.predicted:
-        out['predicted_measuring'] = result.predicted[0]['expected_max']
-        out['predicted_highest'] = result.predicted[1]['expected_max']
+    if result.predicted is not None:
+        # The predicted median of the grid maximum (predict_fit's p50), per plane.
+        out['predicted_measuring'] = result.predicted.planes[0].p50
+        out['predicted_highest'] = result.predicted.planes[1].p50
     if rings:
         out['rings'] = [_tilt20(s) for s in planes]
     return out

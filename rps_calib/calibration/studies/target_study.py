@@ -2,7 +2,7 @@
 
 ``coverage``
     Does the predicted distribution of the grid maximum
-    (:mod:`rps_calib.calibration.prediction`) hold? Random machines (uniform in
+    (:mod:`rps_calib.calibration.accuracy.prediction`) hold? Random machines (uniform in
     the docs/model.md tolerances) and the paper's Table-1 machine, measured
     with fixed I-optimal designs of a few sizes at the paper's noise; for
     each campaign the true grid maximum (known truth) against the predicted
@@ -10,7 +10,7 @@
     is at most the predicted p95 (goal >= 95 %); the predicted p50 should be
     within 20 % of the true median.
 ``targets``
-    Sequential campaigns (:mod:`rps_calib.calibration.sequential`) to a target
+    Sequential campaigns (:mod:`rps_calib.calibration.planning.sequential`) to a target
     against fixed 50-pose designed campaigns, on the same machines and noise
     streams: share of campaigns whose *true* maximum meets the target, poses
     used.
@@ -22,16 +22,16 @@ import time
 
 import numpy as np
 
-from rps_calib.calibration.design import optimal_design
-from rps_calib.calibration.evaluation import score_model
-from rps_calib.calibration.identification import (CalibrationDataError, IdentificationOptions,
-                                                  identify)
-from rps_calib.calibration.noise import NoiseModel
-from rps_calib.calibration.prediction import Posterior, predict_max_error
-from rps_calib.calibration.sequential import (SequentialOptions, SimulatedCollector,
-                                              calibrate_to_target)
-from rps_calib.calibration.simulation import simulate_campaign
-from rps_calib.calibration.study import PRACTICAL_MACHINE
+from rps_calib.calibration.planning.design import optimal_design
+from rps_calib.calibration.accuracy.evaluation import score_model
+from rps_calib.calibration.identification.estimate import (CalibrationDataError,
+                                                           IdentificationOptions, identify)
+from rps_calib.calibration.campaign.noise import NoiseModel
+from rps_calib.calibration.accuracy.prediction import predict_fit
+from rps_calib.calibration.planning.sequential import (SequentialOptions, SimulatedCollector,
+                                                       calibrate_to_target)
+from rps_calib.calibration.campaign.simulation import simulate_campaign
+from rps_calib.calibration.studies.paper_study import PRACTICAL_MACHINE
 from rps_calib.model.parameters import ParameterSet
 
 PLANES = (1015.0, 1215.0)
@@ -77,8 +77,8 @@ def _coverage_campaign(truth, design, noise, rng, samples):
         fit = identify(campaign.measurements, IdentificationOptions(predict_accuracy=False))
     except CalibrationDataError as exc:
         return {'refused': str(exc)}
-    prediction = predict_max_error(Posterior.from_fit(fit, campaign.measurements), PLANES,
-                                   samples=samples, rng=rng)
+    prediction = predict_fit(fit, campaign.measurements, planes=PLANES, samples=samples,
+                             rng=rng)
     true = [s.stats()['max'] for s in score_model(truth, fit.parameters, PLANES)]
     return {'true': true, 'p50': [p.p50 for p in prediction.planes],
             'p95': [p.p95 for p in prediction.planes], 'sigma': fit.sigma}
@@ -185,8 +185,7 @@ def _fixed_campaign(truth, design, noise, rng):
     """True grid max (both planes) and predicted p95 of a fixed campaign (dict, mm)."""
     campaign = simulate_campaign(truth, design, NoiseModel('gauss', noise), rng)
     fit = identify(campaign.measurements, IdentificationOptions(predict_accuracy=False))
-    prediction = predict_max_error(Posterior.from_fit(fit, campaign.measurements), PLANES,
-                                   rng=rng)
+    prediction = predict_fit(fit, campaign.measurements, planes=PLANES, rng=rng)
     true = [s.stats()['max'] for s in score_model(truth, fit.parameters, PLANES)]
     return {'true': true, 'p95': [p.p95 for p in prediction.planes],
             'poses': int(campaign.measurements.n_poses)}

@@ -42,7 +42,7 @@ class FitRun:
 
     ``iterations`` and ``evaluations`` count across every fit of the run; the
     callback sees ``(iteration, cost, rms)`` as documented in
-    :func:`~rps_calib.calibration.identification.identify`.
+    :func:`~rps_calib.calibration.identification.estimate.identify`.
     """
 
     def __init__(self, options, callback=None):

@@ -34,11 +34,11 @@ import numbers
 import numpy as np
 from scipy import stats
 
-from rps_calib.calibration import procedure
-from rps_calib.calibration.identification_types import IdentificationOptions
-from rps_calib.calibration.imperfections import ActuatorState, Imperfections
-from rps_calib.calibration.noise import NoiseModel, SCALE_MAX
-from rps_calib.calibration.simulation import touch_off_home
+from rps_calib.calibration.campaign import procedure
+from rps_calib.calibration.identification.types import IdentificationOptions
+from rps_calib.calibration.campaign.imperfections import ActuatorState, Imperfections
+from rps_calib.calibration.campaign.noise import NoiseModel, SCALE_MAX
+from rps_calib.calibration.campaign.simulation import touch_off_home
 from rps_calib.model.bounds import clip_text, LENGTH_MAX
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.jacobians import focus_jacobians

@@ -12,7 +12,7 @@ For each measuring plane of a pose design (in order of first appearance):
    the noise model (per table axis, mm).
 
 Leg inputs are recorded exactly (encoders). With
-:class:`~rps_calib.calibration.imperfections.Imperfections` the recorded leg inputs and
+:class:`~rps_calib.calibration.campaign.imperfections.Imperfections` the recorded leg inputs and
 table offsets are the *commanded* ones and the machine moves to the actual ones: every
 touch-off approaches the plane from below (leg directions +1) and triggers at the
 probe's drawn depth; the table's direction is that of its motion from the previous
@@ -28,9 +28,9 @@ import numpy as np
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.jacobians import focus_jacobians
 from rps_calib.model.kinematics import KinematicsError, forward, home_legs, inverse
-from rps_calib.calibration.imperfections import ActuatorState, Imperfections
-from rps_calib.calibration.measurements import HOME, POSE, MeasurementSet
-from rps_calib.calibration.noise import NoiseModel
+from rps_calib.calibration.campaign.imperfections import ActuatorState, Imperfections
+from rps_calib.calibration.campaign.measurements import HOME, POSE, MeasurementSet
+from rps_calib.calibration.campaign.noise import NoiseModel
 
 
 @dataclass(frozen=True)
