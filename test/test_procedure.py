@@ -19,7 +19,7 @@ from rps_calib.calibration.accuracy.evaluation import score_model
 from rps_calib.calibration.campaign.machine_sim import plan_probe, sample_path, SimulatedMachine
 from rps_calib.calibration.campaign.measurements import MeasurementSet
 from rps_calib.io.machine_file import random_machine
-from rps_calib.model import forward
+from rps_calib.model import axis_from_tilt_azimuth, forward
 
 MACHINE = random_machine(29)
 SETTINGS = P.ProbeSettings()
@@ -115,7 +115,7 @@ def test_probe_touch_agrees_with_the_old_bisection_within_its_resolution():
     sim = _sim()
     params = MACHINE.parameters.nominal()
     for pose in _poses(6):
-        path = P.pose_path(params, pose.plane, P.axis_of(pose.tilt, pose.azimuth),
+        path = P.pose_path(params, pose.plane, axis_from_tilt_azimuth(pose.tilt, pose.azimuth),
                            MACHINE.geometry, MACHINE.limits, SETTINGS.waypoint_step)
         touch = P.touch_off(sim, path, 0.0, SETTINGS)
         old = _bisect(sim, path.legs_at, touch.d - 2.0, touch.d + 2.0)

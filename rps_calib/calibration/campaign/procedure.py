@@ -32,7 +32,8 @@ from typing import Protocol
 
 import numpy as np
 
-from rps_calib.model import forward, home_legs, inverse, KinematicsError
+from rps_calib.model import (axis_from_tilt_azimuth, forward, home_legs, inverse,
+                             KinematicsError)
 
 #: Probe result codes (the Probe action's, see ``msg_defs/action/Probe.action``).
 TRIGGERED = 'triggered'
@@ -44,6 +45,11 @@ CANCELED = 'canceled'
 RISING = 'rising'
 FALLING = 'falling'
 #: Record kinds (as :mod:`rps_calib.calibration.campaign.measurements`).
+#: How far from its target (each axis) the table is pre-positioned before an approach, mm:
+#: every approach to a repeated pose then comes from the same side (qualification,
+#: acceptance).
+PRE_POSITION = 2.0
+
 HOME_KIND = 0
 POSE_KIND = 1
 
@@ -324,12 +330,6 @@ def _predicted_table(params, geometry, limits, h, legs):
     return None if (np.abs(table) > limits.table_travel).any() else table
 
 
-def axis_of(tilt, azimuth):
-    """Unit focus axis (3,) of a tilt and azimuth (rad)."""
-    return np.array([math.sin(tilt) * math.cos(azimuth), math.sin(tilt) * math.sin(azimuth),
-                     math.cos(tilt)])
-
-
 @dataclass(frozen=True)
 class PoseSpec:
     """One designed pose: plane height (mm), tilt and azimuth (rad)."""
@@ -454,8 +454,8 @@ def run_campaign(machine, params, poses, geometry, limits, settings, record, sta
                           f'{math.degrees(p.tilt):.2f} deg, azimuth '
                           f'{math.degrees(p.azimuth):.2f} deg')
                 try:
-                    path = pose_path(params, plane, axis_of(p.tilt, p.azimuth), geometry,
-                                     limits, settings.waypoint_step)
+                    path = pose_path(params, plane, axis_from_tilt_azimuth(p.tilt, p.azimuth),
+                                     geometry, limits, settings.waypoint_step)
                     table = _predicted_table(params, geometry, limits, h, path.legs_at(0.0))
                     touch = touch_off(machine, path, start, settings, check_cancel, table)
                     table = np.asarray(machine.align(plane, i, n, False), float)

@@ -20,6 +20,17 @@ record. Without imperfections (the default) nothing changes and no extra random 
 is drawn. Poses the true machine cannot
 reach inside the machine limits, or whose table offset exceeds the travel,
 are skipped and listed in the result.
+
+Why a second simulation of the procedure: the nodes (and
+:class:`~rps_calib.calibration.campaign.machine_sim.SimulatedMachine`) run the procedure
+goal by goal: touch-offs as probing moves sampled every servo period, the operator's
+alignment and corrective jogs. This module computes the records that procedure produces
+in closed form (the contact found exactly, the noise drawn in one call), about 13 times
+faster for a 50-pose campaign (0.16 s against 2.1 s on config/machine_realistic.yaml), which
+is what makes studies of thousands of campaigns possible. The two draw their random
+numbers differently, so they agree in distribution, not record by record;
+``test/test_quality_procedures.py`` checks that agreement on the imperfect machine (the
+spread of the x, y errors and the mean touch height).
 """
 from dataclasses import dataclass
 

@@ -49,8 +49,6 @@ DEFAULT_CYCLES = 30
 QUICK_CYCLES = 5
 #: Azimuths of the four tilted poses, deg.
 AZIMUTHS_DEG = (0.0, 90.0, 180.0, 270.0)
-#: How far below its target (each axis) the table is pre-positioned before a cycle, mm.
-PRE_POSITION = 2.0
 #: Monte Carlo draws of the noise-only RP.
 _NOISE_DRAWS = 400
 
@@ -345,10 +343,11 @@ def run_acceptance(machine, params, qualification, planes, cycles, geometry, lim
 
     Per plane a home (touch-off, the operator marks the origin); per test pose
     (:func:`acceptance_poses`) and cycle: pre-position ``approach`` below the pose on the
-    pose's IK path (active model ``params``) with the table :data:`PRE_POSITION` below its
-    target on both axes, then move to the pose (every axis approaching from below: the
-    fixed approach direction), read the ground truth there (``truth``, simulation), touch
-    off along the path from below and let the operator align the table. The measured
+    pose's IK path (active model ``params``) with the table
+    :data:`procedure.PRE_POSITION` below its target on both axes, then move to the pose
+    (every axis approaching from below: the fixed approach direction), read the ground
+    truth there (``truth``, simulation), touch off along the path from below and let the
+    operator align the table. The measured
     position relative to the target (table coordinates, mm) is ``(T_a - T̂(s_t), -d_t)``:
     the aligned table minus where the model puts the mark under the ball at the touched
     legs s_t, and minus the touch height d_t above the commanded pose along the path (the
@@ -397,13 +396,13 @@ def run_acceptance(machine, params, qualification, planes, cycles, geometry, lim
         for pose in (p for p in poses if p[0] == plane):
             _, tilt, azimuth = pose
             path = procedure.pose_path(params, plane,
-                                       procedure.axis_of(math.radians(tilt),
-                                                         math.radians(azimuth)),
+                                       axis_from_tilt_azimuth(math.radians(tilt),
+                                                              math.radians(azimuth)),
                                        geometry, limits, settings.waypoint_step)
             legs = path.legs_at(0.0)
             below = path.legs_at(-settings.approach)
             table = model_table(params, geometry, h, home_focus, legs)
-            if (np.abs(table) > limits.table_travel - PRE_POSITION).any():
+            if (np.abs(table) > limits.table_travel - procedure.PRE_POSITION).any():
                 raise procedure.StepFailed(
                     f'acceptance pose {plane:g} mm, tilt {tilt:g} deg, azimuth {azimuth:g}'
                     f' deg: the table would need {table.round(3).tolist()} mm, beyond the '
@@ -413,7 +412,7 @@ def run_acceptance(machine, params, qualification, planes, cycles, geometry, lim
                 check_cancel()
                 progress(done, total, f'plane {plane:g} mm, tilt {tilt:g} deg, azimuth '
                                       f'{azimuth:g} deg: cycle {cycle + 1}/{cycles}')
-                machine.move(below, table - PRE_POSITION)
+                machine.move(below, table - procedure.PRE_POSITION)
                 moved = machine.move(legs, table)
                 seen = None if mark is None else truth(moved)
                 if seen is not None:

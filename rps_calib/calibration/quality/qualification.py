@@ -52,8 +52,6 @@ DEFAULT_REPEATS = 10
 #: Smallest z noise used for a weight, mm: the touch-off's bisection resolution (2 µm);
 #: below it the z residuals are trusted no further.
 Z_NOISE_FLOOR = 0.002
-#: Distance the table is pre-positioned from its target before each approach, mm.
-PRE_POSITION = 2.0
 #: Largest magnitude of an end of a confidence interval read from a file, mm (ten times
 #: the largest noise scale: the intervals of a short run are wide).
 CI_MAX = 10.0 * SCALE_MAX
@@ -159,8 +157,8 @@ def run_qualification(machine, params, pose=DEFAULT_POSE, repeats=DEFAULT_REPEAT
 
     ``machine``: :class:`procedure.MachineInterface` (the controller's, over DDS). A home
     on the pose's plane (touch-off, the operator marks the origin), then per repeat j
-    with direction d_j (+1, -1, ...): the table to :data:`PRE_POSITION` on the d_j side
-    below where the active model ``params`` puts the mark under the ball, a touch-off
+    with direction d_j (+1, -1, ...): the table to :data:`procedure.PRE_POSITION` on the
+    d_j side below where the active model ``params`` puts the mark under the ball, a touch-off
     along the pose's IK path from below during which the table approaches that target
     moving d_j, and the operator's alignment. The records are the latched legs and the
     aligned table offset from the home mark (mm). The operator's alignment jogs the table
@@ -193,12 +191,12 @@ def run_qualification(machine, params, pose=DEFAULT_POSE, repeats=DEFAULT_REPEAT
     progress = progress or (lambda i, n, text: None)
     progress(0, repeats, f'homing on plane {plane:g} mm')
     h = procedure.home(machine, params, plane, geometry, limits, settings, check_cancel)
-    path = procedure.pose_path(params, plane, procedure.axis_of(math.radians(tilt),
-                                                                math.radians(azimuth)),
+    path = procedure.pose_path(params, plane, axis_from_tilt_azimuth(math.radians(tilt),
+                                                                     math.radians(azimuth)),
                                geometry, limits, settings.waypoint_step)
     focus = forward(params, np.stack([h.legs, path.legs_at(0.0)]), geometry).focus
     target = np.asarray(h.table, float) + focus[1, :2] - focus[0, :2]
-    if (np.abs(target) > limits.table_travel - PRE_POSITION).any():
+    if (np.abs(target) > limits.table_travel - procedure.PRE_POSITION).any():
         raise procedure.StepFailed(f'qualification pose {pose}: the table would need '
                                    f'{target.round(3).tolist()} mm, beyond the travel '
                                    f'±{limits.table_travel:g} mm less the pre-position')
@@ -209,7 +207,7 @@ def run_qualification(machine, params, pose=DEFAULT_POSE, repeats=DEFAULT_REPEAT
         check_cancel()
         progress(j, repeats, f'repeat {j + 1}/{repeats} (table approaching '
                              f'{"up" if d > 0 else "down"})')
-        machine.move(table=target - d * PRE_POSITION)
+        machine.move(table=target - d * procedure.PRE_POSITION)
         touch = procedure.touch_off(machine, path, start, settings, check_cancel, target)
         aligned = np.asarray(machine.align(plane, j, repeats, False), float)
         start = touch.d
