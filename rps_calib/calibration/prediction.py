@@ -1,6 +1,6 @@
 """Predicted distribution of the grid-maximum focus error of an identified model.
 
-The score of docs/model.md ("Accuracy: how it is scored") is the largest focus
+The score of docs/model.md ("The accuracy score") is the largest focus
 error |e| over the grid of one plane. Where the truth p is unknown, the fit
 says how far it may be from the model p̂: δp = p - p̂ is drawn from the
 posterior of the fit,
