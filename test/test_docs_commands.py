@@ -49,8 +49,9 @@ def _blocks(text):
 def _inline(text):
     """Inline code spans naming a command: (line number, command)."""
     found = []
-    for match in _INLINE.finditer(_FENCE.sub(lambda m: '\n' * m.group().count('\n'), text)):
-        found.append((text.count('\n', 0, match.start()) + 1, match.group(1)))
+    outside = _FENCE.sub(lambda m: '\n' * m.group().count('\n'), text)   # same line numbers
+    for match in _INLINE.finditer(outside):
+        found.append((outside.count('\n', 0, match.start()) + 1, match.group(1)))
     for match in _MAKE_DEMO.finditer(text):
         if not text[:match.start()].count('```') % 2:       # outside a fenced block
             found.append((text.count('\n', 0, match.start()) + 1,
@@ -108,14 +109,15 @@ def test_the_check_fails_on_what_does_not_exist():
     text = ('Run `rps-calib calibrate m.csv --no-such-option 1` or:\n\n```sh\n'
             'rps-calib bag info BAG        # fine\nrps-calib bag nosuch BAG\n'
             'rps-calib up --nodes driver \\\n    --bogus\n```\n'
-            "and make demo ARGS='--time-scale 5 --nonsense'\n")
+            "and make demo ARGS='--time-scale 5 --nonsense'\nthen `rps-calib up --nope`.\n")
     lines = command_lines(text)
-    assert [n for n, _ in lines] == [1, 4, 5, 6, 9]
+    assert [n for n, _ in lines] == [1, 4, 5, 6, 9, 10]
     found = {n: check(c) for n, c in lines}
     assert found[1] == ['rps-calib calibrate: no option --no-such-option']
     assert found[4] == []
     assert found[5][0].startswith("rps-calib bag: no subcommand 'nosuch'")
     assert found[6] == ['rps-calib up: no option --bogus']
     assert found[9] == ['rps-calib demo: no option --nonsense']
+    assert found[10] == ['rps-calib up: no option --nope']
     assert check('rps-calib fk -5 800 800') == []            # a negative number, no option
     assert check('rps-calib up [--machine M.yaml] [--time-scale=K]') == []
