@@ -69,7 +69,8 @@ def check(command_line):
 
     The subcommand path is resolved through :data:`main`'s groups; each option token
     (``--name``, ``--name=value``, ``-x``; square brackets of a usage line stripped) must
-    be an option of the resolved command, or ``--help``.
+    be an option of the resolved command, or ``--help``; the value shown for an option
+    with fixed choices must be one of them.
     """
     tokens = [t.strip('[]') for t in shlex.split(command_line)][1:]
     command, path = main, ['rps-calib']
@@ -80,14 +81,24 @@ def check(command_line):
             return [f'{" ".join(path)}: no subcommand {name!r} '
                     f'(has: {", ".join(sorted(command.list_commands(None)))})']
         command, path = sub, path + [name]
-    accepted = {'--help', '-h'}
+    options = {'--help': None, '-h': None}
     for param in command.params:
         if isinstance(param, click.Option):
-            accepted.update(param.opts + param.secondary_opts)
-    problems = []
-    for token in tokens:
-        if _OPTION.fullmatch(token.split('=', 1)[0]) and token.split('=', 1)[0] not in accepted:
-            problems.append(f'{" ".join(path)}: no option {token.split("=", 1)[0]}')
+            options.update(dict.fromkeys(param.opts + param.secondary_opts, param))
+    where, problems = ' '.join(path), []
+    for i, token in enumerate(tokens):
+        name, _, value = token.partition('=')
+        if not _OPTION.fullmatch(name):
+            continue
+        if name not in options:
+            problems.append(f'{where}: no option {name}')
+            continue
+        param = options[name]
+        if param is not None and isinstance(param.type, click.Choice) and not param.is_flag:
+            value = value or (tokens[i + 1] if i + 1 < len(tokens) else '')
+            if value not in param.type.choices:
+                problems.append(f'{where}: {name} {value!r} is not one of '
+                                f'{", ".join(param.type.choices)}')
     return problems
 
 
@@ -119,5 +130,9 @@ def test_the_check_fails_on_what_does_not_exist():
     assert found[6] == ['rps-calib up: no option --bogus']
     assert found[9] == ['rps-calib demo: no option --nonsense']
     assert found[10] == ['rps-calib up: no option --nope']
+    method, = (p for p in main.get_command(None, 'design').params if p.name == 'method')
+    assert check('rps-calib design --poses 5 --method nosuch --out p.csv') == [
+        f"rps-calib design: --method 'nosuch' is not one of {', '.join(method.type.choices)}"]
+    assert check('rps-calib design --poses 5 --method=doptimal --out p.csv') == []
     assert check('rps-calib fk -5 800 800') == []            # a negative number, no option
     assert check('rps-calib up [--machine M.yaml] [--time-scale=K]') == []
