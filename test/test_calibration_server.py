@@ -146,7 +146,7 @@ def test_missing_records_are_no_data_and_bad_paths_invalid(tmp_path, sample_bag)
 def test_result_carries_the_fit_in_si_units_and_passes_the_controller_rules():
     truth, campaign = _campaign()
     fit = identify(campaign.measurements, IdentificationOptions())
-    prediction = cs.predict(fit, campaign.measurements, 10.0, Geometry())
+    prediction = cs.predict_fit(fit, campaign.measurements, z_weight=10.0, geometry=Geometry())
     record = cs.parameter_record(fit, cs.new_set_id(1_767_225_600_000_000_000), 'test', 5,
                                  prediction)
     result = cs.fill_result(Calibrate.Result(), fit, record, prediction)
@@ -163,13 +163,17 @@ def test_result_carries_the_fit_in_si_units_and_passes_the_controller_rules():
     assert result.iterations == fit.iterations
     assert result.unidentifiable == [d['expression'] for d in fit.unidentifiable]
     assert 'd1x + d2x + d3x' in result.unidentifiable
-    # The predicted p50/p95 of calibration/accuracy/prediction.py, per plane, in m.
+    # The predicted p50/p95 of calibration/accuracy/prediction.py, per plane, in m: the
+    # same numbers as identify()'s own prediction (what `rps-calib calibrate` prints).
     expected = predict_max_error(Posterior.from_fit(fit, campaign.measurements))
+    assert [v for p in fit.predicted.planes for v in (p.p50, p.p95)] == pytest.approx(
+        [v for p in expected.planes for v in (p.p50, p.p95)])
     assert list(result.planes) == pytest.approx([1.015, 1.215])
     assert list(result.predicted_p50) == pytest.approx([p.p50 * 1e-3 for p in expected.planes])
     assert list(result.predicted_p95) == pytest.approx([p.p95 * 1e-3 for p in expected.planes])
     assert all(0 < a < b < 3e-4 for a, b in zip(result.predicted_p50, result.predicted_p95))
     assert record.predicted_max_error == pytest.approx(max(result.predicted_p95) * 1e3)
+    assert record.predicted_max_error == pytest.approx(fit.predicted.worst)
     assert record.summary['predicted_p95'] == pytest.approx(list(result.predicted_p95))
     report = json.loads(result.report_json)
     assert report['id'] == record.id
