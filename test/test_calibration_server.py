@@ -308,6 +308,10 @@ def test_apply_without_a_controller_is_refused_with_the_reason(calibration, samp
     assert result.parameters.id.startswith('calibration-')
     assert time.monotonic() - started < 15
     assert len(result.predicted_p95) == 2 and all(map(math.isfinite, result.predicted_p95))
+    # The node's figures are the library's (what `rps-calib calibrate` prints for the bag).
+    offline = identify(read_measurements(str(sample_bag))).predicted
+    assert list(result.predicted_p95) == pytest.approx([p.p95 * 1e-3 for p in offline.planes])
+    assert result.parameters.predicted_max_error == pytest.approx(offline.worst * 1e-3)
 
 
 def test_signed_parameters_verify_with_the_shared_key(tmp_path):
