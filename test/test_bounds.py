@@ -81,12 +81,12 @@ def test_cli_fk_of_huge_legs_exits_2_naming_the_field():
 def test_collect_measurements_goal_with_a_huge_azimuth_or_plane_is_invalid():
     from rps_calib_msgs.action import CollectMeasurements
 
-    from rps_calib.nodes.controller import _check_campaign
+    from rps_calib.nodes.campaign_action import check_campaign
 
     goal = CollectMeasurements.Goal(plane_z=[1.015], tilt=[0.1], azimuth=[1e300])
-    assert 'azimuth[0] = 1e+300 rad is outside the bound' in _check_campaign(
+    assert 'azimuth[0] = 1e+300 rad is outside the bound' in check_campaign(
         goal, MachineLimits())
     goal = CollectMeasurements.Goal(plane_z=[1e200], tilt=[0.1], azimuth=[0.0])
-    assert 'plane_z[0]' in _check_campaign(goal, MachineLimits())
+    assert 'plane_z[0]' in check_campaign(goal, MachineLimits())
     goal = CollectMeasurements.Goal(plane_z=[1.015], tilt=[0.1], azimuth=[3.0])
-    assert _check_campaign(goal, MachineLimits()) == ''
+    assert check_campaign(goal, MachineLimits()) == ''

@@ -88,7 +88,7 @@ def test_store_keeps_campaigns_in_arrival_order_and_records_by_index():
     _, campaign = _campaign(poses=4, planes=(1015.0,))
     a = _messages(campaign.measurements, 'a')
     b = _messages(campaign.measurements, 'b')
-    store = cs.CampaignStore()
+    store = cs.LiveRecords()
     for msg in [b[0], a[2], a[0], b[1], a[1], a[3], a[4]]:
         store.add(msg)
     store.add(a[1])  # re-sent: replaces, does not duplicate
@@ -104,7 +104,7 @@ def test_store_keeps_campaigns_in_arrival_order_and_records_by_index():
 def test_live_records_become_the_same_measurement_set_as_the_bag(tmp_path):
     _, campaign = _campaign()
     records = campaign.measurements
-    store = cs.CampaignStore()
+    store = cs.LiveRecords()
     for msg in reversed(_messages(records, 'c7')):
         store.add(msg)
     live = cs.records_from_goal(_goal(campaign_id='c7'), store)
@@ -122,7 +122,7 @@ def test_live_records_become_the_same_measurement_set_as_the_bag(tmp_path):
 
 
 def test_missing_records_are_no_data_and_bad_paths_invalid(tmp_path, sample_bag):
-    store = cs.CampaignStore()
+    store = cs.LiveRecords()
     with pytest.raises(cs.GoalError, match='no live record received') as err:
         cs.records_from_goal(_goal(), store)
     assert err.value.code == R.NO_DATA

@@ -24,9 +24,11 @@ from rps_calib.io.machine_file import random_machine
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.parameters import PARAM_NAMES, ParameterSet, TOLERANCES
 from rps_calib.nodes.auto_calibration import options_from_goal as auto_options
+from rps_calib.nodes.campaign_action import check_campaign
 from rps_calib.nodes.common import LogLimiter
-from rps_calib.nodes.controller import _check_campaign, ControllerNode
+from rps_calib.nodes.controller import ControllerNode
 from rps_calib.nodes.driver import DriverNode
+from rps_calib.nodes.focus_action import FocusAction
 from rps_calib.nodes.conversions import record_from_msg, sign_msg, solve_forward, solve_inverse
 from rps_calib.nodes.quality_actions import check_acceptance, check_qualify
 
@@ -110,13 +112,20 @@ class _Controller:
     def _publish_active(self):
         self.published += 1
 
-    def _move_focus(self, goal_handle, result, target, axis):
-        self.moved.append((target, axis))
-        return result
-
     _try_apply = ControllerNode._try_apply
     _refuse = ControllerNode._refuse
     _end = ControllerNode._end
+
+
+class _Focus(FocusAction):
+    """FocusAction's goal check on the stand-in node; what passes is recorded, not moved."""
+
+    def __init__(self, node):                   # no action server
+        self.node = node
+
+    def _move_focus(self, goal_handle, result, target, axis):
+        self.node.moved.append((target, axis))
+        return result
 
 
 TEXT = st.one_of(st.text(max_size=40), st.text(alphabet='ab-_.:', min_size=1, max_size=12),
@@ -188,7 +197,7 @@ class _GoalHandle:
 def test_move_focus_goal_checks(tmp_path_factory, target, axis):
     node = _Controller(tmp_path_factory.mktemp('state'))
     handle = _GoalHandle(MoveFocus.Goal(target=target, axis=axis))
-    result = ControllerNode.move_focus_callback(node, handle)
+    result = _Focus(node).move_focus_callback(handle)
     if node.moved:
         t, k = node.moved[0]
         assert np.isfinite(t).all() and abs(np.linalg.norm(k) - 1.0) < 1e-5
@@ -206,7 +215,7 @@ def test_collect_goal_check(data, n):
                                                                 max_size=n)),
         tilt=data.draw(st.lists(DOUBLE, min_size=n, max_size=n + data.draw(st.integers(0, 1)))),
         azimuth=data.draw(st.lists(DOUBLE, min_size=n, max_size=n)))
-    problem = _check_campaign(goal, LIMITS)
+    problem = check_campaign(goal, LIMITS)
     assert isinstance(problem, str) and len(problem) < 600
     if not problem:
         values = np.array([goal.plane_z, goal.tilt, goal.azimuth])

@@ -81,3 +81,15 @@ def test_no_mark_and_bad_goals_are_refused(system):
     assert answer.error_code == A.REFUSED and 'no mark on plane 1215 mm' in answer.error_string
     answer = _align(system, 1215.0, False, index=4, count=4)
     assert answer.error_code == A.INVALID_GOAL and 'index < count' in answer.error_string
+
+
+def test_a_plane_the_machine_does_not_have_is_refused_and_nothing_moves(system):
+    table = np.array(system.wait_fresh(system.joints).position[3:])
+    for plane in (1e303, -1000.0, 1100.0, float('nan')):      # mm; mounted: 1015, 1215
+        for mark in (True, False):
+            answer = _align(system, plane, mark)
+            assert answer.error_code == A.INVALID_GOAL, (plane, answer.error_string)
+            assert 'is not a plane of the machine' in answer.error_string
+            assert '(its planes: 1.015, 1.215 m)' in answer.error_string
+    # Nothing moved: the table stands where it stood.
+    np.testing.assert_array_equal(system.wait_fresh(system.joints).position[3:], table)

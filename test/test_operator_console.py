@@ -90,6 +90,11 @@ def test_keys_jog_the_table_and_enter_confirms_the_encoder_reading(system):
     system.wait_for(lambda: 'Waiting for an alignment request' in term.screen()
                     and 'x    +2.0000 mm' in term.screen(), 'the idle console')
     align = system.action_client(Align, '/rps/operator/align')
+    for plane in (1e300, -1.0, 1.1):            # m; the machine's planes: 1.015, 1.215
+        _, wrapped, _ = system.run_goal(align, Align.Goal(plane_z=plane, pose_count=7))
+        assert wrapped.result.error_code == Align.Result.INVALID_GOAL
+        assert 'is not a plane of the machine' in wrapped.result.error_string
+    assert 'Waiting for an alignment request' in term.screen()      # never shown
     handle = system.send_goal(align, Align.Goal(plane_z=1.015, pose_index=2, pose_count=7))
     assert handle.accepted
     system.wait_for(lambda: 'Pose 3 of 7' in term.screen(), 'the request on screen')

@@ -272,7 +272,35 @@ def rollback_fields(set_id, stamp_ns, nonce):
                         names=(), values=(), nonce=str(nonce), purpose=ROLLBACK)
 
 
-class ActiveSetGate:
+class _StampGate:
+    """A signature check under ``key`` that adopts only later signing stamps.
+
+    The base of :class:`ActiveSetGate` and :class:`DocumentGate`: a publication passes when
+    its signature verifies and its signing stamp is later than that of the one adopted
+    before (:attr:`last_stamp_ns`), so that an old publication replayed by someone else
+    does not roll the consumer back. ``what`` names the publication in the refusal.
+    """
+
+    def __init__(self, key, what):
+        _check_key_bytes(key)
+        self._key, self._what = key, what
+        self.last_stamp_ns = None
+
+    def _verify(self, fields, signature):
+        """The :class:`Verification` of ``fields`` signed ``signature``, replays refused."""
+        verdict = verify(fields, signature, self._key)
+        if verdict.ok and self.last_stamp_ns is not None \
+                and fields.stamp_ns <= self.last_stamp_ns:
+            return Verification(False, 'replayed', 'signing stamp is not later than that of '
+                                f'the {self._what} adopted before: an old publication '
+                                'replayed')
+        return verdict
+
+    def _adopt(self, stamp_ns):
+        self.last_stamp_ns = int(stamp_ns)
+
+
+class ActiveSetGate(_StampGate):
     """What a consumer of ``/rps/kinematic_parameters`` adopts: the controller's sets only.
 
     A set is adopted when it carries a valid :data:`ACTIVE_SET` signature under the shared
@@ -289,24 +317,15 @@ class ActiveSetGate:
     """
 
     def __init__(self, key):
-        _check_key_bytes(key)
-        self._key = key
-        self.last_stamp_ns = None
+        super().__init__(key, 'set')
 
     def check(self, fields, signature):
         """Return the :class:`Verification` of a publication (``fields.purpose`` is forced)."""
-        fields = dataclasses.replace(fields, purpose=ACTIVE_SET)
-        verdict = verify(fields, signature, self._key)
-        if not verdict.ok:
-            return verdict
-        if self.last_stamp_ns is not None and fields.stamp_ns <= self.last_stamp_ns:
-            return Verification(False, 'replayed', 'signing stamp is not later than that of '
-                                'the set adopted before: an old publication replayed')
-        return verdict
+        return self._verify(dataclasses.replace(fields, purpose=ACTIVE_SET), signature)
 
     def adopted(self, fields):
         """Record that the set of ``fields`` (checked ok) was adopted."""
-        self.last_stamp_ns = int(fields.stamp_ns)
+        self._adopt(fields.stamp_ns)
 
 
 def _document_fields(document, stamp_ns, nonce, purpose):
@@ -331,7 +350,7 @@ def sign_document(document, key, purpose=QUALIFICATION, stamp_ns=None):
     return signed
 
 
-class DocumentGate:
+class DocumentGate(_StampGate):
     """What a consumer of a signed JSON document (:func:`sign_document`) adopts.
 
     Like :class:`ActiveSetGate`: a document is adopted when its signature for ``purpose``
@@ -347,9 +366,8 @@ class DocumentGate:
     """
 
     def __init__(self, key, purpose=QUALIFICATION):
-        _check_key_bytes(key)
-        self._key, self._purpose = key, purpose
-        self.last_stamp_ns = None
+        super().__init__(key, 'document')
+        self._purpose = purpose
 
     def check(self, document):
         """Return the :class:`Verification` of the mapping ``document``."""
@@ -362,17 +380,11 @@ class DocumentGate:
             return Verification(False, 'malformed_signature', f'{SIGNATURE_KEY!r} must hold '
                                 'stamp_ns (integer), nonce and hmac (text)')
         fields = _document_fields(document, entry['stamp_ns'], entry['nonce'], self._purpose)
-        verdict = verify(fields, entry['hmac'], self._key)
-        if not verdict.ok:
-            return verdict
-        if self.last_stamp_ns is not None and fields.stamp_ns <= self.last_stamp_ns:
-            return Verification(False, 'replayed', 'signing stamp is not later than that of '
-                                'the document adopted before: an old publication replayed')
-        return verdict
+        return self._verify(fields, entry['hmac'])
 
     def adopted(self, document):
         """Record that ``document`` (checked ok) was adopted."""
-        self.last_stamp_ns = int(document[SIGNATURE_KEY]['stamp_ns'])
+        self._adopt(document[SIGNATURE_KEY]['stamp_ns'])
 
 
 # ------------------------------------------------------------------------------------------

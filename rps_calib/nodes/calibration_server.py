@@ -112,8 +112,9 @@ class GoalError(Exception):
         self.code = code
 
 
-class CampaignStore:
-    """Live measurement records per campaign id (thread-safe).
+class LiveRecords:
+    """The ``/rps/measurements`` records received, per campaign id (thread-safe, in memory;
+    not the controller's :class:`~rps_calib.calibration.campaign_store.CampaignStore`).
 
     Campaigns are kept in order of their first record; within a campaign, records by
     ``index``; a record whose index was seen before replaces the earlier one.
@@ -187,8 +188,9 @@ def options_from_goal(goal, default_max_iterations, z_weight, qualification=None
         qualification=None if qualification is None else qualification.to_dict())
 
 
-def records_from_goal(goal, store):
-    """The measurement set (mm) a goal names: a bag, or the live records of ``store``.
+def records_from_goal(goal, live):
+    """The measurement set (mm) a goal names: a bag, or the records in ``live``
+    (:class:`LiveRecords`).
 
     Raises
     ------
@@ -208,9 +210,9 @@ def records_from_goal(goal, store):
             code = _R.NO_DATA if 'no measurement record' in str(exc) else _R.INVALID_GOAL
             raise GoalError(code, f'bag_path: {exc}') from None
     else:
-        messages = store.messages(campaign)
+        messages = live.messages(campaign)
         if not messages:
-            known = store.campaign_ids()
+            known = live.campaign_ids()
             which = f'of campaign {campaign!r} ' if campaign else ''
             raise GoalError(_R.NO_DATA, f'no live record {which}received on '
                             f'{MEASUREMENTS_TOPIC} (campaigns: {known or "none"})')
@@ -378,7 +380,7 @@ class CalibrationServer(Node):
         else:
             self.get_logger().warn(f'no hand-off key at {self.key_path} yet: goals with apply '
                                    'will load it when they need it')
-        self.store = CampaignStore()
+        self.live = LiveRecords()
         #: One goal at a time over /rps/calibrate and /rps/auto_calibrate.
         self.single_goal = SingleGoal(self.get_logger())
         self.group = ReentrantCallbackGroup()
@@ -406,7 +408,7 @@ class CalibrationServer(Node):
 
     def measurement_callback(self, msg):
         """Keep a live record."""
-        self.store.add(msg)
+        self.live.add(msg)
 
     def qualification_callback(self, msg):
         """Keep the controller's latest qualification; anything else is logged and ignored.
@@ -488,7 +490,7 @@ class CalibrationServer(Node):
         try:
             options = options_from_goal(goal, self.default_max_iterations, self.z_weight,
                                         self.qualification)
-            records = records_from_goal(goal, self.store)
+            records = records_from_goal(goal, self.live)
         except (GoalError, ValueError) as exc:
             result.error_code = getattr(exc, 'code', _R.INVALID_GOAL)
             result.error_string = str(exc)

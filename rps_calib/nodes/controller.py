@@ -18,30 +18,10 @@ Every name below is relative to the node's namespace (shown for the default ``/`
 Actions (one motion goal at a time over both: a goal while another runs is rejected, the
 reason in the node log):
 
-* ``/rps/move_focus`` (MoveFocus): target in table coordinates [m] (x, y from the table
-  origin, the mark made at home on the measuring plane; z = focus height) and focus axis.
-  IK with the active set gives the legs; the table goes to
-  ``table_home + F_xy(s) - F_xy(s_home) - target_xy`` (model focus, touched-off home legs).
-  Homes on the measuring plane first if it has not. Feedback: fraction of the motion.
-* ``/rps/collect_measurements`` (CollectMeasurements): the paper's procedure. For each
-  plane (the one nearest to where the driver last reported the legs first; before any
-  motion, order of first appearance): home by touch-off (equal legs: a fast probing move,
-  then a slow one from ``back_off`` below the first trigger; table at 0; the operator marks
-  the touch point: the table origin), publish the home record; then for each pose: touch
-  off along the pose's IK path ``plane + d`` (active set) the same way, have the operator
-  align the table, record ``(s latched by the probe, table - table_home)``, publish it on
-  ``/rps/measurements`` at once (with the touch resolution ``slow_feed x servo_period``).
-  Feedback per pose; a pose that fails (unreachable, no contact, driver refusal) is
-  reported in ``failed_poses`` / ``failure_reasons`` and skipped; cancel keeps the records
-  made. Each campaign's design and recorded poses are kept in ``state_dir/campaigns``
-  (written atomically with every record: its index before it is published, the pose
-  after, so that a crash loses no record and publishes no index twice); ``resume = true``
-  continues a stored campaign: a new home on each plane, then only its missing poses (the
-  goal's poses, if any, are appended to its design first). A campaign extended right after
-  its previous goal ran to the end (no cancel, failure, other campaign or restart since)
-  keeps that goal's homes: its new poses are recorded relative to them, with no new home
-  record.
-
+* ``/rps/move_focus`` (MoveFocus): the focus on a target in table coordinates with a
+  focus axis; see :mod:`rps_calib.nodes.focus_action`.
+* ``/rps/collect_measurements`` (CollectMeasurements): the paper's procedure, campaigns kept
+  in ``state_dir/campaigns`` and resumable; see :mod:`rps_calib.nodes.campaign_action`.
 * ``/rps/qualify`` (Qualify) and ``/rps/acceptance_test`` (AcceptanceTest): qualification
   of the measuring chain (stored, published latched on ``/rps/qualification`` for
   ``/rps/calibrate``) and the ISO 9283-style acceptance test of the active set; see
@@ -60,41 +40,39 @@ Services:
   unused nonce, stamp within ``max_age``), like a hand-off.
 * ``/rps/controller/history`` (GetParameterHistory): the sets held, oldest first.
 """
-import datetime
 import math
 import threading
 import time
 
-import numpy as np
-from rclpy.action import ActionServer, CancelResponse
+from rclpy.action import CancelResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from rps_calib import handoff
 from rps_calib.calibration import procedure
-from rps_calib.calibration.campaign_store import CampaignError, CampaignStore
-from rps_calib.model import bounds
 from rps_calib.model.bounds import clip_text
-from rps_calib.model.kinematics import AXIS_NORM_TOL, forward, inverse
-from rps_calib.calibration.measurements import HOME, POSE
+from rps_calib.nodes.campaign_action import CampaignAction
 from rps_calib.nodes.common import (answer_always, declare_all, help_text, LATCHED,
                                     LockedActionClient, LogLimiter,
                                     MODEL_PARAMS, model_from_params, Param,
-                                    quiet_on_shutdown, RELIABLE, run_node, SingleGoal,
-                                    StartupError)
+                                    run_node, SingleGoal, StartupError)
 from rps_calib.nodes.compat import SpinThread
-from rps_calib.nodes.conversions import (M_PER_MM, measurement_to_msg, MM_PER_M, ns_to_time,
-                                         record_from_msg, record_to_msg, sign_msg,
+from rps_calib.nodes.driver import PROBE_WAYPOINTS_MAX
+from rps_calib.nodes.conversions import (ns_to_time, record_from_msg, record_to_msg, sign_msg,
                                          time_to_ns, verify_msg, verify_rollback)
+from rps_calib.nodes.focus_action import FocusAction
 from rps_calib.nodes.machine_link import DdsMachine
 from rps_calib.nodes.quality_actions import QualityActions
 from rps_calib.handoff.parameter_store import (ParameterStore, StoreError, validate_record,
                                                ValidationLimits)
 from rps_calib.suite import names
-from rps_calib_msgs.action import Align, CollectMeasurements, MoveActuators, MoveFocus, Probe
-from rps_calib_msgs.msg import KinematicParameters, Measurement
+from rps_calib_msgs.action import Align, MoveActuators, Probe
+from rps_calib_msgs.msg import KinematicParameters
 from rps_calib_msgs.srv import ApplyParameters, GetParameterHistory, RollbackParameters
+
+#: The probing defaults: those of :class:`~rps_calib.calibration.procedure.ProbeSettings`.
+PROBE_DEFAULTS = procedure.ProbeSettings()
 
 PARAMS = MODEL_PARAMS + (
     Param('state_dir', '', 'directory of the persistent state (active set, history, audit '
@@ -112,23 +90,55 @@ PARAMS = MODEL_PARAMS + (
           0.0, 1000.0, low_open=True),
     Param('max_predicted_error', 1.0, '[mm] largest predicted worst focus error accepted',
           0.0, 1000.0, low_open=True),
-    Param('fast_feed', 5.0, '[mm/s] feed of the first probing move of a touch-off (leading '
-          'leg)', 0.0, 1000.0, low_open=True),
-    Param('slow_feed', 0.5, '[mm/s] feed of the second probing move (the touch resolution '
-          'is slow_feed x the driver\'s servo period)', 0.0, 1000.0, low_open=True),
-    Param('back_off', 0.1, '[mm] the second probe starts this far below the first trigger',
-          0.0, 10.0, low_open=True),
-    Param('touch_approach', 3.0, '[mm] a pose\'s first probe starts this far below the '
-          'predicted touch point', 0.0, 50.0, low_open=True),
-    Param('touch_search', 15.0, '[mm] largest distance searched from the predicted touch '
-          'point', 0.0, 200.0, low_open=True),
-    Param('waypoint_step', 1.0, '[mm] spacing along the focus axis of the IK path\'s '
-          'waypoints sent to the driver', 0.0, 50.0, low_open=True),
+    Param('fast_feed', PROBE_DEFAULTS.fast_feed, '[mm/s] feed of the first probing move of '
+          'a touch-off (leading leg)', 0.0, 1000.0, low_open=True),
+    Param('slow_feed', PROBE_DEFAULTS.slow_feed, '[mm/s] feed of the second probing move '
+          '(the touch resolution is slow_feed x the driver\'s servo period)', 0.0, 1000.0,
+          low_open=True),
+    Param('back_off', PROBE_DEFAULTS.back_off, '[mm] the second probe starts this far below '
+          'the first trigger', 0.0, 10.0, low_open=True),
+    Param('touch_approach', PROBE_DEFAULTS.approach, '[mm] a pose\'s first probe starts this '
+          'far below the predicted touch point', 0.0, 50.0, low_open=True),
+    Param('touch_search', PROBE_DEFAULTS.search, '[mm] largest distance searched from the '
+          'predicted touch point', 0.0, 200.0, low_open=True),
+    Param('waypoint_step', PROBE_DEFAULTS.waypoint_step, '[mm] spacing along the focus axis '
+          'of the IK path\'s waypoints sent to the driver (floor: the longest probe in the '
+          'driver\'s 1000 waypoints)', 0.0, 50.0, low_open=True),
     Param('move_timeout', 120.0, '[s] longest wait for one driver motion', 0.0, 3600.0,
           low_open=True),
 )
 
 HELP = help_text('controller', __doc__, PARAMS)
+
+
+def probe_settings(values):
+    """The :class:`~rps_calib.calibration.procedure.ProbeSettings` of the node parameters.
+
+    ``waypoint_step`` has a floor from the driver: the longest probe of a touch-off
+    (``touch_approach + touch_search``, or ``2 x touch_search`` searching down from a
+    touching start or at a home) must fit in its :data:`PROBE_WAYPOINTS_MAX` waypoints.
+
+    Raises
+    ------
+    StartupError
+        Naming the parameter and the limit.
+    """
+    try:
+        settings = procedure.ProbeSettings(
+            fast_feed=values['fast_feed'], slow_feed=values['slow_feed'],
+            back_off=values['back_off'], approach=values['touch_approach'],
+            search=values['touch_search'], waypoint_step=values['waypoint_step'])
+    except ValueError as exc:
+        raise StartupError(str(exc)) from None
+    span = max(settings.approach + settings.search, 2.0 * settings.search)
+    waypoints = math.ceil(span / settings.waypoint_step - 1e-9) + 1
+    if waypoints > PROBE_WAYPOINTS_MAX:
+        raise StartupError(
+            f'waypoint_step = {settings.waypoint_step:g} mm: a probe of up to {span:g} mm '
+            f'(touch_approach + touch_search, 2 x touch_search) would take {waypoints} '
+            f'waypoints, the driver at most {PROBE_WAYPOINTS_MAX}: waypoint_step must be at '
+            f'least {span / (PROBE_WAYPOINTS_MAX - 1):.6g} mm')
+    return settings
 
 
 def _refused(node, response, reason):
@@ -172,23 +182,12 @@ class ControllerNode(Node):
         self._refusals = LogLimiter()
         #: One motion goal at a time over every action of the node.
         self.single_goal = SingleGoal(self.get_logger())
-        self._homes = {}
-        # (campaign id, {plane: Home}) of the last campaign goal that ran to its end.
-        self._held = (None, {})
+        self._homes = {}        # {plane mm: procedure.Home} made by the campaigns, move_focus
         self._legs = None       # where the driver last reported the legs, mm (None: unknown)
-        self.campaigns = CampaignStore(self.store.state_dir)
-        try:
-            self.probe_settings = procedure.ProbeSettings(
-                fast_feed=v['fast_feed'], slow_feed=v['slow_feed'], back_off=v['back_off'],
-                approach=v['touch_approach'], search=v['touch_search'],
-                waypoint_step=v['waypoint_step'])
-        except ValueError as exc:
-            raise StartupError(str(exc)) from None
+        self.probe_settings = probe_settings(v)
 
         self._parameters_pub = self.create_publisher(KinematicParameters,
                                                      names.KINEMATIC_PARAMETERS, LATCHED)
-        self._measurements_pub = self.create_publisher(Measurement, names.MEASUREMENTS,
-                                                       RELIABLE)
         # The clients of the driver and the operator, and the ground truth subscription of
         # the quality actions (25 Hz), on a node of their own (no parameter services) spun
         # on its own thread by a single-threaded executor: through this node's
@@ -206,16 +205,8 @@ class ControllerNode(Node):
         self._client_executor.add_node(self.machine_node)
         self._client_spinner = SpinThread(self._client_executor, 'controller machine clients')
         actions = ReentrantCallbackGroup()
-        self._focus_server = ActionServer(
-            self, MoveFocus, names.MOVE_FOCUS,
-            self.single_goal.releasing(self.move_focus_callback),
-            goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
-            callback_group=actions)
-        self._collect_server = ActionServer(
-            self, CollectMeasurements, names.COLLECT_MEASUREMENTS,
-            self.single_goal.releasing(self.collect_callback),
-            goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
-            callback_group=actions)
+        self.focus = FocusAction(self, actions)
+        self.campaign = CampaignAction(self, actions)
         self.quality = QualityActions(self, actions, MutuallyExclusiveCallbackGroup())
         services = MutuallyExclusiveCallbackGroup()
         self.create_service(ApplyParameters, names.APPLY_PARAMETERS,
@@ -358,13 +349,6 @@ class ControllerNode(Node):
         on the plane nearest to them."""
         self._legs = legs
 
-    def _home(self, machine, plane, params):
-        """Home on ``plane`` (mm) through the procedure; remember it for move_focus."""
-        home = procedure.home(machine, params, plane, self.geometry, self.limits,
-                              self.probe_settings, machine.check_cancel)
-        self._homes[plane] = home
-        return home
-
     # -- actions -------------------------------------------------------------------------
     def goal_callback(self, goal_request):
         """Accept a goal only when no other motion goal runs; the execute callbacks check it
@@ -376,171 +360,6 @@ class ControllerNode(Node):
     def cancel_callback(self, goal_handle):
         """Cancel is honoured between driver motions."""
         return CancelResponse.ACCEPT
-
-    @quiet_on_shutdown(CollectMeasurements.Result)
-    def collect_callback(self, goal_handle):
-        """CollectMeasurements: the paper's procedure (see the module docstring)."""
-        R = CollectMeasurements.Result
-        goal = goal_handle.request
-        result = CollectMeasurements.Result()
-        problem = _check_campaign(goal, self.limits)
-        if problem:
-            return self._end(goal_handle, result, R.INVALID_GOAL, problem)
-        return self._collect(goal_handle, goal, result)
-
-    def _open_campaign(self, goal, planes):
-        """The goal's campaign (created, or loaded and extended); raise CampaignError."""
-        tilt, azimuth = list(goal.tilt), list(goal.azimuth)
-        if goal.resume:
-            if not goal.campaign_id:
-                raise CampaignError('resume = true needs the campaign_id to resume')
-            campaign = self.campaigns.load(goal.campaign_id)
-            if planes:
-                campaign.extend(planes, tilt, azimuth)
-                campaign.save()
-            return campaign
-        campaign_id = goal.campaign_id or datetime.datetime.now(
-            datetime.timezone.utc).strftime('campaign-%Y%m%dT%H%M%S')
-        return self.campaigns.create(campaign_id, planes, tilt, azimuth)
-
-    def _collect(self, goal_handle, goal, result):
-        R = CollectMeasurements.Result
-        active = self.store.active
-        planes = [round(z * MM_PER_M, 6) for z in goal.plane_z]
-        try:
-            campaign = self._open_campaign(goal, planes)
-        except CampaignError as exc:
-            return self._end(goal_handle, result, R.INVALID_GOAL, str(exc))
-        result.campaign_id = campaign.id
-        n = len(campaign.planes)
-        todo = campaign.missing
-        poses = [procedure.PoseSpec(z, t, a) for z, t, a in
-                 zip(campaign.planes, campaign.tilt, campaign.azimuth)]
-        feedback = CollectMeasurements.Feedback(pose_count=n)
-        machine = self._machine(goal_handle)
-        made = []
-        resolution = []
-        self.get_logger().info(f'campaign {campaign.id}: {len(todo)} of {n} poses to measure '
-                               f'with set {active.id}')
-
-        def status(i, text):
-            feedback.pose_index, feedback.status = i, text
-            goal_handle.publish_feedback(feedback)
-
-        def record(kind, pose_index, plane, legs, table, tilt, azimuth, touch_resolution):
-            # Crash-safe order (a SIGKILL can come between any two steps): the index is
-            # stored as used before the record goes out (no index is ever published twice),
-            # the pose as recorded only after (a record that never went out is measured
-            # again on resuming; at worst a pose is recorded twice, never lost).
-            index = campaign.next_index
-            campaign.next_index += 1
-            campaign.touch_resolution = touch_resolution
-            campaign.save()
-            self._measurements_pub.publish(measurement_to_msg(
-                campaign.id, index, HOME if kind == procedure.HOME_KIND else POSE,
-                plane, legs, table, tilt, azimuth, time.time_ns(), touch_resolution))
-            if kind == procedure.POSE_KIND:
-                campaign.recorded.add(pose_index)
-                campaign.save()
-            made.append(kind)
-            resolution[:] = [touch_resolution]
-
-        # Extending the campaign its last goal ran to the end: the homes stand (the table
-        # origin is the mark, the legs' reference the driver's); after a cancel, a failure,
-        # another campaign or a restart every plane is homed again.
-        held = self._held[1] if goal.resume and self._held[0] == campaign.id else {}
-        self._held = (None, {})
-        out = procedure.run_campaign(machine, active.params, poses, self.geometry,
-                                     self.limits, self.probe_settings, record, status, todo,
-                                     machine.check_cancel, self._legs, held)
-        for home in out.homes:
-            self._homes[home.plane] = home
-        if out.status == 'done':
-            self._held = (campaign.id, {**held, **{h.plane: h for h in out.homes}})
-        result.records = len(made)
-        result.failed_poses, result.failure_reasons = out.failed, out.reasons
-        result.missing_poses = campaign.missing
-        result.touch_resolution = resolution[0] * M_PER_MM if resolution else 0.0
-        measured = len(out.measured)
-        if out.status == 'canceled':
-            return self._end(goal_handle, result, R.CANCELED,
-                             f'canceled after {len(made)} records (kept; resume with '
-                             f'campaign_id {campaign.id!r})', canceled=True)
-        if out.status == 'machine_gone':
-            return self._end(goal_handle, result, R.FAILED,
-                             f'driver unavailable: {out.message} (resume with campaign_id '
-                             f'{campaign.id!r})')
-        if todo and measured == 0:
-            return self._end(goal_handle, result, R.FAILED, 'no pose could be measured: '
-                             + '; '.join(out.reasons[:3]))
-        if out.failed:
-            return self._end(goal_handle, result, R.PARTIAL,
-                             f'{len(out.failed)} of {len(todo)} poses failed (see '
-                             'failure_reasons)')
-        self.get_logger().info(f'campaign {campaign.id}: {len(made)} records, goals to the '
-                               f'driver {machine.goals}')
-        return self._end(goal_handle, result, R.SUCCESSFUL, '')
-
-    @quiet_on_shutdown(MoveFocus.Result)
-    def move_focus_callback(self, goal_handle):
-        """MoveFocus: IK with the active set, then the driver (see the module docstring)."""
-        R = MoveFocus.Result
-        goal = goal_handle.request
-        result = MoveFocus.Result()
-        t = np.array([goal.target.x, goal.target.y, goal.target.z]) * MM_PER_M
-        k = np.array([goal.axis.x, goal.axis.y, goal.axis.z])
-        if not (np.isfinite(t).all() and np.isfinite(k).all()):
-            return self._end(goal_handle, result, R.INVALID_GOAL,
-                             f'target {t.tolist()} mm / axis {k.tolist()} not finite')
-        try:
-            bounds.check_magnitude('target', t, bounds.LENGTH_MAX, 'mm')
-            bounds.check_magnitude('axis', k, bounds.AXIS_COMPONENT_MAX, '')
-        except bounds.BoundsError as exc:
-            return self._end(goal_handle, result, R.INVALID_GOAL, str(exc))
-        if abs(np.linalg.norm(k) - 1.0) > AXIS_NORM_TOL:
-            return self._end(goal_handle, result, R.INVALID_GOAL,
-                             f'axis {k.tolist()} has norm {np.linalg.norm(k):.9g}, expected '
-                             'a unit vector')
-        return self._move_focus(goal_handle, result, t, k)
-
-    def _move_focus(self, goal_handle, result, target, axis):
-        R = MoveFocus.Result
-        active = self.store.active
-        result.parameter_set_id = active.id
-        ik = inverse(active.params, target[2], axis, geometry=self.geometry,
-                     limits=self.limits)
-        if not ik.ok[0]:
-            return self._end(goal_handle, result, R.OUT_OF_RANGE,
-                             f'unreachable: {ik.messages[0]}')
-        plane = self.geometry.measuring_plane
-        home = self._homes.get(plane)
-        machine = self._machine(goal_handle)
-        try:
-            if home is None:
-                home = self._home(machine, plane, active.params)
-        except procedure.Canceled:
-            return self._end(goal_handle, result, R.CANCELED, 'canceled while homing',
-                             canceled=True)
-        except procedure.StepFailed as exc:
-            return self._end(goal_handle, result, R.FAILED,
-                             f'homing on the measuring plane {plane:g} mm failed: {exc}')
-        try:
-            home_focus = forward(active.params, home.legs, self.geometry).focus[0]
-            table = home.table + ik.focus[0, :2] - home_focus[:2] - target[:2]
-            if (np.abs(table) > self.limits.table_travel).any():
-                return self._end(goal_handle, result, R.OUT_OF_RANGE,
-                                 f'unreachable: the table would need {table.round(3).tolist()}'
-                                 f' mm, beyond the travel ±{self.limits.table_travel:g} mm')
-            legs = ik.legs[0]
-            result.legs = [float(s) * M_PER_MM for s in legs]
-            result.table = [float(v) * M_PER_MM for v in table]
-            machine.move(legs, table, _progress(goal_handle, legs, table))
-        except procedure.Canceled:
-            return self._end(goal_handle, result, R.CANCELED, 'canceled', canceled=True)
-        except procedure.StepFailed as exc:
-            return self._end(goal_handle, result, R.DRIVER_FAILED, str(exc))
-        goal_handle.publish_feedback(MoveFocus.Feedback(progress=1.0))
-        return self._end(goal_handle, result, R.SUCCESSFUL, '')
 
     def _end(self, goal_handle, result, code, reason, canceled=False):
         result.error_code = code
@@ -557,52 +376,6 @@ class ControllerNode(Node):
             self.get_logger().warning(f'goal ended with {code}: {reason}')
             goal_handle.abort()
         return result
-
-
-def _progress(goal_handle, legs, table):
-    """A driver feedback callback publishing MoveFocus progress (0..1)."""
-    target = np.concatenate([legs, table])
-    state = {}
-
-    def callback(msg):
-        now = np.concatenate([msg.feedback.legs, msg.feedback.table]) * MM_PER_M
-        start = state.setdefault('start', now)
-        total = np.abs(target - start).max()
-        left = np.abs(target - now).max()
-        progress = 1.0 if total <= 0.0 else float(np.clip(1.0 - left / total, 0.0, 1.0))
-        goal_handle.publish_feedback(MoveFocus.Feedback(progress=progress))
-
-    return callback
-
-
-def _check_campaign(goal, limits):
-    """Return why a CollectMeasurements goal is invalid, or ''."""
-    n = len(goal.plane_z)
-    if n == 0 and not goal.resume:
-        return 'no poses: plane_z, tilt and azimuth are empty'
-    if len(goal.tilt) != n or len(goal.azimuth) != n:
-        return (f'plane_z has {n} values, tilt {len(goal.tilt)}, azimuth '
-                f'{len(goal.azimuth)}: one each per pose')
-    try:
-        bounds.check_count('plane_z', n)
-        bounds.check_magnitude('plane_z', np.asarray(goal.plane_z) * MM_PER_M,
-                               bounds.LENGTH_MAX, 'mm')
-        bounds.check_magnitude('azimuth', goal.azimuth, bounds.ANGLE_MAX, 'rad')
-    except bounds.BoundsError as exc:
-        return str(exc)
-    for name, values in (('plane_z', goal.plane_z), ('tilt', goal.tilt),
-                         ('azimuth', goal.azimuth)):
-        bad = [i for i, v in enumerate(values) if not math.isfinite(v)]
-        if bad:
-            return f'{name}[{bad[0]}] = {values[bad[0]]} is not finite'
-    for i, z in enumerate(goal.plane_z):
-        if z <= 0.0:
-            return f'plane_z[{i}] = {z} m must be > 0'
-    for i, tilt in enumerate(goal.tilt):
-        if not 0.0 <= tilt <= limits.tilt_max:
-            return (f'tilt[{i}] = {math.degrees(tilt):.4g} deg is outside [0, '
-                    f'{math.degrees(limits.tilt_max):.4g}] deg')
-    return ''
 
 
 def main(args=None):

@@ -1,9 +1,12 @@
 """``rps-calib operator``: the alignment console for a person at the machine.
 
 Serves action ``/rps/operator/align`` (rps_calib_msgs/Align) like ``operator_sim``, but
-the person does the work. The terminal shows what to do (pose k of N, the plane, home
-mark or measure), the table position live from the driver's ``/joint_states`` (the
-encoders), and jogs the table through the driver's ``/rps/driver/move``:
+the person does the work; a request for a plane the machine does not have (its measuring
+and highest plane, the model parameters ``measuring_plane`` and ``highest_plane``) is
+refused ``INVALID_GOAL`` without being shown. The terminal shows what to do (pose k of N,
+the plane, home mark or measure), the table position live from the driver's
+``/joint_states`` (the encoders), and jogs the table through the driver's
+``/rps/driver/move``:
 
 * arrow keys: x (left / right) and y (down / up) by the current step;
 * ``+`` / ``-``: the step (0.01, 0.1, 1, 5 mm);
@@ -23,15 +26,17 @@ import tty
 
 import numpy as np
 import rclpy
-from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from rps_calib.nodes.common import CALLBACK_GRACE, quiet_further_interrupts
+from rps_calib.nodes.common import (CALLBACK_GRACE, declare_all, MODEL_PARAMS, model_from_params,
+                                    quiet_further_interrupts, SingleGoal)
 from rps_calib.nodes.compat import join_executor_pool, LockedActionClient, SpinThread, wait_future
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
+from rps_calib.nodes.operator_sim import align_goal_problem
 from rps_calib.nodes.qos import SENSOR
 from rps_calib.suite import names
 from rps_calib_msgs.action import Align, MoveActuators
@@ -128,6 +133,9 @@ class OperatorConsoleNode(Node):
 
     def __init__(self):
         super().__init__('operator_console')
+        geometry, _ = model_from_params(declare_all(self, MODEL_PARAMS))
+        #: The machine's planes (nominal heights, mm): a request for another is refused.
+        self.planes = (geometry.measuring_plane, geometry.highest_plane)
         self._lock = threading.Lock()
         self.request = None
         self.table = None
@@ -139,14 +147,17 @@ class OperatorConsoleNode(Node):
                                  SENSOR, callback_group=group)
         self.move = LockedActionClient(self, MoveActuators, names.DRIVER_MOVE,
                                        callback_group=group)
-        self._server = ActionServer(self, Align, names.OPERATOR_ALIGN, self.align_callback,
+        #: One alignment request at a time (the person answers one).
+        self.single_goal = SingleGoal(self.get_logger())
+        self._server = ActionServer(self, Align, names.OPERATOR_ALIGN,
+                                    self.single_goal.releasing(self.align_callback),
                                     goal_callback=self._one_at_a_time,
                                     cancel_callback=lambda _: CancelResponse.ACCEPT,
                                     callback_group=group)
 
     def _one_at_a_time(self, goal):
-        with self._lock:
-            return GoalResponse.REJECT if self.request is not None else GoalResponse.ACCEPT
+        return self.single_goal.accept('rejected an Align goal: another alignment request is '
+                                       'waiting for the person (one at a time)')
 
     def joints_callback(self, msg):
         """The table position from the encoders, mm."""
@@ -159,6 +170,11 @@ class OperatorConsoleNode(Node):
     def align_callback(self, goal_handle):
         """Show the request; wait for the person's confirm / refuse, or a cancel."""
         result = Align.Result()
+        problem = align_goal_problem(goal_handle.request, self.planes)
+        if problem:
+            result.error_code, result.error_string = Align.Result.INVALID_GOAL, problem
+            goal_handle.abort()
+            return result
         with self._lock:
             self.request, self._answer = goal_handle.request, None
             while self._answer is None and not goal_handle.is_cancel_requested \

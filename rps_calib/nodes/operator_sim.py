@@ -61,6 +61,8 @@ HELP = help_text('operator_sim', __doc__, PARAMS)
 #: How long the operator looks for the probe touching before refusing, s: messages of the
 #: machine at rest before the last motion may still be in the queue on a busy host.
 CONTACT_WAIT = 1.0
+#: How close (mm) an Align goal's plane must be to the nominal height of a mounted plane.
+PLANE_TOL = 1e-6
 
 
 class OperatorSimNode(Node):
@@ -78,6 +80,7 @@ class OperatorSimNode(Node):
         imperfect = machine.imperfections
         self.table_inexact = any(imperfect.table_repeatability + imperfect.table_backlash)
         self.travel = machine.limits.table_travel
+        self.planes = tuple(nominal for nominal, _ in machine.planes)   # mm
         self._rng = np.random.default_rng(machine.noise_seed)
         self._marks = {}
         self._seen = threading.Condition()
@@ -197,11 +200,10 @@ class OperatorSimNode(Node):
         R = Align.Result
         goal = goal_handle.request
         result = Align.Result()
+        problem = align_goal_problem(goal, self.planes)
+        if problem:
+            return _end(goal_handle, result, R.INVALID_GOAL, problem)
         plane = round(goal.plane_z * MM_PER_M, 6)
-        if not np.isfinite(plane) or goal.pose_index >= max(goal.pose_count, 1):
-            return _end(goal_handle, result, R.INVALID_GOAL,
-                        f'plane_z {goal.plane_z} m / pose_index {goal.pose_index} of '
-                        f'{goal.pose_count}: expected a finite plane and index < count')
         seen = self._look()
         if seen is None:
             return _end(goal_handle, result, R.REFUSED, 'no ground truth from the driver')
@@ -253,6 +255,18 @@ def _end(goal_handle, result, code, reason):
     result.error_code, result.error_string = code, reason
     end_goal(goal_handle, code, Align.Result.CONFIRMED, Align.Result.CANCELED)
     return result
+
+
+def align_goal_problem(goal, planes):
+    """Why an Align goal is invalid, or '': ``plane_z`` must be one of the machine's mounted
+    ``planes`` (nominal heights, mm) and ``pose_index < pose_count``."""
+    plane = goal.plane_z * MM_PER_M
+    if not any(abs(plane - p) <= PLANE_TOL for p in planes):
+        return (f'plane_z = {goal.plane_z:g} m is not a plane of the machine (its planes: '
+                f'{", ".join(f"{p * M_PER_MM:g}" for p in planes)} m)')
+    if goal.pose_index >= max(goal.pose_count, 1):
+        return f'pose_index {goal.pose_index} of {goal.pose_count}: expected index < count'
+    return ''
 
 
 def main(args=None):

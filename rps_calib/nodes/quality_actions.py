@@ -18,7 +18,10 @@ campaign uses them) and its active parameter set.
 
 Both: the controller's single-goal policy (a goal while another motion goal runs is
 rejected), feedback per repeat / cycle, cancel between driver motions, bad goals end
-``INVALID_GOAL`` naming the field and its limit with nothing moved or stored.
+``INVALID_GOAL`` naming the field and its limit with nothing moved or stored; so does a
+pose the active set cannot reach (the home or the pose's legs outside the stroke, the tilt
+beyond ``tilt_max``, the model table beyond the travel less the pre-position), judged with
+the predicted home before anything moves.
 """
 import json
 import math
@@ -27,16 +30,19 @@ import threading
 
 import numpy as np
 from geometry_msgs.msg import PointStamped
-from rclpy.action import ActionServer
 from rclpy.time import Time
 from std_msgs.msg import String
 
 from rps_calib import handoff
 from rps_calib.calibration import procedure
-from rps_calib.calibration.acceptance import QUICK_CYCLES, run_acceptance
-from rps_calib.calibration.qualification import Qualification, qualify, run_qualification
+from rps_calib.calibration.acceptance import acceptance_poses, QUICK_CYCLES, run_acceptance
+from rps_calib.calibration.qualification import (PRE_POSITION, Qualification, qualify,
+                                                 run_qualification)
 from rps_calib.handoff.parameter_store import atomic_write_text
+from rps_calib.model.kinematics import axis_from_tilt_azimuth
+from rps_calib.model.table import check_poses, OutOfReach
 from rps_calib.nodes.common import LATCHED, quiet_on_shutdown, RELIABLE
+from rps_calib.nodes.controller_actions import ControllerActions
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib.suite import names
 from rps_calib_msgs.action import AcceptanceTest, Qualify
@@ -81,11 +87,11 @@ class GroundTruth:
             return self._point.copy()
 
 
-class QualityActions:
+class QualityActions(ControllerActions):
     """The two actions on a :class:`~rps_calib.nodes.controller.ControllerNode`."""
 
     def __init__(self, node, callback_group, sensors_group):
-        self.node = node
+        super().__init__(node)
         self.truth = GroundTruth(node.machine_node, sensors_group)
         self._path = os.path.join(node.store.state_dir, QUALIFICATION_FILE)
         self._pub = node.create_publisher(String, names.QUALIFICATION, LATCHED)
@@ -99,15 +105,9 @@ class QualityActions:
             except (OSError, ValueError) as exc:
                 node.get_logger().error(f'stored qualification ignored: {exc}')
         self._servers = [
-            ActionServer(node, Qualify, names.QUALIFY,
-                         node.single_goal.releasing(self.qualify_callback),
-                         goal_callback=node.goal_callback,
-                         cancel_callback=node.cancel_callback, callback_group=callback_group),
-            ActionServer(node, AcceptanceTest, names.ACCEPTANCE_TEST,
-                         node.single_goal.releasing(self.acceptance_callback),
-                         goal_callback=node.goal_callback,
-                         cancel_callback=node.cancel_callback,
-                         callback_group=callback_group)]
+            self.serve(Qualify, names.QUALIFY, self.qualify_callback, callback_group),
+            self.serve(AcceptanceTest, names.ACCEPTANCE_TEST, self.acceptance_callback,
+                       callback_group)]
 
     def _publish(self, document):
         """Publish the qualification ``document`` (JSON text), signed with the node's key."""
@@ -121,7 +121,8 @@ class QualityActions:
         """Qualify (see the module docstring)."""
         R = Qualify.Result
         goal, result = goal_handle.request, Qualify.Result()
-        problem = check_qualify(goal, self.node)
+        problem = check_qualify(goal, self.node) or _reach(
+            self.node, [goal.plane_z * MM_PER_M], [(goal.tilt, goal.azimuth)])
         if problem:
             return self.node._end(goal_handle, result, R.INVALID_GOAL, problem)
         return self._qualify(goal_handle, goal, result)
@@ -179,6 +180,11 @@ class QualityActions:
         R = AcceptanceTest.Result
         goal, result = goal_handle.request, AcceptanceTest.Result()
         problem = check_acceptance(goal, self.node)
+        if not problem:
+            poses = acceptance_poses(_planes(goal, self.node),
+                                     math.degrees(self.node.limits.tilt_max))
+            problem = _reach(self.node, [z for z, _, _ in poses],
+                             [(math.radians(t), math.radians(a)) for _, t, a in poses])
         if problem:
             return self.node._end(goal_handle, result, R.INVALID_GOAL, problem)
         if self.qualification is None:
@@ -190,8 +196,7 @@ class QualityActions:
         R = AcceptanceTest.Result
         node = self.node
         active, q = node.store.active, self.qualification
-        planes = ([round(z * MM_PER_M, 6) for z in goal.plane_z] or
-                  [node.geometry.measuring_plane, node.geometry.highest_plane])
+        planes = _planes(goal, node)
         cycles = QUICK_CYCLES if goal.quick else int(goal.cycles)
         machine = node._machine(goal_handle)
         feedback = AcceptanceTest.Feedback()
@@ -231,6 +236,25 @@ class QualityActions:
         result.report_json = json.dumps(report)
         node.get_logger().info(f'acceptance test of set {active.id}: {test.findings["summary"]}')
         return node._end(goal_handle, result, R.SUCCESSFUL, '')
+
+
+def _planes(goal, node):
+    """The planes (mm) of an AcceptanceTest goal: its own, or the machine's two."""
+    return ([round(z * MM_PER_M, 6) for z in goal.plane_z] or
+            [node.geometry.measuring_plane, node.geometry.highest_plane])
+
+
+def _reach(node, planes, tilt_azimuth):
+    """'' if the active set reaches every pose (planes mm, (tilt, azimuth) rad) with the
+    table within the travel less the pre-position, judged before anything moves; else why
+    not (:func:`rps_calib.model.table.check_poses`)."""
+    tilt, azimuth = np.asarray(tilt_azimuth, float).T
+    try:
+        check_poses(node.store.active.params, planes, axis_from_tilt_azimuth(tilt, azimuth),
+                    node.geometry, node.limits, table_margin=PRE_POSITION)
+    except OutOfReach as exc:
+        return str(exc)
+    return ''
 
 
 def _range(field, value, low, high, unit=''):
