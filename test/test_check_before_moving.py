@@ -7,6 +7,7 @@ and the limit named, and the machine received nothing. A reachable goal does rea
 machine (the recorder is not blind). No DDS.
 """
 import math
+import pathlib
 import threading
 import types
 
@@ -16,6 +17,7 @@ from geometry_msgs.msg import Point, Vector3
 from rps_calib_msgs.action import AcceptanceTest, CollectMeasurements, MoveFocus, Qualify
 
 from rps_calib.calibration import procedure
+from rps_calib.calibration.campaign_store import CampaignStore
 from rps_calib.handoff.parameter_store import ParameterStore
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.nodes.campaign_action import CampaignAction
@@ -74,6 +76,9 @@ class _Node:
 
     def get_logger(self):
         return _Logger()
+
+    def get_namespace(self):
+        return '/'
 
     def _machine(self, goal_handle=None):
         return RecordingMachine(self.calls)
@@ -164,7 +169,10 @@ def test_a_reachable_focus_goal_does_reach_the_machine(node):
 def _collect(node, planes, tilts):
     handle = _Handle(CollectMeasurements.Goal(campaign_id='c', plane_z=planes, tilt=tilts,
                                               azimuth=[0.0] * len(planes)))
-    return _actions(CampaignAction, node).collect_callback(handle)
+    published = []
+    actions = _actions(CampaignAction, node, campaigns=CampaignStore(node.store.state_dir),
+                       _held=(None, {}), _pub=types.SimpleNamespace(publish=published.append))
+    return actions.collect_callback(handle)
 
 
 @pytest.mark.parametrize('planes, tilts, text', [
@@ -178,30 +186,37 @@ def test_campaign_with_a_pose_out_of_reach_is_refused_before_any_motion(
     assert result.error_code == C.INVALID_GOAL and text in result.error_string, \
         result.error_string
     assert node.calls == []
-    assert not (node.store.state_dir / 'campaigns' / 'c.json').exists()
+    assert not (pathlib.Path(node.store.state_dir) / 'campaigns' / 'c.json').exists()
 
 
 def test_campaign_beyond_the_table_travel_is_refused_before_any_motion(tight):
     result = _collect(tight, [1.015, 1.015], [0.0, math.radians(20.0)])
     assert result.error_code == C.INVALID_GOAL
-    assert 'pose 1: unreachable: the table would need' in result.error_string
-    assert 'beyond the travel ±5 mm' in result.error_string
+    assert 'pose 1: unreachable: table offset x 79.2314 mm exceeds travel ±5 mm' \
+        == result.error_string
     assert tight.calls == []
 
 
 def test_a_reachable_campaign_does_reach_the_machine(node):
     result = _collect(node, [1.015], [0.1])
     assert node.calls and result.error_code == C.FAILED
+    assert 'driver unavailable' in result.error_string
 
 
 def test_qualify_and_acceptance_out_of_reach_are_refused_before_any_motion(tight):
     quality = _actions(QualityActions, tight, qualification=object())
     result = quality.qualify_callback(_Handle(Qualify.Goal()))      # tilt 10 deg, 1015 mm
     assert result.error_code == Q.INVALID_GOAL
-    assert 'beyond the travel ±5 mm less 2 mm' in result.error_string, result.error_string
+    assert 'exceeds travel ±5 mm' in result.error_string, result.error_string
+    # Within the travel (3.7 mm) but not with the pre-position (2 mm) on top.
+    result = quality.qualify_callback(_Handle(Qualify.Goal(tilt=math.radians(1.0))))
+    assert result.error_code == Q.INVALID_GOAL
+    assert 'pose 0: unreachable: the table would need [3.683, 2.138] mm, beyond the travel ' \
+        '±5 mm less 2 mm' == result.error_string
     result = quality.acceptance_callback(_Handle(AcceptanceTest.Goal(quick=True)))
     assert result.error_code == A.INVALID_GOAL
-    assert 'beyond the travel ±5 mm less 2 mm' in result.error_string, result.error_string
+    assert 'pose 1: unreachable:' in result.error_string                 # 16.8 deg tilt
+    assert 'exceeds travel ±5 mm' in result.error_string, result.error_string
     result = quality.qualify_callback(_Handle(Qualify.Goal(plane_z=1.1)))
     assert result.error_code == Q.INVALID_GOAL and 'not a measuring plane' in \
         result.error_string
