@@ -380,7 +380,7 @@ class CalibrationServer(Node):
         else:
             self.get_logger().warn(f'no hand-off key at {self.key_path} yet: goals with apply '
                                    'will load it when they need it')
-        self.live = LiveRecords()
+        self.store = LiveRecords()
         #: One goal at a time over /rps/calibrate and /rps/auto_calibrate.
         self.single_goal = SingleGoal(self.get_logger())
         self.group = ReentrantCallbackGroup()
@@ -408,7 +408,7 @@ class CalibrationServer(Node):
 
     def measurement_callback(self, msg):
         """Keep a live record."""
-        self.live.add(msg)
+        self.store.add(msg)
 
     def qualification_callback(self, msg):
         """Keep the controller's latest qualification; anything else is logged and ignored.
@@ -490,7 +490,7 @@ class CalibrationServer(Node):
         try:
             options = options_from_goal(goal, self.default_max_iterations, self.z_weight,
                                         self.qualification)
-            records = records_from_goal(goal, self.live)
+            records = records_from_goal(goal, self.store)
         except (GoalError, ValueError) as exc:
             result.error_code = getattr(exc, 'code', _R.INVALID_GOAL)
             result.error_string = str(exc)
