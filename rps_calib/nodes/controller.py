@@ -52,6 +52,7 @@ from rclpy.node import Node
 from rps_calib import handoff
 from rps_calib.calibration import procedure
 from rps_calib.model.bounds import clip_text
+from rps_calib.nodes import campaign_action, focus_action
 from rps_calib.nodes.campaign_action import CampaignAction
 from rps_calib.nodes.common import (answer_always, declare_all, help_text, LATCHED,
                                     LockedActionClient, LogLimiter,
@@ -108,7 +109,8 @@ PARAMS = MODEL_PARAMS + (
           low_open=True),
 )
 
-HELP = help_text('controller', __doc__, PARAMS)
+HELP = help_text('controller', __doc__, PARAMS, extra='\n\n'.join(
+    module.__doc__.strip() for module in (focus_action, campaign_action)))
 
 
 def probe_settings(values):
