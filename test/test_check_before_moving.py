@@ -20,7 +20,7 @@ from rps_calib.calibration import procedure
 from rps_calib.calibration.campaign_store import CampaignStore
 from rps_calib.handoff.parameter_store import ParameterStore
 from rps_calib.model.geometry import Geometry, MachineLimits
-from rps_calib.nodes.campaign_action import CampaignAction
+from rps_calib.nodes.campaign_action import CAMPAIGN_POSES_MAX, CampaignAction
 from rps_calib.nodes.common import StartupError
 from rps_calib.nodes.controller import ControllerNode, probe_settings
 from rps_calib.nodes.driver import PROBE_WAYPOINTS_MAX
@@ -238,3 +238,22 @@ def test_the_waypoint_step_has_a_floor_from_the_driver():
             probe_settings(values)
     values.update(waypoint_step=1.0, touch_approach=50.0)   # 65 mm: 66 waypoints
     assert probe_settings(values).approach == 50.0
+
+
+def test_a_campaign_holds_at_most_its_pose_cap(node):
+    n = CAMPAIGN_POSES_MAX + 1
+    result = _collect(node, [1.015] * n, [0.0] * n)
+    assert result.error_code == C.INVALID_GOAL
+    assert result.error_string == f'plane_z: {n} given, more than the limit of 10000'
+    assert node.calls == []
+    store = CampaignStore(node.store.state_dir)
+    store.create('big', [1015.0] * CAMPAIGN_POSES_MAX, [0.0] * CAMPAIGN_POSES_MAX,
+                 [0.0] * CAMPAIGN_POSES_MAX)
+    handle = _Handle(CollectMeasurements.Goal(campaign_id='big', resume=True, plane_z=[1.015],
+                                              tilt=[0.0], azimuth=[0.0]))
+    actions = _actions(CampaignAction, node, campaigns=store, _held=(None, {}))
+    result = actions.collect_callback(handle)
+    assert result.error_code == C.INVALID_GOAL
+    assert "campaign 'big' would hold 10001 poses, more than the limit of 10000" in \
+        result.error_string
+    assert node.calls == [] and len(store.load('big').planes) == CAMPAIGN_POSES_MAX

@@ -46,6 +46,9 @@ from rps_calib_msgs.action import CollectMeasurements
 from rps_calib_msgs.msg import Measurement
 
 R = CollectMeasurements.Result
+#: Most poses in one campaign (its design, appended poses included): each record rewrites
+#: the campaign file, and a calibration needs tens to hundreds of poses.
+CAMPAIGN_POSES_MAX = 10_000
 
 
 class CampaignAction(ControllerActions):
@@ -84,6 +87,10 @@ class CampaignAction(ControllerActions):
             if not goal.campaign_id:
                 raise CampaignError('resume = true needs the campaign_id to resume')
             campaign = self.campaigns.load(goal.campaign_id)
+            total = len(campaign.planes) + len(planes)
+            if total > CAMPAIGN_POSES_MAX:
+                raise CampaignError(f'plane_z: campaign {campaign.id!r} would hold {total} '
+                                    f'poses, more than the limit of {CAMPAIGN_POSES_MAX}')
             if planes:
                 campaign.extend(planes, tilt, azimuth)
                 campaign.save()
@@ -195,7 +202,7 @@ def check_campaign(goal, limits):
         return (f'plane_z has {n} values, tilt {len(goal.tilt)}, azimuth '
                 f'{len(goal.azimuth)}: one each per pose')
     try:
-        bounds.check_count('plane_z', n)
+        bounds.check_count('plane_z', n, CAMPAIGN_POSES_MAX)
         bounds.check_magnitude('plane_z', np.asarray(goal.plane_z) * MM_PER_M,
                                bounds.LENGTH_MAX, 'mm')
         bounds.check_magnitude('azimuth', goal.azimuth, bounds.ANGLE_MAX, 'rad')
