@@ -80,18 +80,34 @@ class Campaign:
                                         else self.touch_resolution)}
 
     def save(self):
-        """Write the file atomically (a crash leaves the old or the new content)."""
+        """Write the file atomically (a crash leaves the old or the new content).
+
+        Raises
+        ------
+        CampaignError
+            A non-finite value in the design or progress (nothing is written).
+        OSError
+            The write failed (e.g. ENOSPC), ``filename`` = the campaign file; the temporary
+            file is removed and the old content stays.
+        """
+        try:
+            text = json.dumps(self.to_dict(), indent=1, allow_nan=False)
+        except ValueError:
+            raise CampaignError(f'campaign {self.id}: a non-finite value in its design; '
+                                'not stored') from None
         self.path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f'.{self.id}.', suffix='.tmp')
         try:
             with os.fdopen(fd, 'w') as f:
-                json.dump(self.to_dict(), f, indent=1)
+                f.write(text)
                 f.flush()
                 os.fsync(f.fileno())
             os.replace(tmp, self.path)
-        except BaseException:
+        except BaseException as exc:
             if os.path.exists(tmp):
                 os.unlink(tmp)
+            if isinstance(exc, OSError) and exc.filename is None:
+                raise OSError(exc.errno, exc.strerror, str(self.path)) from exc
             raise
 
 
@@ -121,15 +137,30 @@ class CampaignStore:
         """The stored campaign; :class:`CampaignError` if missing or unreadable."""
         path = self._path(campaign_id)
         try:
-            data = json.loads(path.read_text())
+            data = json.loads(path.read_text(), parse_constant=_refuse_constant)
             n = len(data['planes'])
             if len(data['tilt']) != n or len(data['azimuth']) != n:
                 raise ValueError('design arrays of different lengths')
+            for name in ('planes', 'tilt', 'azimuth'):
+                if not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                           for v in data[name]):
+                    raise ValueError(f'{name}: not a list of numbers')
+            if data['id'] != campaign_id:
+                raise ValueError(f'id {clip_text(repr(data["id"]))} is not {campaign_id!r}')
+            recorded = [int(i) for i in data['recorded']]
+            if any(not 0 <= i < n for i in recorded) or int(data['next_index']) < 0:
+                raise ValueError('recorded poses or next_index out of range')
             resolution = data.get('touch_resolution_mm')
             return Campaign(path, data['id'], data['planes'], data['tilt'], data['azimuth'],
-                            data['recorded'], data['next_index'],
+                            recorded, data['next_index'],
                             math.nan if resolution is None else resolution)
         except FileNotFoundError:
             raise CampaignError(f'no stored campaign {campaign_id!r} in {self.dir}') from None
         except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise CampaignError(f'campaign file {path}: {exc}') from None
+            raise CampaignError(f'stored campaign {campaign_id!r} cannot be resumed: file '
+                                f'{path}: {clip_text(str(exc))}') from None
+
+
+def _refuse_constant(name):
+    """``parse_constant`` of the JSON reader: NaN / Infinity are no campaign values."""
+    raise ValueError(f'non-finite value {name} in the file')

@@ -226,15 +226,29 @@ def _fsync_dir(directory):
 
 
 def atomic_write_text(path, text):
-    """Replace ``path`` by ``text`` atomically (temp file, fsync, rename, dir fsync)."""
+    """Replace ``path`` by ``text`` atomically (temp file, fsync, rename, dir fsync).
+
+    On any failure (a full disk: ENOSPC) the temporary file is removed and ``path`` keeps
+    its old content; an ``OSError`` is raised with ``filename`` = ``path`` (a write error
+    of the stream has none), so that the refusal can name the file.
+    """
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
     tmp = f'{path}.{os.getpid()}.tmp'
-    with open(tmp, 'w', encoding='utf-8') as stream:
-        stream.write(text)
-        stream.flush()
-        os.fsync(stream.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, 'w', encoding='utf-8') as stream:
+            stream.write(text)
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(tmp, path)
+    except BaseException as exc:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        if isinstance(exc, OSError) and exc.filename is None:
+            raise OSError(exc.errno, exc.strerror, path) from exc
+        raise
     _fsync_dir(directory)
 
 

@@ -16,14 +16,14 @@ import json
 import math
 import time
 
-from rclpy.action import ActionServer, CancelResponse
+from rclpy.action import CancelResponse
 
 from rps_calib.calibration.sequential import (Collector, SequentialOptions,
                                               calibrate_to_target)
 from rps_calib.calibration.identification import IdentificationOptions
 from rps_calib.model import bounds
-from rps_calib.nodes.common import end_goal
-from rps_calib.nodes.compat import LockedActionClient, wait_for_server, wait_future
+from rps_calib.nodes.common import end_goal, serve_action
+from rps_calib.nodes.compat import LockedActionClient, run_goal
 from rps_calib.suite import names
 from rps_calib.nodes.conversions import M_PER_MM, measurements_from_msgs, record_to_msg
 from rps_calib_msgs.action import AutoCalibrate, CollectMeasurements
@@ -39,8 +39,19 @@ PLANES_MAX = 16
 _R = AutoCalibrate.Result
 
 
+#: Longest wait for the controller's /rps/collect_measurements to be discovered, s.
+COLLECT_DISCOVERY_TIMEOUT = 10.0
+#: Longest wait, after a batch's result, for its records on /rps/measurements, s (they are
+#: published before the result, RELIABLE).
+RECORDS_TIMEOUT = 30.0
+
+
 class CollectError(Exception):
-    """The controller's campaign failed."""
+    """The controller's campaign failed, or the controller is gone."""
+
+
+class CollectCanceled(Exception):
+    """The goal was canceled during a batch (the controller's campaign canceled too)."""
 
 
 def options_from_goal(goal, z_weight):
@@ -66,36 +77,42 @@ def options_from_goal(goal, z_weight):
 class CampaignCollector(Collector):
     """Measures designs through ``/rps/collect_measurements``; records from the node's store."""
 
-    def __init__(self, node, client, campaign, timeout):
+    def __init__(self, node, client, campaign, timeout, cancel_requested=None):
         self.node = node
         self.client = client
         self.campaign = campaign
         self.timeout = timeout
+        self.cancel_requested = cancel_requested
         self.batches = 0
         self.poses = 0
         self.skipped = []
 
-    def _wait(self, future, what):
-        if not wait_future(future, self.timeout):
-            raise CollectError(f'{COLLECT_ACTION}: no {what} within {self.timeout:g} s')
-        return future.result()
-
     def measure(self, design):
         """Measure ``design``: the campaign's first batch creates it, later batches extend it
-        (``resume``); return every record of the campaign (MeasurementSet, mm)."""
-        if not wait_for_server(self.client, self.timeout):
-            raise CollectError(f'{COLLECT_ACTION} not available within {self.timeout:g} s')
+        (``resume``); return every record of the campaign (MeasurementSet, mm).
+
+        Raises :class:`CollectError` when the controller fails the batch, leaves the ROS
+        graph or stops answering, and :class:`CollectCanceled` within
+        ``compat.CANCEL_GRACE`` of a cancel (:func:`~rps_calib.nodes.compat.run_goal`).
+        """
+        if not self.client.discovery.wait(COLLECT_DISCOVERY_TIMEOUT):
+            raise CollectError(f'{COLLECT_ACTION} not available (waited '
+                               f'{COLLECT_DISCOVERY_TIMEOUT:g} s)')
         before = len(self.node.store.messages(self.campaign))
         # (The controller starts on the plane nearest the legs: one plane change a batch.)
         goal = CollectMeasurements.Goal(
             campaign_id=self.campaign, resume=self.batches > 0,
             plane_z=[float(z) * M_PER_MM for z in design.plane_z],
             tilt=[float(t) for t in design.tilt], azimuth=[float(a) for a in design.azimuth])
-        handle = self._wait(self.client.send_goal_async(goal), 'goal response')
-        if not handle.accepted:
+        outcome = run_goal(self.client, goal, self.timeout, COLLECT_ACTION, self.node.context,
+                           self.cancel_requested, gone=CollectError)
+        if not outcome.accepted:
             raise CollectError(f'{COLLECT_ACTION} rejected campaign {self.campaign}')
-        result = self._wait(handle.get_result_async(), 'result').result
+        result = outcome.result
         R = CollectMeasurements.Result
+        if outcome.canceled:
+            raise CollectCanceled(f'canceled during batch {self.batches} (the records made '
+                                  f'are kept in campaign {self.campaign})')
         if result.error_code not in (R.SUCCESSFUL, R.PARTIAL):
             raise CollectError(f'campaign {self.campaign} batch {self.batches}: '
                                f'{result.error_string}')
@@ -105,10 +122,10 @@ class CampaignCollector(Collector):
                             zip(result.failed_poses, result.failure_reasons))
         self.batches += 1
         self.poses += len(design.plane_z)
-        deadline = time.monotonic() + self.timeout
+        deadline = time.monotonic() + min(self.timeout, RECORDS_TIMEOUT)
         expected = before + result.records
         while len(self.node.store.messages(self.campaign)) < expected:
-            if time.monotonic() > deadline:
+            if time.monotonic() > deadline or not self.node.context.ok():
                 raise CollectError(f'campaign {self.campaign}: {expected} records expected, '
                                    f'{len(self.node.store.messages(self.campaign))} received '
                                    f'on {names.MEASUREMENTS}')
@@ -141,8 +158,8 @@ class AutoCalibration:
         self.collect_timeout = collect_timeout
         self.collect_client = LockedActionClient(node, CollectMeasurements, COLLECT_ACTION,
                                                  callback_group=node.group)
-        self.server = ActionServer(node, AutoCalibrate, ACTION,
-                                   execute_callback=self.execute_callback,
+        self.server = serve_action(node, AutoCalibrate, ACTION, self.execute_callback,
+                                   node.single_goal,
                                    goal_callback=self.goal_callback,
                                    cancel_callback=lambda _: CancelResponse.ACCEPT,
                                    callback_group=node.group)
@@ -155,13 +172,7 @@ class AutoCalibration:
     def execute_callback(self, goal_handle):
         """Run the loop; the result says whether the target was proven."""
         result = AutoCalibrate.Result()
-        try:
-            self._execute(goal_handle, result)
-        except Exception as exc:  # noqa: BLE001 -- any failure must end the goal with a reason
-            self.node.get_logger().error(f'auto calibration failed: {type(exc).__name__}: {exc}')
-            result.error_code, result.error_string = _R.FAILED, f'{type(exc).__name__}: {exc}'
-        finally:
-            self.node.single_goal.release()
+        self._execute(goal_handle, result)      # an exception: serve_action's failure result
         if not self.node.context.ok():
             return result
         end_goal(goal_handle, result.error_code, _R.SUCCESS, _R.CANCELED)
@@ -194,12 +205,15 @@ class AutoCalibration:
             goal_handle.publish_feedback(feedback)
 
         collector = CampaignCollector(self.node, self.collect_client, campaign,
-                                      self.collect_timeout)
+                                      self.collect_timeout, should_stop)
         try:
             outcome = calibrate_to_target(collector, options, progress, should_stop,
                                           geometry=self.node.geometry, limits=self.node.limits)
         except CollectError as exc:
             result.error_code, result.error_string = _R.COLLECT_FAILED, str(exc)
+            return
+        except CollectCanceled as exc:
+            result.error_code, result.error_string = _R.CANCELED, str(exc)
             return
         except ValueError as exc:
             result.error_code, result.error_string = _R.FAILED, str(exc)

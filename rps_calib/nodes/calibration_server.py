@@ -50,7 +50,7 @@ import sys
 import threading
 import time
 
-from rclpy.action import ActionServer, CancelResponse
+from rclpy.action import CancelResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 
@@ -62,7 +62,8 @@ from rps_calib.calibration.identification import (CalibrationDataError, identify
 from rps_calib.calibration.prediction import Posterior, predict_max_error
 from rps_calib.nodes.compat import call_service, wait_for_server
 from rps_calib.nodes.common import (declare_all, end_goal, help_text, LATCHED, MODEL_PARAMS,
-                                    model_from_params, Param, run_node, SingleGoal)
+                                    model_from_params, Param, run_node, serve_action,
+                                    SingleGoal)
 from rps_calib.nodes import qos
 from rps_calib.nodes.conversions import (M_PER_MM, measurements_from_msgs, record_to_msg,
                                          sign_msg, vector_to_si)
@@ -393,8 +394,8 @@ class CalibrationServer(Node):
                                  LATCHED, callback_group=MutuallyExclusiveCallbackGroup())
         self.apply_client = self.create_client(ApplyParameters, APPLY_SERVICE,
                                                callback_group=self.group)
-        self.action_server = ActionServer(
-            self, Calibrate, ACTION, execute_callback=self.execute_callback,
+        self.action_server = serve_action(
+            self, Calibrate, ACTION, self.execute_callback, self.single_goal,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=self.group)
         self.auto_calibration = AutoCalibration(self, new_set_id, parameter_record)
@@ -456,14 +457,7 @@ class CalibrationServer(Node):
     def execute_callback(self, goal_handle):
         """Run one calibration goal to its result."""
         result = Calibrate.Result()
-        try:
-            self._execute(goal_handle, result)
-        except Exception as exc:  # noqa: BLE001 -- any failure must end the goal with a reason
-            self.get_logger().error(f'calibration failed: {type(exc).__name__}: {exc}')
-            result.error_code = _R.FAILED
-            result.error_string = f'{type(exc).__name__}: {exc}'
-        finally:
-            self.single_goal.release()
+        self._execute(goal_handle, result)      # an exception: serve_action's failure result
         if not self.context.ok():
             # Shutting down (Ctrl-C): the goal's state and result can no longer be sent.
             self.get_logger().info(f'shutting down; the goal ended with {result.error_code}: '

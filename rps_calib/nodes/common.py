@@ -8,16 +8,19 @@ pattern with a multi-threaded executor (the nodes' actions and services use reen
 callback groups).
 """
 import dataclasses
+import errno
 import faulthandler
 import functools
 import math
+import os
 import signal
 import sys
 import threading
 import time
+import traceback
 
 import rclpy
-from rclpy.action import GoalResponse
+from rclpy.action import ActionServer, GoalResponse
 from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
                              SingleThreadedExecutor)
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -45,9 +48,10 @@ def quiet_on_shutdown(result_type):
 
     rclpy's SIGINT handler shuts the context down while the callback runs; its next
     ``publish`` / ``publish_feedback`` then raises ``RCLError`` however recently the
-    callback checked ``context.ok()``. Such an error ends the goal with an empty
-    ``result_type()`` (nothing can be sent any more) and a log line instead of a traceback;
-    an ``RCLError`` while the context is still ok is raised as before.
+    callback checked ``context.ok()``. Such an error ends the goal with
+    :func:`shutdown_result` (nothing can be sent any more) and a log line instead of a
+    traceback; an ``RCLError`` while the context is still ok is raised as before (to
+    :func:`truthful`).
     """
     def decorate(callback):
         @functools.wraps(callback)
@@ -58,9 +62,101 @@ def quiet_on_shutdown(result_type):
                 if node.context.ok():
                     raise
                 node.get_logger().info('shutting down: the goal ended unfinished')
-                return result_type()
+                return shutdown_result(result_type)
         return run
     return decorate
+
+
+def shutdown_result(result_type):
+    """The result of a goal cut short by the node stopping: INTERNAL_ERROR with the reason."""
+    return result_type(error_code=result_type.INTERNAL_ERROR,
+                       error_string='the server is shutting down: the goal ended unfinished')
+
+
+#: ``errno`` values of a write the file system refused (the reason names the file).
+_WRITE_ERRORS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EFBIG)
+
+
+def failure_reason(exc):
+    """``(storage, reason)`` for an exception that ended a goal.
+
+    ``storage`` is true for a write the file system refused (``OSError`` ENOSPC, EDQUOT,
+    EROFS, EFBIG): the reason is then ``"cannot write FILE: No space left on device"``;
+    anything else is an internal error, ``"internal error: TYPE: MESSAGE"``.
+    """
+    if isinstance(exc, OSError) and exc.errno in _WRITE_ERRORS:
+        where = exc.filename if exc.filename is not None else 'a file'
+        return True, f'cannot write {where}: {exc.strerror or os.strerror(exc.errno)}'
+    return False, f'internal error: {type(exc).__name__}: {clip_text(exc, 200)}'
+
+
+def truthful(node, action_type, execute):
+    """``execute`` (an action execute callback) whose goal always ends with a true result.
+
+    The action counterpart of :func:`answer_always`. Whatever ``execute`` raises, the goal
+    ends ABORTED with an explicit failure code and the reason in ``error_string``
+    (:func:`failure_reason`), logged once (:class:`LogLimiter`, with the traceback): a
+    refused write gets the action's ``FAILED`` code where it has one, anything else
+    ``INTERNAL_ERROR``. Every action's ``INTERNAL_ERROR`` is 0, the message default, so a
+    result nobody filled in never reads as success either; a result returned with it and no
+    reason gets one. Without this rclpy aborts the goal with the default result and an
+    empty ``error_string``.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        Its logger and context.
+    action_type
+        The action (``rps_calib_msgs.action.*``): its ``Result`` has ``error_code``,
+        ``error_string`` and ``INTERNAL_ERROR``.
+    execute : callable
+        ``execute(goal_handle) -> Result``.
+    """
+    result_type = action_type.Result
+
+    @functools.wraps(execute)
+    def run(goal_handle):
+        try:
+            result = execute(goal_handle)
+        except Exception as exc:  # noqa: BLE001 -- answered with a failure, not raised on
+            if isinstance(exc, RCLError) and not node.context.ok():
+                return shutdown_result(result_type)
+            storage, reason = failure_reason(exc)
+            code = (getattr(result_type, 'FAILED', result_type.INTERNAL_ERROR) if storage
+                    else result_type.INTERNAL_ERROR)
+            _FAILURES.log(node.get_logger().error,
+                          f'{action_type.__name__} goal failed: {reason}' +
+                          ('' if storage else '\n' + traceback.format_exc(limit=-3)))
+            result = result_type(error_code=code, error_string=reason)
+            if goal_handle.is_active and node.context.ok():
+                goal_handle.abort()
+        if result is None:
+            result = result_type()
+        if result.error_code == result_type.INTERNAL_ERROR and not result.error_string:
+            result.error_string = 'internal error: the server ended the goal without a result'
+        return result
+    return run
+
+
+def serve_action(node, action_type, name, execute, single_goal=None, **kwargs):
+    """The one way the suite creates an action server: ``execute`` made :func:`truthful`.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+    action_type, name
+        As for ``rclpy.action.ActionServer``.
+    execute : callable
+        The execute callback, ``execute(goal_handle) -> Result``.
+    single_goal : SingleGoal, optional
+        Released when the goal ends (:meth:`SingleGoal.releasing`), however it ends.
+    **kwargs
+        The other ``ActionServer`` arguments (goal / cancel callbacks, callback group).
+    """
+    run = truthful(node, action_type, execute)
+    if single_goal is not None:
+        run = single_goal.releasing(run)
+    return ActionServer(node, action_type, name, run, **kwargs)
 
 
 class LogLimiter:
@@ -399,7 +495,9 @@ def run_node(factory, name, help_message, args=None, threads=4, errors=(ValueErr
     instead of raising ``ExternalShutdownException`` now and then. That is a shutdown
     too, not a failure: it is recognised by the context no longer being ok. Callbacks that
     are still running (a motion, a campaign) see the context shut down and end; the node is
-    destroyed only after they have (:func:`~rps_calib.nodes.compat.join_executor_pool`).
+    destroyed only after they have (:func:`~rps_calib.nodes.compat.join_executor_pool`);
+    one still running :data:`CALLBACK_GRACE` s after the stop does not hold the process:
+    it exits then (``os._exit``), so SIGINT / SIGTERM stop a node within a bounded time.
     Further Ctrl-Cs while it stops are ignored (:func:`quiet_further_interrupts`): it exits
     0 without a traceback.
 
@@ -430,6 +528,7 @@ def run_node(factory, name, help_message, args=None, threads=4, errors=(ValueErr
     faulthandler.enable()   # a crash in the C layers leaves a Python traceback in the log
     rclpy.init(args=args)
     node = None
+    ended = True
     executor = (SingleThreadedExecutor() if threads == 1 else
                 MultiThreadedExecutor(num_threads=threads))
     try:
@@ -449,8 +548,16 @@ def run_node(factory, name, help_message, args=None, threads=4, errors=(ValueErr
         executor.shutdown()
         # Destroying the node under a callback that still runs can crash (ros2/rclpy#893);
         # a callback that outlives the grace keeps the node until the process exits.
-        if join_executor_pool(executor, CALLBACK_GRACE) and node is not None:
+        ended = join_executor_pool(executor, CALLBACK_GRACE)
+        if ended and node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
         quiet_further_interrupts()
+    if not ended:
+        # The pool's threads are joined at interpreter exit: a callback stuck in a wait
+        # (a dead peer, a blocked write) would hold the process for as long. Stop now.
+        print(f'{name}: a callback did not end within {CALLBACK_GRACE:g} s of the stop; '
+              'exiting without it', file=sys.stderr, flush=True)
+        sys.stdout.flush()
+        os._exit(0)
     return 0

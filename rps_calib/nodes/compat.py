@@ -15,10 +15,15 @@
   :func:`send_goal`, :func:`get_result`: the one future wait and client helpers of nodes,
   demo and tests, with the discovery settle (:data:`DISCOVERY_SETTLE`) that Fast DDS
   needs before a new client's first request and a bounded retry of idempotent requests.
+- :func:`run_goal` / :func:`peer_check`: the one way a node's action client waits for a
+  goal: it ends when the server leaves the ROS graph (a dead peer), when the node stops,
+  and within :data:`CANCEL_GRACE` of a cancel whatever the server does (rclpy's futures
+  wait forever for a server that died).
 
 ``test/test_compat.py`` fails once the pinned rclpy no longer shows a defect, so that the
 workaround can go.
 """
+import collections
 import threading
 import time
 
@@ -27,8 +32,9 @@ from rclpy._rclpy_pybind11 import RCLError
 from rclpy.action import ActionClient
 from rclpy.executors import ExternalShutdownException
 
-__all__ = ['call_service', 'DISCOVERY_SETTLE', 'get_result', 'GOAL_RETRY', 'join_executor_pool',
-           'LockedActionClient', 'RCLError', 'send_goal', 'ServerSettle', 'SpinThread',
+__all__ = ['CANCEL_GRACE', 'call_service', 'DISCOVERY_SETTLE', 'get_result', 'GOAL_RETRY',
+           'GoalOutcome', 'join_executor_pool', 'LockedActionClient', 'peer_check', 'PeerGone',
+           'RCLError', 'run_goal', 'send_goal', 'ServerSettle', 'SpinThread',
            'wait_for_server', 'wait_future']
 
 #: Poll interval of :func:`wait_future` when it spins or checks, s.
@@ -387,3 +393,120 @@ def get_result(handle, timeout, retry=None, check=None):
         answered.wait(min(_POLL, deadline - now))
         if check is not None:
             check()
+
+
+#: After a forwarded cancel, the longest wait for the server's result, s: then the goal
+#: counts as canceled whatever the server does (it may be dead or stuck).
+CANCEL_GRACE = 5.0
+
+
+class PeerGone(Exception):
+    """The server of a goal left the ROS graph, or the waiting node is stopping."""
+
+
+class _CancelExpired(Exception):
+    """The server did not answer a cancel within :data:`CANCEL_GRACE`."""
+
+
+def peer_check(what, context, present=None, poll=None, gone=PeerGone):
+    """The ``check`` of a wait for a peer's answer (:func:`send_goal`, :func:`get_result`).
+
+    ``poll()``, if given, is called every 20 ms while waiting. Raises ``gone`` at once when
+    ``context`` is shut down (the node is stopping), or when ``present()`` (the server is in
+    the ROS graph: an action client's ``server_is_ready``) turns false: DDS drops a
+    participant it has not heard from for its lease duration (Fast DDS: 20 s; a SIGKILLed
+    process sends no goodbye), so a dead server ends the wait then, not after the timeout.
+
+    Parameters
+    ----------
+    what : str
+        Names the wait in the exception's message.
+    context : rclpy.context.Context
+    present : callable, optional
+    poll : callable, optional
+    gone : type of Exception
+        Raised with the reason.
+    """
+    def check():
+        if not context.ok():
+            raise gone(f'{what}: the node is shutting down')
+        if present is not None and not present():
+            raise gone(f'{what}: the server left the ROS graph (no DDS contact with its '
+                       'process)')
+        if poll is not None:
+            poll()
+    return check
+
+
+#: The end of :func:`run_goal`: ``accepted`` (False: rejected, ``result`` None), the
+#: ``GetResult`` response's ``result`` (None: canceled without an answer within
+#: :data:`CANCEL_GRACE`) and whether a cancel was forwarded.
+GoalOutcome = collections.namedtuple('GoalOutcome', 'accepted result canceled')
+
+
+def run_goal(client, goal, timeout, what, context, cancel_requested=None, feedback=None,
+             retry=None, gone=PeerGone, cancel_grace=CANCEL_GRACE):
+    """Send a goal to a discovered server and wait for its end, never longer than needed.
+
+    The wait ends with the result; with ``gone`` when the server leaves the ROS graph, the
+    node stops (:func:`peer_check`) or ``timeout`` passes without an answer; and, once
+    ``cancel_requested()`` is true, the cancel is forwarded to the server and the wait ends
+    with its result or after ``cancel_grace`` s, whichever comes first.
+
+    Parameters
+    ----------
+    client : rclpy.action.ActionClient
+        Its server discovered (:class:`ServerSettle` / :func:`wait_for_server`).
+    goal
+        The goal message.
+    timeout : float
+        Longest wait for the goal response, and again for the result, s.
+    what : str
+        Names the goal in messages.
+    context : rclpy.context.Context
+        The waiting node's.
+    cancel_requested : callable, optional
+        True when the goal is to stop (the caller's own goal was canceled).
+    feedback : callable, optional
+        The goal's feedback callback.
+    retry : float, optional
+        As in :func:`send_goal` and :func:`get_result` (idempotent goals only).
+    gone : type of Exception
+        Raised when the server is gone or does not answer.
+    cancel_grace : float
+        s, see above.
+
+    Returns
+    -------
+    GoalOutcome
+    """
+    present = client.server_is_ready
+    handle = send_goal(client, goal, timeout, retry, feedback,
+                       peer_check(f'{what} goal', context, present, gone=gone))
+    if handle is None:
+        raise gone(f'{what} goal: no answer within {timeout:g} s')
+    if not handle.accepted:
+        return GoalOutcome(False, None, False)
+    canceled = []
+
+    def forward_cancel():
+        if cancel_requested is None:
+            return
+        if not canceled and cancel_requested():
+            handle.cancel_goal_async()      # the server stops where it is
+            canceled.append(time.monotonic())
+        elif canceled and time.monotonic() - canceled[0] > cancel_grace:
+            raise _CancelExpired()
+
+    try:
+        response = get_result(handle, timeout, retry,
+                              peer_check(what, context, present, forward_cancel, gone))
+    except _CancelExpired:
+        return GoalOutcome(True, None, True)
+    except Exception:
+        if canceled:        # canceled, and then the server vanished: canceled all the same
+            return GoalOutcome(True, None, True)
+        raise
+    if response is None:
+        raise gone(f'{what}: no answer within {timeout:g} s')
+    return GoalOutcome(True, response.result, bool(canceled))

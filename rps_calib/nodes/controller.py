@@ -66,7 +66,7 @@ import threading
 import time
 
 import numpy as np
-from rclpy.action import ActionServer, CancelResponse
+from rclpy.action import CancelResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -81,8 +81,8 @@ from rps_calib.calibration.measurements import HOME, POSE
 from rps_calib.nodes.common import (answer_always, declare_all, help_text, LATCHED,
                                     LockedActionClient, LogLimiter,
                                     MODEL_PARAMS, model_from_params, Param,
-                                    quiet_on_shutdown, RELIABLE, run_node, SingleGoal,
-                                    StartupError)
+                                    quiet_on_shutdown, RELIABLE, run_node, serve_action,
+                                    SingleGoal, StartupError)
 from rps_calib.nodes.compat import SpinThread
 from rps_calib.nodes.conversions import (M_PER_MM, measurement_to_msg, MM_PER_M, ns_to_time,
                                          record_from_msg, record_to_msg, sign_msg,
@@ -206,16 +206,14 @@ class ControllerNode(Node):
         self._client_executor.add_node(self.machine_node)
         self._client_spinner = SpinThread(self._client_executor, 'controller machine clients')
         actions = ReentrantCallbackGroup()
-        self._focus_server = ActionServer(
-            self, MoveFocus, names.MOVE_FOCUS,
-            self.single_goal.releasing(self.move_focus_callback),
+        self._focus_server = serve_action(
+            self, MoveFocus, names.MOVE_FOCUS, self.move_focus_callback, self.single_goal,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=actions)
-        self._collect_server = ActionServer(
-            self, CollectMeasurements, names.COLLECT_MEASUREMENTS,
-            self.single_goal.releasing(self.collect_callback),
-            goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
-            callback_group=actions)
+        self._collect_server = serve_action(
+            self, CollectMeasurements, names.COLLECT_MEASUREMENTS, self.collect_callback,
+            self.single_goal, goal_callback=self.goal_callback,
+            cancel_callback=self.cancel_callback, callback_group=actions)
         self.quality = QualityActions(self, actions, MutuallyExclusiveCallbackGroup())
         services = MutuallyExclusiveCallbackGroup()
         self.create_service(ApplyParameters, names.APPLY_PARAMETERS,
@@ -551,7 +549,7 @@ class ControllerNode(Node):
             return result
         if canceled:
             goal_handle.canceled()
-        elif code == 0:
+        elif code == type(result).SUCCESSFUL:
             goal_handle.succeed()
         else:
             self.get_logger().warning(f'goal ended with {code}: {reason}')
@@ -590,11 +588,13 @@ def _check_campaign(goal, limits):
         bounds.check_magnitude('azimuth', goal.azimuth, bounds.ANGLE_MAX, 'rad')
     except bounds.BoundsError as exc:
         return str(exc)
-    for name, values in (('plane_z', goal.plane_z), ('tilt', goal.tilt),
-                         ('azimuth', goal.azimuth)):
-        bad = [i for i, v in enumerate(values) if not math.isfinite(v)]
+    # Finiteness in the unit each value is used in (plane_z in mm: 1e308 m is inf mm).
+    for name, values, used in (('plane_z', goal.plane_z, np.asarray(goal.plane_z) * MM_PER_M),
+                               ('tilt', goal.tilt, goal.tilt),
+                               ('azimuth', goal.azimuth, goal.azimuth)):
+        bad = [i for i, v in enumerate(used) if not math.isfinite(v)]
         if bad:
-            return f'{name}[{bad[0]}] = {values[bad[0]]} is not finite'
+            return f'{name}[{bad[0]}] = {values[bad[0]]} is not finite (in mm for plane_z)'
     for i, z in enumerate(goal.plane_z):
         if z <= 0.0:
             return f'plane_z[{i}] = {z} m must be > 0'

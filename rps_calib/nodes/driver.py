@@ -59,7 +59,7 @@ import time
 
 from geometry_msgs.msg import PointStamped
 import numpy as np
-from rclpy.action import ActionServer, CancelResponse
+from rclpy.action import CancelResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -71,8 +71,8 @@ from rps_calib.model import bounds
 from rps_calib.model.kinematics import forward
 from rps_calib.io.machine_file import load_machine_file, random_machine
 from rps_calib.nodes.common import (declare_all, help_text, LATCHED, Param,
-                                    quiet_on_shutdown, RELIABLE, run_node, SingleGoal,
-                                    StartupError)
+                                    quiet_on_shutdown, RELIABLE, run_node, serve_action,
+                                    SingleGoal, StartupError)
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib.nodes.qos import SENSOR
 from rps_calib.suite import names
@@ -155,13 +155,12 @@ class DriverNode(Node):
         self._timer = self.create_timer(1.0 / config['publish_rate'], self.publish_callback,
                                         callback_group=MutuallyExclusiveCallbackGroup())
         group = ReentrantCallbackGroup()
-        self._move_server = ActionServer(
-            self, MoveActuators, names.DRIVER_MOVE,
-            self.single_goal.releasing(self.execute_callback),
+        self._move_server = serve_action(
+            self, MoveActuators, names.DRIVER_MOVE, self.execute_callback, self.single_goal,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=group, result_timeout=RESULT_TIMEOUT)
-        self._probe_server = ActionServer(
-            self, Probe, names.DRIVER_PROBE, self.single_goal.releasing(self.probe_callback),
+        self._probe_server = serve_action(
+            self, Probe, names.DRIVER_PROBE, self.probe_callback, self.single_goal,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=group, result_timeout=RESULT_TIMEOUT)
         self.get_logger().info(
@@ -372,9 +371,13 @@ class DriverNode(Node):
             return (r.INVALID_GOAL, f'edge = {goal.edge}: expected EDGE_RISING (0) or '
                     'EDGE_FALLING (1)', None, None)
         feed = goal.feed_rate * MM_PER_M
-        if not 0.0 < feed <= self.machine.leg_speed:
-            return (r.OUT_OF_RANGE, f'feed_rate {feed:g} mm/s is outside (0, '
-                    f'{self.machine.leg_speed:g}] mm/s (the leg speed)', None, None)
+        # The floor: one encoder count per servo period (slower resolves nothing finer, and
+        # the path is sampled once per period: 5e-324 m/s would ask for endless samples).
+        floor = self.config['encoder_resolution'] / self.config['servo_period']
+        if not floor <= feed <= self.machine.leg_speed:
+            return (r.OUT_OF_RANGE, f'feed_rate {feed:g} mm/s is outside [{floor:g}, '
+                    f'{self.machine.leg_speed:g}] mm/s (one encoder count per servo period, '
+                    'the leg speed)', None, None)
         table = table if table.size else self._state()[1]
         waypoints = legs.reshape(-1, 3)
         lim = self.machine.limits

@@ -5,8 +5,9 @@ operator's alignment.
 for the ``controller`` node: ``move`` -> ``/rps/driver/move`` (MoveActuators), ``probe`` ->
 ``/rps/driver/probe`` (Probe), ``align`` -> ``/rps/operator/align`` (Align: the person
 at ``rps-calib operator`` or the simulated ``operator_sim``). Every wait has a timeout
-(:class:`MachineGone` after it); a cancel of the campaign goal is forwarded to the running
-goal. The clients pause for discovery once per new server (the first goal, the first after
+(:class:`MachineGone` after it, or when the server leaves the ROS graph); a cancel of the
+campaign goal is forwarded to the running goal (:func:`~rps_calib.nodes.compat.run_goal`).
+The clients pause for discovery once per new server (the first goal, the first after
 a driver or operator restart: :class:`~rps_calib.nodes.compat.ServerSettle`) and send a
 goal again when its goal response does not come within ``compat.GOAL_RETRY`` (a response
 Fast DDS dropped during discovery), and ask for its result again when the goal has ended
@@ -32,26 +33,6 @@ DRIVER_DISCOVERY_TIMEOUT = 5.0
 _PROBE_CODES = {Probe.Result.TRIGGERED: TRIGGERED, Probe.Result.NO_CONTACT: NO_CONTACT,
                 Probe.Result.ALREADY_TRIGGERED: ALREADY_TRIGGERED,
                 Probe.Result.OUT_OF_RANGE: OUT_OF_RANGE, Probe.Result.CANCELED: CANCELED}
-
-
-def _checker(what, context, poll=None, present=None):
-    """The ``check`` of a wait for a goal's answer (:mod:`~rps_calib.nodes.compat`).
-
-    ``poll()``, if given, is called every 20 ms while waiting. Raises :class:`MachineGone`
-    at once when ``context`` is shut down (the node is stopping), or when ``present()``
-    (the server is in the ROS graph) turns false: DDS drops a participant it has not heard
-    from for its lease duration (Fast DDS: 20 s), so a server whose host is gone ends the
-    wait then, not after the timeout.
-    """
-    def check():
-        if not context.ok():
-            raise MachineGone(f'{what}: the controller is shutting down')
-        if present is not None and not present():
-            raise MachineGone(f'{what}: the server left the ROS graph (no DDS contact with '
-                              'its host)')
-        if poll is not None:
-            poll()
-    return check
 
 
 class DdsMachine:
@@ -86,31 +67,25 @@ class DdsMachine:
             raise Canceled()
 
     def _run(self, client, name, goal, feedback=None):
+        """Run one goal (:func:`~rps_calib.nodes.compat.run_goal`); ``(result, canceled)``.
+
+        The wait ends when the server leaves the ROS graph or the controller stops
+        (:class:`MachineGone`), and within ``compat.CANCEL_GRACE`` of the campaign goal's
+        cancel (:class:`Canceled` if the server sent no result by then).
+        """
         if not client.discovery.wait(DRIVER_DISCOVERY_TIMEOUT):
             raise MachineGone(f'the action {name} is not available '
                               f'(waited {DRIVER_DISCOVERY_TIMEOUT:g} s)')
-        context = self.node.context
-        present = client.server_is_ready
-        handle = compat.send_goal(client, goal, self.timeout, compat.GOAL_RETRY, feedback,
-                                  _checker(f'{name} goal', context, present=present))
-        if handle is None:
-            raise MachineGone(f'{name} goal: no answer within {self.timeout:g} s')
-        if not handle.accepted:
+        cancel = None if self.goal_handle is None else (
+            lambda: self.goal_handle.is_cancel_requested)
+        outcome = compat.run_goal(client, goal, self.timeout, name, self.node.context, cancel,
+                                  feedback, compat.GOAL_RETRY, gone=MachineGone)
+        if not outcome.accepted:
             raise StepFailed(f'{name} rejected the goal (another goal runs there)')
         self.goals += 1
-        canceled = []
-
-        def forward_cancel():
-            if (self.goal_handle is not None and self.goal_handle.is_cancel_requested
-                    and not canceled):
-                handle.cancel_goal_async()      # the motion stops where it is
-                canceled.append(True)
-
-        response = compat.get_result(handle, self.timeout, compat.GOAL_RETRY,
-                                     _checker(name, context, forward_cancel, present))
-        if response is None:
-            raise MachineGone(f'{name}: no answer within {self.timeout:g} s')
-        return response.result, bool(canceled)
+        if outcome.result is None:
+            raise Canceled()
+        return outcome.result, outcome.canceled
 
     def move(self, legs=None, table=None, feedback=None):
         """A plain motion of the legs / the table (mm); see the MoveActuators action."""

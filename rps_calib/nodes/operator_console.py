@@ -23,14 +23,15 @@ import tty
 
 import numpy as np
 import rclpy
-from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action import CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from rps_calib.nodes.common import CALLBACK_GRACE, quiet_further_interrupts
-from rps_calib.nodes.compat import join_executor_pool, LockedActionClient, SpinThread, wait_future
+from rps_calib.nodes.common import CALLBACK_GRACE, quiet_further_interrupts, serve_action
+from rps_calib.nodes.compat import (join_executor_pool, LockedActionClient, PeerGone, run_goal,
+                                    SpinThread)
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib.nodes.qos import SENSOR
 from rps_calib.suite import names
@@ -139,7 +140,7 @@ class OperatorConsoleNode(Node):
                                  SENSOR, callback_group=group)
         self.move = LockedActionClient(self, MoveActuators, names.DRIVER_MOVE,
                                        callback_group=group)
-        self._server = ActionServer(self, Align, names.OPERATOR_ALIGN, self.align_callback,
+        self._server = serve_action(self, Align, names.OPERATOR_ALIGN, self.align_callback,
                                     goal_callback=self._one_at_a_time,
                                     cancel_callback=lambda _: CancelResponse.ACCEPT,
                                     callback_group=group)
@@ -219,16 +220,11 @@ class OperatorConsoleNode(Node):
             return None
         goal = MoveActuators.Goal(table=[] if table is None else
                                   [float(v) * M_PER_MM for v in table])
-        handle = _wait(self.move.send_goal_async(goal), JOG_TIMEOUT)
-        if handle is None or not handle.accepted:
-            return None
-        response = _wait(handle.get_result_async(), JOG_TIMEOUT)
-        return None if response is None else response.result
-
-
-def _wait(future, timeout):
-    """The future's result, or None after ``timeout`` s."""
-    return future.result() if wait_future(future, timeout) else None
+        try:
+            outcome = run_goal(self.move, goal, JOG_TIMEOUT, names.DRIVER_MOVE, self.context)
+        except PeerGone:
+            return None     # the driver left the graph or did not answer: said by the caller
+        return outcome.result
 
 
 def _read_key(fd, timeout):

@@ -27,11 +27,10 @@ node's clock: the simulated operator runs on the driver's host (it needs the sim
 ground truth, which a real machine does not have).
 """
 import threading
-import time
 
 from geometry_msgs.msg import PointStamped
 import numpy as np
-from rclpy.action import ActionServer, CancelResponse
+from rclpy.action import CancelResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -42,8 +41,9 @@ from std_msgs.msg import Bool
 from rps_calib.calibration.machine_sim import JOG_TOLERANCE, JOGS
 from rps_calib.io.machine_file import load_machine_file, random_machine
 from rps_calib.nodes.common import (declare_all, end_goal, help_text, Param, quiet_on_shutdown,
-                                    RELIABLE, run_node, SingleGoal, StartupError)
-from rps_calib.nodes.compat import GOAL_RETRY, LockedActionClient, send_goal, SpinThread
+                                    RELIABLE, run_node, serve_action, SingleGoal,
+                                    StartupError)
+from rps_calib.nodes.compat import GOAL_RETRY, LockedActionClient, run_goal, SpinThread
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib.nodes.qos import SENSOR
 from rps_calib.suite import names
@@ -109,8 +109,8 @@ class OperatorSimNode(Node):
         group = ReentrantCallbackGroup()
         #: One alignment at a time (a person aligns one pose at a time).
         self.single_goal = SingleGoal(self.get_logger())
-        self._server = ActionServer(self, Align, names.OPERATOR_ALIGN,
-                                    self.single_goal.releasing(self.align_callback),
+        self._server = serve_action(self, Align, names.OPERATOR_ALIGN, self.align_callback,
+                                    self.single_goal,
                                     goal_callback=lambda _: self.single_goal.accept(
                                         'align goal rejected: another alignment is running '
                                         '(one at a time)'),
@@ -177,19 +177,15 @@ class OperatorSimNode(Node):
         if not self._move.discovery.wait(5.0):
             raise RuntimeError('the driver action /rps/driver/move is not available')
         goal = MoveActuators.Goal(table=[float(v) * M_PER_MM for v in table])
-        handle = send_goal(self._move, goal, self.config['timeout'], GOAL_RETRY)
-        if handle is None or not handle.accepted:
+        outcome = run_goal(self._move, goal, self.config['timeout'], names.DRIVER_MOVE,
+                           self.context, lambda: goal_handle.is_cancel_requested,
+                           retry=GOAL_RETRY, gone=RuntimeError)
+        if not outcome.accepted:
             raise RuntimeError('the driver did not accept the table move')
-        future = handle.get_result_async()
-        done = threading.Event()
-        future.add_done_callback(lambda _: done.set())
-        deadline = time.monotonic() + self.config['timeout']
-        while not done.wait(0.02):
-            if goal_handle.is_cancel_requested:
-                handle.cancel_goal_async()
-            if time.monotonic() > deadline:
-                raise RuntimeError('the driver did not finish the table move')
-        return future.result().result
+        if outcome.result is None:
+            return MoveActuators.Result(error_code=MoveActuators.Result.CANCELED,
+                                        error_string='canceled; the driver did not answer')
+        return outcome.result
 
     @quiet_on_shutdown(Align.Result)
     def align_callback(self, goal_handle):

@@ -27,7 +27,6 @@ import threading
 
 import numpy as np
 from geometry_msgs.msg import PointStamped
-from rclpy.action import ActionServer
 from rclpy.time import Time
 from std_msgs.msg import String
 
@@ -36,7 +35,7 @@ from rps_calib.calibration import procedure
 from rps_calib.calibration.acceptance import QUICK_CYCLES, run_acceptance
 from rps_calib.calibration.qualification import Qualification, qualify, run_qualification
 from rps_calib.handoff.parameter_store import atomic_write_text
-from rps_calib.nodes.common import LATCHED, quiet_on_shutdown, RELIABLE
+from rps_calib.nodes.common import LATCHED, quiet_on_shutdown, RELIABLE, serve_action
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib.suite import names
 from rps_calib_msgs.action import AcceptanceTest, Qualify
@@ -99,13 +98,11 @@ class QualityActions:
             except (OSError, ValueError) as exc:
                 node.get_logger().error(f'stored qualification ignored: {exc}')
         self._servers = [
-            ActionServer(node, Qualify, names.QUALIFY,
-                         node.single_goal.releasing(self.qualify_callback),
-                         goal_callback=node.goal_callback,
+            serve_action(node, Qualify, names.QUALIFY, self.qualify_callback,
+                         node.single_goal, goal_callback=node.goal_callback,
                          cancel_callback=node.cancel_callback, callback_group=callback_group),
-            ActionServer(node, AcceptanceTest, names.ACCEPTANCE_TEST,
-                         node.single_goal.releasing(self.acceptance_callback),
-                         goal_callback=node.goal_callback,
+            serve_action(node, AcceptanceTest, names.ACCEPTANCE_TEST, self.acceptance_callback,
+                         node.single_goal, goal_callback=node.goal_callback,
                          cancel_callback=node.cancel_callback,
                          callback_group=callback_group)]
 
