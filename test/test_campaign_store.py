@@ -54,3 +54,56 @@ def test_the_refusal_of_a_megabyte_id_quotes_it_clipped(tmp_path):
     with pytest.raises(CampaignError, match='letters, digits') as refused:
         CampaignStore(tmp_path).load('x' * 1_000_000 + '\n')
     assert len(str(refused.value)) < 600
+
+
+def test_a_non_finite_design_is_never_stored(tmp_path):
+    store = CampaignStore(tmp_path)
+    with pytest.raises(CampaignError, match='non-finite'):
+        store.create('c-inf', [float('inf')], [0.1], [0.0])
+    assert not store.exists('c-inf')
+    c = store.create('c-ok', [1015.0], [0.1], [0.0])
+    before = c.path.read_bytes()
+    c.extend([float('nan')], [0.1], [0.0])
+    with pytest.raises(CampaignError, match='non-finite'):
+        c.save()
+    assert c.path.read_bytes() == before
+    assert sorted(p.name for p in (tmp_path / 'campaigns').iterdir()) == ['c-ok.json']
+
+
+@pytest.mark.parametrize('text, reason', [
+    ('{"id": "c", "planes": [Infinity], "tilt": [0.1], "azimuth": [0.0], "recorded": [], '
+     '"next_index": 0}', 'non-finite'),
+    ('{"id": "c", "planes": [NaN], "tilt": [0.1], "azimuth": [0.0], "recorded": [], '
+     '"next_index": 0}', 'non-finite'),
+    ('{"id": "c", "planes": ["x"], "tilt": [0.1], "azimuth": [0.0], "recorded": [], '
+     '"next_index": 0}', 'not a list of numbers'),
+    ('{"id": "other", "planes": [1015], "tilt": [0.1], "azimuth": [0.0], "recorded": [], '
+     '"next_index": 0}', "is not 'c'"),
+    ('{"id": "c", "planes": [1015], "tilt": [0.1], "azimuth": [0.0], "recorded": [5], '
+     '"next_index": 0}', 'out of range'),
+    ('\x00\x01', 'Expecting value'),
+    ('[]', 'list indices'),
+])
+def test_an_invalid_stored_campaign_is_refused_by_name(tmp_path, text, reason):
+    (tmp_path / 'campaigns').mkdir()
+    (tmp_path / 'campaigns' / 'c.json').write_text(text)
+    with pytest.raises(CampaignError, match=f"stored campaign 'c' cannot be resumed.*{reason}"):
+        CampaignStore(tmp_path).load('c')
+
+
+def test_a_full_disk_leaves_the_old_file_and_no_temporary(tmp_path):
+    from tiny_disk import tiny_disk
+    with tiny_disk(tmp_path / 'disk', size=64 * 1024) as disk:
+        store = CampaignStore(disk.path)
+        c = store.create('c-1', [1015.0] * 10, [0.1] * 10, [0.0] * 10)
+        before = c.path.read_bytes()
+        disk.fill()
+        c.extend([1215.0] * 200, [0.2] * 200, [1.0] * 200)
+        with pytest.raises(OSError, match='No space left') as info:
+            c.save()
+        assert info.value.filename == str(c.path)
+        assert c.path.read_bytes() == before
+        assert sorted(p.name for p in (disk.path / 'campaigns').iterdir()) == ['c-1.json']
+        disk.free()
+        c.save()
+        assert CampaignStore(disk.path).load('c-1').planes[-1] == 1215.0

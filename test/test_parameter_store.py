@@ -176,3 +176,32 @@ def test_residual_prediction_std_and_id_rules():
 def test_limits_must_be_positive_and_finite(field, value):
     with pytest.raises(ValueError, match=field):
         ValidationLimits(**{field: value})
+
+
+def test_a_full_disk_leaves_no_temporary_file_and_names_the_file(tmp_path):
+    from tiny_disk import tiny_disk
+    with tiny_disk(tmp_path / 'disk', size=64 * 1024) as disk:
+        path = disk.path / 'qualification.json'
+        parameter_store.atomic_write_text(path, 'old\n')
+        disk.fill()
+        with pytest.raises(OSError, match='No space left') as info:
+            parameter_store.atomic_write_text(path, 'x' * 100000)
+        assert info.value.filename == str(path)
+        assert sorted(os.listdir(disk.path)) == ['filler', 'qualification.json']
+        assert path.read_text() == 'old\n'
+        disk.free()
+        parameter_store.atomic_write_text(path, 'new\n')
+        assert path.read_text() == 'new\n' and os.listdir(disk.path) == ['qualification.json']
+
+
+def test_the_state_store_refuses_a_full_disk_by_name_and_recovers(tmp_path):
+    from tiny_disk import tiny_disk
+    with tiny_disk(tmp_path / 'disk', size=128 * 1024) as disk:
+        store = ParameterStore(disk.path, clock=Clock())
+        disk.fill()
+        with pytest.raises(StoreError, match='parameters.json: cannot write .No space left'):
+            store.apply(_record())
+        assert not [n for n in os.listdir(disk.path) if n.endswith('.tmp')]
+        disk.free()
+        store.apply(_record())
+        assert store.active.id != 'nominal'

@@ -14,9 +14,12 @@ from click.testing import CliRunner
 import node_harness
 import pytest
 from rps_calib_msgs.action import Calibrate, CollectMeasurements, MoveFocus
+from rps_calib_msgs.msg import Measurement
 from rps_calib_msgs.srv import ApplyParameters, ForwardKinematics, StartRecording
 
+from rps_calib.calibration.design import make_design
 from rps_calib.cli import main as cli
+from rps_calib.io.bag import read_measurements
 from rps_calib.suite.process_group import SYSTEM_NODES
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -129,15 +132,89 @@ def test_up_exits_non_zero_when_a_node_dies(harness, tmp_path):
     up = _Up(harness, tmp_path, '--time-scale', '50')
     try:
         nodes = up.nodes()
-        pid = nodes['kinematics'][0]
+        pid = nodes['driver'][0]
         os.kill(pid, signal.SIGKILL)
         assert up.wait() == 1, up.text()
     finally:
         up.close()
-    assert (f'node kinematics (pid {pid}) exited with status -9; see '
-            f'{nodes["kinematics"][1]}; stopping the others') in up.text()
+    assert (f'node driver (pid {pid}) exited with status -9; see '
+            f'{nodes["driver"][1]}; stopping the others') in up.text()
     for name, (other, _) in nodes.items():
         assert _gone(other), f'{name} (pid {other}) still runs'
+
+
+def test_help_says_what_a_crash_means():
+    text = CliRunner().invoke(cli, ['up', '--help']).output
+    assert 'restarted after 1, 2, 4' in text and 'docs/operating-faults.md' in text
+    assert (ROOT / 'docs' / 'operating-faults.md').is_file()
+
+
+def _restarted(up, harness, name, pid):
+    harness.wait_for(lambda: re.search(rf'node {name} \(pid {pid}\) exited with status -9;'
+                                       rf'.*restarting it in 1 s', up.text()),
+                     f'up restarts {name}')
+    found = harness.wait_for(lambda: re.search(rf'node {name} restarted: pid (\d+)',
+                                               up.text()), f'{name} restarted')
+    return int(found[1])
+
+
+def test_a_recorder_crash_mid_campaign_restarts_it_and_the_campaign_completes(harness,
+                                                                              tmp_path):
+    up = _Up(harness, tmp_path, '--machine', str(MACHINE), '--time-scale', '50')
+    try:
+        nodes = up.nodes()
+        records = harness.collect(Measurement, '/rps/measurements')
+        start = harness.client(StartRecording, '/rps/recorder/start')
+        answer = harness.call(start, StartRecording.Request(bag_name='campaign'))
+        assert answer.success, answer.message
+        collect = harness.action_client(CollectMeasurements, '/rps/collect_measurements')
+        design = make_design(10, 'random', (1015.0, 1215.0), rng=5)
+        goal = CollectMeasurements.Goal(campaign_id='c-crash',
+                                        plane_z=[z * 1e-3 for z in design.plane_z],
+                                        tilt=list(design.tilt), azimuth=list(design.azimuth))
+        handle = harness.send_goal(collect, goal)
+        assert handle.accepted
+        harness.wait_for(lambda: len(records) >= 3, 'three records', 120.0)
+        pid = nodes['recorder'][0]
+        os.kill(pid, signal.SIGKILL)
+        new_pid = _restarted(up, harness, 'recorder', pid)
+        harness.wait_for(lambda: list((tmp_path / 'state' / 'bags').glob(
+            'campaign_resumed_*')), 'the resumed bag')
+        after = len(records)
+        result = harness.wait_future(handle.get_result_async(), 'campaign', 300.0).result
+        assert result.error_code in (CollectMeasurements.Result.SUCCESSFUL,
+                                     CollectMeasurements.Result.PARTIAL), result.error_string
+        harness.wait_for(lambda: len(records) == result.records, 'every record')
+        assert up.process.poll() is None and 'stopping the others' not in up.text()
+        os.kill(up.process.pid, signal.SIGINT)
+        assert up.wait() == 0, up.text()
+    finally:
+        up.close()
+    assert 'recorder     stopped by SIGINT, exit status 0' in up.text()
+    assert _gone(new_pid)
+    resumed, = (tmp_path / 'state' / 'bags').glob('campaign_resumed_*')
+    in_bag = [int(label.split(':')[1]) for label in read_measurements(resumed).labels]
+    published = sorted(int(m.index) for m in records)
+    # The new bag holds the rest: every record since the recorder came back, to the last.
+    assert in_bag == published[-len(in_bag):] and len(in_bag) >= len(published) - after
+    assert in_bag and in_bag[-1] == published[-1]
+
+
+def test_a_crashed_kinematics_node_is_restarted_and_serves_again(harness, tmp_path):
+    up = _Up(harness, tmp_path, '--time-scale', '50')
+    try:
+        nodes = up.nodes()
+        pid = nodes['kinematics'][0]
+        os.kill(pid, signal.SIGKILL)
+        new_pid = _restarted(up, harness, 'kinematics', pid)
+        fk = harness.client(ForwardKinematics, '/rps/forward_kinematics')
+        harness.wait_for(lambda: harness.call(fk, ForwardKinematics.Request(
+            legs=[0.8, 0.8, 0.8])).success, 'FK from the restarted node')
+        os.kill(up.process.pid, signal.SIGINT)
+        assert up.wait() == 0, up.text()
+    finally:
+        up.close()
+    assert _gone(new_pid)
 
 
 def test_up_names_a_node_that_stops_answering_and_says_when_it_answers_again(harness,

@@ -15,7 +15,7 @@ import click
 from rps_calib.cli.common import fail, FiniteFloatRange
 from rps_calib import handoff
 from rps_calib.suite import names
-from rps_calib.suite.process_group import ProcessGroup, SYSTEM_NODES, system_specs
+from rps_calib.suite.process_group import ProcessGroup, Restarts, SYSTEM_NODES, system_specs
 
 
 def _say(text, err=False):
@@ -62,8 +62,19 @@ def up(machine, time_scale, namespace, nodes, state_dir, key_file, log_dir, stop
     defaults to its own directory). Every PROBE_INTERVAL s each node is asked for a
     parameter; up says when all answer (ready), and names a node that stops answering
     (still running but stuck) and when it answers again. Ctrl-C (or SIGTERM) stops them
-    all. Exits 0 after a clean stop, 1 if a node dies (the others are then stopped) or
-    does not stop cleanly.
+    all.
+
+    \b
+    A node that dies: (docs/operating-faults.md)
+      driver, operator_sim, controller  the others are stopped (they hold the machine's
+                                        state: positions, homes, marks, the campaign)
+      kinematics, calibration, recorder restarted after 1, 2, 4 ... 30 s (a log line
+                                        each); the recorder goes on into a new bag
+                                        NAME_resumed_<time>; after 5 restarts within
+                                        10 min the next death stops the others.
+
+    Exits 0 after a clean stop, 1 if a node dies for good (the others are then stopped)
+    or does not stop cleanly.
     """
     try:
         namespace = names.normalize_namespace(namespace, field='--namespace')
@@ -144,15 +155,43 @@ def _run(group, stop, namespace, probe_interval, probe_timeout):
 READY_TIMEOUT = 60.0
 
 
-def _watch(group, stop, probe, interval, timeout):
-    """Probe every node each ``interval`` s until a stop request or a death; say who is
-    ready, who stops answering and who answers again. Returns the dead nodes."""
+def _restart_due(group, pending):
+    """Restart the nodes of ``pending`` (name -> due time) whose back-off has passed."""
+    for name, due in list(pending.items()):
+        if time.monotonic() >= due:
+            node = group.restart(name)
+            del pending[name]
+            _say(f'node {name} restarted: pid {node.pid}')
+
+
+def _watch(group, stop, probe, interval, timeout, restarts=None):
+    """Probe every node each ``interval`` s until a stop request or a fatal death; say who
+    is ready, who stops answering and who answers again; restart the nodes whose death is
+    not fatal (``on_exit='restart'``, :class:`Restarts`). Returns the dead nodes."""
     silent, ready = set(), False
+    restarts = Restarts() if restarts is None else restarts
+    pending = {}
     deadline = time.monotonic() + READY_TIMEOUT
     while not stop:
-        dead = group.wait_any(timeout=interval, interval=0.1, stop_requested=lambda: bool(stop))
-        if dead or stop:
-            return dead
+        _restart_due(group, pending)
+        dead = group.wait_any(timeout=min(interval, 0.5) if pending else interval,
+                              interval=0.1, stop_requested=lambda: bool(stop),
+                              ignore=set(pending))
+        fatal = []
+        for node in dead:
+            delay = restarts.delay(node.name) if node.spec.on_exit == 'restart' else None
+            if delay is None:
+                fatal.append(node)
+                continue
+            pending[node.name] = time.monotonic() + delay
+            _say(f'node {node.name} (pid {node.pid}) exited with status {node.returncode}; '
+                 f'see {node.log_path}; restarting it in {delay:g} s (restart '
+                 f'{restarts.count(node.name)} of at most {restarts.limit} in '
+                 f'{restarts.window:g} s)', err=True)
+        if fatal or stop:
+            return fatal
+        if dead or pending:
+            continue
         answered = probe.probe(timeout)
         if not ready:
             ready = answered == set(probe.names)

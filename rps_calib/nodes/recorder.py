@@ -29,8 +29,13 @@ Crash safety: the bag file is flushed and fsynced after every message on a
 ``flush_topics`` topic (measurement records, parameter sets) and every
 ``flush_period`` seconds otherwise, so a recorder killed with SIGKILL loses at
 most the record being written; ``rps-calib bag recover DIR`` rebuilds the bag.
+While a bag is open, ``OUTPUT_DIR/.recording.json`` names it and its topics; a
+recorder that starts and finds it (its predecessor died recording, e.g. restarted
+by ``rps-calib up``) goes on recording the same topics into a new bag
+``<name>_resumed_<UTC time>`` and says so in its log.
 """
 from collections import deque
+import json
 import os
 import sys
 from datetime import datetime, timezone
@@ -56,6 +61,8 @@ DEFAULT_TOPICS = (names.MEASUREMENTS, names.JOINT_STATES, names.PROBE_CONTACT,
                   names.KINEMATIC_PARAMETERS)
 DEFAULT_FLUSH_TOPICS = (names.MEASUREMENTS, names.KINEMATIC_PARAMETERS)
 CAMPAIGN_STATUS_TOPIC = names.COLLECT_MEASUREMENTS_STATUS
+#: In the output directory while a bag is open: its name and topics (see the docstring).
+RECORDING_MARKER = '.recording.json'
 _ACTIVE = (GoalStatus.STATUS_ACCEPTED, GoalStatus.STATUS_EXECUTING,
            GoalStatus.STATUS_CANCELING)
 #: Keys of custom_data that accumulate ids seen in the messages.
@@ -143,6 +150,23 @@ class Recorder(Node):
         bag_name = values['bag_name']
         if bag_name:
             self.start(bag_name, [])
+        elif not values['record_campaigns']:    # (campaign mode: the goal status reopens)
+            self._resume()
+
+    def _resume(self):
+        """Go on recording what a predecessor that died recording recorded (its marker)."""
+        try:
+            marker = json.loads((self.output_dir / RECORDING_MARKER).read_text())
+            bag, topics = str(marker['bag']), [str(t) for t in marker['topics']]
+        except FileNotFoundError:
+            return
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            self.get_logger().error(f'ignored {self.output_dir / RECORDING_MARKER}: {exc}')
+            return
+        base = bag.split('_resumed_')[0]
+        path = self.start(f'{base}_resumed_{_now_text()}', topics)
+        self.get_logger().warning(f'the recorder stopped while recording {bag} (recover it '
+                                  f'with rps-calib bag recover); going on in {path}')
 
     # -- bags ---------------------------------------------------------------------------------
 
@@ -184,6 +208,8 @@ class Recorder(Node):
                 if stored[1] >= since and topic.name in self.bag_topics:
                     self._store(topic, *stored)
         self.discovery_callback()
+        (self.output_dir / RECORDING_MARKER).write_text(json.dumps(
+            {'bag': bag_name, 'topics': list(topics)}))
         self.get_logger().info(f'recording {topics} to {writer.bag_dir}')
         return writer.bag_dir
 
@@ -201,6 +227,7 @@ class Recorder(Node):
         writer, self.writer = self.writer, None
         counts = {name: info.message_count for name, info in writer.topics.items()}
         writer.close()
+        (self.output_dir / RECORDING_MARKER).unlink(missing_ok=True)
         self.bag_topics = ()
         self.get_logger().info(f'closed {writer.bag_dir}: {counts}')
         return writer.bag_dir, counts

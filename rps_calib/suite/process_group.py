@@ -12,7 +12,10 @@ output so the logs are current.
 
 Stopping: SIGINT to each node's process group (rclpy shuts down cleanly on
 it), then SIGTERM after ``stop_timeout`` seconds, then SIGKILL after as long
-again. A node that exits while the group runs is reported by :meth:`poll`. On
+again. A node that exits while the group runs is reported by :meth:`poll`; what its
+death means is its spec's ``on_exit`` (:data:`CRASH_POLICY` for the suite):
+``'stop'`` the group, or ``'restart'`` it after a back-off (:class:`Restarts`,
+:meth:`ProcessGroup.restart`). On
 Linux every node also gets SIGTERM when the thread that started it dies
 (``PR_SET_PDEATHSIG``), so a killed supervisor leaves no node behind: start the
 group from a thread that outlives it (the main thread).
@@ -26,6 +29,7 @@ Examples
 ...     dead = group.poll()
 """
 import ctypes
+import dataclasses
 from dataclasses import dataclass, field
 import os
 from pathlib import Path
@@ -39,6 +43,14 @@ PACKAGE = 'rps_calib'
 #: The nodes ``rps-calib up`` starts, in start order (stopped in reverse).
 SYSTEM_NODES = ('driver', 'operator_sim', 'kinematics', 'controller', 'calibration',
                 'recorder')
+#: What the death of each node of :data:`SYSTEM_NODES` means under ``rps-calib up``:
+#: ``'stop'`` every node (the driver, the operator and the controller hold the machine's
+#: state: positions, homes, marks, the running campaign; a silent restart would hide the
+#: loss), ``'restart'`` it with a back-off (the kinematics service and the calibration
+#: server keep nothing a restart loses that the controller and the bags do not keep; the
+#: recorder goes on recording into a new bag).
+CRASH_POLICY = {'driver': 'stop', 'operator_sim': 'stop', 'kinematics': 'restart',
+                'controller': 'stop', 'calibration': 'restart', 'recorder': 'restart'}
 #: Default discovery range of every node (DEVELOPERS.md: nothing leaves loopback).
 DEFAULT_DISCOVERY_RANGE = 'LOCALHOST'
 #: prctl(2) option that signals a child when the thread that started it exits (Linux).
@@ -63,11 +75,47 @@ class NodeSpec:
         Command line.
     env : dict
         Extra environment variables for this process only.
+    on_exit : str
+        What its exit while the group runs means: ``'stop'`` the group or ``'restart'`` it.
     """
 
     name: str
     argv: tuple
     env: dict = field(default_factory=dict)
+    on_exit: str = 'stop'
+
+
+class Restarts:
+    """Back-off of the restarts of nodes whose death is not fatal (``on_exit='restart'``).
+
+    The k-th restart of a node within ``window`` s waits ``first * 2**(k-1)`` s, at most
+    ``longest``; after ``limit`` restarts within ``window`` the next death is fatal (a
+    node that keeps crashing stops the group rather than flapping).
+
+    Parameters
+    ----------
+    first, longest, window : float
+        s.
+    limit : int
+    """
+
+    def __init__(self, first=1.0, longest=30.0, limit=5, window=600.0):
+        self.first, self.longest = float(first), float(longest)
+        self.limit, self.window = int(limit), float(window)
+        self._times = {}
+
+    def delay(self, name, now=None):
+        """Wait before restarting ``name`` now, s; None when it restarted too often."""
+        now = time.monotonic() if now is None else now
+        recent = [t for t in self._times.get(name, []) if now - t < self.window]
+        if len(recent) >= self.limit:
+            return None
+        self._times[name] = recent + [now]
+        return min(self.longest, self.first * 2 ** len(recent))
+
+    def count(self, name):
+        """Restarts of ``name`` counted in the window so far."""
+        return len(self._times.get(name, []))
 
 
 @dataclass
@@ -214,7 +262,8 @@ def system_specs(key_file, state_dir, bag_dir, machine_file=None, time_scale=Non
         'calibration': {'key_file': str(key_file)},
         'recorder': {'output_dir': str(bag_dir)},
     }
-    return [node_spec(name, env, namespace, **params[name]) for name in SYSTEM_NODES]
+    return [dataclasses.replace(node_spec(name, env, namespace, **params[name]),
+                                on_exit=CRASH_POLICY[name]) for name in SYSTEM_NODES]
 
 
 class ProcessGroup:
@@ -262,37 +311,51 @@ class ProcessGroup:
         error is raised.
         """
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        env = dict(self.env, ROS_LOG_DIR=str(self.log_dir))
         try:
             for spec in self.specs:
-                log_path = self.log_dir / f'{spec.name}.log'
-                with open(log_path, 'ab') as log:
-                    process = subprocess.Popen(
-                        list(spec.argv), stdin=subprocess.DEVNULL, stdout=log,
-                        stderr=subprocess.STDOUT, env={**env, **spec.env},
-                        start_new_session=True,
-                        preexec_fn=_die_with_parent if _PRCTL is not None else None)
-                self.nodes.append(NodeProcess(spec, process, log_path, time.monotonic()))
+                self.nodes.append(self._launch(spec))
         except BaseException:
             self.stop()
             raise
         return list(self.nodes)
 
-    def poll(self):
-        """Nodes that have exited, as a list of :class:`NodeProcess` (empty: all running)."""
-        return [node for node in self.nodes if node.returncode is not None]
+    def _launch(self, spec):
+        log_path = self.log_dir / f'{spec.name}.log'
+        with open(log_path, 'ab') as log:
+            process = subprocess.Popen(
+                list(spec.argv), stdin=subprocess.DEVNULL, stdout=log,
+                stderr=subprocess.STDOUT,
+                env={**self.env, 'ROS_LOG_DIR': str(self.log_dir), **spec.env},
+                start_new_session=True,
+                preexec_fn=_die_with_parent if _PRCTL is not None else None)
+        return NodeProcess(spec, process, log_path, time.monotonic())
 
-    def wait_any(self, timeout, interval=0.1, stop_requested=None):
+    def restart(self, name):
+        """Start the exited node ``name`` again (same spec; its log appended); return it."""
+        i = next(i for i, node in enumerate(self.nodes) if node.name == name)
+        if self.nodes[i].returncode is None:
+            raise ValueError(f'{name} is still running')
+        _signal_group(self.nodes[i].process, signal.SIGKILL)    # leftovers of its session
+        self.nodes[i] = self._launch(self.nodes[i].spec)
+        return self.nodes[i]
+
+    def poll(self, ignore=()):
+        """Nodes that have exited, as a list of :class:`NodeProcess` (empty: all running);
+        those named in ``ignore`` (awaiting a restart) left out."""
+        return [node for node in self.nodes
+                if node.returncode is not None and node.name not in ignore]
+
+    def wait_any(self, timeout, interval=0.1, stop_requested=None, ignore=()):
         """Wait until a node exits, ``stop_requested()`` is true, or ``timeout`` s pass.
 
         Returns
         -------
         list of NodeProcess
-            The exited nodes (empty on timeout or stop request).
+            The exited nodes not in ``ignore`` (empty on timeout or stop request).
         """
         deadline = time.monotonic() + timeout
         while True:
-            dead = self.poll()
+            dead = self.poll(ignore)
             if dead or (stop_requested is not None and stop_requested()):
                 return dead
             if time.monotonic() >= deadline:
