@@ -110,7 +110,8 @@ EXPECTED = {
     (action.AcceptanceTest, 'Feedback'): {'cycle': U32, 'cycle_count': U32, 'status': S},
 }
 
-#: Result codes each action defines (value 0 = success, errors negative).
+#: Result codes each action defines (success 1, errors negative, INTERNAL_ERROR 0: the
+#: message default never reads as success).
 RESULT_CODES = {
     action.MoveActuators: ('SUCCESSFUL', 'INVALID_GOAL', 'OUT_OF_RANGE', 'CANCELED'),
     action.MoveFocus: ('SUCCESSFUL', 'INVALID_GOAL', 'OUT_OF_RANGE', 'CANCELED'),
@@ -149,7 +150,8 @@ def test_result_codes(kind):
     values = {name: getattr(kind.Result, name) for name in RESULT_CODES[kind]}
     success = next(n for n in ('SUCCESS', 'SUCCESSFUL', 'TRIGGERED', 'CONFIRMED')
                    if n in values)
-    assert values[success] == 0
+    assert values[success] == 1 and kind.Result.INTERNAL_ERROR == 0
+    assert kind.Result().error_code == kind.Result.INTERNAL_ERROR
     assert len(set(values.values())) == len(values), 'result codes must differ'
     assert all(v < 0 for name, v in values.items() if name != success)
 

@@ -22,23 +22,17 @@ class Disk:
         self.filler = self.path / 'filler'
 
     def fill(self):
-        """Write the filler until ENOSPC; return its size, bytes."""
-        with open(self.filler, 'ab') as stream:
-            block = b'\0' * 4096
-            try:
-                while True:
-                    stream.write(block)
-                    stream.flush()
-            except OSError as exc:
-                assert exc.errno == errno.ENOSPC, exc
-        # Also the last partial block (a tmpfs accepts a few bytes more than a block).
-        with open(self.filler, 'ab') as stream:
-            try:
-                while True:
-                    stream.write(b'\0')
-                    stream.flush()
-            except OSError:
-                pass
+        """Write the filler until ENOSPC (blocks, then bytes); return its size, bytes."""
+        fd = os.open(self.filler, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600)
+        try:
+            for block in (b'\0' * 4096, b'\0'):
+                try:
+                    while True:
+                        os.write(fd, block)
+                except OSError as exc:
+                    assert exc.errno == errno.ENOSPC, exc
+        finally:
+            os.close(fd)
         return self.filler.stat().st_size
 
     def free(self):

@@ -25,7 +25,8 @@ from rps_calib.io.bag.campaign import measurement_set_from_messages
 from rps_calib.model.bounds import clip_text
 from rps_calib.nodes.qos import LATCHED, RECORDS
 from rps_calib.nodes.compat import (DISCOVERY_SETTLE, join_executor_pool, LockedActionClient,
-                                    SpinThread, wait_for_server, wait_future)
+                                    PeerGone, run_goal, SpinThread, wait_for_server,
+                                    wait_future)
 from rps_calib.model.units import M_PER_MM, MM_PER_M
 from rps_calib.nodes.conversions import record_from_msg, verify_active_set
 from rps_calib.suite import names
@@ -280,12 +281,15 @@ class DemoClient(Node):
         return json.loads(result.report_json)
 
     def _run_goal(self, client, goal, feedback, timeout, what):
-        handle = self._wait_future(client.send_goal_async(goal, feedback_callback=feedback),
-                                   30.0, f'{what}: sending the goal')
-        if not handle.accepted:
+        """The goal's result; DemoError when rejected, unanswered or its server dies
+        (:func:`~rps_calib.nodes.compat.run_goal`)."""
+        try:
+            outcome = run_goal(client, goal, timeout, what, self.context, feedback=feedback)
+        except PeerGone as exc:
+            raise DemoError(str(exc)) from None
+        if not outcome.accepted:
             raise DemoError(f'{what}: goal rejected by the server')
-        response = self._wait_future(handle.get_result_async(), timeout, what)
-        return response.result
+        return outcome.result
 
     # -- recording -----------------------------------------------------------------------------
     def start_recording(self, bag_name, timeout=20.0):
