@@ -7,7 +7,8 @@ import time
 
 import pytest
 
-from rps_calib.suite.process_group import find_executable, node_environment, NodeSpec, ProcessGroup
+from rps_calib.suite.process_group import (CRASH_POLICY, find_executable, node_environment,
+                                           NodeSpec, ProcessGroup, Restarts, SYSTEM_NODES)
 
 #: A child that prints its environment, then runs until signalled (exit 0 on SIGINT).
 SLEEPER = (
@@ -139,3 +140,35 @@ def test_nodes_die_with_a_killed_supervisor(tmp_path):
         assert _gone(pid)
     finally:
         process.kill()
+
+
+def test_restarts_back_off_and_give_up_after_the_limit():
+    restarts = Restarts(first=1.0, longest=5.0, limit=4, window=100.0)
+    assert [restarts.delay('recorder', now=t) for t in (0, 1, 2, 3)] == [1.0, 2.0, 4.0, 5.0]
+    assert restarts.delay('recorder', now=4) is None        # a fifth within the window
+    assert restarts.delay('kinematics', now=4) == 1.0       # counted per node
+    assert restarts.delay('recorder', now=200) == 1.0       # the window has passed
+
+
+def test_the_suite_restarts_only_nodes_without_machine_state():
+    assert CRASH_POLICY == {'driver': 'stop', 'operator_sim': 'stop', 'kinematics': 'restart',
+                            'controller': 'stop', 'calibration': 'restart',
+                            'recorder': 'restart'}
+    assert set(CRASH_POLICY) == set(SYSTEM_NODES)
+
+
+def test_a_dead_node_restarts_with_its_spec_and_log(tmp_path):
+    with ProcessGroup([_spec('a', SLEEPER), _spec('b', SLEEPER)], tmp_path) as group:
+        first, _ = group.start()
+        _wait_for_text(tmp_path / 'a.log', 'range', 30.0)
+        first.process.kill()
+        first.process.wait(10)
+        assert [n.name for n in group.poll()] == ['a'] and group.poll(ignore={'a'}) == []
+        again = group.restart('a')
+        assert again.pid != first.pid and group.poll() == []
+        deadline = time.monotonic() + 60.0
+        while (tmp_path / 'a.log').read_text().count('range') < 2:
+            assert time.monotonic() < deadline, 'the restarted node wrote nothing'
+            time.sleep(0.05)
+        with pytest.raises(ValueError, match='still running'):
+            group.restart('b')
