@@ -21,6 +21,8 @@ the participant after its lease duration (20 s), so detection takes about that l
 from dataclasses import dataclass
 import time
 
+import numpy as np
+
 from action_msgs.msg import GoalStatus
 from rps_calib_msgs.action import AutoCalibrate, CollectMeasurements
 from rps_calib_msgs.msg import Measurement
@@ -80,7 +82,7 @@ def _params(process):
 
 
 def _design(n=12):
-    d = make_design(n, 'random', (1015.0, 1215.0), rng=3)
+    d = make_design(n, 'random', (1015.0, 1215.0), rng=np.random.default_rng(3))
     return CollectMeasurements.Goal(plane_z=[z * 1e-3 for z in d.plane_z],
                                     tilt=list(d.tilt), azimuth=list(d.azimuth))
 

@@ -84,6 +84,10 @@ def test_a_probe_slower_than_the_floor_is_refused_before_any_motion(suite):
 
 def test_a_full_disk_is_refused_by_name_and_the_next_goal_works(suite):
     h = suite
+    (h.state / 'campaigns').mkdir(exist_ok=True)
+    (h.state / 'campaigns' / 'stored.json').write_text(json.dumps(
+        {'id': 'stored', 'planes': [1015.0], 'tilt': [0.1], 'azimuth': [0.0],
+         'recorded': [], 'next_index': 0}))
     h.disk.fill()
     try:
         goal = fs._design(4)
@@ -94,9 +98,6 @@ def test_a_full_disk_is_refused_by_name_and_the_next_goal_works(suite):
         assert result.error_code == C.FAILED, result.error_string
         assert result.error_string.startswith('cannot write ') and NO_SPACE in \
             result.error_string and 'campaigns' in result.error_string
-        (h.state / 'campaigns' / 'stored.json').write_text(json.dumps(
-            {'id': 'stored', 'planes': [1015.0], 'tilt': [0.1], 'azimuth': [0.0],
-             'recorded': [], 'next_index': 0}))
         _, wrapped, _ = h.run_goal(h.collect_action, CollectMeasurements.Goal(
             campaign_id='stored', resume=True), timeout=300.0)
         assert wrapped.result.error_code == C.FAILED, wrapped.result.error_string

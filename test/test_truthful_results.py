@@ -26,6 +26,12 @@ SUCCESS = {'AcceptanceTest': 'SUCCESSFUL', 'Align': 'CONFIRMED', 'AutoCalibrate'
            'Qualify': 'SUCCESSFUL'}
 
 
+@pytest.fixture(autouse=True)
+def fresh_log_limit(monkeypatch):
+    """Each test its own log limit (a flood of failures writes 5 lines per 10 s)."""
+    monkeypatch.setattr(common, '_FAILURES', common.LogLimiter())
+
+
 def test_every_action_is_listed():
     assert sorted(SUCCESS) == ACTIONS
 
@@ -128,4 +134,4 @@ def test_every_action_server_is_made_by_serve_action():
             assert 'ActionServer(' not in text, f'{path}: an ActionServer not made by ' \
                                                 'serve_action'
         made += re.findall(r'serve_action\(\s*\w+,\s*(\w+),', text)
-    assert sorted(set(made)) == ACTIONS
+    assert sorted(set(made) - {'action_type'}) == ACTIONS

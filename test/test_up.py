@@ -12,6 +12,7 @@ import time
 
 from click.testing import CliRunner
 import node_harness
+import numpy as np
 import pytest
 from rps_calib_msgs.action import Calibrate, CollectMeasurements, MoveFocus
 from rps_calib_msgs.msg import Measurement
@@ -168,7 +169,7 @@ def test_a_recorder_crash_mid_campaign_restarts_it_and_the_campaign_completes(ha
         answer = harness.call(start, StartRecording.Request(bag_name='campaign'))
         assert answer.success, answer.message
         collect = harness.action_client(CollectMeasurements, '/rps/collect_measurements')
-        design = make_design(10, 'random', (1015.0, 1215.0), rng=5)
+        design = make_design(10, 'random', (1015.0, 1215.0), rng=np.random.default_rng(5))
         goal = CollectMeasurements.Goal(campaign_id='c-crash',
                                         plane_z=[z * 1e-3 for z in design.plane_z],
                                         tilt=list(design.tilt), azimuth=list(design.azimuth))
