@@ -31,14 +31,8 @@ sys.path.insert(0, str(ROOT / 'test'))
 
 import fault_scenarios as fs  # noqa: E402
 import node_harness  # noqa: E402
-from rps_calib_msgs.action import CollectMeasurements  # noqa: E402
 
 RESULTS = ROOT / 'bench' / 'results' / 'fault_detection.json'
-
-
-def _reconnect(h, key):
-    fs.restart(h, key)
-    h.collect_action = h.action_client(CollectMeasurements, '/rps/collect_measurements')
 
 
 def main(argv=None):
@@ -51,13 +45,13 @@ def main(argv=None):
         fs.start_suite(h, Path(tmp))
         for _ in range(args.repeats):
             runs.append(fs.auto_while_killing_controller(h))
-            _reconnect(h, 'controller')
+            fs.restart(h, 'controller')
             seen = fs.auto_while_killing_controller(h, cancel=True)
             runs.append(dataclasses.replace(seen, client='calibration (canceled)'))
-            _reconnect(h, 'controller')
+            fs.restart(h, 'controller')
             for peer in ('driver', 'operator_sim'):
                 runs.append(fs.collect_while_killing(h, peer))
-                _reconnect(h, peer)
+                fs.restart(h, peer)
     by_client = {}
     for run in runs:
         by_client.setdefault(f'{run.client} -> {run.peer}', []).append(run.seconds)

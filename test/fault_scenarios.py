@@ -66,9 +66,12 @@ def start_suite(h, tmp, calibration=True):
 
 
 def restart(h, key, **params):
-    """Start ``key`` again (unwatched) after a kill."""
+    """Start ``key`` again (unwatched) after a kill; return once it answers (it has then
+    matched the harness's clients, made before: keep using those)."""
     old = h.processes[key]
-    return h.start(key, watched=False, **{**_params(old), **params})
+    process = h.start(key, watched=False, **{**_params(old), **params})
+    h.wait_ready(key)
+    return process
 
 
 def _params(process):

@@ -44,7 +44,6 @@ def test_auto_calibrate_ends_when_the_controller_dies(suite):
     handle = h.send_goal(calibrate, Calibrate.Goal(campaign_id='no-such-campaign'))
     assert handle.accepted
     fs.restart(h, 'controller')
-    h.collect_action = h.action_client(CollectMeasurements, '/rps/collect_measurements')
 
 
 def test_a_cancel_ends_the_goal_promptly_whatever_the_dead_peer_does(suite):
@@ -53,7 +52,6 @@ def test_a_cancel_ends_the_goal_promptly_whatever_the_dead_peer_does(suite):
     assert seen.seconds < CANCEL_GRACE + 3.0, seen
     assert fs.ended_canceled(seen), seen
     fs.restart(h, 'controller')
-    h.collect_action = h.action_client(CollectMeasurements, '/rps/collect_measurements')
 
 
 @pytest.mark.parametrize('peer', ['driver', 'operator_sim'])
@@ -68,7 +66,6 @@ def test_a_campaign_ends_when_a_machine_peer_dies(suite, peer):
 
 def test_sigterm_stops_the_calibration_node_waiting_on_a_dead_controller(suite):
     h = suite
-    h.action_client(CollectMeasurements, '/rps/collect_measurements')
     before = len(h.records)
     handle = h.send_goal(h.auto_action, AutoCalibrate.Goal(target=1e-6, pose_budget=14,
                                                            batch_size=2))

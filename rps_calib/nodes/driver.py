@@ -43,8 +43,8 @@ the actual ones.
   of simulated time; stops at the first sample in the stop edge's state and returns the
   positions latched there on the ``encoder_resolution`` grid (``TRIGGERED``), or
   ``NO_CONTACT`` at the path's end, ``ALREADY_TRIGGERED`` at the approach point,
-  ``OUT_OF_RANGE`` (a waypoint outside the envelope, a feed rate above the leg speed;
-  nothing moved), ``CANCELED``, ``INVALID_GOAL``.
+  ``OUT_OF_RANGE`` (a waypoint outside the envelope, a feed rate above the leg speed or
+  below one encoder count per servo period; nothing moved), ``CANCELED``, ``INVALID_GOAL``.
   Feedback with the positions and the probe signal at up to 20 Hz.
 * One motion at a time, as a motion controller runs them: a move or probe goal sent while
   another motion runs is rejected (the reason in the driver's log; a goal response carries
