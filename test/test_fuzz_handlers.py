@@ -270,6 +270,7 @@ class _Driver:
     """What DriverNode._check_probe uses: the machine and the state."""
 
     machine = random_machine(1)
+    config = {'encoder_resolution': 1e-4, 'servo_period': 1e-3}    # the driver's defaults
 
     def _state(self):
         return np.array(self.machine.initial_legs), np.array(self.machine.initial_table), None
@@ -284,7 +285,8 @@ def test_probe_goal_check_names_the_field(legs, table, feed, edge):
     code, reason, waypoints, _ = DriverNode._check_probe(_Driver(), goal)
     assert len(reason) < 600
     if code == Probe.Result.TRIGGERED:
-        assert np.isfinite(waypoints).all() and math.isfinite(feed) and feed > 0
+        assert np.isfinite(waypoints).all() and math.isfinite(feed)
+        assert feed * 1e3 >= 1e-4 / 1e-3        # one encoder count per servo period
     else:
         assert reason.split(' ')[0] in ('legs:', 'legs', 'table', 'feed_rate', 'edge',
                                         'waypoint'), reason

@@ -7,6 +7,7 @@ import time
 import pytest
 
 from rps_calib.nodes.common import quiet_on_shutdown
+from rps_calib_msgs.action import Qualify
 from rps_calib.nodes.compat import join_executor_pool, RCLError
 
 
@@ -62,14 +63,16 @@ class _Node:
     def get_logger(self):
         return self.logger
 
-    @quiet_on_shutdown(dict)
+    @quiet_on_shutdown(Qualify.Result)
     def execute_callback(self, goal_handle):
         raise RCLError('feedback publisher is invalid')
 
 
 def test_a_publish_failing_after_shutdown_ends_the_goal_quietly():
     node = _Node(context_ok=False)
-    assert node.execute_callback(object()) == {}
+    result = node.execute_callback(object())
+    assert result.error_code == Qualify.Result.INTERNAL_ERROR    # never success
+    assert 'shutting down' in result.error_string
     assert node.logger.lines == ['shutting down: the goal ended unfinished']
 
 
