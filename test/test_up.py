@@ -20,7 +20,8 @@ from rps_calib_msgs.srv import ApplyParameters, ForwardKinematics, StartRecordin
 
 from rps_calib.calibration.design import make_design
 from rps_calib.cli import main as cli
-from rps_calib.io.bag import read_measurements
+from rps_calib.io.bag import BagReader
+from rps_calib.io.bag.recover import recover_bag
 from rps_calib.suite.process_group import SYSTEM_NODES
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -169,7 +170,7 @@ def test_a_recorder_crash_mid_campaign_restarts_it_and_the_campaign_completes(ha
         answer = harness.call(start, StartRecording.Request(bag_name='campaign'))
         assert answer.success, answer.message
         collect = harness.action_client(CollectMeasurements, '/rps/collect_measurements')
-        design = make_design(10, 'random', (1015.0, 1215.0), rng=np.random.default_rng(5))
+        design = make_design(40, 'random', (1015.0, 1215.0), rng=np.random.default_rng(5))
         goal = CollectMeasurements.Goal(campaign_id='c-crash',
                                         plane_z=[z * 1e-3 for z in design.plane_z],
                                         tilt=list(design.tilt), azimuth=list(design.azimuth))
@@ -193,12 +194,26 @@ def test_a_recorder_crash_mid_campaign_restarts_it_and_the_campaign_completes(ha
         up.close()
     assert 'recorder     stopped by SIGINT, exit status 0' in up.text()
     assert _gone(new_pid)
-    resumed, = (tmp_path / 'state' / 'bags').glob('campaign_resumed_*')
-    in_bag = [int(label.split(':')[1]) for label in read_measurements(resumed).labels]
+    bags = tmp_path / 'state' / 'bags'
+    (resumed,) = bags.glob('campaign_resumed_*')
+    recover_bag(bags / 'campaign', tmp_path / 'recovered')
+    old_bag, new_bag = (_indices(tmp_path / 'recovered'), _indices(resumed))
     published = sorted(int(m.index) for m in records)
-    # The new bag holds the rest: every record since the recorder came back, to the last.
-    assert in_bag == published[-len(in_bag):] and len(in_bag) >= len(published) - after
-    assert in_bag and in_bag[-1] == published[-1]
+    # The new bag holds the rest: every record from its first to the campaign's last; the
+    # old one every record up to the crash; only those published while no recorder was
+    # subscribed (the restart: back-off, start-up, discovery) are in neither.
+    assert new_bag == published[published.index(new_bag[0]):]
+    assert old_bag == published[:len(old_bag)] and len(old_bag) >= 3
+    gap = published[len(old_bag):published.index(new_bag[0])]
+    assert len(gap) <= after - len(old_bag) + 2, (old_bag, gap, new_bag)
+    print(f'\nrecorder crash: {len(old_bag)} records in the old bag, {len(gap)} published '
+          f'during the restart, {len(new_bag)} in the new bag')
+
+
+def _indices(bag_dir):
+    """The record indices on /rps/measurements in a bag, in order."""
+    with BagReader(bag_dir) as reader:
+        return [int(reader.decode(m).index) for m in reader.messages(['/rps/measurements'])]
 
 
 def test_a_crashed_kinematics_node_is_restarted_and_serves_again(harness, tmp_path):
