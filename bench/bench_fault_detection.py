@@ -31,6 +31,7 @@ sys.path.insert(0, str(ROOT / 'test'))
 
 import fault_scenarios as fs  # noqa: E402
 import node_harness  # noqa: E402
+from rps_calib.nodes.compat import CANCEL_GRACE  # noqa: E402
 
 RESULTS = ROOT / 'bench' / 'results' / 'fault_detection.json'
 
@@ -57,8 +58,9 @@ def main(argv=None):
         by_client.setdefault(f'{run.client} -> {run.peer}', []).append(run.seconds)
     print(f'dead-peer detection (s from SIGKILL to the goal result), {args.repeats} run(s):')
     for name, seconds in by_client.items():
+        bound = CANCEL_GRACE if 'canceled' in name else fs.DETECTION_BOUND
         print(f'  {name:<36} median {statistics.median(seconds):6.2f}  max '
-              f'{max(seconds):6.2f}  (bound {fs.DETECTION_BOUND:g})')
+              f'{max(seconds):6.2f}  (bound {bound:g})')
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps({
         'when': datetime.datetime.now(datetime.timezone.utc).isoformat(),
