@@ -204,7 +204,8 @@ class LogLimiter:
 def answer_always(fail):
     """Decorate a service callback (a node method) so that no request goes unanswered.
 
-    Any exception the callback raises (a bug, an input no check foresaw) becomes
+    Any exception the callback raises (a bug, an input no check foresaw, a full disk:
+    "cannot write FILE: No space left on device", :func:`failure_reason`) becomes
     ``fail(response, reason)``, an error response with the reason, and one error log line
     (:class:`LogLimiter`: a flood of failing requests writes a few lines); the node keeps
     serving. Without
@@ -223,8 +224,10 @@ def answer_always(fail):
             try:
                 return callback(node, request, response)
             except Exception as exc:  # noqa: BLE001 -- answered, not raised to the executor
-                reason = (f'internal error, request not served: {type(exc).__name__}: '
-                          f'{clip_text(exc, 160)}')
+                storage, reason = failure_reason(exc)
+                if not storage:
+                    reason = (f'internal error, request not served: {type(exc).__name__}: '
+                              f'{clip_text(exc, 160)}')
                 _FAILURES.log(node.get_logger().error, f'{callback.__name__}: {reason}')
                 return fail(node, type(response)(), reason)
         return run
