@@ -13,7 +13,8 @@ The clients under test (each through :func:`rps_calib.nodes.compat.run_goal`):
 * the controller's driver client (``/rps/collect_measurements`` waiting on
   ``/rps/driver/move`` / ``probe``);
 * the controller's operator client (``/rps/collect_measurements`` waiting on
-  ``/rps/operator/align``).
+  ``/rps/operator/align``);
+* the controller's driver client in ``/rps/qualify`` (the quality actions' machine).
 
 A SIGKILLed process sends no DDS goodbye: its server leaves the ROS graph when Fast DDS drops
 the participant after its lease duration (20 s), so detection takes about that long.
@@ -24,7 +25,7 @@ import time
 import numpy as np
 
 from action_msgs.msg import GoalStatus
-from rps_calib_msgs.action import AutoCalibrate, CollectMeasurements
+from rps_calib_msgs.action import AutoCalibrate, CollectMeasurements, Qualify
 from rps_calib_msgs.msg import Measurement
 
 from rps_calib.calibration.design import make_design
@@ -60,6 +61,7 @@ def start_suite(h, tmp, calibration=True):
     h.start('kinematics')
     h.start('controller', watched=False, state_dir=str(tmp / 'state'))
     h.collect_action = h.action_client(CollectMeasurements, '/rps/collect_measurements')
+    h.qualify_action = h.action_client(Qualify, '/rps/qualify')
     if calibration:
         h.start('calibration', watched=False)
         h.auto_action = h.action_client(AutoCalibrate, '/rps/auto_calibrate')
@@ -108,6 +110,14 @@ def collect_while_killing(h, key, records=3):
     assert handle.accepted
     h.wait_for(lambda: len(h.records) >= before + records, f'{records} records', 120.0)
     return _kill_and_time(h, handle, key, 'controller')
+
+
+def qualify_while_killing(h, key):
+    """A qualification (20 repeats); SIGKILL ``key`` after its second feedback."""
+    handle, _ = h.goal_under_way(h.qualify_action, Qualify.Goal(repeats=20),
+                                 'qualification under way', until=lambda f: len(f) >= 2,
+                                 timeout=120.0)
+    return _kill_and_time(h, handle, key, 'controller (qualify)')
 
 
 def auto_while_killing_controller(h, cancel=False):

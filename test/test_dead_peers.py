@@ -10,7 +10,7 @@ its 20 s lease) with a failure result that says so:
 * SIGTERM stops the calibration node within ``CALLBACK_GRACE`` + 5 s while its goal waits
   on a dead controller (before: it hung until SIGKILL);
 * ``/rps/collect_measurements`` when the driver dies, and when the operator dies: FAILED
-  ("driver unavailable ..."), resumable.
+  ("driver unavailable ..."), resumable; ``/rps/qualify`` when the driver dies: FAILED.
 """
 from action_msgs.msg import GoalStatus
 import node_harness
@@ -19,7 +19,7 @@ import pytest
 import fault_scenarios as fs
 from rps_calib.nodes.common import CALLBACK_GRACE
 from rps_calib.nodes.compat import CANCEL_GRACE
-from rps_calib_msgs.action import AutoCalibrate, Calibrate, CollectMeasurements
+from rps_calib_msgs.action import AutoCalibrate, Calibrate, CollectMeasurements, Qualify
 
 A = AutoCalibrate.Result
 C = CollectMeasurements.Result
@@ -62,6 +62,16 @@ def test_a_campaign_ends_when_a_machine_peer_dies(suite, peer):
     assert seen.status == GoalStatus.STATUS_ABORTED and seen.error_code == C.FAILED, seen
     assert 'driver unavailable' in seen.error_string and 'resume' in seen.error_string
     fs.restart(h, peer)
+
+
+def test_a_qualification_ends_when_the_driver_dies(suite):
+    h = suite
+    seen = fs.qualify_while_killing(h, 'driver')
+    assert seen.seconds < fs.DETECTION_BOUND, seen
+    assert seen.status == GoalStatus.STATUS_ABORTED, seen
+    assert seen.error_code == Qualify.Result.FAILED and 'left the ROS graph' in \
+        seen.error_string, seen
+    fs.restart(h, 'driver')
 
 
 def test_sigterm_stops_the_calibration_node_waiting_on_a_dead_controller(suite):

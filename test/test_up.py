@@ -20,6 +20,7 @@ from rps_calib_msgs.srv import ApplyParameters, ForwardKinematics, StartRecordin
 
 from rps_calib.calibration.design import make_design
 from rps_calib.cli import main as cli
+from rps_calib.nodes.compat import call_service
 from rps_calib.io.bag import BagReader
 from rps_calib.io.bag.recover import recover_bag
 from rps_calib.suite.process_group import SYSTEM_NODES
@@ -162,9 +163,11 @@ def _restarted(up, harness, name, pid):
 
 def test_a_recorder_crash_mid_campaign_restarts_it_and_the_campaign_completes(harness,
                                                                               tmp_path):
-    up = _Up(harness, tmp_path, '--machine', str(MACHINE), '--time-scale', '50')
+    up = _Up(harness, tmp_path, '--machine', str(MACHINE), '--time-scale', '50',
+             '--probe-interval', '0.5')
     try:
         nodes = up.nodes()
+        harness.wait_for(lambda: 'all nodes answer: ready' in up.text(), 'up: ready')
         records = harness.collect(Measurement, '/rps/measurements')
         start = harness.client(StartRecording, '/rps/recorder/start')
         answer = harness.call(start, StartRecording.Request(bag_name='campaign'))
@@ -217,15 +220,20 @@ def _indices(bag_dir):
 
 
 def test_a_crashed_kinematics_node_is_restarted_and_serves_again(harness, tmp_path):
-    up = _Up(harness, tmp_path, '--time-scale', '50')
+    up = _Up(harness, tmp_path, '--time-scale', '50', '--probe-interval', '0.5')
     try:
         nodes = up.nodes()
+        harness.wait_for(lambda: 'all nodes answer: ready' in up.text(), 'up: ready')
         pid = nodes['kinematics'][0]
         os.kill(pid, signal.SIGKILL)
         new_pid = _restarted(up, harness, 'kinematics', pid)
+        harness.wait_ready('kinematics')
         fk = harness.client(ForwardKinematics, '/rps/forward_kinematics')
-        harness.wait_for(lambda: harness.call(fk, ForwardKinematics.Request(
-            legs=[0.8, 0.8, 0.8])).success, 'FK from the restarted node')
+        # Asked again while unanswered: the dead node's endpoints stay in discovery for
+        # its lease (20 s), and a response in the new node's discovery gap is dropped.
+        answer = call_service(fk, ForwardKinematics.Request(legs=[0.8, 0.8, 0.8]), TIMEOUT,
+                              retry=2.0)
+        assert answer is not None and answer.success
         os.kill(up.process.pid, signal.SIGINT)
         assert up.wait() == 0, up.text()
     finally:
