@@ -10,9 +10,11 @@ the success code 0 and no reason.
 * a full disk (the controller's state directory on a tiny tmpfs, :mod:`tiny_disk`):
   collect, resume and qualify are refused with "cannot write FILE: No space left on
   device", no temporary file is left, auto_calibrate reports the disk (not "no Measurement
-  records"), and the next goal after the space is freed works.
+  records"), and the next goal after the space is freed works; a recording stops with the
+  reason in the recorder's log, and the recorder serves on.
 """
 import json
+import time
 
 from action_msgs.msg import GoalStatus
 import node_harness
@@ -22,6 +24,10 @@ import fault_scenarios as fs
 from tiny_disk import tiny_disk
 from rps_calib_msgs.action import AutoCalibrate, CollectMeasurements, MoveActuators, Probe
 from rps_calib_msgs.action import Qualify
+from rps_calib_msgs.msg import Measurement
+from rps_calib_msgs.srv import StartRecording
+
+from rps_calib.nodes.qos import RECORDS
 
 C = CollectMeasurements.Result
 NO_SPACE = 'No space left on device'
@@ -119,3 +125,29 @@ def test_a_full_disk_is_refused_by_name_and_the_next_goal_works(suite):
     assert wrapped.result.error_code in (C.SUCCESSFUL, C.PARTIAL), wrapped.result.error_string
     stored = json.loads((h.state / 'campaigns' / 'full.json').read_text())
     assert len(stored['recorded']) == 4 - len(wrapped.result.failed_poses)
+
+
+def test_a_full_disk_stops_a_recording_and_the_recorder_serves_on(suite, tmp_path):
+    h = suite
+    with tiny_disk(tmp_path / 'bags', size=256 * 1024) as disk, \
+            h.running('recorder', output_dir=str(disk.path)) as recorder:
+        publisher = h.node.create_publisher(Measurement, '/rps/measurements', RECORDS)
+        start = h.client(StartRecording, '/rps/recorder/start')
+        answer = h.call(start, StartRecording.Request(bag_name='b1',
+                                                      topics=['/rps/measurements']))
+        assert answer.success, answer.message
+        h.wait_for(lambda: any(i.node_name == recorder.node_name for i in
+                               h.node.get_subscriptions_info_by_topic('/rps/measurements')),
+                   'the recorder subscribed')
+        disk.fill()
+        for i in range(100):
+            publisher.publish(Measurement(campaign_id='full-disk', index=i))
+            time.sleep(0.01)
+        h.wait_for(lambda: 'cannot write' in recorder.output(), 'the recorder names the disk',
+                   watch=False)
+        assert NO_SPACE in recorder.output() and recorder.alive()
+        disk.free()
+        answer = h.call(start, StartRecording.Request(bag_name='b2',
+                                                      topics=['/rps/measurements']))
+        assert answer.success, answer.message
+        h.node.destroy_publisher(publisher)

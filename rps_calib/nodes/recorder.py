@@ -164,7 +164,11 @@ class Recorder(Node):
             self.get_logger().error(f'ignored {self.output_dir / RECORDING_MARKER}: {exc}')
             return
         base = bag.split('_resumed_')[0]
-        path = self.start(f'{base}_resumed_{_now_text()}', topics)
+        try:
+            path = self.start(f'{base}_resumed_{_now_text()}', topics)
+        except (BagError, OSError) as exc:
+            self.get_logger().error(f'cannot go on recording {bag}: {exc}')
+            return
         self.get_logger().warning(f'the recorder stopped while recording {bag} (recover it '
                                   f'with rps-calib bag recover); going on in {path}')
 
@@ -289,7 +293,21 @@ class Recorder(Node):
             while self.preroll and self.preroll[0][2] < oldest:
                 self.preroll.popleft()
         if self.writer is not None and topic.name in self.bag_topics:
-            self._store(topic, data, log_time, publish_time, sequence)
+            try:
+                self._store(topic, data, log_time, publish_time, sequence)
+            except OSError as exc:
+                self._write_failed(exc)
+
+    def _write_failed(self, exc):
+        """A write to the open bag failed (a full disk): stop recording, keep what is written
+        (``rps-calib bag recover`` repairs it), say so; the node goes on serving."""
+        writer, self.writer, self.bag_topics = self.writer, None, ()
+        try:
+            writer.close()
+        except OSError:
+            pass        # the unfinished file stays for bag recover; the marker names it
+        self.get_logger().error(f'cannot write {writer.bag_dir}: {exc.strerror}; recording '
+                                'stopped (recover the bag with rps-calib bag recover)')
 
     def _note_id(self, message_type, data):
         key, field = _ID_FIELDS[message_type]
@@ -302,7 +320,10 @@ class Recorder(Node):
     def flush_callback(self):
         """Flush the open bag if messages were written since the last flush."""
         if self.writer is not None and self.unflushed:
-            self.writer.flush()
+            try:
+                self.writer.flush()
+            except OSError as exc:
+                self._write_failed(exc)
             self.unflushed = False
 
     # -- services and campaigns ---------------------------------------------------------------
