@@ -8,7 +8,8 @@ seconds from the SIGKILL to the goal's result in this process:
 * calibration -> controller: ``/rps/auto_calibrate`` waiting on ``/rps/collect_measurements``;
 * calibration -> controller, canceled right after the kill (``compat.CANCEL_GRACE``);
 * controller -> driver: ``/rps/collect_measurements`` waiting on the driver's actions;
-* controller -> operator_sim: ``/rps/collect_measurements`` waiting on ``/rps/operator/align``.
+* controller -> operator_sim: ``/rps/collect_measurements`` waiting on ``/rps/operator/align``;
+* controller (qualify) -> driver: ``/rps/qualify`` waiting on the driver's actions.
 
 ``--repeats N`` runs each N times (default 1). Prints one line per client and writes
 ``bench/results/fault_detection.json``. The floor is Fast DDS's participant lease (20 s): a
@@ -53,6 +54,8 @@ def main(argv=None):
             for peer in ('driver', 'operator_sim'):
                 runs.append(fs.collect_while_killing(h, peer))
                 fs.restart(h, peer)
+            runs.append(fs.qualify_while_killing(h, 'driver'))
+            fs.restart(h, 'driver')
     by_client = {}
     for run in runs:
         by_client.setdefault(f'{run.client} -> {run.peer}', []).append(run.seconds)
