@@ -99,9 +99,11 @@ def test_auto_calibrate_batches_and_applies_only_when_proven(tmp_path):
         wrapped = h.wait_future(handle.get_result_async(), 'canceled result', timeout=400.0)
         result = wrapped.result
         assert result.error_code == R.CANCELED and wrapped.status == GoalStatus.STATUS_CANCELED
-        assert not result.proven and result.poses in (12, 14) and len(feedback) <= 2
+        # (Honoured at once: during the second batch the controller's campaign is canceled.)
+        assert not result.proven and 12 <= result.poses <= 14 and len(feedback) <= 2
         stored = _campaign_file(tmp_path, result.campaign_id)
-        assert stored['recorded'] == list(range(result.poses))
+        assert len(stored['recorded']) == result.poses
+        assert set(range(12)) <= set(stored['recorded']) <= set(range(14))
         assert stored['next_index'] == result.records == result.poses + 2
         assert _history(h) == (['nominal'], 'nominal')
 

@@ -9,7 +9,9 @@ homed once, as in :class:`~rps_calib.calibration.sequential.SimulatedCollector`)
 returns the campaign's live records, in order, from the node's record store; the bag and
 ``/rps/calibrate`` on that campaign id see the same records. Feedback after every fit;
 a cancel request is honoured between batches (every record is kept in the store, nothing is
-applied). With ``apply`` the set goes to the controller only when the target is proven.
+applied); during a batch it is forwarded to the controller's campaign, and the goal ends
+CANCELED within ``compat.CANCEL_GRACE`` whatever the controller does. With ``apply`` the
+set goes to the controller only when the target is proven.
 """
 import dataclasses
 import json
@@ -27,6 +29,7 @@ from rps_calib.nodes.compat import LockedActionClient, run_goal
 from rps_calib.suite import names
 from rps_calib.nodes.conversions import M_PER_MM, measurements_from_msgs, record_to_msg
 from rps_calib_msgs.action import AutoCalibrate, CollectMeasurements
+from rps_calib_msgs.msg import Measurement
 
 ACTION = names.AUTO_CALIBRATE
 COLLECT_ACTION = names.COLLECT_MEASUREMENTS
@@ -213,6 +216,13 @@ class AutoCalibration:
             result.error_code, result.error_string = _R.COLLECT_FAILED, str(exc)
             return
         except CollectCanceled as exc:
+            # Canceled mid-batch: the controller's campaign keeps every record made.
+            records = self.node.store.messages(campaign)
+            result.records = len(records)
+            result.poses = sum(1 for m in records if m.kind == Measurement.KIND_POSE)
+            result.report_json = json.dumps({'units': 'mm', 'campaign_id': campaign,
+                                             'collected_batches': collector.batches,
+                                             'status': 'cancelled'})
             result.error_code, result.error_string = _R.CANCELED, str(exc)
             return
         except ValueError as exc:
