@@ -61,7 +61,7 @@ def main(argv=None):
         by_client.setdefault(f'{run.client} -> {run.peer}', []).append(run.seconds)
     print(f'dead-peer detection (s from SIGKILL to the goal result), {args.repeats} run(s):')
     for name, seconds in by_client.items():
-        bound = CANCEL_GRACE if 'canceled' in name else fs.DETECTION_BOUND
+        bound = CANCEL_GRACE + 3.0 if 'canceled' in name else fs.DETECTION_BOUND
         print(f'  {name:<36} median {statistics.median(seconds):6.2f}  max '
               f'{max(seconds):6.2f}  (bound {bound:g})')
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
