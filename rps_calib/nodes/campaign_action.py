@@ -208,11 +208,13 @@ def check_campaign(goal, limits):
         bounds.check_magnitude('azimuth', goal.azimuth, bounds.ANGLE_MAX, 'rad')
     except bounds.BoundsError as exc:
         return str(exc)
-    for name, values in (('plane_z', goal.plane_z), ('tilt', goal.tilt),
-                         ('azimuth', goal.azimuth)):
-        bad = [i for i, v in enumerate(values) if not math.isfinite(v)]
+    # Finiteness in the unit each value is used in (plane_z in mm: 1e308 m is inf mm).
+    for name, values, used in (('plane_z', goal.plane_z, np.asarray(goal.plane_z) * MM_PER_M),
+                               ('tilt', goal.tilt, goal.tilt),
+                               ('azimuth', goal.azimuth, goal.azimuth)):
+        bad = [i for i, v in enumerate(used) if not math.isfinite(v)]
         if bad:
-            return f'{name}[{bad[0]}] = {values[bad[0]]} is not finite'
+            return f'{name}[{bad[0]}] = {values[bad[0]]} is not finite (in mm for plane_z)'
     for i, z in enumerate(goal.plane_z):
         if z <= 0.0:
             return f'plane_z[{i}] = {z} m must be > 0'

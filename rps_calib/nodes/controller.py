@@ -372,7 +372,7 @@ class ControllerNode(Node):
             return result
         if canceled:
             goal_handle.canceled()
-        elif code == 0:
+        elif code == type(result).SUCCESSFUL:
             goal_handle.succeed()
         else:
             self.get_logger().warning(f'goal ended with {code}: {reason}')

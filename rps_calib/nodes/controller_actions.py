@@ -6,7 +6,7 @@ their action servers run on the :class:`~rps_calib.nodes.controller.ControllerNo
 its single-goal policy (a goal while another motion goal runs is rejected; cancel is
 honoured between driver motions), and a goal ends through the node's ``_end``.
 """
-from rclpy.action import ActionServer
+from rps_calib.nodes.common import serve_action
 
 
 class ControllerActions:
@@ -31,9 +31,10 @@ class ControllerActions:
 
     def serve(self, action_type, name, execute, callback_group):
         """An action server of ``action_type`` on ``name`` running ``execute`` under the
-        node's single-goal policy."""
+        node's single-goal policy (:func:`~rps_calib.nodes.common.serve_action`: whatever
+        ``execute`` raises, the goal ends with a failure code and the reason)."""
         node = self.node
-        return ActionServer(node, action_type, name, node.single_goal.releasing(execute),
+        return serve_action(node, action_type, name, execute, node.single_goal,
                             goal_callback=node.goal_callback,
                             cancel_callback=node.cancel_callback,
                             callback_group=callback_group)

@@ -26,15 +26,16 @@ import tty
 
 import numpy as np
 import rclpy
-from rclpy.action import ActionServer, CancelResponse
+from rclpy.action import CancelResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from rps_calib.nodes.common import (CALLBACK_GRACE, declare_all, MODEL_PARAMS, model_from_params,
-                                    quiet_further_interrupts, SingleGoal)
-from rps_calib.nodes.compat import join_executor_pool, LockedActionClient, SpinThread, wait_future
+                                    quiet_further_interrupts, serve_action, SingleGoal)
+from rps_calib.nodes.compat import (join_executor_pool, LockedActionClient, PeerGone, run_goal,
+                                    SpinThread)
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib.nodes.operator_sim import align_goal_problem
 from rps_calib.nodes.qos import SENSOR
@@ -149,8 +150,8 @@ class OperatorConsoleNode(Node):
                                        callback_group=group)
         #: One alignment request at a time (the person answers one).
         self.single_goal = SingleGoal(self.get_logger())
-        self._server = ActionServer(self, Align, names.OPERATOR_ALIGN,
-                                    self.single_goal.releasing(self.align_callback),
+        self._server = serve_action(self, Align, names.OPERATOR_ALIGN, self.align_callback,
+                                    self.single_goal,
                                     goal_callback=self._one_at_a_time,
                                     cancel_callback=lambda _: CancelResponse.ACCEPT,
                                     callback_group=group)
@@ -235,16 +236,11 @@ class OperatorConsoleNode(Node):
             return None
         goal = MoveActuators.Goal(table=[] if table is None else
                                   [float(v) * M_PER_MM for v in table])
-        handle = _wait(self.move.send_goal_async(goal), JOG_TIMEOUT)
-        if handle is None or not handle.accepted:
-            return None
-        response = _wait(handle.get_result_async(), JOG_TIMEOUT)
-        return None if response is None else response.result
-
-
-def _wait(future, timeout):
-    """The future's result, or None after ``timeout`` s."""
-    return future.result() if wait_future(future, timeout) else None
+        try:
+            outcome = run_goal(self.move, goal, JOG_TIMEOUT, names.DRIVER_MOVE, self.context)
+        except PeerGone:
+            return None     # the driver left the graph or did not answer: said by the caller
+        return outcome.result
 
 
 def _read_key(fd, timeout):
