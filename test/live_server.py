@@ -14,12 +14,14 @@ sent before the new server is matched reaches only the dead one and is never ans
    (``STATUS_UNKNOWN``) only by a live server matched both ways with this node; it is
    repeated until one answers.
 
-No sleep: both are conditions polled until they hold or the timeout passes.
+No sleep: both are conditions polled (:func:`waiting.poll`) until they hold or the timeout
+passes.
 """
 import time
 import uuid
 
 from action_msgs.msg import GoalStatus
+import waiting
 
 
 def _request_topic(action_name, service):
@@ -58,10 +60,8 @@ def wait_for_live_server(node, action_type, action_name, gone, timeout, attempt=
         Why not, or '' when a new server answered.
     """
     deadline = time.monotonic() + timeout
-    while not server_gids(node, action_name) - set(gone):
-        if time.monotonic() > deadline:
-            return f'no new server of {action_name} in the graph within {timeout:g} s'
-        time.sleep(0.02)
+    if not waiting.poll(lambda: server_gids(node, action_name) - set(gone), timeout):
+        return f'no new server of {action_name} in the graph within {timeout:g} s'
     probe = node.create_client(action_type.Impl.GetResultService,
                                f'{action_name}/_action/get_result')
     try:
@@ -69,9 +69,7 @@ def wait_for_live_server(node, action_type, action_name, gone, timeout, attempt=
             request = action_type.Impl.GetResultService.Request()
             request.goal_id.uuid = list(uuid.uuid4().bytes)
             future = probe.call_async(request)
-            end = min(deadline, time.monotonic() + attempt)
-            while not future.done() and time.monotonic() < end:
-                time.sleep(0.01)
+            waiting.poll(future.done, min(deadline - time.monotonic(), attempt), interval=0.01)
             if future.done() and future.result().status == GoalStatus.STATUS_UNKNOWN:
                 return ''
             future.cancel()

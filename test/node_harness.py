@@ -57,6 +57,7 @@ import rclpy
 from rcl_interfaces.srv import GetParameters
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
+import waiting
 
 from rps_calib.nodes.compat import (call_service, DISCOVERY_SETTLE, LockedActionClient,
                                     wait_future)
@@ -95,7 +96,7 @@ class Messages(list):
         self.source_ns.clear()
 
 
-class HarnessError(AssertionError):
+class HarnessError(waiting.WaitTimeout):
     """A wait timed out or a node died; the message carries the node logs."""
 
 
@@ -308,23 +309,19 @@ class Harness:
             self.lease.release()
 
     # -- waiting ---------------------------------------------------------------------------
-    def wait_for(self, predicate, what, timeout=None, interval=0.02, watch=True):
-        """Poll ``predicate()`` until true; HarnessError after ``timeout`` s.
+    def wait_for(self, predicate, what, timeout=None, interval=waiting.INTERVAL, watch=True):
+        """Poll ``predicate()`` until true (:func:`waiting.wait_for`); HarnessError, with the
+        node logs, after ``timeout`` s.
 
         With ``watch`` (the default) a started process that exits meanwhile also raises
         (:meth:`check_alive`); pass ``watch=False`` to wait for a process to exit.
         """
         timeout = self.timeout if timeout is None else timeout
-        deadline = time.monotonic() + timeout
-        while True:
-            value = predicate()
-            if value:
-                return value
-            if time.monotonic() > deadline:
-                raise HarnessError(f'{what}: not within {timeout:g} s\n{self.logs()}')
-            if watch:
-                self.check_alive()
-            time.sleep(interval)
+        value = waiting.poll(predicate, timeout, interval,
+                             check=self.check_alive if watch else None)
+        if not value:
+            raise HarnessError(f'{what}: not within {timeout:g} s\n{self.logs()}')
+        return value
 
     def wait_exit(self, process, what, timeout=None):
         """Wait until ``process`` (from :meth:`start`) has exited; return its exit code."""
@@ -343,7 +340,10 @@ class Harness:
         """A service client, once the service is available."""
         client = self.node.create_client(srv_type, name, callback_group=self.group)
         self.wait_for(lambda: client.service_is_ready(), f'service {name}', timeout)
-        time.sleep(DISCOVERY_SETTLE)   # see compat.DISCOVERY_SETTLE
+        # Not a wait for a condition this side can see: the server matches this client's
+        # response reader some time after the client sees the server, and nothing in rclpy
+        # tells when (see compat.DISCOVERY_SETTLE); the idempotent probes retry instead.
+        time.sleep(DISCOVERY_SETTLE)
         return client
 
     def call(self, client, request, timeout=None):

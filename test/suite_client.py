@@ -46,11 +46,14 @@ from rps_calib.suite import names  # noqa: E402
 from rps_calib_msgs.action import Calibrate, CollectMeasurements, MoveFocus  # noqa: E402
 from rps_calib_msgs.msg import Measurement  # noqa: E402
 from rps_calib_msgs.srv import StartRecording  # noqa: E402
+import waiting  # noqa: E402 -- test/waiting.py, beside this script
 
 PLANES = (1015.0, 1215.0)
 #: move_focus target (table coordinates, mm) and axis.
 TARGET = (-15.0, 10.0, 1150.0)
 AXIS = axis_from_tilt_azimuth(math.radians(12.0), math.radians(200.0))
+#: Longest wait after a campaign's result for its records to arrive here and in the bag, s.
+RECORDS_IN_FLIGHT = 30.0
 
 
 class Client:
@@ -59,6 +62,7 @@ class Client:
     def __init__(self, namespace):
         self.node = rclpy.create_node('suite_client', namespace=namespace)
         node = self.node
+        self.measurements_topic = node.resolve_topic_name(names.MEASUREMENTS)
         self.collect = LockedActionClient(node, CollectMeasurements, names.COLLECT_MEASUREMENTS)
         self.calibrate = LockedActionClient(node, Calibrate, names.CALIBRATE)
         self.move = LockedActionClient(node, MoveFocus, names.MOVE_FOCUS)
@@ -103,10 +107,9 @@ class Client:
         for client in (self.start, self.stop):
             if not wait_for_server(client, max(deadline - time.monotonic(), 0.1)):
                 raise TimeoutError(f'service {client.srv_name} not up in {timeout:g} s')
-        while not self.truth:       # the driver (another host, maybe) is there too
-            if time.monotonic() > deadline:
-                raise TimeoutError(f'no {names.TRUE_FOCUS} from the driver in {timeout:g} s')
-            time.sleep(0.05)
+        # The driver (another host, maybe) is there too.
+        if not waiting.poll(lambda: self.truth, max(deadline - time.monotonic(), 0.1)):
+            raise TimeoutError(f'no {names.TRUE_FOCUS} from the driver in {timeout:g} s')
 
     @staticmethod
     def wait(future, timeout, what):
@@ -142,7 +145,14 @@ def _campaign(client, campaign_id, design, timeout):
     except (TimeoutError, RuntimeError) as exc:
         out.update(error_code=None, error_string=str(exc), records_reported=None)
     out['wall_s'] = time.monotonic() - started
-    time.sleep(1.0)    # records still in flight
+    reported = out['records_reported']
+    if reported and bag.success:      # the records still in flight: here and in the bag
+        def arrived():
+            with client.lock:
+                here = len(client.records.get(campaign_id, {}))
+            return here >= reported and waiting.messages_written(
+                bag.path, client.measurements_topic) >= reported
+        waiting.poll(arrived, RECORDS_IN_FLIGHT)
     stop = client.wait(client.stop.call_async(Trigger.Request()), 30.0, 'recorder stop')
     out['bag_stop'] = stop.message
     with client.lock:
@@ -187,13 +197,11 @@ def main(argv=None):
         try:
             result = client.run_goal(client.move, goal, args.timeout)
             ended = time.time_ns()
-            deadline = time.monotonic() + 10.0
-            while time.monotonic() < deadline:
+
+            def fresh_truth():
                 with client.lock:
-                    fresh = [p for t, p in client.truth if t > ended + 200_000_000]
-                if fresh:
-                    break
-                time.sleep(0.05)
+                    return [p for t, p in client.truth if t > ended + 200_000_000]
+            fresh = waiting.poll(fresh_truth, 10.0)
             report['move_focus'] = {'error_code': result.error_code,
                                     'error_string': result.error_string,
                                     'set_id': result.parameter_set_id,

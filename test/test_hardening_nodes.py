@@ -7,7 +7,6 @@ a participant of the domain that does not have the key (or replays what it captu
 import dataclasses
 import os
 import signal
-import time
 
 from geometry_msgs.msg import Vector3
 from hypothesis import given, HealthCheck, settings, strategies as st
@@ -17,6 +16,7 @@ import pytest
 from rps_calib_msgs.msg import KinematicParameters
 from rps_calib_msgs.srv import (ApplyParameters, ForwardKinematics, InverseKinematics,
                                 RollbackParameters, StartRecording)
+import waiting
 
 from rps_calib import handoff
 from rps_calib.handoff.parameter_store import ParameterRecord
@@ -180,10 +180,9 @@ def test_repeated_ctrl_c_exits_cleanly(tmp_path, name):
             assert h.call(client, StartRecording.Request(bag_name='ctrl-c')).success
         # Ctrl-C, then more of them every 20 ms until the node has exited: some land while
         # it shuts down (destroy_node, closing the bag).
-        deadline = time.monotonic() + 20.0
-        while process.alive() and time.monotonic() < deadline:
-            process.signal(signal.SIGINT)
-            time.sleep(0.02)
+        process.signal(signal.SIGINT)
+        waiting.poll(lambda: not process.alive(), 20.0,
+                     check=lambda: process.signal(signal.SIGINT))
         code = h.wait_exit(process, f'{name} exits')
         log = process.output()
         assert code == 0, log

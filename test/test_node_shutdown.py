@@ -19,6 +19,7 @@ class _Executor:
 
 def test_join_waits_for_a_callback_that_ends():
     executor, finished = _Executor(), threading.Event()
+    # A callback that takes 0.2 s: the behaviour under test, not a wait.
     executor._executor.submit(lambda: (time.sleep(0.2), finished.set()))
     assert join_executor_pool(executor, timeout=5.0)
     assert finished.is_set()

@@ -292,7 +292,7 @@ def test_cancel_mid_campaign_keeps_the_records_made(system):
     system.wait_for(lambda: len([m for m in system.measurements
                                  if m.campaign_id == 'ctl-cancel']) >= result.records,
                     'the records made before the cancel')
-    time.sleep(0.3)
+    time.sleep(0.3)     # the behaviour under test: no record comes after the result
     assert len([m for m in system.measurements if m.campaign_id == 'ctl-cancel']) == \
         result.records
 
@@ -314,10 +314,19 @@ def test_stopped_mid_campaign_then_resumed_calibrates_like_an_uninterrupted_camp
     gone = live_server.server_gids(system.node, '/rps/collect_measurements')
     assert gone
     system.processes['controller'].kill()
-    time.sleep(0.3)     # the last record the controller published is on its way
+    stored = json.loads((system.state_dir / 'campaigns' / 'ctl-resume.json').read_text())
+    # What the stored campaign proves went out: every index below the last one reserved
+    # (the next is reserved after a record is published) and every pose stored as recorded
+    # (stored after its record is published). Wait until those records are here.
+    published = set(range(stored['next_index'] - 1))
+
+    def published_ones_here():
+        got = records()
+        return published <= {m.index for m in got} and sum(
+            m.kind == Measurement.KIND_POSE for m in got) >= len(stored['recorded'])
+    system.wait_for(published_ones_here, 'the records the stored campaign says went out')
     before = len(records())
     assert 2 <= before < 26
-    stored = json.loads((system.state_dir / 'campaigns' / 'ctl-resume.json').read_text())
     # The index is stored before the record goes out, the pose after it: a crash between
     # the two leaves one index unused or one pose recorded but not stored.
     assert stored['next_index'] in (before, before + 1)

@@ -163,7 +163,7 @@ def test_cancel_stops_where_it_is(slow_system):
     stopped = np.array(result.legs) * 1e3
     assert np.all((stopped - start) * direction > 1.0)
     assert np.all((target - stopped) * direction > 1.0)
-    time.sleep(0.2)
+    # The goal policy is free before the result is sent (SingleGoal.releasing).
     after, _ = _move(system)
     np.testing.assert_allclose(np.array(after.legs) * 1e3, stopped, atol=1e-9)
 

@@ -3,9 +3,9 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
+import waiting
 
 from rps_calib.suite.process_group import find_executable, node_environment, NodeSpec, ProcessGroup
 
@@ -33,12 +33,8 @@ def _spec(name, code, **env):
 
 
 def _wait_for_text(path, text, timeout=10.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if path.exists() and text in path.read_text():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f'{text!r} not in {path} after {timeout} s')
+    waiting.wait_for(lambda: path.exists() and text in path.read_text(), timeout,
+                     f'{text!r} in {path}')
 
 
 def _gone(pid):
@@ -133,9 +129,6 @@ def test_nodes_die_with_a_killed_supervisor(tmp_path):
         _wait_for_text(tmp_path / 'a.log', 'log_dir')
         process.kill()
         process.wait(10)
-        deadline = time.monotonic() + 10
-        while not _gone(pid) and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert _gone(pid)
+        waiting.wait_for(lambda: _gone(pid), 10.0, f'the orphaned child {pid} exits')
     finally:
         process.kill()

@@ -22,6 +22,7 @@ from rps_calib_msgs.msg import KinematicParameters, Measurement
 from rps_calib_msgs.srv import StartRecording
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
+import waiting
 
 from rps_calib.nodes.compat import LockedActionClient
 from rps_calib.io.bag import BagError, BagReader, read_measurements, recover_bag
@@ -94,7 +95,9 @@ def test_services_start_and_stop_a_bag_of_every_message(harness, tmp_path):
             for message in sent:
                 measurements.publish(message)
             assert measurements.wait_for_all_acked(Duration(seconds=TIMEOUT))
-            time.sleep(0.5)
+            # Acked is received, not yet written: stop once every record is on disk.
+            harness.wait_for(lambda: waiting.messages_written(
+                tmp_path / 'svc', '/rps/measurements') == len(sent), 'the 8 records written')
             stopped = harness.call(stop, Trigger.Request())
             assert stopped.success, stopped.message
             assert process.poll() is None
@@ -133,20 +136,28 @@ STATUS_TOPIC = '/rps/collect_measurements/_action/status'
 
 
 class _FakeCampaign:
-    """A CollectMeasurements server that publishes a few records per goal."""
+    """A CollectMeasurements server that publishes a few records per goal.
 
-    def __init__(self, node):
+    Each goal waits until ``bag_opened(goal count)`` (the recorder saw the goal), publishes
+    its records, and succeeds once the recorder has acknowledged them all.
+    """
+
+    def __init__(self, harness, bag_opened):
+        node = harness.node
+        self.harness = harness
+        self.bag_opened = bag_opened
+        self.goals = 0
         group = ReentrantCallbackGroup()
         self.publisher = node.create_publisher(Measurement, '/rps/measurements', 10)
         self.server = ActionServer(node, CollectMeasurements, '/rps/collect_measurements',
                                    self.execute, callback_group=group)
 
     def execute(self, goal_handle):
-        time.sleep(1.0)
+        self.goals += 1
+        self.harness.wait_for(lambda: self.bag_opened(self.goals), 'campaign bag opened')
         for i in range(5):
             self.publisher.publish(_measurement(i, goal_handle.request.campaign_id))
-            time.sleep(0.1)
-        time.sleep(0.5)
+        assert self.publisher.wait_for_all_acked(Duration(seconds=TIMEOUT))
         goal_handle.succeed()
         return CollectMeasurements.Result(records=5)
 
@@ -157,7 +168,8 @@ class _FakeCampaign:
 
 def test_one_bag_per_campaign_goal(harness, tmp_path):
     node = harness.node
-    campaign = _FakeCampaign(node)
+    campaign = _FakeCampaign(harness, lambda goals: len(list(tmp_path.glob('campaign_*'))) >=
+                             goals)
     client = LockedActionClient(node, CollectMeasurements, '/rps/collect_measurements',
                                 callback_group=harness.group)
     try:
@@ -268,6 +280,8 @@ def test_sigkill_mid_campaign_loses_at_most_the_last_record(harness, tmp_path):
                     break
                 for _ in range(10):
                     joints.publish(JointState(name=['leg1'], position=[0.8 + 1e-3 * i]))
+                    # The pace of a campaign is the scenario (records between joint states,
+                    # flushes in between): not a wait for anything.
                     time.sleep(RECORD_PERIOD / 10)
             assert process.wait(timeout=TIMEOUT) == -signal.SIGKILL
     finally:
@@ -309,11 +323,14 @@ def test_the_new_topics_are_recorded_readable_by_rosbags_or_refused_by_name(harn
             started = harness.call(start, StartRecording.Request(bag_name='new', topics=topics))
             assert started.success, started.message
             wait_subscribed(harness, process, ['/rps/qualification'])
+            harness.wait_for(lambda: 'cannot record /rps/qualify/_action/feedback' in
+                             process.output(), 'the recorder refuses the feedback topic')
             message = feedback_type()
             message.feedback.repeat, message.feedback.status = 3, 'repeat 3'
             for _ in range(3):
                 feedback.publish(message)
-                time.sleep(0.3)
+            harness.wait_for(lambda: waiting.messages_written(
+                tmp_path / 'new', '/rps/qualification') == 1, 'the latched result written')
             stopped = harness.call(stop, Trigger.Request())
             assert stopped.success, stopped.message
             assert process.poll() is None, process.output()

@@ -6,6 +6,7 @@ wait has a timeout and every process is stopped at the end of its test.
 """
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -19,6 +20,7 @@ from rps_calib_msgs.srv import StartRecording
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
+import waiting
 
 from rps_calib.io.bag import BagReader, BagWriter, DEFAULT, LATCHED, read_measurements
 from rps_calib.io.bag.codec import encode
@@ -98,7 +100,8 @@ def test_latched_topic_keeps_its_qos_from_recording_to_replay(harness, tmp_path)
                                          node.get_subscriptions_info_by_topic(
                                             '/rps/kinematic_parameters')),
                              what='recorder subscribed')
-            time.sleep(1.0)
+            harness.wait_for(lambda: waiting.messages_written(
+                tmp_path / 'latched', '/rps/kinematic_parameters') == 1, 'the set written')
             assert harness.call(stop, Trigger.Request()).success
     finally:
         node.destroy_publisher(publisher)
@@ -116,7 +119,9 @@ def test_latched_topic_keeps_its_qos_from_recording_to_replay(harness, tmp_path)
                                      node.get_publishers_info_by_topic(
                                         '/rps/kinematic_parameters')),
                          what='replay publisher')
-        time.sleep(1.0)  # the set is published by now; only a latched topic still delivers it
+        # Subscribe only after the replay published the set: a latched topic still delivers.
+        harness.wait_for(lambda: re.search(r' (\d+)/\1 messages', replay.output()),
+                         'the replay published the bag')
         subscription = node.create_subscription(
             KinematicParameters, '/rps/kinematic_parameters', late.append, qos)
         try:

@@ -8,13 +8,13 @@ from pathlib import Path
 import re
 import signal
 import subprocess
-import time
 
 from click.testing import CliRunner
 import node_harness
 import pytest
 from rps_calib_msgs.action import Calibrate, CollectMeasurements, MoveFocus
 from rps_calib_msgs.srv import ApplyParameters, ForwardKinematics, StartRecording
+import waiting
 
 from rps_calib.cli import main as cli
 from rps_calib.suite.process_group import SYSTEM_NODES
@@ -75,14 +75,14 @@ class _Up:
 
 
 def _gone(pid, timeout=TIMEOUT):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+    """True once process ``pid`` no longer exists (False after ``timeout`` s)."""
+    def gone():
         try:
             os.kill(pid, 0)
         except ProcessLookupError:
             return True
-        time.sleep(0.05)
-    return False
+        return False
+    return bool(waiting.poll(gone, timeout))
 
 
 def test_help_lists_the_options():
