@@ -61,6 +61,17 @@ class _Up:
             return found if len(found) == len(SYSTEM_NODES) else None
         return self.harness.wait_for(ready, 'up prints every node')
 
+    def ready(self):
+        """{name: (pid, log path)} once every node answers its parameter service.
+
+        Only then is each node past its start-up (its imports take seconds under load): a
+        SIGINT before that ends it with Python's KeyboardInterrupt (exit status -2).
+        """
+        nodes = self.nodes()
+        for name in nodes:
+            self.harness.wait_ready(name)
+        return nodes
+
     def wait(self):
         try:
             return self.process.wait(TIMEOUT)
@@ -96,7 +107,7 @@ def test_help_lists_the_options():
 def test_up_starts_every_node_and_stops_them_on_sigint(harness, tmp_path):
     up = _Up(harness, tmp_path, '--machine', str(MACHINE), '--time-scale', '50')
     try:
-        nodes = up.nodes()
+        nodes = up.ready()
         assert list(nodes) == list(SYSTEM_NODES)
         assert f'ROS_DOMAIN_ID={harness.domain_id}' in up.text()
         assert 'ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST' in up.text()
@@ -128,7 +139,7 @@ def test_up_starts_every_node_and_stops_them_on_sigint(harness, tmp_path):
 def test_up_exits_non_zero_when_a_node_dies(harness, tmp_path):
     up = _Up(harness, tmp_path, '--time-scale', '50')
     try:
-        nodes = up.nodes()
+        nodes = up.ready()
         pid = nodes['kinematics'][0]
         os.kill(pid, signal.SIGKILL)
         assert up.wait() == 1, up.text()
@@ -142,8 +153,9 @@ def test_up_exits_non_zero_when_a_node_dies(harness, tmp_path):
 
 def test_up_names_a_node_that_stops_answering_and_says_when_it_answers_again(harness,
                                                                              tmp_path):
+    # A probe timeout a healthy node meets under load too: only the stopped one is named.
     up = _Up(harness, tmp_path, '--time-scale', '50', '--probe-interval', '0.5',
-             '--probe-timeout', '1')
+             '--probe-timeout', '3')
     try:
         nodes = up.nodes()
         harness.wait_for(lambda: 'all nodes answer: ready' in up.text(), 'up: ready')
