@@ -72,6 +72,8 @@ def test_auto_calibrate_batches_and_applies_only_when_proven(tmp_path):
         result = wrapped.result
         assert result.error_code == R.NOT_PROVEN, result.error_string
         assert wrapped.status == GoalStatus.STATUS_ABORTED and not result.proven
+        # A batch's feedback, sent before the result, can arrive after it (another topic).
+        h.wait_for(lambda: len(feedback) >= 2, 'the feedback of both batches')
         assert [f.poses for f in feedback] == [12, 14]
         assert [f.batch for f in feedback] == [0, 1]
         assert all(len(f.predicted_p95) == 2 and min(f.predicted_p95) > 1e-6 for f in feedback)
@@ -110,6 +112,7 @@ def test_auto_calibrate_batches_and_applies_only_when_proven(tmp_path):
         result = wrapped.result
         assert result.error_code == R.SUCCESS, result.error_string
         assert wrapped.status == GoalStatus.STATUS_SUCCEEDED and result.proven
+        h.wait_for(lambda: feedback, 'the batch feedback')
         assert len(feedback) == 1 and feedback[0].proven and result.poses == 12
         assert max(result.predicted_bound) <= 5e-3
         assert _history(h)[1] == result.parameters.id

@@ -221,6 +221,9 @@ def test_bag_goal_streams_feedback_and_beats_nominal(calibration, sample_bag, sa
         calibration.client_, _goal(bag_path=str(sample_bag)))
     result = wrapped.result
     assert result.error_code == R.SUCCESS, result.error_string
+    # The last feedback, sent before the result, can arrive after it (another topic).
+    calibration.wait_for(lambda: len(feedback) >= result.iterations, 'the feedback of every '
+                         'iteration')
     assert [f.iteration for f in feedback] == list(range(1, result.iterations + 1))
     assert all(f.rms_residual >= 0 and f.cost >= 0 for f in feedback)
     assert feedback[-1].rms_residual == pytest.approx(result.rms_residual, rel=1e-9)

@@ -204,11 +204,16 @@ def test_campaign_publishes_one_record_per_pose_as_taken(system, campaign):
     assert np.abs(error[records.is_pose]).min() > 0.0
 
 
-def test_move_focus_with_the_nominal_model_misses_by_millimetres(nominal_move):
+def test_move_focus_with_the_nominal_model_misses_by_millimetres(system, nominal_move):
     result, feedback = nominal_move.result, nominal_move.feedback
     assert result.error_code == F.SUCCESSFUL, result.error_string
     assert result.parameter_set_id == 'nominal'
-    assert feedback and feedback[-1].progress == pytest.approx(1.0)
+    # The feedback topic and the result service are not ordered with each other (nor are
+    # the feedback callbacks on the harness's executor threads): the final feedback, sent
+    # before the result, can arrive after it.
+    system.wait_for(lambda: any(m.progress == pytest.approx(1.0) for m in feedback),
+                    'the final MoveFocus feedback (progress 1)')
+    assert all(0.0 <= m.progress <= 1.0 for m in feedback)
     assert nominal_move.error > 1.0
 
 

@@ -159,7 +159,9 @@ def test_quick_acceptance_of_the_nominal_model_agrees_with_the_ground_truth(syst
     assert r.error_code == A.SUCCESSFUL, r.error_string
     assert r.has_truth and len(r.ap) == 5 and r.cycles == 2
     assert r.verdict == 'fail' and 'FAIL' in r.summary
-    assert max(f.cycle for f in feedback) == 9 and feedback[-1].cycle_count == 10
+    # The last feedback, sent before the result, can arrive after it (another topic).
+    system.wait_for(lambda: max(f.cycle for f in feedback) == 9, 'the last cycle\'s feedback')
+    assert max(feedback, key=lambda f: f.cycle).cycle_count == 10
     ap, true_ap, u_ap = (np.array(v) for v in (r.ap, r.true_ap, r.u_ap))
     assert (true_ap > 1e-3).all()                    # the nominal model misses by mm
     assert (np.abs(ap - true_ap) < 4 * u_ap + 2e-5).all(), (ap, true_ap, u_ap)
