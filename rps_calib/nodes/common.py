@@ -381,6 +381,19 @@ def quiet_further_interrupts():
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
+def _interrupt_once(signum, frame):
+    """The Python SIGINT handler of a node: the first Ctrl-C raises ``KeyboardInterrupt``
+    (as Python's default does) and, in the same step, ignores further ones.
+
+    :func:`run_node` also ignores them (:func:`quiet_further_interrupts`), but only in its
+    ``finally``: a Ctrl-C of a burst that lands after ``spin()`` ended and before that line
+    raised a second ``KeyboardInterrupt`` there (a traceback and exit status -2, seen for
+    the controller under repeated Ctrl-C).
+    """
+    quiet_further_interrupts()
+    raise KeyboardInterrupt
+
+
 def help_requested(args=None):
     """Whether the command line ``args`` (default ``sys.argv[1:]``) asks for ``--help``.
 
@@ -428,6 +441,7 @@ def run_node(factory, name, help_message, args=None, threads=4, errors=(ValueErr
         print(help_message)
         return 0
     faulthandler.enable()   # a crash in the C layers leaves a Python traceback in the log
+    signal.signal(signal.SIGINT, _interrupt_once)   # before rclpy.init, which chains to it
     rclpy.init(args=args)
     node = None
     executor = (SingleThreadedExecutor() if threads == 1 else
