@@ -10,7 +10,6 @@ import re
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -66,9 +65,11 @@ def test_replay_sends_the_recorded_bytes_in_order_at_the_scaled_pace(harness, tm
     with BagReader(bag_dir) as reader:
         recorded = [m.data for m in reader.messages()]
     got = []
+    # The pace is the replay's: each message's source stamp (its publish time), not its
+    # arrival here, which a loaded machine can bunch up.
     subscription = harness.node.create_subscription(
-        JointState, '/joint_states', lambda data: got.append((time.monotonic(), data)), 50,
-        raw=True)
+        JointState, '/joint_states',
+        lambda data, info: got.append((info['source_timestamp'] * 1e-9, data)), 50, raw=True)
     try:
         with harness.running('replay', bag=str(bag_dir), rate=2.0, wait_subscribers=1,
                              linger=0.5) as process:
