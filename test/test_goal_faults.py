@@ -142,7 +142,7 @@ def test_a_full_disk_stops_a_recording_and_the_recorder_serves_on(suite, tmp_pat
         disk.fill()
         for i in range(100):
             publisher.publish(Measurement(campaign_id='full-disk', index=i))
-            time.sleep(0.01)
+            time.sleep(0.01)        # a publishing pace (100 records over 1 s), not a wait
         h.wait_for(lambda: 'cannot write' in recorder.output(), 'the recorder names the disk',
                    watch=False)
         assert NO_SPACE in recorder.output() and recorder.alive()
