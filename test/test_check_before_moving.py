@@ -14,6 +14,7 @@ import types
 import numpy as np
 import pytest
 from geometry_msgs.msg import Point, Vector3
+from goal_handles import FakeGoalHandle as _Handle
 from rps_calib_msgs.action import AcceptanceTest, CollectMeasurements, MoveFocus, Qualify
 
 from rps_calib.calibration.campaign import procedure
@@ -84,25 +85,6 @@ class _Node:
         return RecordingMachine(self.calls)
 
     _end = ControllerNode._end
-
-
-class _Handle:
-    def __init__(self, request):
-        self.request = request
-        self.state = None
-        self.is_cancel_requested = False
-
-    def abort(self):
-        self.state = 'aborted'
-
-    def succeed(self):
-        self.state = 'succeeded'
-
-    def canceled(self):
-        self.state = 'canceled'
-
-    def publish_feedback(self, _):
-        pass
 
 
 def _actions(cls, node, **attributes):

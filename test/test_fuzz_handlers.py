@@ -13,6 +13,7 @@ import types
 from geometry_msgs.msg import Point, Vector3
 from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
+from goal_handles import FakeGoalHandle as _GoalHandle
 from rps_calib_msgs.action import (AcceptanceTest, AutoCalibrate, CollectMeasurements,
                                    MoveFocus, Probe, Qualify)
 from rps_calib_msgs.msg import KinematicParameters
@@ -173,21 +174,6 @@ def test_apply_handler(tmp_path_factory, data):
         assert response.error_string.startswith('refused') and len(response.error_string) < 600
         assert (node.store.active.id, node.store.ids) == (active, history)
         assert node.published == 0
-
-
-class _GoalHandle:
-    def __init__(self, request):
-        self.request = request
-        self.state = None
-
-    def abort(self):
-        self.state = 'aborted'
-
-    def succeed(self):
-        self.state = 'succeeded'
-
-    def canceled(self):
-        self.state = 'canceled'
 
 
 @FUZZ
