@@ -133,5 +133,6 @@ def test_every_action_server_is_made_by_serve_action():
         if path.name != 'common.py':
             assert 'ActionServer(' not in text, f'{path}: an ActionServer not made by ' \
                                                 'serve_action'
-        made += re.findall(r'serve_action\(\s*\w+,\s*(\w+),', text)
+        # serve_action(node, Type, ...) or ControllerActions.serve(Type, ...), which calls it
+        made += re.findall(r'(?:serve_action\(\s*\w+,|\.serve\()\s*(\w+),', text)
     assert sorted(set(made) - {'action_type'}) == ACTIONS
