@@ -112,3 +112,19 @@ def test_machine_sim_probe_triggers_at_the_actual_legs_and_the_trigger_depth():
     assert abs(z_exact - 1014.995) < 0.01 and abs(z_imperfect - z_exact - 0.05) < 0.01
     # The legs (scale 1000 ppm) trigger about 0.77 mm earlier in commanded input.
     assert 0.5 < float(np.mean(exact.latched - imperfect.latched)) < 1.0
+
+
+def test_a_table_move_keeps_the_probe_trigger_and_contact():
+    """The trigger depth is drawn per approach of the focus (a leg motion); a table jog
+    slides the plane under a probe that stays in contact (the simulated operator's
+    corrective jogs would otherwise see the contact flicker and wait for it)."""
+    imp = Imperfections(probe_repeatability=0.01, table_repeatability=(0.005, 0.005),
+                        table_backlash=(0.02, 0.02))
+    state = ActuatorState(imp, np.random.default_rng(4), [800.0] * 3, [0.0, 0.0])
+    state.move(legs=[801.0] * 3)
+    trigger = state.trigger
+    for target in ([0.3, -0.2], [0.29, -0.21], [0.31, -0.2]):
+        state.move(table=target)
+        assert state.trigger == trigger
+    state.move(legs=[800.0] * 3)
+    assert state.trigger != trigger

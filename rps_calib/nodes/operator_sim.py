@@ -12,7 +12,8 @@ would, but seeing the simulation's ground truth: the driver's ``/rps/driver/true
   the result is the table position in the move's result (the driver's encoders). On a
   machine whose table lands off its command (table repeatability or backlash in the
   machine file) it looks again after the jog and corrects, up to ``JOGS`` jogs, until the
-  mark lies within ``JOG_TOLERANCE`` of where its error puts it.
+  mark lies within ``jog_tolerance`` (twice the table's repeatability) of where its error
+  puts it.
 
 Refused (``REFUSED``, reason) when the probe does not touch, no mark was made on the plane
 or the aligned table would be beyond the travel. Cancel stops the jog. The operator looks
@@ -39,7 +40,7 @@ from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 
-from rps_calib.calibration.campaign.machine_sim import JOG_TOLERANCE, JOGS
+from rps_calib.calibration.campaign.machine_sim import jog_tolerance, JOGS
 from rps_calib.io.machine_file import load_machine_file, random_machine
 from rps_calib.nodes.common import (declare_all, end_goal, help_text, Param, quiet_on_shutdown,
                                     RELIABLE, run_node, SingleGoal, StartupError)
@@ -77,6 +78,7 @@ class OperatorSimNode(Node):
         self.noise = machine.operator_noise
         imperfect = machine.imperfections
         self.table_inexact = any(imperfect.table_repeatability + imperfect.table_backlash)
+        self.jog_tolerance = jog_tolerance(imperfect)
         self.travel = machine.limits.table_travel
         self._rng = np.random.default_rng(machine.noise_seed)
         self._marks = {}
@@ -234,7 +236,7 @@ class OperatorSimNode(Node):
                         return _end(goal_handle, result, R.REFUSED,
                                     'no ground truth from the driver after the jog')
                     miss = seen[0][:2] - self._marks[plane] + error
-                    if np.abs(miss).max() <= JOG_TOLERANCE:
+                    if np.abs(miss).max() <= self.jog_tolerance:
                         break
                     target = np.array(moved.table) * MM_PER_M + miss
                     moved = self._move_table(target, goal_handle)

@@ -224,7 +224,9 @@ class ActuatorState:
         """Start a motion to the commanded ``legs`` (3) / ``table`` (2), mm (None: stay).
 
         Axes that move take the direction of the motion and a new repeatability
-        draw; the probe draws a new trigger depth (every motion is a new approach).
+        draw; the probe draws a new trigger depth when a leg moves (a new approach of
+        the focus to the plane; a table-only move slides the plane under a probe that
+        stays as it was, in contact or not).
         """
         target = self.commanded.copy()
         if legs is not None:
@@ -249,6 +251,8 @@ class ActuatorState:
         draw = moving & (self._sigma > 0)
         if draw.any():
             self.errors[draw] = self.rng.normal(0.0, self._sigma[draw])
+        if not moving[:3].any():
+            return
         sigma_p = self.imperfections.probe_repeatability
         self.trigger = self.imperfections.probe_pretravel + (
             self.rng.normal(0.0, sigma_p) if sigma_p > 0 else 0.0)

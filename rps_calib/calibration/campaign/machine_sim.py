@@ -24,12 +24,22 @@ from rps_calib.calibration.campaign import procedure
 from rps_calib.calibration.campaign.imperfections import ActuatorState
 from rps_calib.model import forward
 
-#: The simulated operator's jogs per alignment at most, and the miss (mm) under which it
-#: stops, on a table that lands off its command (as ``operator_sim``).
+#: The simulated operator's jogs per alignment at most, on a table that lands off its
+#: command (as ``operator_sim``), and the smallest miss it corrects (mm, the encoder
+#: resolution; see :func:`jog_tolerance`).
 JOGS = 3
 JOG_TOLERANCE = 1e-4
 #: Largest spacing, in samples, of the first (coarse) pass looking for the trigger.
 _STRIDE = 64
+
+
+def jog_tolerance(imperfections):
+    """The miss (mm, each table axis) the simulated operator leaves uncorrected: twice the
+    table's largest repeatability σ, since a further jog lands with its own draw of that
+    size and cannot do better (at least :data:`JOG_TOLERANCE`). On a table with backlash
+    but exact repeatability the second jog, in the direction of the first, takes up the
+    lag and leaves no miss."""
+    return max(JOG_TOLERANCE, 2.0 * max(imperfections.table_repeatability))
 
 
 def true_focus(parameters, legs, geometry, actuators=None):
@@ -166,7 +176,8 @@ class SimulatedMachine:
         :class:`~rps_calib.calibration.campaign.imperfections.ActuatorState` calls per goal (from
         ``actuator_rng``; the driver's is ``default_rng([noise_seed, 14])``) and an
         operator who, on a table that lands off its command, looks again and corrects
-        (up to :data:`JOGS` jogs), as ``operator_sim`` does.
+        (up to :data:`JOGS` jogs, until the miss is within :func:`jog_tolerance`), as
+        ``operator_sim`` does.
     table : sequence of 2 float
         Table position at the start, mm.
     """
@@ -280,6 +291,7 @@ class SimulatedMachine:
         target = self.ground_truth()[:2] + self.table - self.marks[plane] + error
         imperfect = self.state.imperfections
         jogs = JOGS if any(imperfect.table_repeatability + imperfect.table_backlash) else 1
+        tolerance = jog_tolerance(imperfect)
         for jog in range(jogs):
             if (np.abs(target) > self.limits.table_travel).any():
                 raise procedure.StepFailed(f'the mark would need the table at '
@@ -287,7 +299,7 @@ class SimulatedMachine:
             self.move(table=target)
             self.goals -= 1                 # the operator's jogs are not the procedure's
             miss = self.ground_truth()[:2] - self.marks[plane] + error
-            if np.abs(miss).max() <= JOG_TOLERANCE:
+            if np.abs(miss).max() <= tolerance:
                 break
             target = self.table + miss
         return self.table.copy()
