@@ -30,7 +30,7 @@ CONCEPTS = {
     'accuracy': {'campaign', 'accuracy'},
     'identification': {'campaign', 'accuracy', 'identification'},
     'quality': {'campaign', 'accuracy', 'identification', 'quality'},
-    'planning': {'campaign', 'accuracy', 'identification', 'planning'},
+    'planning': {'campaign', 'accuracy', 'identification', 'quality', 'planning'},
     'studies': {'campaign', 'accuracy', 'identification', 'quality', 'planning', 'studies'},
 }
 #: Subpackages no library layer imports.

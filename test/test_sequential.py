@@ -8,9 +8,11 @@ import pytest
 from rps_calib.calibration.planning.design import candidate_pool
 from rps_calib.calibration.accuracy.evaluation import score_model
 from rps_calib.calibration.identification.estimate import identify
+from rps_calib.calibration.campaign.imperfections import Imperfections
 from rps_calib.calibration.campaign.noise import NoiseModel
 from rps_calib.calibration.planning.sequential import (SequentialOptions, SimulatedCollector,
                                                        calibrate_to_target, next_batch)
+from rps_calib.calibration.quality.qualification import qualify, simulate_qualification
 from rps_calib.cli import main
 from rps_calib.model.parameters import ParameterSet
 
@@ -115,3 +117,42 @@ def test_target_study_quick(tmp_path):
     assert 12 <= cell['sequential']['poses_min'] <= cell['sequential']['poses_max'] <= 22
     assert 0.0 <= data['coverage']['20']['coverage_p95_both'] <= 1.0
     assert '| 0.3 | 2 | sequential |' in (tmp_path / 'target_study.md').read_text()
+
+
+def _leg_scale_collector(seed, ppm):
+    truth = ParameterSet.random(np.random.default_rng(seed))
+    imperfections = Imperfections(leg_scale_ppm=(ppm, 0.0, 0.0))
+    return truth, imperfections, SimulatedCollector(truth, NOISE, np.random.default_rng(seed),
+                                                    imperfections=imperfections)
+
+
+@pytest.mark.parametrize('qualified', [True, False])
+def test_a_fit_the_model_does_not_explain_is_not_proven(qualified):
+    """A leg scale error of 2000 ppm (a wrong screw lead): the bound meets a loose target,
+    but the residuals carry the leg's pattern, so the loop stops not proven and says what
+    was flagged and that leg scale factors explain it; with the qualified noise or, without
+    a qualification, by the pattern test alone."""
+    truth, imperfections, collector = _leg_scale_collector(21, 2000.0)
+    q = (qualify(simulate_qualification(truth, noise=NOISE, imperfections=imperfections,
+                                        rng=np.random.default_rng(5))) if qualified else None)
+    # (30 start poses: the pattern test alone needs more records than the noise test)
+    options = SequentialOptions(target=5.0, budget=40, start=30, qualification=q)
+    result = calibrate_to_target(collector, options)
+    assert result.status == 'inadequate' and not result.proven
+    assert result.prediction.meets(5.0)                   # the bound alone would prove it
+    assert 'not proven: the model does not explain the measurements' in result.message
+    assert 'leg scale factors (leg 1' in result.message
+    assert result.adequacy['flagged'] and result.adequacy['extension']['helps']
+    assert 1 in result.adequacy['extension']['legs']
+    assert not result.batches[-1].proven
+    assert json.loads(json.dumps(result.to_dict()))['adequacy']['flagged']
+
+
+def test_an_adequate_fit_with_a_qualification_is_proven():
+    truth, imperfections, collector = _leg_scale_collector(22, 0.0)
+    q = qualify(simulate_qualification(truth, noise=NOISE, rng=np.random.default_rng(6)))
+    result = calibrate_to_target(collector, SequentialOptions(target=0.3, budget=60,
+                                                              qualification=q))
+    assert result.status == 'proven', result.message
+    assert result.adequacy is not None and not result.adequacy['flagged']
+    assert 'consistent with the qualified noise' in result.adequacy['message']

@@ -11,6 +11,7 @@ import click
 import numpy as np
 
 from rps_calib.calibration.accuracy.evaluation import score_model
+from rps_calib.calibration.campaign.imperfections import Imperfections
 from rps_calib.calibration.campaign.noise import NoiseModel
 from rps_calib.calibration.planning.sequential import (calibrate_to_target, MAX_BATCH, MAX_BUDGET,
                                                        SequentialOptions, SimulatedCollector)
@@ -36,7 +37,7 @@ def _batch_line(report):
               help='True parameter set of the simulated machine (YAML, mm/deg).')
 @click.option('--machine', 'machine_path', type=click.Path(dir_okay=False, exists=True),
               default=None, help='Or: a machine file (its parameters, geometry and limits; '
-                                 'e.g. config/machine_demo.yaml).')
+                                 'e.g. config/machine_demo.yaml; its imperfections too).')
 @click.option('--random-machine', 'machine_seed', type=SEED, default=None,
               help='Or: a random machine (uniform in the tolerances) from this seed.')
 @click.option('--noise', default='gauss:0.2', show_default=True,
@@ -68,20 +69,22 @@ def calibrate_to_target_cmd(target, truth, machine_path, machine_seed, noise, no
     """Simulate a sequential campaign: measure batches until the target is proven."""
     if sum(x is not None for x in (truth, machine_path, machine_seed)) != 1:
         raise click.UsageError('give exactly one of --truth, --machine and --random-machine')
-    geometry, limits = Geometry(), MachineLimits()
+    geometry, limits, imperfections = Geometry(), MachineLimits(), Imperfections()
     try:
         if truth is not None:
             params = ParameterSet.from_yaml(truth)
         elif machine_path is not None:
             machine = load_machine_file(machine_path)
             params, geometry, limits = machine.parameters, machine.geometry, machine.limits
+            imperfections = machine.imperfections
         else:
             params = ParameterSet.random(np.random.default_rng(machine_seed))
         options = SequentialOptions(target=target, confidence=confidence,
                                     planes=parse_planes(planes), budget=budget, batch=batch,
                                     start=start, noise_std=noise_std)
         collector = SimulatedCollector(params, NoiseModel.parse(noise),
-                                       np.random.default_rng(seed), geometry, limits)
+                                       np.random.default_rng(seed), geometry, limits,
+                                       imperfections)
         result = calibrate_to_target(collector, options,
                                      progress=lambda r: progress(_batch_line(r)),
                                      geometry=geometry, limits=limits)

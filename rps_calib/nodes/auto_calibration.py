@@ -10,8 +10,11 @@ homed once, as in :class:`~rps_calib.calibration.planning.sequential.SimulatedCo
 returns the campaign's live records, in order, from the node's record store; the bag and
 ``/rps/calibrate`` on that campaign id see the same records. Feedback after every fit;
 a cancel request is honoured between batches (every record is kept in the store, nothing is
-applied). With ``apply`` the set goes to the controller only when the target is proven.
+applied). With ``apply`` the set goes to the controller only when the target is proven; a
+fit the adequacy check flags (against the controller's qualification) is not proven
+(``NOT_PROVEN``, the reason in ``error_string``).
 """
+import dataclasses
 import json
 import math
 import time
@@ -177,6 +180,9 @@ class AutoCalibration:
             # few repeats is not a known noise).
             q = self.node.qualification
             options = options_from_goal(goal, self.node.z_weight if q is None else q.z_weight)
+            # ... and is the noise the adequacy check tests the residuals against: a fit
+            # the model does not explain is not proven.
+            options = dataclasses.replace(options, qualification=q)
         except ValueError as exc:
             result.error_code, result.error_string = _R.INVALID_GOAL, str(exc)
             return
@@ -231,7 +237,8 @@ class AutoCalibration:
             result.parameters = record_to_msg(record)
         result.report_json = json.dumps({'units': 'mm', 'campaign_id': campaign,
                                          'collected_batches': collector.batches, **report})
-        codes = {'proven': _R.SUCCESS, 'budget': _R.NOT_PROVEN, 'cancelled': _R.CANCELED}
+        codes = {'proven': _R.SUCCESS, 'budget': _R.NOT_PROVEN, 'inadequate': _R.NOT_PROVEN,
+                 'cancelled': _R.CANCELED}
         result.error_code = codes.get(outcome.status, _R.FAILED)
         result.error_string = '' if outcome.proven else outcome.message
         if not (outcome.proven and goal.apply):

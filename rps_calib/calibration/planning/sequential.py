@@ -9,8 +9,16 @@ The loop (:func:`calibrate_to_target`):
    distribution of the grid maximum focus error of every plane
    (:func:`rps_calib.calibration.accuracy.prediction.predict_fit`).
 3. Stop when the predicted bound (the quantile at ``confidence``, p95 by
-   default) is at most the target on every plane: *proven*. Stop at the pose
-   budget: *not proven*, with the predicted bound.
+   default) is at most the target on every plane and the model explains the
+   records: *proven*. A prediction is only as good as the model it is made
+   with, so a fit whose residuals the adequacy check
+   (:func:`rps_calib.calibration.quality.adequacy.check_adequacy`, against the
+   qualification's noise, or without one the pattern test alone) flags is *not
+   proven*: the loop stops with that verdict (more poses of the same model do
+   not make it explain them) and says whether the extended model with leg scale
+   factors (:func:`~rps_calib.calibration.quality.adequacy.select_leg_scale`)
+   explains them; the 21-parameter set a controller applies cannot hold those
+   factors. Stop at the pose budget: *not proven*, with the predicted bound.
 4. Else choose the next batch (:func:`next_batch`) and measure it; go to 2.
 
 Pose selection (:func:`next_batch`) works at the current estimate p̂ in the
@@ -38,6 +46,7 @@ import numpy as np
 
 from rps_calib.calibration.planning.design import candidate_pool, candidate_rows, optimal_design
 from rps_calib.calibration.identification.estimate import IdentificationOptions, identify
+from rps_calib.calibration.campaign.imperfections import Imperfections
 from rps_calib.calibration.campaign.measurements import HOME, MeasurementSet, PoseDesign
 from rps_calib.calibration.campaign.noise import NoiseModel
 from rps_calib.calibration.accuracy.prediction import (DEFAULT_CONFIDENCE, DEFAULT_SAMPLES,
@@ -45,6 +54,8 @@ from rps_calib.calibration.accuracy.prediction import (DEFAULT_CONFIDENCE, DEFAU
                                                        record_jacobian, sensitivity)
 from rps_calib.calibration.accuracy.evaluation import GRID_TILTS_DEG
 from rps_calib.calibration.campaign.simulation import simulate_campaign
+from rps_calib.calibration.quality.adequacy import (check_adequacy, DEFAULT_ALPHA, FitNoise,
+                                                    select_leg_scale)
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.parameters import TOLERANCES
 
@@ -84,6 +95,11 @@ class SequentialOptions:
         Monte Carlo draws of each reported prediction.
     identification : IdentificationOptions or None
         Fit options (default: the defaults without the built-in prediction).
+    qualification : Qualification or None
+        The qualified noise the adequacy check tests the residuals against (None: the
+        fit's own estimate, pattern test only).
+    adequacy_alpha : float
+        Level of the adequacy check's tests.
     """
 
     target: float
@@ -95,6 +111,8 @@ class SequentialOptions:
     noise_std: float = None
     samples: int = DEFAULT_SAMPLES
     identification: IdentificationOptions = None
+    qualification: object = None
+    adequacy_alpha: float = DEFAULT_ALPHA
 
     def __post_init__(self):
         if not (isinstance(self.target, (int, float)) and math.isfinite(self.target)
@@ -122,6 +140,8 @@ class SequentialOptions:
         if self.identification is None:
             object.__setattr__(self, 'identification',
                                IdentificationOptions(predict_accuracy=False))
+        if not 0.0 < self.adequacy_alpha < 0.5:
+            raise ValueError(f'adequacy_alpha: {self.adequacy_alpha}, must be in (0, 0.5)')
 
 
 class Collector:
@@ -151,14 +171,16 @@ def append_records(records, new, homed=()):
 
 
 class SimulatedCollector(Collector):
-    """The paper's procedure on a machine with known parameters (offline).
+    """The paper's procedure on a machine with known parameters (offline), with its
+    ``imperfections`` (:class:`~rps_calib.calibration.campaign.imperfections.Imperfections`).
 
     Each plane is homed once (its first batch); later batches only add poses.
     """
 
     def __init__(self, truth, noise=NoiseModel(), rng=None, geometry=Geometry(),
-                 limits=MachineLimits()):
+                 limits=MachineLimits(), imperfections=Imperfections()):
         self.truth = truth
+        self.imperfections = imperfections
         self.noise = noise
         self.rng = np.random.default_rng() if rng is None else rng
         self.geometry = geometry
@@ -168,7 +190,8 @@ class SimulatedCollector(Collector):
 
     def measure(self, design):
         campaign = simulate_campaign(self.truth, design, self.noise, self.rng,
-                                     geometry=self.geometry, limits=self.limits)
+                                     geometry=self.geometry, limits=self.limits,
+                                     imperfections=self.imperfections)
         homed = () if self.records is None else tuple(self.records.planes)
         self.records = append_records(self.records, campaign.measurements, homed)
         self.skipped.extend(campaign.skipped)
@@ -222,15 +245,19 @@ class SequentialResult:
     Attributes
     ----------
     status : str
-        ``'proven'``, ``'budget'`` (not proven within the pose budget),
-        ``'cancelled'``, ``'stalled'`` (a batch added no record) or ``'failed'``
-        (a fit did not converge).
+        ``'proven'``, ``'inadequate'`` (the bound met the target but the model does
+        not explain the records: not proven), ``'budget'`` (not proven within the
+        pose budget), ``'cancelled'``, ``'stalled'`` (a batch added no record) or
+        ``'failed'`` (a fit did not converge).
     fit : IdentificationResult or None
         The last fit.
     records : MeasurementSet or None
         Every record measured.
     batches : tuple of BatchReport
     message : str
+    adequacy : dict or None
+        The adequacy check of the last fit where the bound met the target
+        (:func:`adequacy_verdict`), else None.
     """
 
     status: str
@@ -239,6 +266,7 @@ class SequentialResult:
     batches: tuple
     message: str
     options: SequentialOptions = field(repr=False, default=None)
+    adequacy: dict = None
 
     @property
     def proven(self):
@@ -264,7 +292,46 @@ class SequentialResult:
             out['fit'] = self.fit.to_dict()
         if self.prediction is not None:
             out['predicted'] = self.prediction.to_dict()
+        if self.adequacy is not None:
+            out['adequacy'] = self.adequacy
         return out
+
+
+def adequacy_verdict(fit, records, options, geometry=Geometry()):
+    """Does the model explain the records? The adequacy check of ``fit`` and, when it is
+    flagged, the extended model the check selects.
+
+    Returns
+    -------
+    dict
+        ``flagged`` (bool), ``message`` (what was flagged), ``adequacy``
+        (:meth:`Adequacy.to_dict`) and, when flagged, ``extension``: ``helps`` (leg scale
+        factors explain the records), ``legs``, ``leg_scale_ppm`` and ``message``.
+    """
+    rejected = {r['index'] for r in fit.rejected}
+    used = records.select(np.array([i for i in range(len(records)) if i not in rejected]))
+    noise = options.qualification or FitNoise.of_fit(fit.sigma,
+                                                     options.identification.z_weight)
+    alpha = options.adequacy_alpha
+    base = check_adequacy(used, fit.parameters, fit.rank, noise, alpha=alpha,
+                          geometry=geometry)
+    out = {'flagged': base.flagged, 'message': base.message, 'adequacy': base.to_dict()}
+    if base.flagged:
+        extended, after = select_leg_scale(used, fit.parameters, fit.rank, noise, alpha,
+                                           geometry)
+        if extended is None:
+            out['extension'] = {'helps': False, 'legs': [], 'leg_scale_ppm': [],
+                                'message': 'leg scale factors do not explain them'}
+        else:
+            ppm = ', '.join(f'leg {leg}: {extended.leg_scale_ppm[leg - 1]:.3g}'
+                            for leg in extended.legs)
+            out['extension'] = {
+                'helps': True, 'legs': list(extended.legs),
+                'leg_scale_ppm': extended.leg_scale_ppm.tolist(),
+                'explains': not after.flagged,
+                'message': f'leg scale factors ({ppm} ppm) help: {after.message}; the '
+                           '21-parameter set cannot hold them'}
+    return out
 
 
 def _greedy(blocks, information, weight, count):
@@ -424,8 +491,11 @@ def calibrate_to_target(collector, options, progress=None, should_stop=None,
                          f'{len(start_design)}')
     batches, fit, records = [], None, None
 
+    verdict = None
+
     def finish(status, message):
-        return SequentialResult(status, fit, records, tuple(batches), message, options)
+        return SequentialResult(status, fit, records, tuple(batches), message, options,
+                                verdict)
 
     if stop():
         return finish('cancelled', 'cancelled before the first measurement')
@@ -448,9 +518,19 @@ def calibrate_to_target(collector, options, progress=None, should_stop=None,
             return finish('failed', f'the fit of {records.n_poses} poses identified nothing '
                           f'or has no noise estimate (sigma {fit.sigma} mm)')
         proven = prediction.meets(options.target)
+        if proven:
+            verdict = adequacy_verdict(fit, records, options, geometry)
+            proven = not verdict['flagged']
         report = BatchReport(len(batches), int(records.n_poses), len(records), prediction,
                              fit.rms_xy, fit.sigma, proven, time.perf_counter() - started)
         bounds = ', '.join(f'{p.plane_z:g} mm: {p.bound:.4f}' for p in prediction.planes)
+        if verdict is not None and verdict['flagged']:
+            batches.append(report)
+            say(report)
+            return finish('inadequate', f'target {options.target:g} mm not proven: the '
+                          f'model does not explain the measurements ({verdict["message"]}; '
+                          f'{verdict["extension"]["message"]}); predicted bound {bounds} mm '
+                          f'with {records.n_poses} poses')
         if proven:
             batches.append(report)
             say(report)

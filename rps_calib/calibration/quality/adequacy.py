@@ -37,6 +37,29 @@ DEFAULT_ALPHA = 0.01
 
 
 @dataclass(frozen=True)
+class FitNoise:
+    """Noise levels estimated by a fit itself, in place of a :class:`Qualification` when
+    none is known (``dof_xy`` 0: :func:`check_adequacy` then runs the structure test only,
+    since residuals cannot be tested against a noise estimated from them).
+
+    Attributes
+    ----------
+    campaign_noise, z_noise : float
+        x, y and z noise of a record, mm.
+    """
+
+    campaign_noise: float
+    z_noise: float
+    dof_xy: int = 0
+    id: str = ''
+
+    @classmethod
+    def of_fit(cls, sigma, z_weight):
+        """From a fit's x, y noise estimate ``sigma`` (mm) and its z weight."""
+        return cls(float(sigma), float(sigma) / float(z_weight))
+
+
+@dataclass(frozen=True)
 class Adequacy:
     """Outcome of :func:`check_adequacy` (JSON-able via :meth:`to_dict`).
 
@@ -135,7 +158,8 @@ def check_adequacy(records, parameters, rank, qualification, used=None, leg_scal
         The fitted model.
     rank : int
         Identified directions of the fit (21-parameter: ``result.rank``).
-    qualification : Qualification
+    qualification : Qualification or FitNoise
+        The noise levels (a :class:`FitNoise`: structure test only).
     used : array of int, optional
         Indices of the records the fit used (default all; a robust fit's rejected
         records are left out).
@@ -163,7 +187,7 @@ def check_adequacy(records, parameters, rank, qualification, used=None, leg_scal
         raise ValueError(f'adequacy: {r.size} residuals for {rank} directions leave '
                          f'{dof} degrees of freedom, at least 2 are needed')
     q_dof = int(qualification.dof_xy)
-    p_value = float(stats.f.sf(statistic / dof, dof, q_dof))
+    p_value = float(stats.f.sf(statistic / dof, dof, q_dof)) if q_dof > 0 else 1.0
     u, s, _ = np.linalg.svd(jac, full_matrices=False)
     span = u[:, s > 1e-8 * s[0]]
     signatures = [c for c in _signatures(records, d_scale, xy_noise, z_noise)
@@ -198,17 +222,20 @@ def check_adequacy(records, parameters, rank, qualification, used=None, leg_scal
     xy = np.column_stack([r[:n], r[n:2 * n]])
     per_leg = [float(np.sqrt(np.mean((xy @ [math.cos(a), math.sin(a)]) ** 2))) if n else 0.0
                for a in angles]
-    message = _message(flagged, ratio, p_value, structured, alpha)
+    message = _message(flagged, ratio, p_value, structured, alpha, q_dof > 0)
     return Adequacy(flagged=flagged, ratio=ratio, statistic=statistic, dof=dof,
                     qualification_dof=q_dof, p_value=p_value, candidates=tuple(candidates),
                     per_plane=per_plane, per_leg_direction=per_leg, message=message,
                     qualification_id=qualification.id)
 
 
-def _message(flagged, ratio, p_value, structured, alpha):
-    head = f'residuals {ratio:.2g}x the qualified noise (p = {p_value:.2g})'
+def _message(flagged, ratio, p_value, structured, alpha, qualified=True):
+    head = (f'residuals {ratio:.2g}x the qualified noise (p = {p_value:.2g})' if qualified
+            else 'residuals against the fit\'s own noise estimate (no qualification: '
+                 'pattern test only)')
     if not flagged:
-        return head + f': consistent with the qualified noise at level {alpha:g}'
+        return head + (f': consistent with the qualified noise at level {alpha:g}'
+                       if qualified else f': no known pattern at level {alpha:g}')
     if not structured:
         return head + ': larger than the qualified noise, no known pattern'
     best = structured[0]
