@@ -41,7 +41,7 @@ from rps_calib.calibration.identification.estimate import (  # noqa: E402
     IdentificationOptions, identify)
 from rps_calib.calibration.campaign.noise import NoiseModel  # noqa: E402
 from rps_calib.model.parameters import ParameterSet  # noqa: E402
-from rps_calib.calibration.campaign.simulation import simulate_campaign  # noqa: E402
+from rps_calib.calibration.campaign.simulation import model_records  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / 'results' / 'calibration.json'
 SIZES = (20, 50, 500, 5000)
@@ -52,7 +52,7 @@ def _campaign(n_records, seed):
     rng = np.random.default_rng(seed)
     truth = ParameterSet.random(rng)
     design = random_design(n_records - 1, rng=rng)
-    records = simulate_campaign(truth, design, NoiseModel.parse('gauss:0.2'), rng).measurements
+    records = model_records(truth, design, NoiseModel.parse('gauss:0.2'), rng).measurements
     return truth, records
 
 

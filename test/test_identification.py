@@ -12,7 +12,7 @@ from rps_calib.model.kinematics import forward
 from rps_calib.calibration.campaign.measurements import MeasurementSet
 from rps_calib.calibration.campaign.noise import NoiseModel
 from rps_calib.model.parameters import ANGLE_PARAMS, PARAM_NAMES, TOLERANCES, ParameterSet
-from rps_calib.calibration.campaign.simulation import simulate_campaign
+from rps_calib.calibration.campaign.simulation import model_records as simulate_campaign
 
 FAST = IdentificationOptions(predict_accuracy=False)
 

@@ -1,5 +1,4 @@
 """Imperfections outside the 21-parameter model: machine file, physics, simulation."""
-import hashlib
 import re
 
 import numpy as np
@@ -7,17 +6,13 @@ import pytest
 
 from rps_calib.calibration.planning.design import random_design
 from rps_calib.calibration.campaign.imperfections import ActuatorState, Imperfections
-from rps_calib.calibration.campaign.machine_sim import plan_probe, true_focus
+from rps_calib.calibration.campaign.machine_sim import CONTACT_TOLERANCE, plan_probe, true_focus
 from rps_calib.calibration.campaign.noise import NoiseModel
 from rps_calib.calibration.campaign.simulation import simulate_campaign
 from rps_calib.io.machine_file import load_machine_file, machine_from_dict
 from rps_calib.model.geometry import Geometry
 from rps_calib.model.kinematics import forward, home_legs
 from rps_calib.model.parameters import ParameterSet
-
-#: sha256 of legs, table and true focus of the campaign below, computed with the
-#: simulation as it was before imperfections existed (commit 0dedd29).
-BEFORE = 'a7c6c73ec1473720d7e990317e55762059b0f6dd13449f694d50df907ed8925f'
 
 
 def _campaign(**kwargs):
@@ -27,14 +22,18 @@ def _campaign(**kwargs):
                                     rng=np.random.default_rng(3), **kwargs)
 
 
-def test_default_simulation_is_bit_identical_to_the_exact_model():
+def test_no_imperfections_draw_no_random_number():
+    """The default (all zero) is the exact 21-parameter machine: without operator noise the
+    campaign draws nothing from the generator, and Imperfections() changes nothing."""
     for kwargs in ({}, {'imperfections': Imperfections()}):
-        _, campaign = _campaign(**kwargs)
-        m = campaign.measurements
-        digest = hashlib.sha256(np.ascontiguousarray(m.legs).tobytes()
-                                + np.ascontiguousarray(m.table_xy).tobytes()
-                                + np.ascontiguousarray(campaign.true_focus).tobytes())
-        assert digest.hexdigest() == BEFORE
+        rng = np.random.default_rng(3)
+        before = rng.bit_generator.state
+        truth = ParameterSet.random(np.random.default_rng(11))
+        design = random_design(8, planes=(1015.0, 1215.0), rng=np.random.default_rng(2))
+        campaign = simulate_campaign(truth, design, NoiseModel(), rng=rng, **kwargs)
+        assert rng.bit_generator.state == before
+        fk = forward(truth, campaign.measurements.legs)
+        np.testing.assert_allclose(fk.focus, campaign.true_focus, atol=3e-4)
 
 
 def test_existing_machine_files_read_and_write_as_before(tmp_path):
@@ -90,6 +89,8 @@ def test_imperfect_records_move_the_true_focus_and_keep_home_legs_equal():
     assert np.ptp(m.legs[m.is_home], axis=1).max() == 0.0
     # The true focus is pressed into the plane by the trigger depth, not on it.
     depth = campaign.true_focus[:, 2] - m.plane_z
+    # (the probe's band starts contact_tolerance below it)
+    depth = depth + CONTACT_TOLERANCE
     assert abs(depth.mean() - 0.01) < 0.003 and 0.002 < depth.std() < 0.009
     # The recorded (commanded) legs are not the actual ones: the exact model misses.
     fk = forward(truth, m.legs)

@@ -61,56 +61,35 @@ def test_acceptance_on_a_machine_measures_the_true_accuracy_within_its_uncertain
     assert all(p['true']['ap'] < 1e-3 for p in calibrated.poses)
 
 
-def test_procedure_and_batch_simulation_of_an_imperfect_machine_agree_in_distribution():
-    """The procedure on SimulatedMachine (what the driver does, goal by goal) and the batch
-    simulation (``simulate_campaign``) of config/machine_realistic.yaml draw differently,
-    so they agree in distribution only: the records' x, y errors about the exact model
-    (operator noise + imperfections) have the same spread (F-test at 1 %), the touch
-    heights the same mean within 5 µm."""
-    from scipy import stats
-
+def test_simulate_campaign_records_what_the_procedure_records_with_the_same_seeds():
+    """One simulated procedure: ``simulate_campaign`` (the studies' and the CLI's) gives
+    record for record what :func:`procedure.run_campaign` records on
+    :class:`SimulatedMachine` (what the driver does, goal by goal) for
+    config/machine_realistic.yaml with the same generator, and the imperfections matter."""
     from rps_calib.calibration.campaign import procedure
-    from rps_calib.calibration.planning.design import make_design
     from rps_calib.calibration.campaign.simulation import simulate_campaign
-    from rps_calib.model import forward
+    from rps_calib.calibration.planning.design import make_design
     m = load_machine_file('config/machine_realistic.yaml')
-    design = make_design(40, 'doptimal', (1015.0, 1215.0))
-    sim = SimulatedMachine(m.parameters, m.geometry, m.limits, m.planes, m.contact_tolerance,
-                           m.probe_travel, m.operator_noise, np.random.default_rng(5),
-                           legs=m.initial_legs, imperfections=m.imperfections,
-                           actuator_rng=np.random.default_rng(6))
+    design = make_design(12, 'doptimal', (1015.0, 1215.0))
+    rng = np.random.default_rng(5)                    # one generator, as simulate_campaign
+    sim = SimulatedMachine(m.parameters, m.geometry, m.limits,
+                           [(z, z) for z in (1015.0, 1215.0)], m.contact_tolerance,
+                           m.probe_travel, m.operator_noise, rng,
+                           imperfections=m.imperfections, actuator_rng=rng)
     rows = []
     poses = [procedure.PoseSpec(z, t, a)
              for z, t, a in zip(design.plane_z, design.tilt, design.azimuth)]
     procedure.run_campaign(sim, ParameterSet.nominal(), poses, m.geometry, m.limits,
-                           SETTINGS, lambda *row: rows.append(row))
-    batch = simulate_campaign(m.parameters, design, m.operator_noise,
-                              np.random.default_rng(7), m.geometry, m.limits,
-                              imperfections=m.imperfections).measurements
-
-    def errors(plane, kind, legs, table):
-        focus = forward(m.parameters, np.asarray(legs, float), m.geometry).focus
-        home = {z: focus[i] for i, z in enumerate(plane) if kind[i] == 0}
-        pose = [i for i in range(len(plane)) if kind[i] == 1]
-        xy = [table[i] - (focus[i, :2] - home[plane[i]][:2]) for i in pose]
-        return np.ravel(xy), np.array([focus[i, 2] - plane[i] for i in pose])
-
-    xy_a, z_a = errors([r[2] for r in rows], [r[0] for r in rows],
-                       [r[3] for r in rows], [r[4] for r in rows])
-    xy_b, z_b = errors(batch.plane_z, (~batch.is_home).astype(int), batch.legs,
-                       batch.table_xy)
-    # the same design pose per record: the procedure's pose indices, the batch's order
-    index_a = [r[1] for r in rows if r[0] == 1]
-    index_b = [i for z in dict.fromkeys(design.plane_z) for i in
-               np.flatnonzero(design.plane_z == z)]
-    assert sorted(index_a) == sorted(index_b) == list(range(len(design)))
-    f = np.var(xy_a, ddof=1) / np.var(xy_b, ddof=1)
-    p = 2 * min(stats.f.cdf(f, xy_a.size - 1, xy_b.size - 1),
-                stats.f.sf(f, xy_a.size - 1, xy_b.size - 1))
-    assert p > 0.01, (f, p)
-    assert 0.1 < np.std(xy_a) < 0.3                # the operator's 0.2 mm dominates
-    # Touch heights: the leg scale errors give each pose its own (up to 0.1 mm); paired by
-    # pose the two differ by the random parts only (probe 0.01 mm, legs 0.005 mm).
-    dz = (np.array(z_a)[np.argsort(index_a)] - np.array(z_b)[np.argsort(index_b)])
-    assert np.std(z_a) > 0.02 and np.std(dz) < 0.03, (np.std(z_a), np.std(dz))
-    assert abs(dz.mean()) < 3 * dz.std(ddof=1) / np.sqrt(dz.size) + 1e-3, dz.mean()
+                           SETTINGS, lambda *row: rows.append(row), legs=sim.legs.copy())
+    campaign = simulate_campaign(m.parameters, design, m.operator_noise,
+                                 np.random.default_rng(5), m.geometry, m.limits,
+                                 imperfections=m.imperfections)
+    batch = campaign.measurements
+    assert len(rows) == len(batch) == len(design) + 2 and campaign.skipped == ()
+    np.testing.assert_array_equal(batch.legs, np.array([r[3] for r in rows]))
+    np.testing.assert_array_equal(batch.table_xy, np.array([r[4] for r in rows]))
+    assert list(batch.plane_z) == [r[2] for r in rows]
+    assert list(campaign.pose_index) == [r[1] for r in rows]
+    exact = simulate_campaign(m.parameters, design, m.operator_noise,
+                              np.random.default_rng(5), m.geometry, m.limits).measurements
+    assert np.abs(exact.table_xy - batch.table_xy).max() > 1e-3

@@ -102,7 +102,9 @@ def test_cli_runs_the_loop_and_plots(tmp_path):
     assert data['status'] == 'proven' and data['poses'] >= 12
     assert data['batches'][-1]['proven'] and plot.stat().st_size > 1000
     assert len(data['true_max_mm']) == 2
-    assert ParameterSet.from_yaml(tmp_path / 'p.yaml').to_dict() == data['parameters']
+    # (equal up to the last bit of the file's degrees-to-radians round trip)
+    assert ParameterSet.from_yaml(tmp_path / 'p.yaml').to_dict() == pytest.approx(
+        data['parameters'], rel=1e-12, abs=1e-15)
     bad = CliRunner().invoke(main, ['calibrate-to-target', '--random-machine', '5',
                                     '--target', '-1'])
     assert bad.exit_code != 0 and 'target' in bad.output

@@ -6,7 +6,7 @@ from rps_calib.calibration.planning.design import random_design
 from rps_calib.calibration.campaign.measurements import MeasurementSet
 from rps_calib.calibration.campaign.noise import NoiseModel
 from rps_calib.model.parameters import ParameterSet
-from rps_calib.calibration.campaign.simulation import simulate_campaign
+from rps_calib.calibration.campaign.simulation import model_records as simulate_campaign
 from rps_calib.calibration.accuracy.verification import holdout_residuals
 
 

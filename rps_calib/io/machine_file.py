@@ -50,6 +50,8 @@ import yaml
 from rps_calib.model.bounds import check_magnitude, clip_text, LENGTH_MAX
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.calibration.campaign.imperfections import checked_mapping, Imperfections
+from rps_calib.calibration.campaign.machine_sim import (CONTACT_TOLERANCE, PROBE_TRAVEL,
+                                                        START_LEGS)
 from rps_calib.calibration.campaign.noise import NoiseModel
 from rps_calib.model.parameters import load_yaml, ParameterSet
 
@@ -59,13 +61,13 @@ _TOP_KEYS = ('parameters', 'random', 'geometry', 'limits', 'speeds', 'planes',
 #: Default actuator speeds, mm/s: legs and table axes.
 DEFAULT_LEG_SPEED = 10.0
 DEFAULT_TABLE_SPEED = 25.0
-#: Default probe contact tolerance and spring travel, mm.
-DEFAULT_CONTACT_TOLERANCE = 0.005
-DEFAULT_PROBE_TRAVEL = 10.0
+#: Default probe contact tolerance and spring travel, mm, and leg inputs at start-up, mm
+#: (below every measuring plane): the simulated campaigns' (machine_sim).
+DEFAULT_CONTACT_TOLERANCE = CONTACT_TOLERANCE
+DEFAULT_PROBE_TRAVEL = PROBE_TRAVEL
+DEFAULT_INITIAL_LEGS = START_LEGS
 #: Default operator noise (the paper's best case: 0.2 mm).
 DEFAULT_NOISE = 'gauss:0.2'
-#: Default leg inputs at start-up, mm: below every measuring plane.
-DEFAULT_INITIAL_LEGS = (750.0, 750.0, 750.0)
 
 
 def _number(where, value, positive=False):

@@ -31,6 +31,11 @@ JOGS = 3
 JOG_TOLERANCE = 1e-4
 #: Largest spacing, in samples, of the first (coarse) pass looking for the trigger.
 _STRIDE = 64
+#: The default probe's contact tolerance below a plane and spring travel into it, mm, and
+#: the legs at start-up (below every measuring plane), mm: a machine file's defaults.
+CONTACT_TOLERANCE = 0.005
+PROBE_TRAVEL = 10.0
+START_LEGS = (750.0, 750.0, 750.0)
 
 
 def jog_tolerance(imperfections):

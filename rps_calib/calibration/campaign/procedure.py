@@ -199,16 +199,17 @@ class Path:
 
     @staticmethod
     def locate(ds, legs, point):
-        """The ``d`` (mm) of the point of the polyline ``legs`` nearest to ``point``."""
-        best, best_d = math.inf, float(ds[0])
-        for i in range(len(ds) - 1):
-            a, b = legs[i], legs[i + 1]
-            ab = b - a
-            t = float(np.clip(np.dot(point - a, ab) / max(np.dot(ab, ab), 1e-300), 0.0, 1.0))
-            dist = float(np.linalg.norm(a + t * ab - point))
-            if dist < best:
-                best, best_d = dist, float(ds[i] + t * (ds[i + 1] - ds[i]))
-        return best_d
+        """The ``d`` (mm) of the point of the polyline ``legs`` nearest to ``point`` (the
+        first segment's on a tie)."""
+        legs = np.asarray(legs, dtype=float)
+        if len(ds) < 2:
+            return float(ds[0])
+        a, ab = legs[:-1], np.diff(legs, axis=0)
+        t = np.clip(np.einsum('ij,ij->i', point - a, ab)
+                    / np.maximum(np.einsum('ij,ij->i', ab, ab), 1e-300), 0.0, 1.0)
+        dist = np.linalg.norm(a + t[:, None] * ab - point, axis=1)
+        i = int(np.argmin(dist))
+        return float(ds[i] + t[i] * (ds[i + 1] - ds[i]))
 
 
 @dataclass(frozen=True)

@@ -47,13 +47,14 @@ import numpy as np
 from rps_calib.calibration.planning.design import candidate_pool, candidate_rows, optimal_design
 from rps_calib.calibration.identification.estimate import IdentificationOptions, identify
 from rps_calib.calibration.campaign.imperfections import Imperfections
-from rps_calib.calibration.campaign.measurements import HOME, MeasurementSet, PoseDesign
+from rps_calib.calibration.campaign.measurements import PoseDesign
 from rps_calib.calibration.campaign.noise import NoiseModel
 from rps_calib.calibration.accuracy.prediction import (DEFAULT_CONFIDENCE, DEFAULT_SAMPLES,
                                                        linear_max_errors, predict_fit,
                                                        record_jacobian, sensitivity)
 from rps_calib.calibration.accuracy.evaluation import GRID_TILTS_DEG
-from rps_calib.calibration.campaign.simulation import simulate_campaign
+from rps_calib.calibration.campaign.simulation import (campaign_from_rows, measure,
+                                                       simulated_machine)
 from rps_calib.calibration.quality.adequacy import (check_adequacy, DEFAULT_ALPHA, FitNoise,
                                                     select_leg_scale)
 from rps_calib.model.geometry import Geometry, MachineLimits
@@ -159,22 +160,12 @@ class Collector:
         raise NotImplementedError
 
 
-def append_records(records, new, homed=()):
-    """``records`` (or None) followed by ``new`` without the home rows of planes in ``homed``."""
-    keep = np.array([not (k == HOME and z in homed) for k, z in zip(new.kind, new.plane_z)],
-                    dtype=bool)
-    parts = [] if records is None else [records]
-    arrays = [(r.plane_z, r.kind, r.legs, r.table_xy) for r in parts]
-    arrays.append((new.plane_z[keep], new.kind[keep], new.legs[keep], new.table_xy[keep]))
-    return MeasurementSet.from_arrays(*(np.concatenate(column) for column in zip(*arrays)),
-                                      comments=(parts or [new])[0].comments)
-
-
 class SimulatedCollector(Collector):
-    """The paper's procedure on a machine with known parameters (offline), with its
-    ``imperfections`` (:class:`~rps_calib.calibration.campaign.imperfections.Imperfections`).
-
-    Each plane is homed once (its first batch); later batches only add poses.
+    """The measurement procedure on a machine with known parameters (offline), with its
+    ``imperfections`` (:class:`~rps_calib.calibration.campaign.imperfections.Imperfections`):
+    one :class:`~rps_calib.calibration.campaign.machine_sim.SimulatedMachine` for the whole
+    loop, each plane homed once (its first batch), later batches only add poses (as the
+    controller resumes the auto calibration's campaign).
     """
 
     def __init__(self, truth, noise=NoiseModel(), rng=None, geometry=Geometry(),
@@ -187,14 +178,20 @@ class SimulatedCollector(Collector):
         self.limits = limits
         self.records = None
         self.skipped = []
+        self.machine = simulated_machine(truth, (), noise, self.rng, geometry, limits,
+                                         imperfections)
+        self.homes = {}
+        self.rows = []
 
     def measure(self, design):
-        campaign = simulate_campaign(self.truth, design, self.noise, self.rng,
-                                     geometry=self.geometry, limits=self.limits,
-                                     imperfections=self.imperfections)
-        homed = () if self.records is None else tuple(self.records.planes)
-        self.records = append_records(self.records, campaign.measurements, homed)
-        self.skipped.extend(campaign.skipped)
+        for plane in design.planes:
+            self.machine.planes.setdefault(float(plane), float(plane))
+        rows, outcome = measure(self.machine, design, self.geometry, self.limits,
+                                homes=self.homes)
+        self.homes.update({h.plane: h for h in outcome.homes})
+        self.rows += rows
+        self.records = campaign_from_rows(self.rows).measurements
+        self.skipped.extend(sorted(zip(outcome.failed, outcome.reasons)))
         return self.records
 
 

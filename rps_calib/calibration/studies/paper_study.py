@@ -37,7 +37,7 @@ from rps_calib.calibration.identification.estimate import (CalibrationDataError,
 from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, inverse
 from rps_calib.calibration.campaign.noise import NoiseModel
 from rps_calib.model.parameters import ParameterSet
-from rps_calib.calibration.campaign.simulation import simulate_campaign
+from rps_calib.calibration.campaign.simulation import model_records
 
 #: The paper's Table 1 "practical" machine (mm, deg; others 0).
 PRACTICAL_MACHINE = {
@@ -123,7 +123,7 @@ def _trial(truth, design, noise, rng, options, rings=False):
 
     With ``rings``, the dict also holds the 20° tilt ring of errors per plane.
     """
-    campaign = simulate_campaign(truth, design, NoiseModel('gauss', noise), rng)
+    campaign = model_records(truth, design, NoiseModel('gauss', noise), rng)
     try:
         result = identify(campaign.measurements, options)
     except CalibrationDataError as exc:
