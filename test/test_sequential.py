@@ -158,3 +158,22 @@ def test_an_adequate_fit_with_a_qualification_is_proven():
     assert result.status == 'proven', result.message
     assert result.adequacy is not None and not result.adequacy['flagged']
     assert 'consistent with the qualified noise' in result.adequacy['message']
+
+
+def test_cli_says_not_proven_when_the_model_does_not_explain_the_records(tmp_path):
+    """calibrate-to-target --machine simulates the file's imperfections: a wrong screw lead
+    (2000 ppm on leg 1) is flagged, and the verdict is not proven, whatever the bound."""
+    import dataclasses
+
+    from rps_calib.io.machine_file import load_machine_file
+    machine = load_machine_file('config/machine_demo.yaml')
+    path = tmp_path / 'lead.yaml'
+    dataclasses.replace(machine, imperfections=Imperfections(
+        leg_scale_ppm=(2000.0, 0.0, 0.0))).to_yaml(path)
+    out = CliRunner().invoke(main, ['calibrate-to-target', '--machine', str(path), '--target',
+                                    '5', '--start', '30', '--budget', '40', '--seed', '3'])
+    assert out.exit_code == 0, out.output
+    data = json.loads(out.stdout)
+    assert data['status'] == 'inadequate' and not data['proven']
+    assert 'not proven: the model does not explain the measurements' in data['message']
+    assert data['adequacy']['flagged']
