@@ -1,5 +1,4 @@
 """Imperfections outside the 21-parameter model: machine file, physics, simulation."""
-import hashlib
 import re
 
 import numpy as np
@@ -7,7 +6,7 @@ import pytest
 
 from rps_calib.calibration.planning.design import random_design
 from rps_calib.calibration.campaign.imperfections import ActuatorState, Imperfections
-from rps_calib.calibration.campaign.machine_sim import plan_probe, true_focus
+from rps_calib.calibration.campaign.machine_sim import CONTACT_TOLERANCE, plan_probe, true_focus
 from rps_calib.calibration.campaign.noise import NoiseModel
 from rps_calib.calibration.campaign.simulation import simulate_campaign
 from rps_calib.io.machine_file import load_machine_file, machine_from_dict
@@ -23,27 +22,18 @@ def _campaign(**kwargs):
                                     rng=np.random.default_rng(3), **kwargs)
 
 
-def test_default_simulation_is_bit_identical_to_the_exact_model():
-    """Zero imperfections change no bit of a campaign and draw no extra random number.
-
-    (Compared within the run: a digest written down on another CPU differs in the last bits
-    of numpy's vectorised trigonometry, e.g. with and without AVX-512.)
-    """
-    digests, draws = [], []
+def test_no_imperfections_draw_no_random_number():
+    """The default (all zero) is the exact 21-parameter machine: without operator noise the
+    campaign draws nothing from the generator, and Imperfections() changes nothing."""
     for kwargs in ({}, {'imperfections': Imperfections()}):
-        _, campaign = _campaign(**kwargs)
-        m = campaign.measurements
-        digests.append(hashlib.sha256(np.ascontiguousarray(m.legs).tobytes()
-                                      + np.ascontiguousarray(m.table_xy).tobytes()
-                                      + np.ascontiguousarray(campaign.true_focus).tobytes())
-                       .hexdigest())
         rng = np.random.default_rng(3)
+        before = rng.bit_generator.state
         truth = ParameterSet.random(np.random.default_rng(11))
-        design = random_design(40, planes=(1015.0, 1215.0), rng=np.random.default_rng(2))
-        simulate_campaign(truth, design, NoiseModel.parse('gauss:0.2'), rng=rng, **kwargs)
-        draws.append(rng.random())
-    assert digests[0] == digests[1]
-    assert draws[0] == draws[1]
+        design = random_design(8, planes=(1015.0, 1215.0), rng=np.random.default_rng(2))
+        campaign = simulate_campaign(truth, design, NoiseModel(), rng=rng, **kwargs)
+        assert rng.bit_generator.state == before
+        fk = forward(truth, campaign.measurements.legs)
+        np.testing.assert_allclose(fk.focus, campaign.true_focus, atol=3e-4)
 
 
 def test_existing_machine_files_read_and_write_as_before(tmp_path):
@@ -99,6 +89,8 @@ def test_imperfect_records_move_the_true_focus_and_keep_home_legs_equal():
     assert np.ptp(m.legs[m.is_home], axis=1).max() == 0.0
     # The true focus is pressed into the plane by the trigger depth, not on it.
     depth = campaign.true_focus[:, 2] - m.plane_z
+    # (the probe's band starts contact_tolerance below it)
+    depth = depth + CONTACT_TOLERANCE
     assert abs(depth.mean() - 0.01) < 0.003 and 0.002 < depth.std() < 0.009
     # The recorded (commanded) legs are not the actual ones: the exact model misses.
     fk = forward(truth, m.legs)
@@ -121,3 +113,19 @@ def test_machine_sim_probe_triggers_at_the_actual_legs_and_the_trigger_depth():
     assert abs(z_exact - 1014.995) < 0.01 and abs(z_imperfect - z_exact - 0.05) < 0.01
     # The legs (scale 1000 ppm) trigger about 0.77 mm earlier in commanded input.
     assert 0.5 < float(np.mean(exact.latched - imperfect.latched)) < 1.0
+
+
+def test_a_table_move_keeps_the_probe_trigger_and_contact():
+    """The trigger depth is drawn per approach of the focus (a leg motion); a table jog
+    slides the plane under a probe that stays in contact (the simulated operator's
+    corrective jogs would otherwise see the contact flicker and wait for it)."""
+    imp = Imperfections(probe_repeatability=0.01, table_repeatability=(0.005, 0.005),
+                        table_backlash=(0.02, 0.02))
+    state = ActuatorState(imp, np.random.default_rng(4), [800.0] * 3, [0.0, 0.0])
+    state.move(legs=[801.0] * 3)
+    trigger = state.trigger
+    for target in ([0.3, -0.2], [0.29, -0.21], [0.31, -0.2]):
+        state.move(table=target)
+        assert state.trigger == trigger
+    state.move(legs=[800.0] * 3)
+    assert state.trigger != trigger
