@@ -33,6 +33,7 @@ _COMMAND_MODULES = (
     'rps_calib.cli.operator_cmds',
     'rps_calib.cli.quality_cmds',
     'rps_calib.cli.sequential_cmds',
+    'rps_calib.cli.live_cmds',
 )
 
 

@@ -22,6 +22,10 @@ def _say(text, err=False):
     click.echo(f'rps-calib up: {text}', err=err)
 
 
+#: ``up --operator`` choices (a camera operator will be one more).
+OPERATORS = ('sim', 'person', 'none')
+
+
 @click.command('up')
 @click.option('--machine', type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="The driver's simulated machine file (YAML; default: the driver's own).")
@@ -33,6 +37,10 @@ def _say(text, err=False):
 @click.option('--nodes', default=','.join(SYSTEM_NODES), show_default=True,
               help='The nodes to start, comma-separated (a suite split across hosts: e.g. '
                    'driver on the machine, the others on the workstation).')
+@click.option('--operator', type=click.Choice(OPERATORS), default='sim', show_default=True,
+              help='Who aligns the table: sim (the operator_sim node), person (start '
+                   'rps-calib operator in another terminal), none (another host serves '
+                   '/rps/operator/align). A camera operator will be one more choice.')
 @click.option('--state-dir', type=click.Path(file_okay=False, path_type=Path),
               show_default='$XDG_STATE_HOME/rps_calib, for --namespace NS .../rps_calib/'
                            'namespaces/NS',
@@ -51,8 +59,8 @@ def _say(text, err=False):
                                       'parameter service).')
 @click.option('--probe-timeout', type=FiniteFloatRange(min=0.1), default=5.0,
               show_default=True, help='Seconds a node has to answer a probe.')
-def up(machine, time_scale, namespace, nodes, state_dir, key_file, log_dir, stop_timeout,
-       probe_interval, probe_timeout):
+def up(machine, time_scale, namespace, nodes, operator, state_dir, key_file, log_dir,
+       stop_timeout, probe_interval, probe_timeout):
     """Start every node (driver, operator_sim, kinematics, controller, calibration,
     recorder), or --nodes.
 
@@ -74,6 +82,7 @@ def up(machine, time_scale, namespace, nodes, state_dir, key_file, log_dir, stop
     if unknown or not chosen:
         raise click.UsageError(f'--nodes: {unknown or "none"}; choose from '
                                f'{",".join(SYSTEM_NODES)}')
+    chosen = _operator_nodes(chosen, operator, nodes != ','.join(SYSTEM_NODES))
     state_dir = Path(state_dir or names.state_root(namespace)).expanduser()
     if key_file is None:
         key_file = (Path(os.environ[handoff.KEY_ENV]) if os.environ.get(handoff.KEY_ENV)
@@ -103,6 +112,20 @@ def up(machine, time_scale, namespace, nodes, state_dir, key_file, log_dir, stop
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+def _operator_nodes(chosen, operator, explicit):
+    """The nodes to start for ``--operator``: operator_sim only with ``sim``; a usage
+    error when ``--nodes`` (``explicit``) names operator_sim with another operator."""
+    if operator == 'sim':
+        return chosen
+    if explicit and 'operator_sim' in chosen:
+        raise click.UsageError(f'--nodes names operator_sim but --operator is {operator}: '
+                               'one align server only')
+    if operator == 'person':
+        _say('--operator person: no operator_sim; start rps-calib operator (same namespace) '
+             'in another terminal to align the table')
+    return [n for n in chosen if n != 'operator_sim']
 
 
 def _run(group, stop, namespace, probe_interval, probe_timeout):

@@ -18,6 +18,7 @@ import time
 import rclpy
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
 from rps_calib import handoff
@@ -52,10 +53,12 @@ class DemoClient(Node):
         through ``progress`` and ignored. None: every set published is taken.
     namespace : str
         The suite's ROS namespace (the client's names resolve in it).
+    name : str
+        ROS node name (``rps-calib live`` gives each process its own).
     """
 
-    def __init__(self, progress=None, key=None, namespace='/'):
-        super().__init__('rps_demo', namespace=namespace)
+    def __init__(self, progress=None, key=None, namespace='/', name='rps_demo'):
+        super().__init__(name, namespace=namespace)
         self._progress = progress or (lambda line: None)
         self._gate = None if key is None else handoff.ActiveSetGate(key)
         self._lock = threading.Lock()
@@ -312,9 +315,14 @@ def parameter_set_from_message(msg):
     return record_from_msg(msg).params
 
 
-def init(args=None):
-    """``rclpy.init`` (Jazzy: not a context manager)."""
-    rclpy.init(args=args)
+def init(args=None, sigint=True):
+    """``rclpy.init`` (Jazzy: not a context manager).
+
+    ``sigint=False`` leaves SIGINT to Python (KeyboardInterrupt in the main thread, the
+    context stays up): ``rps-calib live`` then cancels its goal over DDS before exiting.
+    """
+    rclpy.init(args=args, signal_handler_options=(SignalHandlerOptions.ALL if sigint
+                                                  else SignalHandlerOptions.NO))
 
 
 def shutdown():

@@ -29,10 +29,11 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from rps_calib.nodes.common import CALLBACK_GRACE, quiet_further_interrupts
+from rps_calib.nodes.common import CALLBACK_GRACE, quiet_further_interrupts, StartupError
 from rps_calib.nodes.compat import join_executor_pool, LockedActionClient, SpinThread, wait_future
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib.nodes.qos import SENSOR
+from rps_calib.nodes.single_server import refuse_if_served
 from rps_calib.suite import names
 from rps_calib_msgs.action import Align, MoveActuators
 
@@ -126,8 +127,9 @@ class Console:
 class OperatorConsoleNode(Node):
     """The Align server whose operator is the person at the console."""
 
-    def __init__(self):
-        super().__init__('operator_console')
+    def __init__(self, namespace='/'):
+        super().__init__('operator_console', namespace=namespace)
+        refuse_if_served(self)
         self._lock = threading.Lock()
         self.request = None
         self.table = None
@@ -241,15 +243,22 @@ def _read_key(fd, timeout):
     return key
 
 
-def run_console(stdin=None, stdout=None):
-    """Run the console until Ctrl-C (or end of input); return the exit status."""
+def run_console(stdin=None, stdout=None, namespace='/'):
+    """Run the console in ``namespace`` until Ctrl-C (or end of input); return the exit
+    status (1 at once, with the reason on standard error, when another node already serves
+    the align action)."""
     stdin = stdin or sys.stdin
     stdout = stdout or sys.stdout
-    fd = stdin.fileno()
-    saved = termios.tcgetattr(fd) if os.isatty(fd) else None
     faulthandler.enable()   # a crash in the C layers leaves a Python traceback
     rclpy.init()
-    node = OperatorConsoleNode()
+    try:
+        node = OperatorConsoleNode(namespace)
+    except StartupError as exc:
+        rclpy.try_shutdown()
+        sys.stderr.write(f'rps-calib operator: {exc}\n')
+        return 1
+    fd = stdin.fileno()
+    saved = termios.tcgetattr(fd) if os.isatty(fd) else None
     executor = MultiThreadedExecutor(num_threads=3)
     executor.add_node(node)
     spinner = SpinThread(executor, 'operator_console spin')

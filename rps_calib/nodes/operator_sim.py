@@ -46,6 +46,7 @@ from rps_calib.nodes.common import (declare_all, end_goal, help_text, Param, qui
 from rps_calib.nodes.compat import GOAL_RETRY, LockedActionClient, send_goal, SpinThread
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib.nodes.qos import SENSOR
+from rps_calib.nodes.single_server import refuse_if_served
 from rps_calib.suite import names
 from rps_calib_msgs.action import Align, MoveActuators
 
@@ -74,6 +75,7 @@ class OperatorSimNode(Node):
                        else random_machine(config['seed']))
         except (OSError, ValueError) as exc:
             raise StartupError(f'machine: {exc}') from None
+        refuse_if_served(self)
         self.noise = machine.operator_noise
         imperfect = machine.imperfections
         self.table_inexact = any(imperfect.table_repeatability + imperfect.table_backlash)
