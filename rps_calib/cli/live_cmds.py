@@ -95,7 +95,8 @@ def _suite(namespace, wait, fmt, key=None):
     except Interrupted as exc:
         _error(session, str(exc), INTERRUPTED, kept=getattr(exc, 'kept', ''))
     except KeyboardInterrupt:
-        _error(session, 'Ctrl-C before any goal was sent: nothing changed', INTERRUPTED)
+        _error(session, 'Ctrl-C: stopped waiting (nothing sent, or a second Ctrl-C during '
+                        'a cancel: rps-calib live status shows the suite)', INTERRUPTED)
     except Unreachable as exc:
         _error(session, str(exc), UNREACHABLE)
     except DemoError as exc:
@@ -290,7 +291,7 @@ def campaign(namespace, wait, fmt, campaign_id, resume, design_csv, poses, metho
             plane_z=None if design is None else [float(z) * M_PER_MM for z in design.plane_z],
             tilt=None if design is None else [float(t) for t in design.tilt],
             azimuth=None if design is None else [float(a) for a in design.azimuth])
-        bar.close()
+        bar.close(len(result.missing_poses))
         failed = [{'pose': int(i), 'reason': r}
                   for i, r in zip(result.failed_poses, result.failure_reasons)]
         data = {'campaign_id': result.campaign_id, 'records': result.records,
@@ -313,21 +314,27 @@ class _Bar:
 
     def __init__(self):
         self.tty = sys.stderr.isatty()
-        self.last = None
+        self.last, self.count = None, 1
 
     def update(self, fb):
-        count = max(int(fb.pose_count), 1)
-        done = min(int(fb.pose_index), count)
-        filled = round(self.WIDTH * done / count)
-        line = (f'[{"#" * filled}{"." * (self.WIDTH - filled)}] {done}/{count} '
-                f'{fb.status}')[:120]
+        """Draw the bar for one feedback (``pose_index`` poses done of ``pose_count``)."""
+        self.count = max(int(fb.pose_count), 1)
+        self._draw(min(int(fb.pose_index), self.count), fb.status)
+
+    def _draw(self, done, status):
+        filled = round(self.WIDTH * done / self.count)
+        line = (f'[{"#" * filled}{"." * (self.WIDTH - filled)}] {done}/{self.count} '
+                f'{status}')[:120]
         if line == self.last:
             return
         self.last = line
         click.echo(('\r' + line.ljust(120)) if self.tty else line, err=True,
                    nl=not self.tty)
 
-    def close(self):
+    def close(self, missing):
+        """The last bar: every pose done but the ``missing`` ones."""
+        if self.last is not None:
+            self._draw(self.count - missing, 'done' if not missing else f'{missing} missing')
         if self.tty and self.last:
             click.echo('', err=True)
 

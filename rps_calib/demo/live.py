@@ -141,8 +141,8 @@ class LiveClient(DemoClient):
         self.need(client, name, 'service')
         response = call_service(client, request, SERVICE_TIMEOUT)
         if response is None:
-            raise Unreachable(f'{what}: no answer from {names.resolve(name, self.get_namespace())} '
-                              f'within {SERVICE_TIMEOUT:g} s')
+            where = names.resolve(name, self.get_namespace())
+            raise Unreachable(f'{what}: no answer from {where} within {SERVICE_TIMEOUT:g} s')
         return response
 
     # -- goals -----------------------------------------------------------------------------
@@ -250,4 +250,3 @@ def _json(text):
     except ValueError:
         return {'unreadable': text[:200]}
     return data.get('qualification', data) if isinstance(data, dict) else data
-
