@@ -129,14 +129,26 @@ def _interrupted(verb, kept):
     return decorate
 
 
-def _finish(session, kind, result, data, lines):
-    """Print a goal's outcome; the exit status from its error code (``outcome``)."""
+def _finish(session, kind, result, data, lines, informative=True):
+    """Print a goal's outcome; the exit status from its error code (``outcome``).
+
+    ``lines`` are shown after a failure only when ``informative`` (the result holds
+    something: records made, a fit); the error line always."""
     from rps_calib.demo.live import outcome
     status, code = outcome(kind, result)
     data = dict(data, code=code, error=result.error_string)
     if status != DONE:
-        lines = list(lines) + [f'{kind}: {code}: {result.error_string}']
+        lines = (list(lines) if informative else []) + [
+            f'{kind}: {code}: {result.error_string}']
     session.say(data, lines, status)
+
+
+def _planes(text):
+    """Plane heights of ``--planes``, mm; bad input names ``--planes``."""
+    try:
+        return parse_planes(text)
+    except click.BadParameter as exc:
+        fail(exc.message, '--planes')
 
 
 def _mm(values):
@@ -277,7 +289,7 @@ def campaign(namespace, wait, fmt, campaign_id, resume, design_csv, poses, metho
         fail(f"{campaign_id!r} is not 1-128 letters, digits, '_', '.', ':', '-'", '--id')
     try:
         design = (PoseDesign.from_csv(design_csv) if design_csv else
-                  make_design(poses, method, parse_planes(planes), np.random.default_rng(seed))
+                  make_design(poses, method, _planes(planes), np.random.default_rng(seed))
                   if poses else None)
     except (OSError, ValueError) as exc:
         fail(exc, '--design' if design_csv else '--poses')
@@ -303,7 +315,7 @@ def campaign(namespace, wait, fmt, campaign_id, resume, design_csv, poses, metho
         if result.missing_poses:
             lines.append(f'  rps-calib live campaign --id {result.campaign_id} --resume '
                          'measures them')
-        _finish(session, 'campaign', result, data, lines)
+        _finish(session, 'campaign', result, data, lines, bool(result.records))
 
 
 class _Bar:
@@ -376,7 +388,7 @@ def qualify(namespace, wait, fmt, repeats, plane, tilt, azimuth, output):
                 stream.write(result.qualification_json)
             data['out'] = output
             lines.append(f'written to {output}')
-        _finish(session, 'qualify', result, data, lines)
+        _finish(session, 'qualify', result, data, lines, informative=False)
 
 
 def _prediction(result):
@@ -431,7 +443,7 @@ def calibrate(namespace, wait, fmt, campaign_id, apply_, robust, output):
             lines.append(f'written to {output}')
         lines.append('applied: the controller made it active' if data['applied'] else
                      'not applied' + ('' if apply_ else ' (--apply hands it on)'))
-        _finish(session, 'calibrate', result, data, lines)
+        _finish(session, 'calibrate', result, data, lines, bool(result.parameters.id))
 
 
 @live.command('auto-calibrate')
@@ -458,7 +470,7 @@ def auto_calibrate(namespace, wait, fmt, target_mm, confidence, planes, budget, 
     Exits 1 when the budget is spent without proof. Ctrl-C cancels between batches:
     every record is kept in its campaign, nothing is applied.
     """
-    plane_list = None if planes is None else [z * M_PER_MM for z in parse_planes(planes)]
+    plane_list = None if planes is None else [z * M_PER_MM for z in _planes(planes)]
 
     def feedback(fb):
         bound = ', '.join(f'{z * MM_PER_M:g} mm {b * MM_PER_M:.3f}'
@@ -488,7 +500,7 @@ def auto_calibrate(namespace, wait, fmt, target_mm, confidence, planes, budget, 
         if result.parameters.id and output:
             data['out'] = _write_set(result, output)
             lines.append(f'set {result.parameters.id} written to {output}')
-        _finish(session, 'auto-calibrate', result, data, lines)
+        _finish(session, 'auto-calibrate', result, data, lines, bool(result.poses))
 
 
 @live.command('acceptance')
@@ -509,7 +521,7 @@ def acceptance(namespace, wait, fmt, planes, cycles, quick, limit, output):
     """
     if quick and cycles is not None:
         fail('give --cycles or --quick (5 cycles), not both', '--cycles')
-    plane_list = None if planes is None else [z * M_PER_MM for z in parse_planes(planes)]
+    plane_list = None if planes is None else [z * M_PER_MM for z in _planes(planes)]
     with _suite(namespace, wait, fmt) as session:
         result = _interrupted('acceptance', KEPT['acceptance'])(session.client.run)(
             'acceptance', feedback=lambda fb: click.echo(
@@ -537,7 +549,7 @@ def acceptance(namespace, wait, fmt, planes, cycles, quick, limit, output):
                 output, [f'live suite {session.client.get_namespace()}, qualification '
                          f'{result.qualification_id}'])
             lines.append(f'report: {data["report"]}')
-        _finish(session, 'acceptance', result, data, lines)
+        _finish(session, 'acceptance', result, data, lines, bool(result.verdict))
         if session.status == DONE and result.verdict != 'pass':
             session.status = NO
 
