@@ -23,7 +23,8 @@ from rps_calib import handoff
 from rps_calib.model.units import MM_PER_M
 from rps_calib.demo.client import DemoClient, DemoError
 from rps_calib.handoff.parameter_store import ParameterRecord
-from rps_calib.nodes.compat import call_service, DISCOVERY_SETTLE, wait_for_server
+from rps_calib.nodes.compat import (call_service, DISCOVERY_SETTLE, GOAL_RETRY,
+                                    wait_for_server)
 from rps_calib.nodes.conversions import sign_msg, sign_rollback, record_to_msg, time_to_ns
 from rps_calib.nodes.qos import LATCHED
 from rps_calib.suite import names
@@ -137,9 +138,9 @@ class LiveClient(DemoClient):
                 done = None
             raise Interrupted(what, done) from None
 
-    def _call(self, client, request, name, what):
+    def _call(self, client, request, name, what, retry=None):
         self.need(client, name, 'service')
-        response = call_service(client, request, SERVICE_TIMEOUT)
+        response = call_service(client, request, SERVICE_TIMEOUT, retry=retry)
         if response is None:
             where = names.resolve(name, self.get_namespace())
             raise Unreachable(f'{what}: no answer from {where} within {SERVICE_TIMEOUT:g} s')
@@ -152,25 +153,25 @@ class LiveClient(DemoClient):
 
         ``feedback(fb)`` receives each feedback message.
         """
-        action, client = {'campaign': (CollectMeasurements, self._collect),
-                          'qualify': (Qualify, self._qualify),
-                          'calibrate': (Calibrate, self._calibrate),
-                          'auto-calibrate': (AutoCalibrate, self._auto),
-                          'acceptance': (AcceptanceTest, self._acceptance)}[kind]
+        client = {'campaign': self._collect, 'qualify': self._qualify,
+                  'calibrate': self._calibrate, 'auto-calibrate': self._auto,
+                  'acceptance': self._acceptance}[kind]
+        action = KINDS[kind][0]
         goal = action.Goal()
         for name, value in fields.items():
             if value is not None:
                 setattr(goal, name, value)
+        what = f'{kind} {goal.campaign_id}' if kind == 'campaign' else kind
         return self._run_goal(client, goal,
                               None if feedback is None else (lambda m: feedback(m.feedback)),
-                              timeout, kind)
+                              timeout, what)
 
     # -- the controller's parameter sets ---------------------------------------------------
     def history(self):
         """The sets the controller holds, oldest first: ``(rows, active_id)``, each row a
         dict of id, source and created (ns since the epoch)."""
         response = self._call(self._history, GetParameterHistory.Request(), names.HISTORY,
-                              'history')
+                              'history', retry=GOAL_RETRY)
         rows = [{'id': i, 'source': s, 'created_ns': time_to_ns(t)}
                 for i, s, t in zip(response.ids, response.sources, response.created)]
         return rows, response.active_id

@@ -25,6 +25,9 @@ repeat each other when the motion loop and the publish timer interleave (seen as
 timing-dependent alignment of up to 0.08 mm). It compares the driver's stamps with this
 node's clock: the simulated operator runs on the driver's host (it needs the simulation's
 ground truth, which a real machine does not have).
+
+It does not start (exit 1, naming the other node) when another node already serves the
+align action in its namespace (:mod:`rps_calib.nodes.single_server`).
 """
 import threading
 import time
