@@ -5,8 +5,10 @@ Two align servers on the graph (``operator_sim`` from ``rps-calib up`` and a per
 them rejects it. A node that serves such an action calls :func:`refuse_if_served` before
 creating its server: it waits a discovery window for the graph, then raises
 :class:`~rps_calib.nodes.common.StartupError` naming the node that already serves it and
-what to do. (Two servers started within the same window can still both start; ``rps-calib
-live status`` lists every align server.)
+what to do. A node of the node's own name is not counted: it is this node's predecessor
+whose endpoints a crash left in discovery (a restart must not refuse itself); a live
+namesake is a name clash ROS warns about. Two servers started within the same window can
+still both start; ``rps-calib live status`` lists every align server.
 """
 import time
 
@@ -21,7 +23,8 @@ DISCOVERY_WINDOW = 1.5
 
 
 def servers_of(node, action_name):
-    """The nodes (``/ns/name``) other than ``node`` that serve absolute ``action_name``."""
+    """The nodes (``/ns/name``) that serve absolute ``action_name``, but for any of
+    ``node``'s own name (see the module docstring)."""
     me = (node.get_name(), node.get_namespace())
     found = []
     for other, namespace in node.get_node_names_and_namespaces():
