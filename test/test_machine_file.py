@@ -74,6 +74,8 @@ def test_probe_contact_band():
 @pytest.mark.parametrize('data, match', [
     ({'bogus': 1}, "unknown key 'bogus'"),
     ({'parameters': {'d9x': 1.0}}, "unknown key 'd9x'"),
+    ({'geometry': {'base_raduis': 200.0}},
+     r"geometry: unknown key 'base_raduis' \(known: base_radius, platform_radius, "),
     ({'parameters': {}, 'random': {'seed': 1}}, 'either parameters or random'),
     ({'random': {}}, 'seed is required'),
     ({'random': {'seed': -1}}, 'random.seed'),

@@ -70,6 +70,7 @@ def checked_mapping(where, value, keys):
 
     Shared with the machine-file reader (:mod:`rps_calib.io.machine_file`).
     """
+    keys = tuple(keys)      # may be a generator: used twice below
     if value is None:
         return {}
     if not isinstance(value, dict):
