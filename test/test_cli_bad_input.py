@@ -178,3 +178,16 @@ def test_the_default_machine_does_not_depend_on_the_working_directory(tmp_path, 
     result = run('qualify', '--repeats', 4)
     assert result.exit_code == 0, result.output
     assert 'machine_demo.yaml' in json.loads(result.output)['qualification']['source']
+
+
+def test_calibrating_a_folder_that_is_not_a_bag_says_so(tmp_path):
+    assert_bad(run('calibrate', tmp_path, '--out', tmp_path / 'p.yaml'), 'MEASUREMENTS',
+               'is a folder but not a bag (no metadata.yaml or .mcap file in it)')
+    assert not (tmp_path / 'p.yaml').exists()
+
+
+def test_legs_given_in_metres_get_a_units_hint():
+    result = run('fk', 0.8, 0.8, 0.8)
+    assert 'leg 1 input 0.8000 mm below stroke_min 730 mm' in result.output
+    assert 'leg inputs are in mm: these look like metres' in result.output
+    assert 'look like metres' not in run('fk', 700, 800, 800).output

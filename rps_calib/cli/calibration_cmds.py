@@ -3,6 +3,7 @@
 Every command prints one JSON document on standard output (mm, degrees) and
 progress on standard error. Bad input fails with a message naming the field.
 """
+import os
 import sys
 
 import click
@@ -129,6 +130,9 @@ def calibrate(measurements, output, robust, report_dir, parameters, max_iteratio
         if qualification:
             qualified = Qualification.from_json(qualification)
             z_weight = qualified.z_weight
+        if os.path.isdir(measurements) and not is_bag_dir(measurements):
+            fail(f'{measurements} is a folder but not a bag (no metadata.yaml or .mcap file '
+                 'in it): give a bag directory or a measurement-set CSV', 'MEASUREMENTS')
         records = (read_measurements(measurements) if is_bag_dir(measurements)
                    else MeasurementSet.from_csv(measurements))
         options = IdentificationOptions(

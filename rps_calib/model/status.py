@@ -74,6 +74,10 @@ def _stroke_message(s, limits):
         elif si > limits.stroke_max:
             parts.append(f'leg {i + 1} input {si:.4f} mm above stroke_max '
                          f'{limits.stroke_max:g} mm')
+    if parts and all(0.0 < si * 1000.0 <= limits.stroke_max for si in s) and all(
+            si * 1000.0 >= limits.stroke_min for si in s):
+        parts.append('leg inputs are in mm: these look like metres (x 1000 is within the '
+                     'stroke)')
     return parts
 
 
