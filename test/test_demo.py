@@ -129,3 +129,15 @@ def test_live_demo_refuses_one_verification_pose(tmp_path):
                                tmp_path)
     assert code == 2 and '--verify-poses' in err, f'{out}\n{err}'
     assert not (tmp_path / 'r').exists()
+
+
+def test_live_demo_refuses_a_bad_machine_file_before_any_node_starts(tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text((node_harness.ROOT / 'config' / 'machine_demo.yaml').read_text()
+                   .replace('base_radius', 'base_raduis'))
+    code, out, err = _run_demo(['--out', str(tmp_path / 'r'), '--machine', str(bad)],
+                               tmp_path)
+    assert code == 2, f'{out}\n{err}'
+    assert "--machine: machine file" in err and "unknown key 'base_raduis'" in err
+    assert 'Traceback' not in err
+    assert not (tmp_path / 'r').exists()                               # nothing started

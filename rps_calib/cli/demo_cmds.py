@@ -5,7 +5,8 @@ import sys
 
 import click
 
-from rps_calib.cli.common import default_machine_file, FiniteFloatRange, OutputPath, SEED
+from rps_calib.cli.common import default_machine_file, fail, FiniteFloatRange, OutputPath, SEED
+from rps_calib.io.machine_file import load_machine_file
 from rps_calib.suite.names import normalize_namespace
 
 
@@ -47,12 +48,17 @@ def demo(machine, replay, truth, out_dir, auto_target_mm, batch_size, pose_budge
 
     Exits 1 if the calibrated accuracy misses the target.
     """
-    from rps_calib.demo import flow
-
     try:
         namespace = normalize_namespace(namespace, field='--namespace')
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
+    if replay is None:
+        # Checked before any node starts: the driver would die on it, late, in its log.
+        try:
+            load_machine_file(machine or default_machine_file())
+        except (OSError, ValueError) as exc:
+            fail(exc, '--machine')
+    from rps_calib.demo import flow
 
     if verify_poses == 1:
         raise click.BadParameter('1: 0 (none) or at least 2 poses', param_hint='--verify-poses')
