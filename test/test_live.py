@@ -14,6 +14,7 @@ from click.testing import CliRunner
 import node_harness
 import pytest
 
+from rps_calib import handoff
 from rps_calib.cli import main as cli
 from test_up import _Up
 
@@ -199,8 +200,7 @@ def test_calibrate_a_live_campaign_then_apply_history_and_rollback(harness, suit
     assert again.returncode == 1 and 'already in the history' in again.stderr
     # Signed with another key: refused.
     other = tmp_path / 'other.key'
-    other.write_bytes(os.urandom(32))
-    other.chmod(0o600)
+    handoff.ensure_key(other)
     forged = live(harness, 'apply', str(out), '--id', 'forged', '--key-file', str(other))
     assert forged.returncode == 1 and 'the controller refused forged' in forged.stderr
     back = live_json(harness, 'rollback', 'nominal', '--key-file', _key(harness))

@@ -35,6 +35,8 @@ from rps_calib_msgs.srv import ApplyParameters, GetParameterHistory, RollbackPar
 
 #: Longest wait for the result after a cancel request, s.
 CANCEL_TIMEOUT = 30.0
+#: Longest wait for the suite's nodes to be discovered once the controller answers, s.
+NODE_DISCOVERY = 5.0
 #: Longest wait for a service answer (history, apply, rollback), s.
 SERVICE_TIMEOUT = 10.0
 
@@ -205,13 +207,19 @@ class LiveClient(DemoClient):
         qualification and the driver's statistics (dict, mm; ages in s).
 
         Waits up to :attr:`wait` s for the controller's history service (raises
-        :class:`Unreachable`), then a discovery settle for the rest.
+        :class:`Unreachable`), then up to :data:`NODE_DISCOVERY` s (at most :attr:`wait`)
+        until every node of the suite is seen.
         """
         rows, active_id = self.history()
-        time.sleep(DISCOVERY_SETTLE)
         namespace = self.get_namespace()
-        present = sorted(n for n, ns in self.get_node_names_and_namespaces()
-                         if ns == namespace and not n.startswith('rps_calib_cli_'))
+        deadline = time.monotonic() + min(self.wait, NODE_DISCOVERY)
+        while True:
+            present = sorted(n for n, ns in self.get_node_names_and_namespaces()
+                             if ns == namespace and not n.startswith('rps_calib_cli_'))
+            if set(SYSTEM_NODES) <= set(present) or time.monotonic() > deadline:
+                break
+            time.sleep(0.1)
+        time.sleep(DISCOVERY_SETTLE)
         align = names.resolve(names.OPERATOR_ALIGN, namespace)
         operators = [n for n in present if any(
             name == align for name, _ in get_action_server_names_and_types_by_node(
