@@ -326,12 +326,14 @@ class _Bar:
 
     def __init__(self):
         self.tty = sys.stderr.isatty()
-        self.last, self.count = None, 1
+        self.last, self.count, self.seen = None, 1, set()
 
     def update(self, fb):
-        """Draw the bar for one feedback (``pose_index`` poses done of ``pose_count``)."""
+        """Draw the bar for one feedback: the poses seen before the current one are done
+        (the controller measures plane by plane, so indices do not come in order)."""
         self.count = max(int(fb.pose_count), 1)
-        self._draw(min(int(fb.pose_index), self.count), fb.status)
+        self.seen.add(int(fb.pose_index))
+        self._draw(min(len(self.seen - {int(fb.pose_index)}), self.count), fb.status)
 
     def _draw(self, done, status):
         filled = round(self.WIDTH * done / self.count)

@@ -18,8 +18,8 @@ from rps_calib.nodes.common import StartupError
 from rps_calib.suite import names
 
 #: How long a starting server watches the graph for another one, s (discovery on loopback
-#: takes well under a second).
-DISCOVERY_WINDOW = 1.5
+#: takes well under a second at rest; 1.5 s missed the other server at load 15 on 2 cores).
+DISCOVERY_WINDOW = 3.0
 
 
 def servers_of(node, action_name):
