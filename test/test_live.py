@@ -259,3 +259,16 @@ def test_up_operator_person_with_operator_sim_named_is_refused():
                                       'driver,operator_sim'])
     assert result.exit_code == 2
     assert '--nodes names operator_sim but --operator is person' in result.output
+
+
+def test_the_progress_bar_counts_poses_measured_plane_by_plane(capsys):
+    from types import SimpleNamespace
+    from rps_calib.cli.live_cmds import _Bar
+    bar = _Bar()
+    # Plane 1015 (poses 0, 2), then plane 1215 (poses 1, 3): indices out of order.
+    for index, status in ((0, 'homing on plane 1015 mm'), (0, 'pose 1/4'), (2, 'pose 3/4'),
+                          (1, 'homing on plane 1215 mm'), (1, 'pose 2/4'), (3, 'pose 4/4')):
+        bar.update(SimpleNamespace(pose_index=index, pose_count=4, status=status))
+    bar.close(0)
+    done = [line.split(']')[1].split()[0] for line in capsys.readouterr().err.splitlines()]
+    assert done == ['0/4', '0/4', '1/4', '2/4', '2/4', '3/4', '4/4']
