@@ -7,6 +7,7 @@ import time
 import pytest
 
 from rps_calib.nodes.common import quiet_on_shutdown
+from rps_calib_msgs.action import Qualify
 from rps_calib.nodes.compat import join_executor_pool, RCLError
 
 
@@ -19,6 +20,7 @@ class _Executor:
 
 def test_join_waits_for_a_callback_that_ends():
     executor, finished = _Executor(), threading.Event()
+    # A callback that takes 0.2 s: the behaviour under test, not a wait.
     executor._executor.submit(lambda: (time.sleep(0.2), finished.set()))
     assert join_executor_pool(executor, timeout=5.0)
     assert finished.is_set()
@@ -62,14 +64,16 @@ class _Node:
     def get_logger(self):
         return self.logger
 
-    @quiet_on_shutdown(dict)
+    @quiet_on_shutdown(Qualify.Result)
     def execute_callback(self, goal_handle):
         raise RCLError('feedback publisher is invalid')
 
 
 def test_a_publish_failing_after_shutdown_ends_the_goal_quietly():
     node = _Node(context_ok=False)
-    assert node.execute_callback(object()) == {}
+    result = node.execute_callback(object())
+    assert result.error_code == Qualify.Result.INTERNAL_ERROR    # never success
+    assert 'shutting down' in result.error_string
     assert node.logger.lines == ['shutting down: the goal ended unfinished']
 
 

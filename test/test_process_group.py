@@ -3,11 +3,12 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
+import waiting
 
-from rps_calib.suite.process_group import find_executable, node_environment, NodeSpec, ProcessGroup
+from rps_calib.suite.process_group import (CRASH_POLICY, find_executable, node_environment,
+                                           NodeSpec, ProcessGroup, Restarts, SYSTEM_NODES)
 
 #: A child that prints its environment, then runs until signalled (exit 0 on SIGINT).
 SLEEPER = (
@@ -33,12 +34,8 @@ def _spec(name, code, **env):
 
 
 def _wait_for_text(path, text, timeout=10.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if path.exists() and text in path.read_text():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f'{text!r} not in {path} after {timeout} s')
+    waiting.wait_for(lambda: path.exists() and text in path.read_text(), timeout,
+                     f'{text!r} in {path}')
 
 
 def _gone(pid):
@@ -133,9 +130,36 @@ def test_nodes_die_with_a_killed_supervisor(tmp_path):
         _wait_for_text(tmp_path / 'a.log', 'log_dir')
         process.kill()
         process.wait(10)
-        deadline = time.monotonic() + 10
-        while not _gone(pid) and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert _gone(pid)
+        waiting.wait_for(lambda: _gone(pid), 10.0, f'the orphaned child {pid} exits')
     finally:
         process.kill()
+
+
+def test_restarts_back_off_and_give_up_after_the_limit():
+    restarts = Restarts(first=1.0, longest=5.0, limit=4, window=100.0)
+    assert [restarts.delay('recorder', now=t) for t in (0, 1, 2, 3)] == [1.0, 2.0, 4.0, 5.0]
+    assert restarts.delay('recorder', now=4) is None        # a fifth within the window
+    assert restarts.delay('kinematics', now=4) == 1.0       # counted per node
+    assert restarts.delay('recorder', now=200) == 1.0       # the window has passed
+
+
+def test_the_suite_restarts_only_nodes_without_machine_state():
+    assert CRASH_POLICY == {'driver': 'stop', 'operator_sim': 'stop', 'kinematics': 'restart',
+                            'controller': 'stop', 'calibration': 'restart',
+                            'recorder': 'restart'}
+    assert set(CRASH_POLICY) == set(SYSTEM_NODES)
+
+
+def test_a_dead_node_restarts_with_its_spec_and_log(tmp_path):
+    with ProcessGroup([_spec('a', SLEEPER), _spec('b', SLEEPER)], tmp_path) as group:
+        first, _ = group.start()
+        _wait_for_text(tmp_path / 'a.log', 'range', 30.0)
+        first.process.kill()
+        first.process.wait(10)
+        assert [n.name for n in group.poll()] == ['a'] and group.poll(ignore={'a'}) == []
+        again = group.restart('a')
+        assert again.pid != first.pid and group.poll() == []
+        waiting.wait_for(lambda: (tmp_path / 'a.log').read_text().count('range') >= 2, 60.0,
+                         'the restarted node writes its log')
+        with pytest.raises(ValueError, match='still running'):
+            group.restart('b')

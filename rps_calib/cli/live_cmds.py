@@ -143,6 +143,11 @@ def _finish(session, kind, result, data, lines, informative=True):
     session.say(data, lines, status)
 
 
+def _succeeded(kind, result):
+    from rps_calib.demo.live import outcome
+    return outcome(kind, result)[0] == DONE
+
+
 def _planes(text):
     """Plane heights of ``--planes``, mm; bad input names ``--planes``."""
     try:
@@ -217,9 +222,8 @@ def status(namespace, wait, fmt):
         session.say(data, lines)
 
 
-def _age(seconds):
-    return f'{seconds:.0f} s' if seconds < 120 else (
-        f'{seconds / 60:.0f} min' if seconds < 7200 else f'{seconds / 3600:.1f} h')
+def _age(s):
+    return f'{s:.0f} s' if s < 120 else f'{s / 60:.0f} min' if s < 7200 else f'{s / 3600:.1f} h'
 
 
 def _utc(ns):
@@ -349,8 +353,7 @@ class _Bar:
         """The last bar: every pose done but the ``missing`` ones."""
         if self.last is not None:
             self._draw(self.count - missing, 'done' if not missing else f'{missing} missing')
-        if self.tty and self.last:
-            click.echo('', err=True)
+            click.echo('', err=True, nl=self.tty)
 
 
 # -- qualify, calibrate, auto-calibrate, acceptance ------------------------------------------
@@ -435,7 +438,7 @@ def calibrate(namespace, wait, fmt, campaign_id, apply_, robust, output):
                 'condition_number': result.condition_number,
                 'unidentifiable': list(result.unidentifiable),
                 'rejected_records': list(result.rejected_records),
-                'prediction': prediction, 'applied': bool(apply_ and result.error_code == 0)}
+                'prediction': prediction, 'applied': apply_ and _succeeded('calibrate', result)}
         lines = [f'set {result.parameters.id or "(none)"} from campaign {campaign_id}: '
                  f'{result.iterations} iterations, RMS residual '
                  f'{data["rms_residual_mm"]:.4f} mm, predicted grid maximum '
@@ -493,7 +496,7 @@ def auto_calibrate(namespace, wait, fmt, target_mm, confidence, planes, budget, 
                 'records': result.records, 'set_id': result.parameters.id,
                 'predicted_bound': bound, 'prediction': _prediction(result),
                 'rms_residual_mm': result.rms_residual * MM_PER_M,
-                'applied': bool(apply_ and result.error_code == 0)}
+                'applied': apply_ and _succeeded('auto-calibrate', result)}
         lines = [f'target {target_mm:g} mm ' + ('proven' if result.proven else 'not proven')
                  + f' with {result.poses} poses (campaign {result.campaign_id}): bound '
                  + ', '.join(f'{b["plane_mm"]:g} mm {b["bound_mm"]:.3f} mm' for b in bound),

@@ -45,14 +45,16 @@ SERVICE_TIMEOUT = 10.0
 #: the one for bad input (exit 2 in the CLI); every other code is the machine saying no.
 KINDS = {
     'campaign': (CollectMeasurements, ('SUCCESSFUL', 'INVALID_GOAL', 'PARTIAL', 'CANCELED',
-                                       'FAILED')),
-    'qualify': (Qualify, ('SUCCESSFUL', 'INVALID_GOAL', 'FAILED', 'CANCELED')),
+                                       'FAILED', 'INTERNAL_ERROR')),
+    'qualify': (Qualify, ('SUCCESSFUL', 'INVALID_GOAL', 'FAILED', 'CANCELED',
+                          'INTERNAL_ERROR')),
     'calibrate': (Calibrate, ('SUCCESS', 'INVALID_GOAL', 'NO_DATA', 'NOT_IDENTIFIABLE',
-                              'CANCELED', 'APPLY_REFUSED', 'FAILED')),
+                              'CANCELED', 'APPLY_REFUSED', 'FAILED', 'INTERNAL_ERROR')),
     'auto-calibrate': (AutoCalibrate, ('SUCCESS', 'INVALID_GOAL', 'NOT_PROVEN', 'CANCELED',
-                                       'COLLECT_FAILED', 'APPLY_REFUSED', 'FAILED')),
+                                       'COLLECT_FAILED', 'APPLY_REFUSED', 'FAILED',
+                                       'INTERNAL_ERROR')),
     'acceptance': (AcceptanceTest, ('SUCCESSFUL', 'INVALID_GOAL', 'NOT_QUALIFIED', 'FAILED',
-                                    'CANCELED')),
+                                    'CANCELED', 'INTERNAL_ERROR')),
 }
 
 

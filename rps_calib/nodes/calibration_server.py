@@ -52,7 +52,7 @@ import sys
 import threading
 import time
 
-from rclpy.action import ActionServer, CancelResponse
+from rclpy.action import CancelResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 
@@ -64,7 +64,8 @@ from rps_calib.calibration.identification.estimate import (CalibrationDataError,
 from rps_calib.calibration.accuracy.prediction import MEANING, predict_fit
 from rps_calib.nodes.compat import call_service, wait_for_server
 from rps_calib.nodes.common import (declare_all, end_goal, help_text, LATCHED, MODEL_PARAMS,
-                                    model_from_params, Param, run_node, SingleGoal)
+                                    model_from_params, Param, run_node, serve_action,
+                                    SingleGoal)
 from rps_calib.nodes import qos
 from rps_calib.nodes.conversions import (M_PER_MM, measurements_from_msgs, record_to_msg,
                                          sign_msg, vector_to_si)
@@ -114,8 +115,9 @@ class GoalError(Exception):
         self.code = code
 
 
-class CampaignStore:
-    """Live measurement records per campaign id (thread-safe).
+class LiveRecords:
+    """The ``/rps/measurements`` records received, per campaign id (thread-safe, in memory;
+    not the controller's :class:`~rps_calib.handoff.campaign_store.CampaignStore`).
 
     Campaigns are kept in order of their first record; within a campaign, records by
     ``index``; a record whose index was seen before replaces the earlier one.
@@ -188,8 +190,9 @@ def options_from_goal(goal, default_max_iterations, z_weight, qualification=None
         qualification=None if qualification is None else qualification.to_dict())
 
 
-def records_from_goal(goal, store):
-    """The measurement set (mm) a goal names: a bag, or the live records of ``store``.
+def records_from_goal(goal, live):
+    """The measurement set (mm) a goal names: a bag, or the records in ``live``
+    (:class:`LiveRecords`).
 
     Raises
     ------
@@ -209,9 +212,9 @@ def records_from_goal(goal, store):
             code = _R.NO_DATA if 'no measurement record' in str(exc) else _R.INVALID_GOAL
             raise GoalError(code, f'bag_path: {exc}') from None
     else:
-        messages = store.messages(campaign)
+        messages = live.messages(campaign)
         if not messages:
-            known = store.campaign_ids()
+            known = live.campaign_ids()
             which = f'of campaign {campaign!r} ' if campaign else ''
             raise GoalError(_R.NO_DATA, f'no live record {which}received on '
                             f'{MEASUREMENTS_TOPIC} (campaigns: {known or "none"})')
@@ -369,7 +372,7 @@ class CalibrationServer(Node):
         else:
             self.get_logger().warn(f'no hand-off key at {self.key_path} yet: goals with apply '
                                    'will load it when they need it')
-        self.store = CampaignStore()
+        self.store = LiveRecords()
         #: One goal at a time over /rps/calibrate and /rps/auto_calibrate.
         self.single_goal = SingleGoal(self.get_logger())
         self.group = ReentrantCallbackGroup()
@@ -384,8 +387,8 @@ class CalibrationServer(Node):
                                  LATCHED, callback_group=MutuallyExclusiveCallbackGroup())
         self.apply_client = self.create_client(ApplyParameters, APPLY_SERVICE,
                                                callback_group=self.group)
-        self.action_server = ActionServer(
-            self, Calibrate, ACTION, execute_callback=self.execute_callback,
+        self.action_server = serve_action(
+            self, Calibrate, ACTION, self.execute_callback, self.single_goal,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=self.group)
         self.auto_calibration = AutoCalibration(self, new_set_id, parameter_record)
@@ -447,14 +450,7 @@ class CalibrationServer(Node):
     def execute_callback(self, goal_handle):
         """Run one calibration goal to its result."""
         result = Calibrate.Result()
-        try:
-            self._execute(goal_handle, result)
-        except Exception as exc:  # noqa: BLE001 -- any failure must end the goal with a reason
-            self.get_logger().error(f'calibration failed: {type(exc).__name__}: {exc}')
-            result.error_code = _R.FAILED
-            result.error_string = f'{type(exc).__name__}: {exc}'
-        finally:
-            self.single_goal.release()
+        self._execute(goal_handle, result)      # an exception: serve_action's failure result
         if not self.context.ok():
             # Shutting down (Ctrl-C): the goal's state and result can no longer be sent.
             self.get_logger().info(f'shutting down; the goal ended with {result.error_code}: '

@@ -30,11 +30,10 @@ It does not start (exit 1, naming the other node) when another node already serv
 align action in its namespace (:mod:`rps_calib.nodes.single_server`).
 """
 import threading
-import time
 
 from geometry_msgs.msg import PointStamped
 import numpy as np
-from rclpy.action import ActionServer, CancelResponse
+from rclpy.action import CancelResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -45,8 +44,9 @@ from std_msgs.msg import Bool
 from rps_calib.calibration.campaign.machine_sim import JOG_TOLERANCE, JOGS
 from rps_calib.io.machine_file import load_machine_file, random_machine
 from rps_calib.nodes.common import (declare_all, end_goal, help_text, Param, quiet_on_shutdown,
-                                    RELIABLE, run_node, SingleGoal, StartupError)
-from rps_calib.nodes.compat import GOAL_RETRY, LockedActionClient, send_goal, SpinThread
+                                    RELIABLE, run_node, serve_action, SingleGoal,
+                                    StartupError)
+from rps_calib.nodes.compat import GOAL_RETRY, LockedActionClient, run_goal, SpinThread
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib.nodes.qos import SENSOR
 from rps_calib.nodes.single_server import refuse_if_served
@@ -65,6 +65,8 @@ HELP = help_text('operator_sim', __doc__, PARAMS)
 #: How long the operator looks for the probe touching before refusing, s: messages of the
 #: machine at rest before the last motion may still be in the queue on a busy host.
 CONTACT_WAIT = 1.0
+#: How close (mm) an Align goal's plane must be to the nominal height of a mounted plane.
+PLANE_TOL = 1e-6
 
 
 class OperatorSimNode(Node):
@@ -83,6 +85,7 @@ class OperatorSimNode(Node):
         imperfect = machine.imperfections
         self.table_inexact = any(imperfect.table_repeatability + imperfect.table_backlash)
         self.travel = machine.limits.table_travel
+        self.planes = tuple(nominal for nominal, _ in machine.planes)   # mm
         self._rng = np.random.default_rng(machine.noise_seed)
         self._marks = {}
         self._seen = threading.Condition()
@@ -114,8 +117,8 @@ class OperatorSimNode(Node):
         group = ReentrantCallbackGroup()
         #: One alignment at a time (a person aligns one pose at a time).
         self.single_goal = SingleGoal(self.get_logger())
-        self._server = ActionServer(self, Align, names.OPERATOR_ALIGN,
-                                    self.single_goal.releasing(self.align_callback),
+        self._server = serve_action(self, Align, names.OPERATOR_ALIGN, self.align_callback,
+                                    self.single_goal,
                                     goal_callback=lambda _: self.single_goal.accept(
                                         'align goal rejected: another alignment is running '
                                         '(one at a time)'),
@@ -182,19 +185,15 @@ class OperatorSimNode(Node):
         if not self._move.discovery.wait(5.0):
             raise RuntimeError('the driver action /rps/driver/move is not available')
         goal = MoveActuators.Goal(table=[float(v) * M_PER_MM for v in table])
-        handle = send_goal(self._move, goal, self.config['timeout'], GOAL_RETRY)
-        if handle is None or not handle.accepted:
+        outcome = run_goal(self._move, goal, self.config['timeout'], names.DRIVER_MOVE,
+                           self.context, lambda: goal_handle.is_cancel_requested,
+                           retry=GOAL_RETRY, gone=RuntimeError)
+        if not outcome.accepted:
             raise RuntimeError('the driver did not accept the table move')
-        future = handle.get_result_async()
-        done = threading.Event()
-        future.add_done_callback(lambda _: done.set())
-        deadline = time.monotonic() + self.config['timeout']
-        while not done.wait(0.02):
-            if goal_handle.is_cancel_requested:
-                handle.cancel_goal_async()
-            if time.monotonic() > deadline:
-                raise RuntimeError('the driver did not finish the table move')
-        return future.result().result
+        if outcome.result is None:
+            return MoveActuators.Result(error_code=MoveActuators.Result.CANCELED,
+                                        error_string='canceled; the driver did not answer')
+        return outcome.result
 
     @quiet_on_shutdown(Align.Result)
     def align_callback(self, goal_handle):
@@ -202,11 +201,10 @@ class OperatorSimNode(Node):
         R = Align.Result
         goal = goal_handle.request
         result = Align.Result()
+        problem = align_goal_problem(goal, self.planes)
+        if problem:
+            return _end(goal_handle, result, R.INVALID_GOAL, problem)
         plane = round(goal.plane_z * MM_PER_M, 6)
-        if not np.isfinite(plane) or goal.pose_index >= max(goal.pose_count, 1):
-            return _end(goal_handle, result, R.INVALID_GOAL,
-                        f'plane_z {goal.plane_z} m / pose_index {goal.pose_index} of '
-                        f'{goal.pose_count}: expected a finite plane and index < count')
         seen = self._look()
         if seen is None:
             return _end(goal_handle, result, R.REFUSED, 'no ground truth from the driver')
@@ -258,6 +256,18 @@ def _end(goal_handle, result, code, reason):
     result.error_code, result.error_string = code, reason
     end_goal(goal_handle, code, Align.Result.CONFIRMED, Align.Result.CANCELED)
     return result
+
+
+def align_goal_problem(goal, planes):
+    """Why an Align goal is invalid, or '': ``plane_z`` must be one of the machine's mounted
+    ``planes`` (nominal heights, mm) and ``pose_index < pose_count``."""
+    plane = goal.plane_z * MM_PER_M
+    if not any(abs(plane - p) <= PLANE_TOL for p in planes):
+        return (f'plane_z = {goal.plane_z:g} m is not a plane of the machine (its planes: '
+                f'{", ".join(f"{p * M_PER_MM:g}" for p in planes)} m)')
+    if goal.pose_index >= max(goal.pose_count, 1):
+        return f'pose_index {goal.pose_index} of {goal.pose_count}: expected index < count'
+    return ''
 
 
 def main(args=None):

@@ -32,8 +32,8 @@ from typing import Protocol
 
 import numpy as np
 
-from rps_calib.model import (axis_from_tilt_azimuth, forward, home_legs, inverse,
-                             KinematicsError)
+from rps_calib.model import axis_from_tilt_azimuth, home_legs, inverse, KinematicsError
+from rps_calib.model.table import model_table
 
 #: Probe result codes (the Probe action's, see ``msg_defs/action/Probe.action``).
 TRIGGERED = 'triggered'
@@ -324,9 +324,11 @@ def pose_path(params, plane, axis, geometry, limits, step):
 def _predicted_table(params, geometry, limits, h, legs):
     """Where the model puts the table for the mark to lie under the ball at ``legs`` (mm),
     so that it moves there during the probe's approach and the operator only corrects the
-    model's error; None when beyond the travel (the table stays)."""
-    focus = forward(params, np.stack([h.legs, legs]), geometry).focus
-    table = h.table + focus[1, :2] - focus[0, :2]
+    model's error; None when beyond the travel or not computable (the table stays)."""
+    try:
+        table = model_table(params, h.legs, h.table, legs, geometry)
+    except KinematicsError:
+        return None
     return None if (np.abs(table) > limits.table_travel).any() else table
 
 

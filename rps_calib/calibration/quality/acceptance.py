@@ -41,6 +41,7 @@ from rps_calib.calibration.campaign.noise import NoiseModel
 from rps_calib.calibration.campaign.simulation import touch_off_home
 from rps_calib.model.geometry import Geometry
 from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, inverse
+from rps_calib.model.table import model_table
 
 #: Requirement: every attained focus within this distance of the target, mm.
 DEFAULT_LIMIT = 0.5
@@ -392,7 +393,6 @@ def run_acceptance(machine, params, qualification, planes, cycles, geometry, lim
         h = procedure.home(machine, params, plane, geometry, limits, settings, check_cancel)
         mark = None if truth is None else truth(machine.move())
         start = h.offset
-        home_focus = forward(params, h.legs, geometry).focus[0]
         for pose in (p for p in poses if p[0] == plane):
             _, tilt, azimuth = pose
             path = procedure.pose_path(params, plane,
@@ -401,7 +401,7 @@ def run_acceptance(machine, params, qualification, planes, cycles, geometry, lim
                                        geometry, limits, settings.waypoint_step)
             legs = path.legs_at(0.0)
             below = path.legs_at(-settings.approach)
-            table = model_table(params, geometry, h, home_focus, legs)
+            table = model_table(params, h.legs, h.table, legs, geometry)
             if (np.abs(table) > limits.table_travel - procedure.PRE_POSITION).any():
                 raise procedure.StepFailed(
                     f'acceptance pose {plane:g} mm, tilt {tilt:g} deg, azimuth {azimuth:g}'
@@ -420,7 +420,7 @@ def run_acceptance(machine, params, qualification, planes, cycles, geometry, lim
                 touch = procedure.touch_off(machine, path, start, settings, check_cancel)
                 aligned = np.asarray(machine.align(plane, done, total, False), float)
                 start = touch.d
-                expected = model_table(params, geometry, h, home_focus, touch.legs)
+                expected = model_table(params, h.legs, h.table, touch.legs, geometry)
                 measured.append(np.r_[aligned - expected, -touch.d])
                 done += 1
             attained.append((pose, np.array(measured),
@@ -428,10 +428,3 @@ def run_acceptance(machine, params, qualification, planes, cycles, geometry, lim
     if any(t is None for _, _, t in attained):
         attained = [(pose, m, None) for pose, m, _ in attained]
     return evaluate_acceptance(attained, qualification, limit)
-
-
-def model_table(params, geometry, home, home_focus, legs):
-    """Table x, y (mm) that puts the plane's mark under the ball at ``legs`` (3,) mm by the
-    model ``params``: ``T_home + F̂_xy(s) - F̂_xy(s_home)`` (``home_focus``: F̂(s_home))."""
-    focus = forward(params, np.asarray(legs, float), geometry).focus[0]
-    return np.asarray(home.table, float) + focus[:2] - home_focus[:2]

@@ -42,8 +42,9 @@ from rps_calib.calibration.campaign.simulation import touch_off_home
 from rps_calib.model.bounds import clip_text, LENGTH_MAX
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.jacobians import focus_jacobians
-from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, inverse
+from rps_calib.model.kinematics import axis_from_tilt_azimuth, inverse
 from rps_calib.model.parameters import ParameterSet
+from rps_calib.model.table import model_table
 
 #: Default qualification pose: plane (mm), tilt and azimuth (deg).
 DEFAULT_POSE = (1015.0, 10.0, 30.0)
@@ -194,8 +195,7 @@ def run_qualification(machine, params, pose=DEFAULT_POSE, repeats=DEFAULT_REPEAT
     path = procedure.pose_path(params, plane, axis_from_tilt_azimuth(math.radians(tilt),
                                                                      math.radians(azimuth)),
                                geometry, limits, settings.waypoint_step)
-    focus = forward(params, np.stack([h.legs, path.legs_at(0.0)]), geometry).focus
-    target = np.asarray(h.table, float) + focus[1, :2] - focus[0, :2]
+    target = model_table(params, h.legs, h.table, path.legs_at(0.0), geometry)
     if (np.abs(target) > limits.table_travel - procedure.PRE_POSITION).any():
         raise procedure.StepFailed(f'qualification pose {pose}: the table would need '
                                    f'{target.round(3).tolist()} mm, beyond the travel '

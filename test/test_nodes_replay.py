@@ -6,10 +6,10 @@ wait has a timeout and every process is stopped at the end of its test.
 """
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -19,6 +19,7 @@ from rps_calib_msgs.srv import StartRecording
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
+import waiting
 
 from rps_calib.io.bag import BagReader, BagWriter, DEFAULT, LATCHED, read_measurements
 from rps_calib.io.bag.codec import encode
@@ -64,9 +65,11 @@ def test_replay_sends_the_recorded_bytes_in_order_at_the_scaled_pace(harness, tm
     with BagReader(bag_dir) as reader:
         recorded = [m.data for m in reader.messages()]
     got = []
+    # The pace is the replay's: each message's source stamp (its publish time), not its
+    # arrival here, which a loaded machine can bunch up.
     subscription = harness.node.create_subscription(
-        JointState, '/joint_states', lambda data: got.append((time.monotonic(), data)), 50,
-        raw=True)
+        JointState, '/joint_states',
+        lambda data, info: got.append((info['source_timestamp'] * 1e-9, data)), 50, raw=True)
     try:
         with harness.running('replay', bag=str(bag_dir), rate=2.0, wait_subscribers=1,
                              linger=0.5) as process:
@@ -98,7 +101,8 @@ def test_latched_topic_keeps_its_qos_from_recording_to_replay(harness, tmp_path)
                                          node.get_subscriptions_info_by_topic(
                                             '/rps/kinematic_parameters')),
                              what='recorder subscribed')
-            time.sleep(1.0)
+            harness.wait_for(lambda: waiting.messages_written(
+                tmp_path / 'latched', '/rps/kinematic_parameters') == 1, 'the set written')
             assert harness.call(stop, Trigger.Request()).success
     finally:
         node.destroy_publisher(publisher)
@@ -116,7 +120,9 @@ def test_latched_topic_keeps_its_qos_from_recording_to_replay(harness, tmp_path)
                                      node.get_publishers_info_by_topic(
                                         '/rps/kinematic_parameters')),
                          what='replay publisher')
-        time.sleep(1.0)  # the set is published by now; only a latched topic still delivers it
+        # Subscribe only after the replay published the set: a latched topic still delivers.
+        harness.wait_for(lambda: re.search(r' (\d+)/\1 messages', replay.output()),
+                         'the replay published the bag')
         subscription = node.create_subscription(
             KinematicParameters, '/rps/kinematic_parameters', late.append, qos)
         try:
