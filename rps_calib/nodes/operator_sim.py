@@ -26,6 +26,9 @@ repeat each other when the motion loop and the publish timer interleave (seen as
 timing-dependent alignment of up to 0.08 mm). It compares the driver's stamps with this
 node's clock: the simulated operator runs on the driver's host (it needs the simulation's
 ground truth, which a real machine does not have).
+
+It does not start (exit 1, naming the other node) when another node already serves the
+align action in its namespace (:mod:`rps_calib.nodes.single_server`).
 """
 import threading
 
@@ -47,6 +50,7 @@ from rps_calib.nodes.common import (declare_all, end_goal, help_text, Param, qui
 from rps_calib.nodes.compat import GOAL_RETRY, LockedActionClient, run_goal, SpinThread
 from rps_calib.nodes.conversions import M_PER_MM, MM_PER_M
 from rps_calib.nodes.qos import SENSOR
+from rps_calib.nodes.single_server import refuse_if_served
 from rps_calib.suite import names
 from rps_calib_msgs.action import Align, MoveActuators
 
@@ -77,6 +81,7 @@ class OperatorSimNode(Node):
                        else random_machine(config['seed']))
         except (OSError, ValueError) as exc:
             raise StartupError(f'machine: {exc}') from None
+        refuse_if_served(self)
         self.noise = machine.operator_noise
         imperfect = machine.imperfections
         self.table_inexact = any(imperfect.table_repeatability + imperfect.table_backlash)
