@@ -14,8 +14,9 @@ from geometry_msgs.msg import Point, Vector3
 from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
 from goal_handles import FakeGoalHandle as _GoalHandle
-from rps_calib_msgs.action import (AcceptanceTest, AutoCalibrate, CollectMeasurements,
-                                   MoveFocus, Probe, Qualify)
+from rps_calib_msgs.action import (AcceptanceTest, Align, AutoCalibrate, Calibrate,
+                                   CollectMeasurements, MoveActuators, MoveFocus, Probe,
+                                   Qualify)
 from rps_calib_msgs.msg import KinematicParameters
 from rps_calib_msgs.srv import ApplyParameters, ForwardKinematics, InverseKinematics
 
@@ -25,11 +26,13 @@ from rps_calib.io.machine_file import random_machine
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.parameters import PARAM_NAMES, ParameterSet, TOLERANCES
 from rps_calib.nodes.auto_calibration import options_from_goal as auto_options
+from rps_calib.nodes.calibration_server import GoalError, options_from_goal
 from rps_calib.nodes.campaign_action import check_campaign
 from rps_calib.nodes.common import LogLimiter
 from rps_calib.nodes.controller import ControllerNode
 from rps_calib.nodes.driver import DriverNode
 from rps_calib.nodes.focus_action import FocusAction
+from rps_calib.nodes.operator_sim import align_goal_problem
 from rps_calib.nodes.conversions import record_from_msg, sign_msg, solve_forward, solve_inverse
 from rps_calib.nodes.quality_actions import check_acceptance, check_qualify
 
@@ -293,3 +296,50 @@ def test_a_probe_goal_with_too_many_waypoints_is_refused_before_any_work():
     code, reason, _, _ = DriverNode._check_probe(_Driver(), goal)
     assert code == Probe.Result.INVALID_GOAL
     assert reason.startswith('legs: 100001 waypoints') and 'at most' in reason
+
+
+@FUZZ
+@given(legs=st.lists(DOUBLE, max_size=5), table=st.lists(DOUBLE, max_size=4))
+def test_move_actuators_goal_check_names_the_field(legs, table):
+    """Any target: accepted within the stroke and travel, or refused naming legs / table."""
+    r = MoveActuators.Result
+    code, reason, legs_mm, table_mm = DriverNode._check_goal(
+        _Driver(), MoveActuators.Goal(legs=legs, table=table))
+    assert code != r.INTERNAL_ERROR and len(reason) < 600
+    if code == r.SUCCESSFUL:
+        lim = _Driver.machine.limits
+        assert ((legs_mm >= lim.stroke_min) & (legs_mm <= lim.stroke_max)).all()
+        assert (np.abs(table_mm) <= lim.table_travel).all()
+    else:
+        assert code in (r.INVALID_GOAL, r.OUT_OF_RANGE)
+        assert 'leg' in reason or 'table' in reason, reason
+
+
+@FUZZ
+@given(plane_z=PLANE, pose_index=UINT, pose_count=UINT)
+def test_align_goal_check_names_the_field(plane_z, pose_index, pose_count):
+    """An alignment is asked only on a mounted plane (1e300 m, -1 m, NaN are refused)."""
+    goal = Align.Goal(plane_z=plane_z, pose_index=pose_index, pose_count=pose_count)
+    planes = [1e3 * z for z in PLANES_M]
+    problem = align_goal_problem(goal, planes)
+    if problem == '':
+        assert any(abs(plane_z * 1e3 - p) < 1e-3 for p in planes)
+        assert pose_index < max(pose_count, 1)
+    else:
+        assert problem.split(' ')[0] in ('plane_z', 'pose_index'), problem
+
+
+@FUZZ
+@given(subset=st.lists(st.one_of(TEXT, st.sampled_from(PARAM_NAMES)), max_size=25),
+       iterations=UINT, robust=st.booleans())
+def test_calibrate_goal_check_names_the_field(subset, iterations, robust):
+    """Options within the limits, or INVALID_GOAL naming the field; nothing else raised."""
+    goal = Calibrate.Goal(parameter_subset=subset, max_iterations=iterations, robust=robust)
+    try:
+        options = options_from_goal(goal, 100, 10.0)
+    except GoalError as exc:
+        assert exc.code == Calibrate.Result.INVALID_GOAL
+        assert str(exc).split(':')[0] in ('parameter_subset', 'max_iterations'), str(exc)
+    else:
+        assert 1 <= options.max_iterations and options.robust == robust
+        assert set(options.parameters or PARAM_NAMES) <= set(PARAM_NAMES)
