@@ -136,7 +136,7 @@ def test_ctrl_c_cancels_a_campaign_and_resume_finishes_it(harness, suite, tmp_pa
     err_path = tmp_path / 'campaign.err'
     with open(err_path, 'w') as err_file:
         process = subprocess.Popen(
-            [str(RPS_CALIB), 'live', 'campaign', '--id', 'cut', '--poses', '6', '--seed', '2',
+            [str(RPS_CALIB), 'live', 'campaign', '--id', 'cut', '--poses', '20', '--seed', '2',
              '--planes', '1015', '--namespace', NS], env=_env(harness),
             stdout=subprocess.DEVNULL, stderr=err_file, stdin=subprocess.DEVNULL,
             start_new_session=True)
@@ -157,7 +157,7 @@ def test_ctrl_c_cancels_a_campaign_and_resume_finishes_it(harness, suite, tmp_pa
     data = live_json(harness, 'campaign', '--id', 'cut', '--resume')
     assert data['campaign_id'] == 'cut' and data['code'] == 'SUCCESSFUL'
     assert data['missing_poses'] == [] and data['failed'] == []
-    assert 1 <= data['records'] - 1 < 6, data     # a new home, then only the missing poses
+    assert 1 <= data['records'] - 1 < 20, data    # a new home, then only the missing poses
 
 
 def _poses_done(process, err_path):

@@ -19,6 +19,7 @@ import sys
 
 import node_harness
 import pytest
+from rps_calib_msgs.action import Calibrate, CollectMeasurements, MoveFocus
 import two_hosts
 
 from rps_calib import handoff
@@ -133,7 +134,7 @@ def test_two_hosts_give_the_records_of_one_host(runs):
     for name, count in (('a', POSES), ('b', SECOND)):
         for run in (one, two):
             campaign = run['campaigns'][name]
-            assert campaign['error_code'] == 0, campaign
+            assert campaign['error_code'] == CollectMeasurements.Result.SUCCESSFUL, campaign
             assert campaign['records_reported'] == count + 2
             assert len(campaign['records']) == count + 2
         # The same records, bit for bit, live and in the recorder's bags.
@@ -142,8 +143,9 @@ def test_two_hosts_give_the_records_of_one_host(runs):
         assert (bags[1].legs == bags[0].legs).all() and (bags[1].table_xy ==
                                                          bags[0].table_xy).all()
     for run in (one, two):
-        assert run['calibrate']['error_code'] == 0, run['calibrate']
-        assert run['move_focus']['error_code'] == 0, run['move_focus']
+        assert run['calibrate']['error_code'] == Calibrate.Result.SUCCESS, run['calibrate']
+        assert run['move_focus']['error_code'] == MoveFocus.Result.SUCCESSFUL, \
+            run['move_focus']
     assert two['calibrate']['values'] == one['calibrate']['values']
     assert two['move_focus']['true_focus'] == one['move_focus']['true_focus']
     assert set(runs['codes'].values()) == {0}, runs['codes']
