@@ -263,8 +263,8 @@ def test_up_operator_person_with_operator_sim_named_is_refused():
 
 def test_the_progress_bar_counts_poses_measured_plane_by_plane(capsys):
     from types import SimpleNamespace
-    from rps_calib.cli.live_cmds import _Bar
-    bar = _Bar()
+    from rps_calib.cli.progress_bar import ProgressBar
+    bar = ProgressBar()
     # Plane 1015 (poses 0, 2), then plane 1215 (poses 1, 3): indices out of order.
     for index, status in ((0, 'homing on plane 1015 mm'), (0, 'pose 1/4'), (2, 'pose 3/4'),
                           (1, 'homing on plane 1215 mm'), (1, 'pose 2/4'), (3, 'pose 4/4')):

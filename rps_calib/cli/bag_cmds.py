@@ -8,7 +8,7 @@ import tempfile
 
 import click
 
-from rps_calib.cli.common import fail, FiniteFloatRange, OutputPath
+from rps_calib.cli.common import fail, FiniteFloatRange, FORCE_OPTION, OutputPath, staged_file
 from rps_calib.io.bag import BagError, bag_info, export_csv, format_info, recover_bag
 
 
@@ -69,7 +69,8 @@ def recover_command(bag_dir, output, as_json):
               default=None, help='CSV file to write (default: standard output).')
 @click.option('--campaign', 'campaign_id', default=None,
               help='Only the records of this campaign id (default: all, in bag order).')
-def export_command(bag_dir, as_csv, output, campaign_id):
+@FORCE_OPTION
+def export_command(bag_dir, as_csv, output, campaign_id, force):
     """Write a bag's measurement records as the calibration's measurement-set CSV."""
     try:
         if output is None:
@@ -79,7 +80,8 @@ def export_command(bag_dir, as_csv, output, campaign_id):
                 with open(path) as stream:
                     sys.stdout.write(stream.read())
         else:
-            records = export_csv(bag_dir, output, campaign_id)
+            with staged_file(output) as tmp:
+                records = export_csv(bag_dir, tmp, campaign_id)
             click.echo(f'wrote {len(records)} records ({records.n_homes} home, '
                        f'{records.n_poses} pose) to {output}', err=True)
     except (BagError, ValueError) as exc:

@@ -21,7 +21,8 @@ from rps_calib.calibration.campaign.noise import NoiseModel
 from rps_calib.calibration.quality.qualification import Qualification
 from rps_calib.calibration.campaign.simulation import simulate_campaign
 from rps_calib.calibration.studies.paper_study import StudyConfig, run_study
-from rps_calib.cli.common import echo_json, fail, OutputPath, parse_planes, progress, SEED
+from rps_calib.cli.common import (echo_json, fail, FORCE_OPTION, OutputPath, parse_planes,
+                                  progress, SEED, staged_dir, staged_file)
 from rps_calib.model.parameters import ParameterSet
 
 
@@ -43,11 +44,13 @@ def _load_params(path, what):
 @click.option('--seed', type=SEED, default=None, help='Seed of the random design.')
 @click.option('--out', 'output', type=OutputPath(dir_okay=False), required=True,
               help='Pose-design CSV to write (plane_z,tilt_deg,azimuth_deg).')
-def design(count, method, planes, seed, output):
+@FORCE_OPTION
+def design(count, method, planes, seed, output, force):
     """Choose the poses of a calibration campaign."""
     try:
         result = make_design(count, method, parse_planes(planes), np.random.default_rng(seed))
-        result.to_csv(output)
+        with staged_file(output) as tmp:
+            result.to_csv(tmp)
     except (OSError, ValueError) as exc:
         fail(exc)
     per_plane = {f'{z:g}': int(np.count_nonzero(result.plane_z == z)) for z in result.planes}
@@ -72,7 +75,8 @@ def design(count, method, planes, seed, output):
               help='Measurement-set CSV to write.')
 @click.option('--save-truth', type=OutputPath(dir_okay=False), default=None,
               help='Also write the true parameter set (YAML) here.')
-def simulate(truth, machine_seed, poses_path, noise, seed, output, save_truth):
+@FORCE_OPTION
+def simulate(truth, machine_seed, poses_path, noise, seed, output, save_truth, force):
     """Simulate the paper's measurement campaign on a machine with known parameters."""
     if (truth is None) == (machine_seed is None):
         raise click.UsageError('give exactly one of --truth and --random-machine')
@@ -89,9 +93,11 @@ def simulate(truth, machine_seed, poses_path, noise, seed, output, save_truth):
             params, poses, noise_model, np.random.default_rng(seed),
             comments=[f'simulated: {source}, poses {poses_path}, noise {noise_model}, '
                       f'seed {seed}'])
-        campaign.measurements.to_csv(output)
+        with staged_file(output) as tmp:
+            campaign.measurements.to_csv(tmp)
         if save_truth:
-            params.to_yaml(save_truth)
+            with staged_file(save_truth) as tmp:
+                params.to_yaml(tmp)
     except (OSError, ValueError) as exc:
         fail(exc)
     records = campaign.measurements
@@ -122,8 +128,9 @@ def simulate(truth, machine_seed, poses_path, noise, seed, output, save_truth):
               help='Qualification (JSON of rps-calib qualify): its noise sets the z weight '
                    '(overrides --z-weight), the result records it, and the fit is checked '
                    'for adequacy (with leg scale factors tried when it is flagged).')
+@FORCE_OPTION
 def calibrate(measurements, output, robust, report_dir, parameters, max_iterations, z_weight,
-              noise_std, qualification):
+              noise_std, qualification, force):
     """Identify the machine's parameters from a measurement-set CSV or a bag directory."""
     qualified = None
     try:
@@ -147,7 +154,8 @@ def calibrate(measurements, output, robust, report_dir, parameters, max_iteratio
             progress(f'iteration {iteration}: cost {cost:.6g} mm^2, rms xy {rms:.4f} mm')
 
         result = identify(records, options, callback=callback)
-        result.parameters.to_yaml(output)
+        with staged_file(output) as tmp:
+            result.parameters.to_yaml(tmp)
         data = result.to_dict()
         data['z_weight'] = z_weight
         if qualified is not None:
@@ -155,7 +163,8 @@ def calibrate(measurements, output, robust, report_dir, parameters, max_iteratio
             data.update(assess_fit(records, result, qualified))
         if report_dir:
             from rps_calib.io.report import write_calibration_report
-            data['report'] = write_calibration_report(result, records, report_dir)
+            with staged_dir(report_dir) as tmp:
+                data['report'] = tmp.moved(write_calibration_report(result, records, tmp.path))
     except (OSError, ValueError, BagError) as exc:
         fail(exc)
     data['out'] = output
@@ -192,21 +201,24 @@ def evaluate(truth, model, planes):
 @click.option('--imperfections', is_flag=True,
               help='Instead: calibrated accuracy and the adequacy check against '
                    'imperfection level (imperfections.md).')
-def study(output, quick, seed, imperfections):
+@FORCE_OPTION
+def study(output, quick, seed, imperfections, force):
     """Reproduce the paper's numerical study and put the designed poses beside it."""
     if imperfections:
         from rps_calib.io.quality_report import write_imperfection_study_report
         config = (ImperfectionStudyConfig.quick(seed) if quick
                   else ImperfectionStudyConfig(seed=seed))
         result = run_imperfection_study(config, progress=progress)
-        path = write_imperfection_study_report(result, output)
+        with staged_dir(output) as tmp:
+            path = tmp.moved(write_imperfection_study_report(result, tmp.path))
         echo_json({'report': path, 'targets': result['targets'],
                    'elapsed_s': result['elapsed_s']})
         return
     from rps_calib.io.report import write_study_report
     config = StudyConfig.quick(seed) if quick else StudyConfig(seed=seed)
     result = run_study(config, progress=progress)
-    path = write_study_report(result, output)
+    with staged_dir(output) as tmp:
+        path = tmp.moved(write_study_report(result, tmp.path))
     echo_json({'report': path, 'targets': result['targets'], 'elapsed_s': result['elapsed_s'],
                'a': {k: v for k, v in result['a'].items() if not isinstance(v, list)}})
 

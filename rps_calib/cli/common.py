@@ -2,11 +2,18 @@
 
 Bad input (an unreadable or malformed file, a value beyond its bound) exits with status 2
 and one line naming the field and the limit, the same status click gives a bad option.
+
+Outputs: one policy for every writer. An existing output (a file, or a folder that is not
+empty) is refused with exit 2 naming it, unless the command's ``--force`` is given; and an
+output is written beside its place first and moved there whole (:func:`staged_file`,
+:func:`staged_dir`), so a failed or interrupted command never leaves a half-written one.
 """
+import contextlib
 import json
 import math
 import os
 from pathlib import Path
+import shutil
 
 import click
 
@@ -48,15 +55,25 @@ class FiniteFloatRange(click.FloatRange):
 class OutputPath(click.Path):
     """A file or folder a command will write: checked before any work is done.
 
-    A file's folder must exist and be writable (an existing file is replaced); a folder
-    may be new, and then its nearest existing parent must be a writable folder. So a
-    command that would fail to write its result fails at once and writes nothing.
+    A file's folder must exist and be writable; a folder may be new, and then its nearest
+    existing parent must be a writable folder. An existing file, or a folder that is not
+    empty, is refused unless the command's ``--force`` (:data:`FORCE_OPTION`, read before
+    the other options) is given; ``refuse_existing=False`` leaves that to the command (the
+    demo refuses a used folder outright). So a command that would fail to write its result,
+    or would overwrite one, fails at once and writes nothing.
     """
+
+    def __init__(self, *args, refuse_existing=True, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.refuse_existing = refuse_existing
 
     def convert(self, value, param, ctx):
         converted = super().convert(value, param, ctx)
         path = Path(converted)
         if path.exists():
+            used = not path.is_dir() or any(path.iterdir())
+            if self.refuse_existing and used and not (ctx and ctx.params.get('force')):
+                self.fail(f'{str(path)!r} exists; give --force to overwrite it.', param, ctx)
             target = path
         elif self.file_okay:
             target = path.parent if str(path.parent) else Path('.')
@@ -72,6 +89,70 @@ class OutputPath(click.Path):
         if not os.access(target, os.W_OK):
             self.fail(f'{str(target)!r} is not writable.', param, ctx)
         return converted
+
+
+#: ``--force`` of a command with :class:`OutputPath` options (eager: read before them).
+FORCE_OPTION = click.option('--force', is_flag=True, is_eager=True,
+                            help='Overwrite existing outputs (default: refuse them).')
+
+
+def _fsync(path):
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def staged_file(path):
+    """Yield a temporary path beside ``path`` (same suffix) for a writer to fill.
+
+    On success the file is synced and moved onto ``path`` in one step (``os.replace``);
+    on any failure it is removed and ``path`` keeps what it had.
+    """
+    path = Path(path)
+    tmp = path.with_name(f'.{path.stem}.{os.getpid()}.tmp{path.suffix}')
+    try:
+        yield str(tmp)
+        _fsync(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+class StagedDir:
+    """A temporary folder beside an output folder (see :func:`staged_dir`)."""
+
+    def __init__(self, tmp, final):
+        self.path, self.final = str(tmp), Path(final)
+
+    def moved(self, inner):
+        """Where ``inner`` (a path in the temporary folder) is once the folder is moved."""
+        return str(self.final / Path(inner).relative_to(self.path))
+
+
+@contextlib.contextmanager
+def staged_dir(path):
+    """Yield a :class:`StagedDir` beside the folder ``path`` for a writer to fill.
+
+    On success it becomes ``path``; an existing ``path`` (allowed by ``--force``) is
+    replaced whole, not merged. On any failure it is removed and ``path`` is untouched.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f'.{path.name}.{os.getpid()}.tmp')
+    old = path.with_name(f'.{path.name}.{os.getpid()}.old')
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        yield StagedDir(tmp, path)
+        if path.exists():
+            os.replace(path, old)
+        os.replace(tmp, path)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.rmtree(old, ignore_errors=True)
 
 
 #: A random seed: numpy takes only integers >= 0.

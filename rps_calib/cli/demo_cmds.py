@@ -19,7 +19,8 @@ from rps_calib.suite.names import normalize_namespace
 @click.option('--truth', type=click.Path(exists=True, dir_okay=False, path_type=Path),
               default=None, help='With --replay: true parameters (default: truth.yaml '
               'beside the bag).')
-@click.option('--out', 'out_dir', type=OutputPath(file_okay=False, path_type=Path),
+@click.option('--out', 'out_dir', type=OutputPath(file_okay=False, path_type=Path,
+                                                  refuse_existing=False),
               default=None, help='Report folder (default: out/demo-<time>).')
 @click.option('--auto-target', 'auto_target_mm', default=0.15, show_default=True,
               type=FiniteFloatRange(min=0.0, min_open=True),

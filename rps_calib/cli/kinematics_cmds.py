@@ -18,6 +18,7 @@ import click
 import numpy as np
 
 from rps_calib.calibration.campaign.measurements import read_csv_rows
+from rps_calib.cli.common import FORCE_OPTION, OutputPath, staged_file
 from rps_calib.model.geometry import MachineLimits
 from rps_calib.model.kinematics import axis_from_tilt_azimuth, forward, inverse, status_name
 from rps_calib.model.parameters import ParameterSet
@@ -106,29 +107,33 @@ def _json_value(key, row):
 
 def _emit(res, extra, fmt, output, single):
     """Write an FK/IK result as one JSON object, JSON lines or CSV (units in the names)."""
+    if not output:
+        _write(sys.stdout, res, extra, fmt, single)
+        return
+    with staged_file(output) as tmp:
+        with open(tmp, 'w', encoding='utf-8', newline='') as stream:
+            _write(stream, res, extra, fmt, single)
+
+
+def _write(stream, res, extra, fmt, single):
     fields = _fields(res, extra)
     names = [status_name(code) for code in res.status]
-    stream = open(output, 'w', encoding='utf-8', newline='') if output else sys.stdout
-    try:
-        if fmt in ('json', 'jsonl'):
-            rows = [arr.tolist() for _, _, arr in fields]
-            for r in range(len(names)):
-                rec = {key: _json_value(key, rows[f][r]) for f, (key, _, _) in enumerate(fields)}
-                rec.update(status=names[r], status_code=int(res.status[r]),
-                           message=res.messages[r])
-                indent = 2 if (fmt == 'json' and single) else None
-                stream.write(json.dumps(rec, indent=indent) + '\n')
-        else:
-            writer = csv.writer(stream, lineterminator='\n')
-            writer.writerow([c for _, cols, _ in fields for c in cols]
-                            + ['status', 'status_code', 'message'])
-            table = np.hstack([arr for _, _, arr in fields])
-            for r, row in enumerate(table.tolist()):
-                cells = [repr(x) if math.isfinite(x) else '' for x in row]
-                writer.writerow(cells + [names[r], int(res.status[r]), res.messages[r]])
-    finally:
-        if output:
-            stream.close()
+    if fmt in ('json', 'jsonl'):
+        rows = [arr.tolist() for _, _, arr in fields]
+        for r in range(len(names)):
+            rec = {key: _json_value(key, rows[f][r]) for f, (key, _, _) in enumerate(fields)}
+            rec.update(status=names[r], status_code=int(res.status[r]),
+                       message=res.messages[r])
+            indent = 2 if (fmt == 'json' and single) else None
+            stream.write(json.dumps(rec, indent=indent) + '\n')
+    else:
+        writer = csv.writer(stream, lineterminator='\n')
+        writer.writerow([c for _, cols, _ in fields for c in cols]
+                        + ['status', 'status_code', 'message'])
+        table = np.hstack([arr for _, _, arr in fields])
+        for r, row in enumerate(table.tolist()):
+            cells = [repr(x) if math.isfinite(x) else '' for x in row]
+            writer.writerow(cells + [names[r], int(res.status[r]), res.messages[r]])
 
 
 def _finish(res, single):
@@ -151,7 +156,7 @@ _format_option = click.option(
     '--format', 'fmt', type=click.Choice(['json', 'jsonl', 'csv']), default=None,
     help='Output format: json (default for one pose), csv (default for many rows), jsonl.')
 _output_option = click.option(
-    '-o', '--output', type=click.Path(dir_okay=False), default=None,
+    '-o', '--output', type=OutputPath(dir_okay=False), default=None,
     help='Write to this file instead of standard output.')
 
 
@@ -161,7 +166,8 @@ _output_option = click.option(
 @_input_option
 @_format_option
 @_output_option
-def fk(legs, params_path, input_file, fmt, output):
+@FORCE_OPTION
+def fk(legs, params_path, input_file, fmt, output, force):
     """Forward kinematics: leg inputs S1 S2 S3 (mm) -> focus, axis, vertices (mm, deg).
 
     Many rows: --input with a header naming the columns s1,s2,s3 (other columns are
@@ -199,7 +205,8 @@ def fk(legs, params_path, input_file, fmt, output):
 @_input_option
 @_format_option
 @_output_option
-def ik(height, tilt, azimuth, target, params_path, input_file, fmt, output):
+@FORCE_OPTION
+def ik(height, tilt, azimuth, target, params_path, input_file, fmt, output, force):
     """Hybrid inverse kinematics: focus height and axis -> leg inputs and table offset.
 
     The table offset is focus_xy - target_xy (mm). Many rows: --input with a header

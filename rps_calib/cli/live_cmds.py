@@ -29,8 +29,10 @@ import numpy as np
 
 from rps_calib.calibration.campaign.measurements import PoseDesign
 from rps_calib.calibration.planning.design import METHODS, make_design
-from rps_calib.cli.common import (echo_json, fail, FiniteFloatRange, OutputPath, parse_planes,
-                                  SEED)
+from rps_calib.cli.common import (echo_json, fail, FiniteFloatRange, FORCE_OPTION, OutputPath,
+                                  parse_planes, SEED, staged_dir, staged_file)
+from rps_calib.cli.progress_bar import ProgressBar
+from rps_calib.handoff.parameter_store import atomic_write_text
 from rps_calib import handoff
 from rps_calib.model.parameters import ParameterSet
 from rps_calib.model.units import M_PER_MM, MM_PER_M
@@ -301,7 +303,7 @@ def campaign(namespace, wait, fmt, campaign_id, resume, design_csv, poses, metho
     kept = (f'the records made are kept in campaign {campaign_id}; continue with rps-calib '
             f'live campaign --id {campaign_id} --resume')
     with _suite(namespace, wait, fmt) as session:
-        bar = _Bar()
+        bar = ProgressBar()
         result = _interrupted('campaign', kept)(session.client.run)(
             'campaign', feedback=bar.update, campaign_id=campaign_id, resume=resume,
             plane_z=None if design is None else [float(z) * M_PER_MM for z in design.plane_z],
@@ -322,40 +324,6 @@ def campaign(namespace, wait, fmt, campaign_id, resume, design_csv, poses, metho
         _finish(session, 'campaign', result, data, lines, bool(result.records))
 
 
-class _Bar:
-    """A progress bar on standard error from CollectMeasurements feedback (one line per
-    pose when standard error is not a terminal)."""
-
-    WIDTH = 30
-
-    def __init__(self):
-        self.tty = sys.stderr.isatty()
-        self.last, self.count, self.seen = None, 1, set()
-
-    def update(self, fb):
-        """Draw the bar for one feedback: the poses seen before the current one are done
-        (the controller measures plane by plane, so indices do not come in order)."""
-        self.count = max(int(fb.pose_count), 1)
-        self.seen.add(int(fb.pose_index))
-        self._draw(min(len(self.seen - {int(fb.pose_index)}), self.count), fb.status)
-
-    def _draw(self, done, status):
-        filled = round(self.WIDTH * done / self.count)
-        line = (f'[{"#" * filled}{"." * (self.WIDTH - filled)}] {done}/{self.count} '
-                f'{status}')[:120]
-        if line == self.last:
-            return
-        self.last = line
-        click.echo(('\r' + line.ljust(120)) if self.tty else line, err=True,
-                   nl=not self.tty)
-
-    def close(self, missing):
-        """The last bar: every pose done but the ``missing`` ones."""
-        if self.last is not None:
-            self._draw(self.count - missing, 'done' if not missing else f'{missing} missing')
-            click.echo('', err=True, nl=self.tty)
-
-
 # -- qualify, calibrate, auto-calibrate, acceptance ------------------------------------------
 @live.command('qualify')
 @_options
@@ -369,7 +337,8 @@ class _Bar:
               help='Azimuth of the pose, deg (default 30).')
 @click.option('--out', 'output', type=OutputPath(dir_okay=False), default=None,
               help='Also write the qualification JSON here (calibrate --qualification).')
-def qualify(namespace, wait, fmt, repeats, plane, tilt, azimuth, output):
+@FORCE_OPTION
+def qualify(namespace, wait, fmt, repeats, plane, tilt, azimuth, output, force):
     """Qualify the measuring chain on the machine (/rps/qualify); the controller keeps it."""
     with _suite(namespace, wait, fmt) as session:
         result = _interrupted('qualify', KEPT['qualify'])(session.client.run)(
@@ -389,8 +358,7 @@ def qualify(namespace, wait, fmt, repeats, plane, tilt, azimuth, output):
                  f'probe σ {data["probe_repeatability_mm"]:.4f} mm, reversal x/y '
                  f'{data["reversal_mm"][0]:+.4f}/{data["reversal_mm"][1]:+.4f} mm']
         if output and result.qualification_json:
-            with open(output, 'w', encoding='utf-8') as stream:
-                stream.write(result.qualification_json)
+            atomic_write_text(output, result.qualification_json)
             data['out'] = output
             lines.append(f'written to {output}')
         _finish(session, 'qualify', result, data, lines, informative=False)
@@ -409,7 +377,8 @@ def _prediction_line(rows):
 def _write_set(result, output):
     """Write the result's identified set (YAML, mm/deg); return its path."""
     from rps_calib.demo.client import parameter_set_from_message
-    parameter_set_from_message(result.parameters).to_yaml(output)
+    with staged_file(output) as tmp:
+        parameter_set_from_message(result.parameters).to_yaml(tmp)
     return output
 
 
@@ -422,7 +391,8 @@ def _write_set(result, output):
 @click.option('--out', 'output', type=OutputPath(dir_okay=False), default=None,
               help='Write the identified set (YAML, mm/deg) here (rps-calib live apply takes '
                    'it).')
-def calibrate(namespace, wait, fmt, campaign_id, apply_, robust, output):
+@FORCE_OPTION
+def calibrate(namespace, wait, fmt, campaign_id, apply_, robust, output, force):
     """Identify the parameters from a campaign's live records (/rps/calibrate)."""
     with _suite(namespace, wait, fmt) as session:
         result = _interrupted('calibrate', KEPT['calibrate'])(session.client.run)(
@@ -468,8 +438,9 @@ def calibrate(namespace, wait, fmt, campaign_id, apply_, robust, output):
               help='Hand the set to the controller when the target is proven.')
 @click.option('--out', 'output', type=OutputPath(dir_okay=False), default=None,
               help='Write the last identified set (YAML, mm/deg) here.')
+@FORCE_OPTION
 def auto_calibrate(namespace, wait, fmt, target_mm, confidence, planes, budget, batch,
-                   apply_, output):
+                   apply_, output, force):
     """Measure in batches until the target is proven (/rps/auto_calibrate).
 
     Exits 1 when the budget is spent without proof. Ctrl-C cancels between batches:
@@ -519,7 +490,8 @@ def auto_calibrate(namespace, wait, fmt, target_mm, confidence, planes, budget, 
               show_default=True, help='Requirement: attained focus within this, mm.')
 @click.option('--out', 'output', type=OutputPath(file_okay=False), default=None,
               help='Write acceptance.md, acceptance.json and acceptance.png here.')
-def acceptance(namespace, wait, fmt, planes, cycles, quick, limit, output):
+@FORCE_OPTION
+def acceptance(namespace, wait, fmt, planes, cycles, quick, limit, output, force):
     """ISO 9283-style acceptance test of the active set (/rps/acceptance_test).
 
     Exits 0 on pass, 1 on fail or inconclusive (and when no qualification exists yet).
@@ -549,10 +521,11 @@ def acceptance(namespace, wait, fmt, planes, cycles, quick, limit, output):
                   f'{p["verdict"]}' for p in poses]
         if output and result.report_json:
             from rps_calib.io.quality_report import write_acceptance_report
-            data['report'] = write_acceptance_report(
-                {f'active set {result.parameter_set_id}': json.loads(result.report_json)},
-                output, [f'live suite {session.client.get_namespace()}, qualification '
-                         f'{result.qualification_id}'])
+            with staged_dir(output) as tmp:
+                data['report'] = tmp.moved(write_acceptance_report(
+                    {f'active set {result.parameter_set_id}': json.loads(result.report_json)},
+                    tmp.path, [f'live suite {session.client.get_namespace()}, qualification '
+                               f'{result.qualification_id}']))
             lines.append(f'report: {data["report"]}')
         _finish(session, 'acceptance', result, data, lines, bool(result.verdict))
         if session.status == DONE and result.verdict != 'pass':

@@ -21,7 +21,8 @@ from rps_calib.calibration.quality.qualification import (identification_options,
                                                          simulate_qualification)
 from rps_calib.calibration.campaign.simulation import simulate_campaign
 from rps_calib.cli.common import (default_machine_file, echo_json, fail, FiniteFloatRange,
-                                  OutputPath, SEED)
+                                  FORCE_OPTION, OutputPath, SEED, staged_dir)
+from rps_calib.handoff.parameter_store import atomic_write_text
 from rps_calib.io.machine_file import load_machine_file
 from rps_calib.model.parameters import ParameterSet
 
@@ -58,7 +59,8 @@ _MACHINE_OPTION = click.option(
               help="Seed of the simulated errors (default: the machine's noise_seed).")
 @click.option('--out', 'output', type=OutputPath(dir_okay=False), default=None,
               help='Write the qualification (JSON) here, for calibrate --qualification.')
-def qualify(machine, repeats, plane, tilt, azimuth, confidence, seed, output):
+@FORCE_OPTION
+def qualify(machine, repeats, plane, tilt, azimuth, confidence, seed, output, force):
     """Qualify the measuring noise: repeat one pose and estimate it with intervals."""
     m = _machine(machine)
     seed = m.noise_seed if seed is None else seed
@@ -78,8 +80,7 @@ def qualify(machine, repeats, plane, tilt, azimuth, confidence, seed, output):
            'records': {'directions': data.directions.tolist(), 'legs': data.legs.tolist(),
                        'table_xy': data.table_xy.tolist()}}
     if output:
-        with open(output, 'w', encoding='utf-8') as stream:
-            json.dump(out, stream, indent=2)
+        atomic_write_text(output, json.dumps(out, indent=2))
         out['out'] = output
     echo_json(out)
 
@@ -124,7 +125,9 @@ def _qualification(m, path, rng):
               help="Seed of the simulated errors (default: the machine's noise_seed).")
 @click.option('--out', 'output', type=OutputPath(file_okay=False), default=None,
               help='Write acceptance.md, acceptance.json and acceptance.png here.')
-def acceptance(machine, model, poses, cycles, quick, qualification, limit, seed, output):
+@FORCE_OPTION
+def acceptance(machine, model, poses, cycles, quick, qualification, limit, seed, output,
+               force):
     """ISO 9283-style acceptance test (AP, RP per pose and plane) on the simulated machine."""
     m = _machine(machine)
     if quick and cycles is not None:
@@ -164,9 +167,6 @@ def acceptance(machine, model, poses, cycles, quick, qualification, limit, seed,
         out['calibration'] = {'status': result.status, 'rank': result.rank,
                               'records': len(records), 'adequacy': adequacy.to_dict()}
         tests['after calibration'] = accept(result.parameters)
-        if output:
-            Path(output).mkdir(parents=True, exist_ok=True)
-            result.parameters.to_yaml(Path(output) / 'calibrated.yaml')
     out['tests'] = {k: {'verdict': v['verdict'], 'planes': v['planes']}
                     for k, v in tests.items()}
     if output:
@@ -178,7 +178,10 @@ def acceptance(machine, model, poses, cycles, quick, qualification, limit, seed,
             notes.append(f'calibration: {poses} D-optimal poses, rank '
                          f'{out["calibration"]["rank"]}; adequacy: '
                          f'{out["calibration"]["adequacy"]["message"]}')
-        out['report'] = write_acceptance_report(tests, output, notes)
+        with staged_dir(output) as tmp:
+            if poses:
+                result.parameters.to_yaml(Path(tmp.path) / 'calibrated.yaml')
+            out['report'] = tmp.moved(write_acceptance_report(tests, tmp.path, notes))
     echo_json(out)
 
 

@@ -17,7 +17,8 @@ from rps_calib.calibration.planning.sequential import (calibrate_to_target, MAX_
                                                        SequentialOptions, SimulatedCollector)
 from rps_calib.calibration.studies.target_study import (CoverageConfig, TargetConfig, run_coverage,
                                                         run_targets)
-from rps_calib.cli.common import fail, FiniteFloatRange, OutputPath, parse_planes, progress, SEED
+from rps_calib.cli.common import (fail, FiniteFloatRange, FORCE_OPTION, OutputPath, parse_planes,
+                                  progress, SEED, staged_dir, staged_file)
 from rps_calib.io.machine_file import load_machine_file
 from rps_calib.model.geometry import Geometry, MachineLimits
 from rps_calib.model.parameters import ParameterSet
@@ -63,9 +64,10 @@ def _batch_line(report):
               help='Measurement-set CSV of every record to write.')
 @click.option('--plot', 'plot_path', type=OutputPath(dir_okay=False), default=None,
               help='PNG of the predicted bound per batch.')
+@FORCE_OPTION
 def calibrate_to_target_cmd(target, truth, machine_path, machine_seed, noise, noise_std,
                             confidence, planes, budget, batch, start, seed, output,
-                            records_path, plot_path):
+                            records_path, plot_path, force):
     """Simulate a sequential campaign: measure batches until the target is proven."""
     if sum(x is not None for x in (truth, machine_path, machine_seed)) != 1:
         raise click.UsageError('give exactly one of --truth, --machine and --random-machine')
@@ -89,9 +91,11 @@ def calibrate_to_target_cmd(target, truth, machine_path, machine_seed, noise, no
                                      progress=lambda r: progress(_batch_line(r)),
                                      geometry=geometry, limits=limits)
         if output and result.fit is not None:
-            result.fit.parameters.to_yaml(output)
+            with staged_file(output) as tmp:
+                result.fit.parameters.to_yaml(tmp)
         if records_path and result.records is not None:
-            result.records.to_csv(records_path)
+            with staged_file(records_path) as tmp:
+                result.records.to_csv(tmp)
     except (OSError, ValueError) as exc:
         fail(exc)
     data = result.to_dict()
@@ -105,7 +109,9 @@ def calibrate_to_target_cmd(target, truth, machine_path, machine_seed, noise, no
     data.update(out=output, records_out=records_path)
     if plot_path and result.batches:
         from rps_calib.io.sequential_plot import plot_predicted_bounds
-        data['plot'] = plot_predicted_bounds(data['batches'], target, plot_path)
+        with staged_file(plot_path) as tmp:
+            plot_predicted_bounds(data['batches'], target, tmp)
+        data['plot'] = plot_path
     click.echo(json.dumps(data, indent=2))
     progress(result.message)
 
@@ -147,7 +153,8 @@ def _study_markdown(coverage, targets):
 @click.option('--quick', is_flag=True, help='A short version (few machines).')
 @click.option('--machines', type=int, default=None, help='Random machines (default 100).')
 @click.option('--seed', type=SEED, default=2024, show_default=True)
-def target_study(output, quick, machines, seed):
+@FORCE_OPTION
+def target_study(output, quick, machines, seed, force):
     """Coverage of the predicted accuracy; sequential campaigns against fixed ones."""
     coverage_config = CoverageConfig.quick(seed) if quick else CoverageConfig(seed=seed)
     target_config = TargetConfig.quick(seed) if quick else TargetConfig(seed=seed)
@@ -160,13 +167,13 @@ def target_study(output, quick, machines, seed):
     coverage = run_coverage(coverage_config, progress=progress)
     progress('sequential campaigns against fixed ones')
     targets = run_targets(target_config, progress=progress)
-    os.makedirs(output, exist_ok=True)
     data = {'coverage': coverage, 'targets': targets}
-    with open(os.path.join(output, 'target_study.json'), 'w') as stream:
-        json.dump(data, stream, indent=1)
+    with staged_dir(output) as tmp:
+        with open(os.path.join(tmp.path, 'target_study.json'), 'w') as stream:
+            json.dump(data, stream, indent=1)
+        with open(os.path.join(tmp.path, 'target_study.md'), 'w') as stream:
+            stream.write(_study_markdown(coverage, targets))
     report = os.path.join(output, 'target_study.md')
-    with open(report, 'w') as stream:
-        stream.write(_study_markdown(coverage, targets))
     keys = ('measuring', 'highest', 'coverage_p95_both', 'coverage_met', 'median_met')
     summary = {size: {k: cell['all'][k] for k in keys}
                for size, cell in coverage['sizes'].items()}
