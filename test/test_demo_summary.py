@@ -7,7 +7,7 @@ import numpy as np
 
 from rps_calib.calibration.accuracy.evaluation import score_model
 from rps_calib.calibration.accuracy.verification import HoldoutResiduals
-from rps_calib.demo.summary import DemoSummary, Stage, write_report
+from rps_calib.demo.summary import DemoSummary, Stage, verdict_lines, write_report
 from rps_calib.model.parameters import ParameterSet
 
 
@@ -47,3 +47,38 @@ def test_with_verification_the_held_out_rows_are_kept(tmp_path):
     assert {'held-out residual RMS ‖r_xy‖', 'held-out residual max ‖r_xy‖'} <= table
     write_report(_summary(holdout), tmp_path)
     assert (tmp_path / 'residuals.png').stat().st_size > 0
+
+
+def test_the_verdict_says_which_target_it_checked_and_what_a_real_machine_shows(tmp_path):
+    summary = _summary(None)
+    summary.after.acceptance['verdict'] = 'inconclusive'
+    summary.auto = {'target_mm': 0.15, 'proven': True, 'batches': [
+        {'batch': 1, 'poses': 12, 'rms_xy_mm': 0.1,
+         'planes': [{'plane_z': 1015.0, 'p50': 0.08, 'p95': 0.14}]}],
+        'poses': 12, 'records': 14, 'campaign_id': 'c', 'batch_size': 10, 'pose_budget': 80,
+        'wall_time_s': 9.0}
+    first, second = verdict_lines(summary)
+    assert first.startswith('demo PASSED: checked the target on the true focus error '
+                            "(simulation only: the driver's true parameters")
+    assert first.endswith('0.0000 mm on plane 1215, within the target 0.5 mm')
+    assert second == ("a real machine has no true error; there the demo could have shown the "
+                      "fit's predicted p95 of the grid maximum, 0.1400 mm on plane 1015 (auto "
+                      'calibration target 0.15 mm: proven); the acceptance test after '
+                      'calibration: INCONCLUSIVE (its line says what it showed and what would '
+                      'decide it)')
+    summary.auto = None                     # its plot is another test's
+    report = write_report(summary, tmp_path).read_text()
+    assert 'Result: **PASSED: checked the target on the true focus error' in report
+    assert 'A real machine has no true error' in report
+
+
+def test_a_missed_target_names_the_plane():
+    summary = _summary(None)
+    truth = ParameterSet.nominal()
+    off = ParameterSet.from_dict(dict(truth.to_dict(), xf=truth.to_dict()['xf'] + 3.0))
+    summary.after = Stage('calibrated', 'cal-1', None, score_model(off, truth))
+    first, second = verdict_lines(summary)
+    assert first.startswith('demo FAILED: checked the target on the true focus error')
+    assert 'over the target 0.5 mm on plane 1015, 1215' in first
+    assert second == "a real machine has no true error; there the demo could have shown only " \
+        "the fit's prediction"

@@ -57,7 +57,7 @@ from rps_calib.model.units import MM_PER_M
 from rps_calib.suite.domain_lease import domain_for
 from rps_calib.suite.process_group import ProcessGroup, system_specs
 from rps_calib.calibration.accuracy.verification import holdout_residuals
-from rps_calib.demo.summary import DemoSummary, Stage, write_report
+from rps_calib.demo.summary import DemoSummary, Stage, verdict_lines, write_report
 
 #: Measuring plane and gauge-block plane used by the campaigns, mm.
 PLANES = (1015.0, 1215.0)
@@ -375,10 +375,8 @@ def _acceptance(machine, qualification, tests, directory):
         f'{qualification["alignment_noise_mm"]:.3f} mm, probe σ '
         f'{qualification["probe_repeatability_mm"]:.4f} mm ({qualification["repeats"]} '
         'repeats)'])
-    for label, test in tests.items():
+    for label, test in tests.items():   # one line each; the worst pose's details: report
         _say(f'demo: acceptance, {label}: {test["findings"]["summary"]}')
-        if test['findings']['unresolved']:
-            _say(f'      {test["findings"]["unresolved"]}')
     _say(f'demo: acceptance report {path}')
 
 
@@ -398,9 +396,6 @@ def finish(summary, out_dir, written=False):
     print(f'report: {path}')
     if summary.bag:
         print(f'bag: {summary.bag}')
-    verdict = 'PASSED' if summary.passed else 'FAILED'
-    print(f'demo {verdict}: calibrated max true error '
-          + ', '.join(f'{s.stats()["max"]:.4f} mm on plane {s.plane_z:g}'
-                      for s in summary.after.scores)
-          + f' (target <= {summary.target_mm} mm)')
+    for line in verdict_lines(summary):
+        print(line)
     return 0 if summary.passed else 1

@@ -140,6 +140,39 @@ class DemoSummary:
         }
 
 
+def verdict_lines(summary):
+    """The demo's verdict in two lines: what it checked and showed, and what a real machine
+    could have shown instead (mm).
+
+    The target is checked on the true focus error, which only a simulation knows (the
+    driver's true parameters over docs/model.md's grid); a real machine has the fit's
+    predicted bound and the acceptance test's measured AP instead.
+    """
+    scores = [s.stats()['max'] for s in summary.after.scores]
+    planes = [s.plane_z for s in summary.after.scores]
+    missed = [f'{z:g}' for z, m in zip(planes, scores) if m is None or m > summary.target_mm]
+    figures = ', '.join(f'{_num(m)} mm on plane {z:g}' for z, m in zip(planes, scores))
+    first = (f'demo {"PASSED" if summary.passed else "FAILED"}: checked the target on the '
+             f'true focus error (simulation only: the driver\'s true parameters over '
+             f'docs/model.md\'s grid): calibrated max {figures}, '
+             + (f'within the target {summary.target_mm:g} mm' if not missed else
+                f'over the target {summary.target_mm:g} mm on plane {", ".join(missed)}'))
+    real = []
+    if summary.after.predicted:
+        auto = summary.auto
+        real.append('the fit\'s predicted p95 of the grid maximum, ' + ', '.join(
+            f'{p["p95"]:.4f} mm on plane {p["plane_z"]:g}' for p in summary.after.predicted)
+            + ('' if not auto else f' (auto calibration target {auto["target_mm"]:g} mm: '
+               + ('proven' if auto['proven'] else 'NOT proven') + ')'))
+    if (summary.after.acceptance or {}).get('verdict'):
+        real.append('the acceptance test after calibration: '
+                    f'{summary.after.acceptance["verdict"].upper()} (its line says what it '
+                    'showed and what would decide it)')
+    second = ('a real machine has no true error; there the demo could have shown '
+              + ('; '.join(real) if real else 'only the fit\'s prediction'))
+    return [first, second]
+
+
 def _num(value):
     return '-' if value is None or not np.isfinite(value) else f'{value:.4f}'
 
@@ -160,11 +193,11 @@ def write_report(summary, out_dir):
         _plot_residuals(summary, out / 'residuals.png')
     _plot_parameters(summary, out / 'parameters.png')
     (out / 'summary.json').write_text(json.dumps(summary.to_dict(), indent=2) + '\n')
-    verdict = 'PASSED' if summary.passed else 'FAILED'
+    verdict = verdict_lines(summary)
     lines = [
         '# rps_calib demo: calibration of a simulated machine', '',
-        f'Result: **{verdict}** (target: calibrated max true focus error '
-        f'<= {summary.target_mm} mm on every plane).', '',
+        f'Result: **{verdict[0].removeprefix("demo ")}**.', '',
+        verdict[1][0].upper() + verdict[1][1:] + '.', '',
         f'Models: before `{summary.before.parameter_set_id}`, '
         f'after `{summary.after.parameter_set_id}`.', '',
         '| quantity (mm) | before | after |', '|---|---:|---:|',

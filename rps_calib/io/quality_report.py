@@ -112,8 +112,8 @@ def _plot(tests, directory):
         ax.set_ylabel('mm')
         top = max(max(ap), test['limit_mm'] * 1.6)
         ax.set_ylim(0, min(top * 1.1, 3.0))
-        ax.set_title(f'{label}: {(test.get("findings") or {}).get("summary", test["verdict"])}',
-                     fontsize=8)
+        # The verdict's full line (shown, not shown, what would decide) is in the report.
+        ax.set_title(f'{label}: {test["verdict"].upper()}', fontsize=9)
     axes[0, 0].legend(fontsize=7, ncol=3, loc='upper right')
     fig.tight_layout()
     return _save(fig, directory, 'acceptance.png')

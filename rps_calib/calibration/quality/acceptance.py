@@ -289,20 +289,38 @@ def evaluate_acceptance(attained, qualification, limit=DEFAULT_LIMIT):
 
 
 def findings(poses, verdict, limit):
-    """What the test proves and what its measuring chain cannot resolve, in words (mm).
+    """What the test showed, what it did not and what would decide it, in words (mm).
 
     Returns
     -------
     dict
-        ``proven`` (AP bound at 2 u), ``unresolved`` (empty, or why the repeatability is
-        not decided: the chain's own RP against the room the limit leaves), ``true`` (the
-        simulation's ground truth, empty without one) and ``summary`` (one line).
+        ``proven`` (the AP bound at 2 u and how it stands to the limit), ``unresolved``
+        (empty, or why AP + RP is not decided: the chain's own RP against the room the
+        limit leaves), ``true`` (the simulation's ground truth, empty without one) and
+        ``summary``: one line, ``VERDICT: shown: ...; not shown: ...; would decide it:
+        ...`` (a decided verdict leaves nothing open). "Proven" is never said of a bound
+        over the limit.
     """
     ap = max(p['ap_proven_max'] for p in poses)
-    proven = (f'accuracy: the AP of every pose is <= {ap:.3f} mm (measured AP + 2 u(AP), '
-              f'{"within" if ap <= limit else "NOT within"} the {limit:g} mm limit)')
-    if verdict == 'fail':
+    within = ap <= limit
+    proven = (f'accuracy: the AP of every pose is at most {ap:.3f} mm (measured AP + '
+              f'2 u(AP)), ' + (f'within the {limit:g} mm limit' if within else
+                               f'which does not show it within the {limit:g} mm limit'))
+    if verdict == 'pass':
+        worst = max(p['ap_proven_max'] + p['rp_corrected_interval'][1] for p in poses)
+        shown = (f'every attained focus is within the {limit:g} mm limit (AP + RP at most '
+                 f'{worst:.3f} mm at 2 u(AP), the measuring chain\'s own RP allowed for)')
+    elif verdict == 'fail':
+        missed = [p for p in poses if p['verdict'] == 'fail']
+        least = min(p['measured']['ap'] - 2 * p['u_ap'] + p['rp_corrected_interval'][0]
+                    for p in missed)
+        shown = (f'the attained focus misses the {limit:g} mm limit at {len(missed)} of '
+                 f'{len(poses)} poses (AP + RP at least {least:.3f} mm at 2 u(AP))')
         proven += '; the attained focus misses the limit (AP + RP beyond it at 2 u)'
+    else:
+        shown = (f'AP at most {ap:.3f} mm at 2 u(AP), ' + (
+            f'within the {limit:g} mm limit' if within else
+            f'over the {limit:g} mm limit, so not shown within it'))
     unresolved = ''
     if verdict == 'inconclusive':
         open_poses = [p for p in poses if p['verdict'] == 'inconclusive']
@@ -318,22 +336,23 @@ def findings(poses, verdict, limit):
             f'{high:.3f} mm, and AP + RP can be shown neither within nor beyond the limit '
             f'(up to {worst["ap_proven_max"] + high:.3f} mm); more cycles or a finer '
             f'measurement than the operator\'s alignment would decide it')
+        high = max(p['rp_corrected_interval'][1] for p in open_poses)
+        shown += (f'; not shown: AP + RP within or beyond the limit at {len(open_poses)} of '
+                  f'{len(poses)} poses (the machine\'s own RP up to {high:.3f} mm; the '
+                  f'measuring chain alone shows about '
+                  f'{max(p["rp_noise"] for p in poses):.3f} mm); would decide it: more '
+                  'cycles or a finer measurement than the operator\'s alignment')
+    else:
+        shown += '; nothing left open'
     true = ''
+    summary = f'{verdict.upper()}: shown: {shown}'
     if poses[0]['true'] is not None:
         worst = max(p['true']['ap'] + p['true']['rp'] for p in poses)
         true = (f'simulation ground truth: AP up to {max(p["true"]["ap"] for p in poses):.3f}'
                 f' mm, RP up to {max(p["true"]["rp"] for p in poses):.3f} mm, AP + RP up to '
                 f'{worst:.3f} mm: {"pass" if worst <= limit else "fail"}')
-    head = {'pass': 'PASS (proven)', 'fail': 'FAIL (proven)',
-            'inconclusive': 'INCONCLUSIVE'}[verdict]
-    summary = f'{head}: AP <= {ap:.3f} mm proven (limit {limit:g} mm)'
-    if unresolved:
-        high = max(p['rp_corrected_interval'][1] for p in poses)
-        summary += (f"; RP not resolved by the measuring chain (the machine's could be up "
-                    f'to {high:.3f} mm; the chain alone shows about '
-                    f'{max(p["rp_noise"] for p in poses):.3f} mm)')
-    if true:
-        summary += f' | simulation truth: AP + RP up to {worst:.3f} mm'
+        summary += (f' | simulation truth (not measurable on a real machine): AP + RP up to '
+                    f'{worst:.3f} mm, {"within" if worst <= limit else "over"} the limit')
     return {'proven': proven, 'unresolved': unresolved, 'true': true, 'summary': summary}
 
 
