@@ -87,11 +87,15 @@ class Console:
             rows.append('Waiting for an alignment request from the controller ...')
         else:
             plane = request.plane_z * MM_PER_M
+            # A home carries the index of its plane's first pose: it is no pose itself.
+            where = (f'Home of plane {plane:g} mm   (before pose {request.pose_index + 1} of '
+                     f'{request.pose_count})' if request.mark else
+                     f'Pose {request.pose_index + 1} of {request.pose_count}   plane '
+                     f'{plane:g} mm')
             what = ('HOME: mark the touch point of the probe ball on the table'
                     if request.mark else
                     'MEASURE: jog the table until the mark lies under the probe ball')
-            rows += [f'Pose {request.pose_index + 1} of {request.pose_count}   plane '
-                     f'{plane:g} mm', what]
+            rows += [where, what]
         rows.append('')
         rows.append('Table (encoders): ' + ('no /joint_states yet' if table is None else
                                             f'x {table[0]:+10.4f} mm   y {table[1]:+10.4f} mm'))
