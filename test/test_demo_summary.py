@@ -4,6 +4,7 @@ residuals), and that the report then names no residual plot."""
 import json
 
 import numpy as np
+import pytest
 
 from rps_calib.calibration.accuracy.evaluation import score_model
 from rps_calib.calibration.accuracy.verification import HoldoutResiduals
@@ -82,3 +83,29 @@ def test_a_missed_target_names_the_plane():
     assert 'over the target 0.5 mm on plane 1015, 1215' in first
     assert second == "a real machine has no true error; there the demo could have shown only " \
         "the fit's prediction"
+
+
+def test_the_demo_says_its_namespace_before_it_starts(tmp_path, monkeypatch, capsys,
+                                                      repo_root):
+    from rps_calib.demo import flow
+
+    class Stop(Exception):
+        pass
+
+    class Group:
+        def __init__(self, *args, **kwargs):
+            pass
+
+        def __enter__(self):
+            raise Stop()
+
+        def __exit__(self, *exc):
+            return False
+
+    monkeypatch.setattr(flow, 'ProcessGroup', Group)
+    monkeypatch.setenv('ROS_DOMAIN_ID', '0')
+    options = flow.DemoOptions(machine=repo_root / 'config' / 'machine_demo.yaml',
+                               out_dir=tmp_path / 'out', namespace='/cell_7')
+    with pytest.raises(Stop):
+        flow._run_live(options, leased=False)
+    assert 'namespace /cell_7, node logs in' in capsys.readouterr().err

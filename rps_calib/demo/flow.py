@@ -162,7 +162,7 @@ def _run_live(options, leased):
                          options.time_scale, env, options.namespace)
     group = ProcessGroup(specs, log_dir=out / 'logs', env=env)
     _say(f'demo: ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]} ({"leased" if leased else "yours"}), '
-         f'node logs in {out / "logs"}')
+         f'namespace {options.namespace}, node logs in {out / "logs"}')
     with group:
         launched = time.monotonic()
         group.start()
