@@ -154,11 +154,13 @@ def test_an_empty_folder_is_no_used_output(tmp_path):
         OutputPath(file_okay=False).convert(str(folder), None, None)
 
 
-def test_the_demo_keeps_its_own_refusal(tmp_path):
+@pytest.mark.parametrize('replay', [False, True])
+def test_the_demo_keeps_its_own_refusal(replay, sample_bag, tmp_path):
     folder = used_dir(tmp_path / 'demo')
-    result = run('demo', '--out', folder)
+    result = run('demo', '--out', folder, *(['--replay', sample_bag] if replay else []))
     assert result.exit_code == 2
     assert 'not an empty directory' in result.output, result.output
+    assert [p.name for p in folder.iterdir()] == ['old.txt']
 
 
 def _commands(group, prefix=''):

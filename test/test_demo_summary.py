@@ -60,7 +60,7 @@ def test_the_verdict_says_which_target_it_checked_and_what_a_real_machine_shows(
         'wall_time_s': 9.0}
     first, second = verdict_lines(summary)
     assert first.startswith('demo PASSED: checked the target on the true focus error '
-                            "(simulation only: the driver's true parameters")
+                            "(simulation only: the simulated machine's true parameters")
     assert first.endswith('0.0000 mm on plane 1215, within the target 0.5 mm')
     assert second == ("a real machine has no true error; there the demo could have shown the "
                       "fit's predicted p95 of the grid maximum, 0.1400 mm on plane 1015 (auto "

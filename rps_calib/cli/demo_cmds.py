@@ -64,12 +64,12 @@ def demo(machine, replay, truth, out_dir, auto_target_mm, batch_size, pose_budge
     if verify_poses == 1:
         raise click.BadParameter('1: 0 (none) or at least 2 poses', param_hint='--verify-poses')
     out_dir = out_dir or Path('out') / datetime.now().strftime('demo-%Y%m%d-%H%M%S')
-    if replay is not None:
-        sys.exit(flow.finish(flow.run_replay(replay, out_dir, truth, target_mm), out_dir))
     try:
         flow.check_out_dir(out_dir)
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
+    if replay is not None:
+        sys.exit(flow.finish(flow.run_replay(replay, out_dir, truth, target_mm), out_dir))
     options = flow.DemoOptions(machine=(machine or default_machine_file()).resolve(),
                                out_dir=out_dir.resolve(), auto_target_mm=auto_target_mm,
                                batch_size=batch_size, pose_budget=pose_budget,

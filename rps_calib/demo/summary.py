@@ -145,15 +145,16 @@ def verdict_lines(summary):
     could have shown instead (mm).
 
     The target is checked on the true focus error, which only a simulation knows (the
-    driver's true parameters over docs/model.md's grid); a real machine has the fit's
-    predicted bound and the acceptance test's measured AP instead.
+    simulated machine's true parameters, the driver's or a replay's truth file, over
+    docs/model.md's grid); a real machine has the fit's predicted bound and the acceptance
+    test's measured AP instead.
     """
     scores = [s.stats()['max'] for s in summary.after.scores]
     planes = [s.plane_z for s in summary.after.scores]
     missed = [f'{z:g}' for z, m in zip(planes, scores) if m is None or m > summary.target_mm]
     figures = ', '.join(f'{_num(m)} mm on plane {z:g}' for z, m in zip(planes, scores))
     first = (f'demo {"PASSED" if summary.passed else "FAILED"}: checked the target on the '
-             f'true focus error (simulation only: the driver\'s true parameters over '
+             f'true focus error (simulation only: the simulated machine\'s true parameters over '
              f'docs/model.md\'s grid): calibrated max {figures}, '
              + (f'within the target {summary.target_mm:g} mm' if not missed else
                 f'over the target {summary.target_mm:g} mm on plane {", ".join(missed)}'))
