@@ -141,3 +141,29 @@ def test_live_demo_refuses_a_bad_machine_file_before_any_node_starts(tmp_path):
     assert "--machine: machine file" in err and "unknown key 'base_raduis'" in err
     assert 'Traceback' not in err
     assert not (tmp_path / 'r').exists()                               # nothing started
+
+
+def test_ctrl_c_says_what_was_kept_and_how_to_rerun(tmp_path):
+    out_dir = tmp_path / 'r'
+    process = subprocess.Popen(
+        [sys.executable, '-m', 'rps_calib.cli', 'demo', '--out', str(out_dir)], cwd=ROOT,
+        env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST'),
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        seen = []
+        while not seen or 'demo: auto calibration to' not in seen[-1]:
+            seen.append(process.stderr.readline())
+            assert seen[-1], ''.join(seen)                  # the demo ended before
+        process.send_signal(signal.SIGINT)
+        out, err = process.communicate(timeout=60.0)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.communicate()
+    assert process.returncode == 130, f'{out}\n{err}'
+    assert 'Traceback' not in err and 'Aborted!' not in err, err
+    assert (f'demo: interrupted (Ctrl-C); the nodes are stopped, no report was written. '
+            f'Kept in {out_dir}: logs (the node logs), state') in err, err
+    assert f'give a new --out, or remove {out_dir} first' in err
+    assert not (out_dir / 'report.md').exists()

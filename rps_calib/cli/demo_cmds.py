@@ -75,7 +75,12 @@ def demo(machine, replay, truth, out_dir, auto_target_mm, batch_size, pose_budge
                                batch_size=batch_size, pose_budget=pose_budget,
                                verification_poses=verify_poses, time_scale=time_scale,
                                target_mm=target_mm, seed=seed, namespace=namespace)
-    sys.exit(flow.finish(flow.run_live(options), out_dir, written=True))
+    try:
+        summary = flow.run_live(options)
+    except KeyboardInterrupt:
+        flow.interrupted(out_dir)
+        sys.exit(130)
+    sys.exit(flow.finish(summary, out_dir, written=True))
 
 
 COMMANDS = [demo]

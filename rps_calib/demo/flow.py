@@ -135,6 +135,19 @@ def _say(line):
     print(line, file=sys.stderr, flush=True)
 
 
+def interrupted(out_dir):
+    """Say, after Ctrl-C stopped a live demo (its nodes stopped), what ``out_dir`` kept
+    and how to run again."""
+    out = Path(out_dir)
+    kept = [f'{name} ({what})' for name, what in (
+        ('logs', 'the node logs'), ('state', "the controller's state and hand-off key"),
+        ('bags', 'the recorded bag, maybe cut short: rps-calib bag recover repairs it'))
+        if (out / name).exists()]
+    _say('demo: interrupted (Ctrl-C); the nodes are stopped, no report was written. '
+         + (f'Kept in {out}: {", ".join(kept)}. ' if kept else '')
+         + f'To run again give a new --out, or remove {out} first (rm -r {out}).')
+
+
 def run_live(options):
     """Run the demo through the node suite, write its report into ``options.out_dir``;
     return the :class:`DemoSummary`.
@@ -176,7 +189,7 @@ def _run_live(options, leased):
             verify_before = random_design(options.verification_poses, PLANES, rng)
             verify_after = random_design(options.verification_poses, PLANES, rng)
         records_before = records_after = None
-        ros.init()
+        ros.init(sigint=False)          # Ctrl-C: KeyboardInterrupt here, then cleanup
         client = ros.DemoClient(progress=_say, key=load_key(key_file),
                                 namespace=options.namespace)
         try:
