@@ -167,3 +167,5 @@ def test_ctrl_c_says_what_was_kept_and_how_to_rerun(tmp_path):
             f'Kept in {out_dir}: logs (the node logs), state') in err, err
     assert f'give a new --out, or remove {out_dir} first' in err
     assert not (out_dir / 'report.md').exists()
+    logs = sorted(p.name for p in (out_dir / 'logs').iterdir())
+    assert 'controller.log' in logs and not [n for n in logs if n.startswith('python_')]

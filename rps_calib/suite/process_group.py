@@ -2,8 +2,9 @@
 
 Used by ``rps-calib up`` and the demo: every node runs as its own process (its
 own session, so a terminal's Ctrl-C reaches only the supervisor, which then
-stops the nodes in order), with stdout and stderr in one log file per node and
-ROS's own file logs (``ROS_LOG_DIR``) in the same directory.
+stops the nodes in order), with stdout and stderr in one log file per node (rcl's own
+file log, a copy of it, is off: ``--disable-external-lib-logs``; ``ROS_LOG_DIR`` is that
+directory for whatever else ROS writes).
 
 Environment of every node: the caller's, with ``ROS_AUTOMATIC_DISCOVERY_RANGE``
 defaulting to ``LOCALHOST`` (DDS stays on this machine unless the caller chose
@@ -222,7 +223,8 @@ def node_spec(name, env=None, namespace=None, **params):
     ``namespace`` (e.g. ``'/hifu2'``) is given as ``-r __ns:=...``: the node's relative
     interface names resolve in it (:mod:`rps_calib.suite.names`).
     """
-    argv = [find_executable(name, env), '--ros-args']
+    # The node's stderr is its log already: no second copy in rcl's python_<pid>_*.log.
+    argv = [find_executable(name, env), '--ros-args', '--disable-external-lib-logs']
     if namespace not in (None, '', '/'):
         argv += ['-r', f'__ns:={namespace}']
     for key, value in params.items():
