@@ -117,6 +117,8 @@ def test_up_starts_every_node_and_stops_them_on_sigint(harness, tmp_path):
         assert list(nodes) == list(SYSTEM_NODES)
         assert f'ROS_DOMAIN_ID={harness.domain_id}' in up.text()
         assert 'ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST' in up.text()
+        assert (f'recorder: no bag unless asked (/rps/recorder/start; --record-campaigns '
+                f'records every campaign), bags in {tmp_path / "state" / "bags"}') in up.text()
         # Every node serves over DDS.
         fk = harness.client(ForwardKinematics, '/rps/forward_kinematics')
         harness.client(ApplyParameters, '/rps/controller/apply_parameters')
@@ -130,6 +132,8 @@ def test_up_starts_every_node_and_stops_them_on_sigint(harness, tmp_path):
             'an FK answer with the active set')
         assert answer.parameter_set_id == 'nominal'
         assert all(log.is_file() for _, log in nodes.values())
+        log_dir = nodes['driver'][1].parent                 # one log per node, no copy
+        assert not list(log_dir.glob('python_*.log')), sorted(log_dir.iterdir())
         assert 'time scale 50' in nodes['driver'][1].read_text()
         assert oct((tmp_path / 'state' / 'handoff.key').stat().st_mode & 0o777) == '0o600'
         os.kill(up.process.pid, signal.SIGINT)
@@ -140,6 +144,21 @@ def test_up_starts_every_node_and_stops_them_on_sigint(harness, tmp_path):
     for name, (pid, _) in nodes.items():
         assert f'{name:<12} stopped by SIGINT, exit status 0' in up.text()
         assert _gone(pid), f'{name} (pid {pid}) still runs'
+
+
+def test_up_record_campaigns_sets_the_recorder_to_record_every_campaign(harness, tmp_path):
+    up = _Up(harness, tmp_path, '--nodes', 'recorder', '--record-campaigns')
+    try:
+        pid = harness.wait_for(lambda: {m[0]: int(m[1]) for m in NODE_LINE.findall(
+            up.text())}.get('recorder'), 'up prints the recorder')
+        harness.wait_ready('recorder')
+        argv = Path(f'/proc/{pid}/cmdline').read_bytes().split(b'\0')
+        assert b'record_campaigns:=true' in argv
+        assert f'recorder: one bag per campaign in {tmp_path / "state" / "bags"}' in up.text()
+        os.kill(up.process.pid, signal.SIGINT)
+        assert up.wait() == 0, up.text()
+    finally:
+        up.close()
 
 
 def test_up_exits_non_zero_when_a_node_dies(harness, tmp_path):

@@ -59,8 +59,11 @@ OPERATORS = ('sim', 'person', 'none')
                                       'parameter service).')
 @click.option('--probe-timeout', type=FiniteFloatRange(min=0.1), default=5.0,
               show_default=True, help='Seconds a node has to answer a probe.')
+@click.option('--record-campaigns', is_flag=True,
+              help='The recorder writes one bag per campaign (/rps/collect_measurements '
+                   'goal) into STATE_DIR/bags (default: a bag only on /rps/recorder/start).')
 def up(machine, time_scale, namespace, nodes, operator, state_dir, key_file, log_dir,
-       stop_timeout, probe_interval, probe_timeout):
+       stop_timeout, probe_interval, probe_timeout, record_campaigns):
     """Start every node (driver, operator_sim, kinematics, controller, calibration,
     recorder), or --nodes.
 
@@ -105,12 +108,17 @@ def up(machine, time_scale, namespace, nodes, operator, state_dir, key_file, log
         handoff.ensure_key(key_file)
         specs = system_specs(key_file=key_file, state_dir=state_dir / 'controller',
                              bag_dir=state_dir / 'bags', machine_file=machine,
-                             time_scale=time_scale, namespace=namespace)
+                             time_scale=time_scale, namespace=namespace,
+                             record_campaigns=record_campaigns or None)
         specs = [spec for spec in specs if spec.name in chosen]
     except (handoff.KeyFileError, FileNotFoundError) as exc:
         fail(exc)
     (state_dir / 'bags').mkdir(parents=True, exist_ok=True)
     _say(f'state in {state_dir}, hand-off key {key_file}')
+    if 'recorder' in chosen:
+        _say(f'recorder: one bag per campaign in {state_dir / "bags"}' if record_campaigns
+             else 'recorder: no bag unless asked (/rps/recorder/start; --record-campaigns '
+                  f'records every campaign), bags in {state_dir / "bags"}')
     group = ProcessGroup(specs, log_dir, stop_timeout=stop_timeout)
     stop = []
 

@@ -234,7 +234,7 @@ def node_spec(name, env=None, namespace=None, **params):
 
 
 def system_specs(key_file, state_dir, bag_dir, machine_file=None, time_scale=None,
-                 env=None, namespace=None):
+                 env=None, namespace=None, record_campaigns=None):
     """The node suite of :data:`SYSTEM_NODES` with the parameters that tie it together.
 
     Parameters
@@ -254,6 +254,9 @@ def system_specs(key_file, state_dir, bag_dir, machine_file=None, time_scale=Non
         Where executables are looked up (``AMENT_PREFIX_PATH``).
     namespace : str, optional
         ROS namespace of every node (absolute, e.g. ``'/hifu2'``; default ``/``).
+    record_campaigns : bool, optional
+        The recorder's ``record_campaigns``: one bag per ``/rps/collect_measurements``
+        goal (default: its own, off: a bag only on ``/rps/recorder/start``).
     """
     params = {
         'driver': {'machine_file': None if machine_file is None else str(machine_file),
@@ -262,7 +265,7 @@ def system_specs(key_file, state_dir, bag_dir, machine_file=None, time_scale=Non
         'kinematics': {'key_file': str(key_file)},
         'controller': {'state_dir': str(state_dir), 'key_file': str(key_file)},
         'calibration': {'key_file': str(key_file)},
-        'recorder': {'output_dir': str(bag_dir)},
+        'recorder': {'output_dir': str(bag_dir), 'record_campaigns': record_campaigns},
     }
     return [dataclasses.replace(node_spec(name, env, namespace, **params[name]),
                                 on_exit=CRASH_POLICY[name]) for name in SYSTEM_NODES]
