@@ -19,7 +19,8 @@ from rps_calib.suite.names import normalize_namespace
 @click.option('--truth', type=click.Path(exists=True, dir_okay=False, path_type=Path),
               default=None, help='With --replay: true parameters (default: truth.yaml '
               'beside the bag).')
-@click.option('--out', 'out_dir', type=OutputPath(file_okay=False, path_type=Path),
+@click.option('--out', 'out_dir', type=OutputPath(file_okay=False, path_type=Path,
+                                                  refuse_existing=False),
               default=None, help='Report folder (default: out/demo-<time>).')
 @click.option('--auto-target', 'auto_target_mm', default=0.15, show_default=True,
               type=FiniteFloatRange(min=0.0, min_open=True),
@@ -63,18 +64,23 @@ def demo(machine, replay, truth, out_dir, auto_target_mm, batch_size, pose_budge
     if verify_poses == 1:
         raise click.BadParameter('1: 0 (none) or at least 2 poses', param_hint='--verify-poses')
     out_dir = out_dir or Path('out') / datetime.now().strftime('demo-%Y%m%d-%H%M%S')
-    if replay is not None:
-        sys.exit(flow.finish(flow.run_replay(replay, out_dir, truth, target_mm), out_dir))
     try:
         flow.check_out_dir(out_dir)
     except ValueError as exc:
         raise click.UsageError(str(exc)) from None
+    if replay is not None:
+        sys.exit(flow.finish(flow.run_replay(replay, out_dir, truth, target_mm), out_dir))
     options = flow.DemoOptions(machine=(machine or default_machine_file()).resolve(),
                                out_dir=out_dir.resolve(), auto_target_mm=auto_target_mm,
                                batch_size=batch_size, pose_budget=pose_budget,
                                verification_poses=verify_poses, time_scale=time_scale,
                                target_mm=target_mm, seed=seed, namespace=namespace)
-    sys.exit(flow.finish(flow.run_live(options), out_dir, written=True))
+    try:
+        summary = flow.run_live(options)
+    except KeyboardInterrupt:
+        flow.interrupted(out_dir)
+        sys.exit(130)
+    sys.exit(flow.finish(summary, out_dir, written=True))
 
 
 COMMANDS = [demo]

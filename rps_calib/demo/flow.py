@@ -57,7 +57,7 @@ from rps_calib.model.units import MM_PER_M
 from rps_calib.suite.domain_lease import domain_for
 from rps_calib.suite.process_group import ProcessGroup, system_specs
 from rps_calib.calibration.accuracy.verification import holdout_residuals
-from rps_calib.demo.summary import DemoSummary, Stage, write_report
+from rps_calib.demo.summary import DemoSummary, Stage, verdict_lines, write_report
 
 #: Measuring plane and gauge-block plane used by the campaigns, mm.
 PLANES = (1015.0, 1215.0)
@@ -135,6 +135,19 @@ def _say(line):
     print(line, file=sys.stderr, flush=True)
 
 
+def interrupted(out_dir):
+    """Say, after Ctrl-C stopped a live demo (its nodes stopped), what ``out_dir`` kept
+    and how to run again."""
+    out = Path(out_dir)
+    kept = [f'{name} ({what})' for name, what in (
+        ('logs', 'the node logs'), ('state', "the controller's state and hand-off key"),
+        ('bags', 'the recorded bag, maybe cut short: rps-calib bag recover repairs it'))
+        if (out / name).exists()]
+    _say('demo: interrupted (Ctrl-C); the nodes are stopped, no report was written. '
+         + (f'Kept in {out}: {", ".join(kept)}. ' if kept else '')
+         + f'To run again give a new --out, or remove {out} first (rm -r {out}).')
+
+
 def run_live(options):
     """Run the demo through the node suite, write its report into ``options.out_dir``;
     return the :class:`DemoSummary`.
@@ -162,7 +175,7 @@ def _run_live(options, leased):
                          options.time_scale, env, options.namespace)
     group = ProcessGroup(specs, log_dir=out / 'logs', env=env)
     _say(f'demo: ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]} ({"leased" if leased else "yours"}), '
-         f'node logs in {out / "logs"}')
+         f'namespace {options.namespace}, node logs in {out / "logs"}')
     with group:
         launched = time.monotonic()
         group.start()
@@ -176,7 +189,7 @@ def _run_live(options, leased):
             verify_before = random_design(options.verification_poses, PLANES, rng)
             verify_after = random_design(options.verification_poses, PLANES, rng)
         records_before = records_after = None
-        ros.init()
+        ros.init(sigint=False)          # Ctrl-C: KeyboardInterrupt here, then cleanup
         client = ros.DemoClient(progress=_say, key=load_key(key_file),
                                 namespace=options.namespace)
         try:
@@ -375,10 +388,8 @@ def _acceptance(machine, qualification, tests, directory):
         f'{qualification["alignment_noise_mm"]:.3f} mm, probe σ '
         f'{qualification["probe_repeatability_mm"]:.4f} mm ({qualification["repeats"]} '
         'repeats)'])
-    for label, test in tests.items():
+    for label, test in tests.items():   # one line each; the worst pose's details: report
         _say(f'demo: acceptance, {label}: {test["findings"]["summary"]}')
-        if test['findings']['unresolved']:
-            _say(f'      {test["findings"]["unresolved"]}')
     _say(f'demo: acceptance report {path}')
 
 
@@ -398,9 +409,6 @@ def finish(summary, out_dir, written=False):
     print(f'report: {path}')
     if summary.bag:
         print(f'bag: {summary.bag}')
-    verdict = 'PASSED' if summary.passed else 'FAILED'
-    print(f'demo {verdict}: calibrated max true error '
-          + ', '.join(f'{s.stats()["max"]:.4f} mm on plane {s.plane_z:g}'
-                      for s in summary.after.scores)
-          + f' (target <= {summary.target_mm} mm)')
+    for line in verdict_lines(summary):
+        print(line)
     return 0 if summary.passed else 1

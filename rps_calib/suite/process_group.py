@@ -2,8 +2,9 @@
 
 Used by ``rps-calib up`` and the demo: every node runs as its own process (its
 own session, so a terminal's Ctrl-C reaches only the supervisor, which then
-stops the nodes in order), with stdout and stderr in one log file per node and
-ROS's own file logs (``ROS_LOG_DIR``) in the same directory.
+stops the nodes in order), with stdout and stderr in one log file per node (rcl's own
+file log, a copy of it, is off: ``--disable-external-lib-logs``; ``ROS_LOG_DIR`` is that
+directory for whatever else ROS writes).
 
 Environment of every node: the caller's, with ``ROS_AUTOMATIC_DISCOVERY_RANGE``
 defaulting to ``LOCALHOST`` (DDS stays on this machine unless the caller chose
@@ -222,7 +223,8 @@ def node_spec(name, env=None, namespace=None, **params):
     ``namespace`` (e.g. ``'/hifu2'``) is given as ``-r __ns:=...``: the node's relative
     interface names resolve in it (:mod:`rps_calib.suite.names`).
     """
-    argv = [find_executable(name, env), '--ros-args']
+    # The node's stderr is its log already: no second copy in rcl's python_<pid>_*.log.
+    argv = [find_executable(name, env), '--ros-args', '--disable-external-lib-logs']
     if namespace not in (None, '', '/'):
         argv += ['-r', f'__ns:={namespace}']
     for key, value in params.items():
@@ -232,7 +234,7 @@ def node_spec(name, env=None, namespace=None, **params):
 
 
 def system_specs(key_file, state_dir, bag_dir, machine_file=None, time_scale=None,
-                 env=None, namespace=None):
+                 env=None, namespace=None, record_campaigns=None):
     """The node suite of :data:`SYSTEM_NODES` with the parameters that tie it together.
 
     Parameters
@@ -252,6 +254,9 @@ def system_specs(key_file, state_dir, bag_dir, machine_file=None, time_scale=Non
         Where executables are looked up (``AMENT_PREFIX_PATH``).
     namespace : str, optional
         ROS namespace of every node (absolute, e.g. ``'/hifu2'``; default ``/``).
+    record_campaigns : bool, optional
+        The recorder's ``record_campaigns``: one bag per ``/rps/collect_measurements``
+        goal (default: its own, off: a bag only on ``/rps/recorder/start``).
     """
     params = {
         'driver': {'machine_file': None if machine_file is None else str(machine_file),
@@ -260,7 +265,7 @@ def system_specs(key_file, state_dir, bag_dir, machine_file=None, time_scale=Non
         'kinematics': {'key_file': str(key_file)},
         'controller': {'state_dir': str(state_dir), 'key_file': str(key_file)},
         'calibration': {'key_file': str(key_file)},
-        'recorder': {'output_dir': str(bag_dir)},
+        'recorder': {'output_dir': str(bag_dir), 'record_campaigns': record_campaigns},
     }
     return [dataclasses.replace(node_spec(name, env, namespace, **params[name]),
                                 on_exit=CRASH_POLICY[name]) for name in SYSTEM_NODES]
