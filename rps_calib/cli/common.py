@@ -17,6 +17,8 @@ import shutil
 
 import click
 
+from rps_calib.handoff.parameter_store import fsync_path
+
 #: The demo's simulated machine in the checkout (the sources are used in place).
 _CHECKOUT_MACHINE = Path(__file__).resolve().parents[2] / 'config' / 'machine_demo.yaml'
 
@@ -96,14 +98,6 @@ FORCE_OPTION = click.option('--force', is_flag=True, is_eager=True,
                             help='Overwrite existing outputs (default: refuse them).')
 
 
-def _fsync(path):
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 @contextlib.contextmanager
 def staged_file(path):
     """Yield a temporary path beside ``path`` (same suffix) for a writer to fill.
@@ -115,7 +109,7 @@ def staged_file(path):
     tmp = path.with_name(f'.{path.stem}.{os.getpid()}.tmp{path.suffix}')
     try:
         yield str(tmp)
-        _fsync(tmp)
+        fsync_path(tmp)
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)

@@ -217,8 +217,9 @@ def validate_record(record, limits=ValidationLimits(), known_ids=()):
 # ------------------------------------------------------------------------------------------
 # Store
 # ------------------------------------------------------------------------------------------
-def _fsync_dir(directory):
-    fd = os.open(directory, os.O_RDONLY)
+def fsync_path(path):
+    """Flush a file's or a folder's entries to disk (``os.fsync`` on a read-only handle)."""
+    fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
     finally:
@@ -249,7 +250,7 @@ def atomic_write_text(path, text):
         if isinstance(exc, OSError) and exc.filename is None:
             raise OSError(exc.errno, exc.strerror, path) from exc
         raise
-    _fsync_dir(directory)
+    fsync_path(directory)
 
 
 def _quoted(value):
@@ -394,7 +395,7 @@ class ParameterStore:
             if os.path.exists(older):
                 os.replace(older, f'{self.audit_path}.{k + 1}')
         os.replace(self.audit_path, f'{self.audit_path}.1')
-        _fsync_dir(self.state_dir)
+        fsync_path(self.state_dir)
 
     def read_audit(self):
         """Return the audit log entries (list of dicts), oldest first."""
