@@ -139,7 +139,7 @@ def test_ctrl_c_cancels_a_campaign_and_resume_finishes_it(harness, suite, tmp_pa
             [str(RPS_CALIB), 'live', 'campaign', '--id', 'cut', '--poses', '20', '--seed', '2',
              '--planes', '1015', '--namespace', NS], env=_env(harness),
             stdout=subprocess.DEVNULL, stderr=err_file, stdin=subprocess.DEVNULL,
-            start_new_session=True)
+            start_new_session=True, preexec_fn=_default_sigint)
     try:
         harness.wait_for(lambda: _poses_done(process, err_path) >= 2, 'two poses measured',
                          timeout=120)
@@ -158,6 +158,12 @@ def test_ctrl_c_cancels_a_campaign_and_resume_finishes_it(harness, suite, tmp_pa
     assert data['campaign_id'] == 'cut' and data['code'] == 'SUCCESSFUL'
     assert data['missing_poses'] == [] and data['failed'] == []
     assert 1 <= data['records'] - 1 < 20, data    # a new home, then only the missing poses
+
+
+def _default_sigint():
+    """SIGINT as a terminal gives it: a test run from a background job inherits SIGINT
+    ignored (the shell's rule for ``&``), and Python then installs no KeyboardInterrupt."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _poses_done(process, err_path):

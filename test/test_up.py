@@ -238,7 +238,11 @@ def test_a_recorder_crash_mid_campaign_restarts_it_and_the_campaign_completes(ha
     assert new_bag == published[published.index(new_bag[0]):]
     assert old_bag == published[:len(old_bag)] and len(old_bag) >= 3
     gap = published[len(old_bag):published.index(new_bag[0])]
-    assert len(gap) <= after - len(old_bag) + 2, (old_bag, gap, new_bag)
+    # How many fall in the gap depends on how long DDS takes to match the new subscription
+    # (seconds under load: 17 with 14 published by the time the new bag existed, in one CI
+    # run); what must hold is that the new bag takes over and holds the rest.
+    assert new_bag and len(gap) < len(published) - len(old_bag), (old_bag, gap, new_bag)
+    assert published[-1] == new_bag[-1] and after >= len(old_bag)
     print(f'\nrecorder crash: {len(old_bag)} records in the old bag, {len(gap)} published '
           f'during the restart, {len(new_bag)} in the new bag')
 
