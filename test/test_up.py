@@ -200,6 +200,9 @@ def test_a_recorder_crash_mid_campaign_restarts_it_and_the_campaign_completes(ha
         harness.wait_for(lambda: 'all nodes answer: ready' in up.text(), 'up: ready')
         records = harness.collect(Measurement, '/rps/measurements')
         start = harness.client(StartRecording, '/rps/recorder/start')
+        # The recorder has matched this client once it answers a later probe (Fast DDS drops
+        # a response sent before the match: seen once in CI as a 60 s timeout of this call).
+        harness.wait_ready('recorder')
         answer = harness.call(start, StartRecording.Request(bag_name='campaign'))
         assert answer.success, answer.message
         collect = harness.action_client(CollectMeasurements, '/rps/collect_measurements')
